@@ -1,0 +1,75 @@
+"""Length units of input files, and plausibility checks of sizes.
+
+Only two units are accepted, ``"mm"`` and ``"m"``: every reader is told which one a file uses
+(no guessing) and converts to metres once, on input.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from musdisc.errors import UnitsError
+
+#: metres per unit
+UNIT_SCALE = {"mm": 1.0e-3, "m": 1.0}
+
+#: a body-part mesh whose bounding-box diagonal is outside this range (metres) is implausible
+MESH_DIAGONAL_RANGE_M = (1.0e-3, 3.0)
+
+
+def units_scale(units: object, where: str) -> float:
+    """Metres per unit of ``units`` ("mm" -> 1e-3, "m" -> 1). ``where`` names the file for errors."""
+    if units not in UNIT_SCALE:
+        raise UnitsError(
+            f"{where}: unknown units {units!r}; declare units = \"mm\" or units = \"m\""
+        )
+    return UNIT_SCALE[units]  # type: ignore[index]
+
+
+def bbox_diagonal(points: np.ndarray) -> float:
+    """Length of the diagonal of the axis-aligned bounding box of (n, 3) points (0 if n < 2)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) < 2:
+        return 0.0
+    return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+
+
+def check_units(
+    vertices_m: np.ndarray,
+    source: str,
+    units: str,
+    lo_m: float = MESH_DIAGONAL_RANGE_M[0],
+    hi_m: float = MESH_DIAGONAL_RANGE_M[1],
+) -> None:
+    """Reject a mesh or point set whose size is implausible for a body part.
+
+    vertices_m : (n, 3) float64, metres (already converted from ``units``).
+    source : the file (and element) the coordinates came from, for the message.
+    units : the units the file was declared in ("mm" or "m").
+    Raises :class:`UnitsError` if the bounding-box diagonal is > ``hi_m`` or < ``lo_m``, saying
+    which file, the size, and which units to declare instead.
+    """
+    pts = np.asarray(vertices_m, dtype=np.float64).reshape(-1, 3)
+    if len(pts) < 2:
+        return
+    diag = bbox_diagonal(pts)
+    if diag > hi_m:
+        hint = (
+            'the file is probably in millimetres: declare units = "mm"'
+            if units == "m"
+            else "check the file's units and scale"
+        )
+        raise UnitsError(
+            f"{source}: bounding-box diagonal is {diag:.4g} m when read as {units!r}, larger than "
+            f"the plausible {hi_m:g} m; {hint}"
+        )
+    if diag < lo_m:
+        hint = (
+            'the file is probably in metres: declare units = "m"'
+            if units == "mm"
+            else "check the file's units and scale"
+        )
+        raise UnitsError(
+            f"{source}: bounding-box diagonal is {diag:.4g} m when read as {units!r}, smaller than "
+            f"the plausible {lo_m:g} m; {hint}"
+        )

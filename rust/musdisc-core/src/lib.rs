@@ -1,0 +1,19 @@
+//! musdisc-core: the numerics of muscle discretisation (Valente, Chapter 3).
+//!
+//! * [`fit`]: attachment areas as a point, a polynomial line (order 1-3) or a plane;
+//! * [`sampling`]: m points on an area by the `strips` or `equal-area` scheme;
+//! * [`lines`]: n lines of action by a bundle map, through via areas;
+//! * [`effect`]: the generalised force vector Y_n = A_n U_n and rank(A);
+//! * [`convergence`]: density sweeps, the converged density, large-vs-reduced errors;
+//! * [`batch`]: many muscles x poses x line counts in parallel.
+//!
+//! SI units throughout (m, N, N m). No Python here: the bindings live in `musdisc-py`.
+pub mod batch;
+pub mod convergence;
+pub mod effect;
+pub mod error;
+pub mod fit;
+pub mod lines;
+pub mod sampling;
+
+pub use error::{EffectError, Error, FitError, LinesError};

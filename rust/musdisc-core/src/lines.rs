@@ -1,0 +1,400 @@
+//! Lines of action between origin and insertion areas, through via areas, by a bundle map.
+//!
+//! # The bundle map
+//! A muscle is a set of bundles, each joining one origin sub-area to one insertion sub-area
+//! through the muscle's via areas (the path). n lines are shared among the bundles in proportion
+//! to their weights (largest remainder; each bundle gets at least its granularity). Along a
+//! bundle's path every area is sampled with the same number of points m ([`crate::sampling`]),
+//! and the k-th sample of each area is joined to the k-th of the next:
+//! * point-anything: all lines end at the point;
+//! * line-line: matching arc-length fraction;
+//! * plane-line (strips): every point on the line corresponds to two points on the plane;
+//! * plane-plane: strip to strip, and within a strip point to point.
+//!
+//! The orientation of each correspondence (the order of the next area's samples: as is,
+//! reversed, strips reversed, or reversed within strips) is the one with the least total squared
+//! line length, so that lines do not cross; ties keep the first candidate.
+//!
+//! n = 1 is the centroid-to-centroid line (through the via areas' centroids).
+use crate::error::{Error, FitError, LinesError};
+use crate::fit::{classify, fit_shape, ClassifyOptions, Fit, FitOptions, Shape, P3};
+use crate::sampling::{sample, Samples, Scheme};
+
+/// The body an area is fixed to. Poses move the insertion body relative to the origin body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Body {
+    Origin,
+    Insertion,
+}
+
+#[derive(Debug, Clone)]
+pub struct Bundle {
+    pub origin: usize,
+    pub insertion: usize,
+    pub weight: f64,
+}
+
+/// Raw input of one area: points (metres), an optional forced shape, and whether the points are
+/// ordered (a line digitised from one end, or a plane's outline polygon).
+#[derive(Debug, Clone)]
+pub struct AreaInput {
+    pub points: Vec<P3>,
+    pub shape: Option<Shape>,
+    pub ordered: bool,
+    pub body: Body,
+}
+
+/// An immutable, fitted muscle: the model half of the model/workspace pair.
+#[derive(Debug, Clone)]
+pub struct MuscleGeometry {
+    pub origins: Vec<Fit>,
+    pub insertions: Vec<Fit>,
+    pub vias: Vec<(Fit, Body)>,
+    pub bundles: Vec<Bundle>,
+    /// Mean of all origin (insertion) points: the reference points of the chapter's moments.
+    pub origin_centroid: P3,
+    pub insertion_centroid: P3,
+    /// Longest principal extent of all origin (insertion) points together, metres.
+    pub origin_longest: f64,
+    pub insertion_longest: f64,
+}
+
+fn fit_area(a: &AreaInput, c: &ClassifyOptions, o: &FitOptions) -> Result<Fit, FitError> {
+    let shape = match a.shape {
+        Some(s) => s,
+        None => classify(&a.points, a.ordered, c, o)?.shape,
+    };
+    fit_shape(&a.points, shape, a.ordered, o)
+}
+
+impl MuscleGeometry {
+    /// Fits every area and checks the pairing. `bundles`: (origin, insertion, weight); None pairs
+    /// k-th with k-th when the counts match, or every sub-area with the single one opposite.
+    pub fn build(
+        origins: &[AreaInput],
+        insertions: &[AreaInput],
+        vias: &[AreaInput],
+        bundles: Option<&[(usize, usize, Option<f64>)]>,
+        c: &ClassifyOptions,
+        o: &FitOptions,
+    ) -> Result<Self, Error> {
+        let fit_side = |side: &str, areas: &[AreaInput]| -> Result<Vec<Fit>, Error> {
+            areas
+                .iter()
+                .enumerate()
+                .map(|(index, a)| fit_area(a, c, o).map_err(|error| Error::Area { side: side.into(), index, error }))
+                .collect()
+        };
+        let of = fit_side("origin", origins)?;
+        let inf = fit_side("insertion", insertions)?;
+        let vf = fit_side("via", vias)?;
+        let err = Error::Lines;
+        if of.is_empty() || inf.is_empty() {
+            return Err(err(LinesError::NoBundles));
+        }
+        let pairs: Vec<(usize, usize, Option<f64>)> = match bundles {
+            Some(b) => b.to_vec(),
+            None if of.len() == inf.len() => (0..of.len()).map(|k| (k, k, None)).collect(),
+            None if inf.len() == 1 => (0..of.len()).map(|k| (k, 0, None)).collect(),
+            None if of.len() == 1 => (0..inf.len()).map(|k| (0, k, None)).collect(),
+            None => {
+                return Err(err(LinesError::BadPairing {
+                    bundle: 0,
+                    side: format!("{} origin and {} insertion sub-areas need an explicit `bundles` pairing;", of.len(), inf.len()),
+                    index: 0,
+                    count: 0,
+                }))
+            }
+        };
+        if pairs.is_empty() {
+            return Err(err(LinesError::NoBundles));
+        }
+        let mut out = Vec::with_capacity(pairs.len());
+        for (b, &(oi, ii, w)) in pairs.iter().enumerate() {
+            if oi >= of.len() {
+                return Err(err(LinesError::BadPairing { bundle: b, side: "origin".into(), index: oi, count: of.len() }));
+            }
+            if ii >= inf.len() {
+                return Err(err(LinesError::BadPairing { bundle: b, side: "insertion".into(), index: ii, count: inf.len() }));
+            }
+            let weight = w.unwrap_or(of[oi].longest() + inf[ii].longest());
+            let weight = if weight > 0.0 { weight } else if w.is_none() { 1.0 } else { weight };
+            if !(weight.is_finite() && weight > 0.0) {
+                return Err(err(LinesError::BadWeight { bundle: b, weight }));
+            }
+            out.push(Bundle { origin: oi, insertion: ii, weight });
+        }
+        let all = |areas: &[AreaInput]| -> Vec<P3> { areas.iter().flat_map(|a| a.points.iter().copied()).collect() };
+        let (po, pi) = (all(origins), all(insertions));
+        let (pro, pri) = (crate::fit::principal(&po), crate::fit::principal(&pi));
+        Ok(MuscleGeometry {
+            origins: of,
+            insertions: inf,
+            vias: vf.into_iter().zip(vias.iter().map(|a| a.body)).collect(),
+            bundles: out,
+            origin_centroid: pro.centroid,
+            insertion_centroid: pri.centroid,
+            origin_longest: pro.extents[0],
+            insertion_longest: pri.extents[0],
+        })
+    }
+
+    /// Longest dimension of the muscle's attachments (origin or insertion), metres.
+    pub fn longest(&self) -> f64 {
+        self.origin_longest.max(self.insertion_longest)
+    }
+
+    /// Number of path points of every line (origin, vias, insertion).
+    pub fn path_len(&self) -> usize {
+        2 + self.vias.len()
+    }
+
+    fn bundle_has_plane(&self, b: &Bundle) -> bool {
+        self.origins[b.origin].shape() == Shape::Plane
+            || self.insertions[b.insertion].shape() == Shape::Plane
+            || self.vias.iter().any(|(f, _)| f.shape() == Shape::Plane)
+    }
+
+    /// Lines per bundle admitted step: 2 under strips when the path has a plane, else 1.
+    pub fn granularity(&self, b: &Bundle, scheme: Scheme) -> usize {
+        if scheme == Scheme::Strips && self.bundle_has_plane(b) {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// Shares n lines among the bundles. n = 1 is the whole-muscle centroid line.
+    pub fn allocate(&self, n: usize, scheme: Scheme) -> Result<Vec<usize>, LinesError> {
+        if n == 0 {
+            return Err(LinesError::InadmissibleN { n, reason: "a muscle needs at least one line".into() });
+        }
+        if n == 1 {
+            return Ok(vec![]);
+        }
+        let g: Vec<usize> = self.bundles.iter().map(|b| self.granularity(b, scheme)).collect();
+        let mut m = g.clone();
+        let used: usize = m.iter().sum();
+        if used > n {
+            return Err(LinesError::InadmissibleN {
+                n,
+                reason: format!(
+                    "{} bundles need at least {used} lines under `{}` (granularity {:?}); use n = 1 or n >= {used}",
+                    self.bundles.len(),
+                    scheme.name(),
+                    g
+                ),
+            });
+        }
+        let wsum: f64 = self.bundles.iter().map(|b| b.weight).sum();
+        let mut left = n - used;
+        while left > 0 {
+            let mut best: Option<usize> = None;
+            let mut best_def = f64::NEG_INFINITY;
+            for (k, b) in self.bundles.iter().enumerate() {
+                if g[k] > left {
+                    continue;
+                }
+                let deficit = (n as f64 * b.weight / wsum - m[k] as f64) / g[k] as f64;
+                if deficit > best_def + 1e-12 {
+                    best_def = deficit;
+                    best = Some(k);
+                }
+            }
+            match best {
+                Some(k) => {
+                    m[k] += g[k];
+                    left -= g[k];
+                }
+                None => {
+                    return Err(LinesError::InadmissibleN {
+                        n,
+                        reason: format!(
+                            "`{}` samples a plane with two points per strip, so this muscle takes an even number of lines (or 1); use {} or {}",
+                            scheme.name(),
+                            n - 1,
+                            n + 1
+                        ),
+                    })
+                }
+            }
+        }
+        Ok(m)
+    }
+
+    pub fn admissible(&self, n: usize, scheme: Scheme) -> bool {
+        self.allocate(n, scheme).is_ok()
+    }
+
+    /// Smallest admissible n >= `n`.
+    pub fn next_admissible(&self, n: usize, scheme: Scheme) -> usize {
+        let mut k = n.max(1);
+        while !self.admissible(k, scheme) {
+            k += 1;
+        }
+        k
+    }
+
+    /// Generates n lines: `n * path_len()` points, line-major (line 0's path, then line 1's ...).
+    pub fn lines(&self, n: usize, scheme: Scheme) -> Result<Lines, LinesError> {
+        let alloc = self.allocate(n, scheme)?;
+        let l = self.path_len();
+        let mut points = Vec::with_capacity(n * l);
+        if n == 1 {
+            points.push(self.origin_centroid);
+            for (v, _) in &self.vias {
+                points.push(v.centroid());
+            }
+            points.push(self.insertion_centroid);
+        } else {
+            for (b, &m) in self.bundles.iter().zip(&alloc) {
+                let path: Vec<&Fit> = std::iter::once(&self.origins[b.origin])
+                    .chain(self.vias.iter().map(|(f, _)| f))
+                    .chain(std::iter::once(&self.insertions[b.insertion]))
+                    .collect();
+                let pairs = self.granularity(b, scheme);
+                let mut prev: Option<Vec<P3>> = None;
+                let mut cols: Vec<Vec<P3>> = Vec::with_capacity(l);
+                for f in path {
+                    let per = if f.shape() == Shape::Plane { 1 } else { pairs };
+                    let s = sample(f, m, scheme, per);
+                    let ordered = match &prev {
+                        None => s.points.clone(),
+                        Some(p) => orient(p, &s),
+                    };
+                    prev = Some(ordered.clone());
+                    cols.push(ordered);
+                }
+                for k in 0..m {
+                    for c in &cols {
+                        points.push(c[k]);
+                    }
+                }
+            }
+        }
+        let mut bodies = vec![Body::Origin];
+        bodies.extend(self.vias.iter().map(|(_, b)| *b));
+        bodies.push(Body::Insertion);
+        let lines = Lines { n, path_len: l, points, bodies };
+        lines.check()?;
+        Ok(lines)
+    }
+}
+
+/// Groups of consecutive samples sharing a strip index.
+fn groups(strip: &[usize]) -> Vec<(usize, usize)> {
+    let mut g = Vec::new();
+    let mut start = 0;
+    for i in 1..=strip.len() {
+        if i == strip.len() || strip[i] != strip[start] {
+            g.push((start, i));
+            start = i;
+        }
+    }
+    g
+}
+
+/// Orders `next` to follow `prev` with the least total squared length.
+fn orient(prev: &[P3], next: &Samples) -> Vec<P3> {
+    let pts = &next.points;
+    let g = groups(&next.strip);
+    let as_is: Vec<usize> = (0..pts.len()).collect();
+    let reversed: Vec<usize> = (0..pts.len()).rev().collect();
+    let strips_rev: Vec<usize> = g.iter().rev().flat_map(|&(a, b)| a..b).collect();
+    let within_rev: Vec<usize> = g.iter().flat_map(|&(a, b)| (a..b).rev()).collect();
+    let mut best = (f64::INFINITY, 0usize);
+    let cands = [as_is, reversed, strips_rev, within_rev];
+    let scale: f64 = prev.iter().zip(pts).map(|(a, b)| (a - b).norm_squared()).sum::<f64>().max(1e-300);
+    for (k, c) in cands.iter().enumerate() {
+        let cost: f64 = prev.iter().zip(c).map(|(a, &j)| (a - pts[j]).norm_squared()).sum();
+        if cost < best.0 - 1e-12 * scale {
+            best = (cost, k);
+        }
+    }
+    cands[best.1].iter().map(|&j| pts[j]).collect()
+}
+
+/// n lines of action; each a polyline of `path_len` points (origin, vias, insertion).
+#[derive(Debug, Clone)]
+pub struct Lines {
+    pub n: usize,
+    pub path_len: usize,
+    pub points: Vec<P3>,
+    /// body of each path point
+    pub bodies: Vec<Body>,
+}
+
+impl Lines {
+    pub fn line(&self, k: usize) -> &[P3] {
+        &self.points[k * self.path_len..(k + 1) * self.path_len]
+    }
+
+    fn check(&self) -> Result<(), LinesError> {
+        for k in 0..self.n {
+            let p = self.line(k);
+            for j in 1..p.len() {
+                if (p[j] - p[j - 1]).norm() < 1e-12 {
+                    return Err(LinesError::ZeroLength { line: k, from: j - 1, to: j });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seg(a: P3, b: P3, n: usize) -> Vec<P3> {
+        (0..n).map(|i| a + (b - a) * (i as f64 / (n - 1) as f64)).collect()
+    }
+
+    fn input(points: Vec<P3>, shape: Shape, body: Body) -> AreaInput {
+        AreaInput { points, shape: Some(shape), ordered: false, body }
+    }
+
+    #[test]
+    fn line_line_matches_t_without_crossing() {
+        let o = input(seg(P3::new(0.0, 0.0, 0.0), P3::new(0.05, 0.0, 0.0), 11), Shape::Line(1), Body::Origin);
+        // insertion digitised in the opposite direction: the map must still not cross
+        let i = input(seg(P3::new(0.05, 0.0, 0.1), P3::new(0.0, 0.0, 0.1), 11), Shape::Line(1), Body::Insertion);
+        let m = MuscleGeometry::build(&[o], &[i], &[], None, &ClassifyOptions::default(), &FitOptions::default()).unwrap();
+        for scheme in [Scheme::Strips, Scheme::EqualArea] {
+            let l = m.lines(5, scheme).unwrap();
+            for k in 0..5 {
+                let p = l.line(k);
+                assert!((p[1] - p[0] - P3::new(0.0, 0.0, 0.1)).norm() < 1e-9, "{scheme:?} {p:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn n1_is_centroid_to_centroid() {
+        let o = input(seg(P3::new(0.0, 0.0, 0.0), P3::new(0.05, 0.01, 0.0), 7), Shape::Line(1), Body::Origin);
+        let i = input(vec![P3::new(0.0, 0.0, 0.1), P3::new(0.002, 0.0, 0.1)], Shape::Point, Body::Insertion);
+        let m = MuscleGeometry::build(&[o.clone()], &[i.clone()], &[], None, &ClassifyOptions::default(), &FitOptions::default()).unwrap();
+        let l = m.lines(1, Scheme::Strips).unwrap();
+        let co = o.points.iter().fold(P3::zeros(), |a, p| a + p) / 7.0;
+        let ci = i.points.iter().fold(P3::zeros(), |a, p| a + p) / 2.0;
+        assert!((l.line(0)[0] - co).norm() < 1e-12 && (l.line(0)[1] - ci).norm() < 1e-12);
+    }
+
+    #[test]
+    fn strips_need_even_n_with_a_plane() {
+        let mut pts = Vec::new();
+        for a in 0..5 {
+            for b in 0..3 {
+                pts.push(P3::new(0.01 * a as f64, 0.01 * b as f64, 0.0));
+            }
+        }
+        let o = input(pts, Shape::Plane, Body::Origin);
+        let i = input(vec![P3::new(0.0, 0.0, 0.1)], Shape::Point, Body::Insertion);
+        let m = MuscleGeometry::build(&[o], &[i], &[], None, &ClassifyOptions::default(), &FitOptions::default()).unwrap();
+        assert!(m.admissible(1, Scheme::Strips));
+        assert!(!m.admissible(3, Scheme::Strips));
+        assert!(m.admissible(4, Scheme::Strips));
+        assert!(m.admissible(3, Scheme::EqualArea));
+        assert!(matches!(m.lines(3, Scheme::Strips), Err(LinesError::InadmissibleN { n: 3, .. })));
+    }
+}

@@ -1,0 +1,248 @@
+//! Sampling an attachment area with m points, by one of two schemes.
+//!
+//! * `Strips` (the chapter's): a line gets m points at equal arc-length spacing including both
+//!   ends; a plane is divided into k = m/2 strips of equal length along its long axis and each
+//!   strip gets two points, at one and three quarters of the chord through the strip's middle
+//!   (so a plane takes an even number of points).
+//! * `EqualArea`: a line is divided into m pieces of equal arc length, a plane into m cells of
+//!   equal area (strips of equal area along the long axis, each cut into cells of equal area
+//!   across); one point at each cell's centroid (mid-arc on lines). This is a midpoint
+//!   quadrature of the attachment and converges faster.
+//!
+//! m = 1 gives the centroid (mean of the measured points) for every shape and scheme.
+use crate::fit::{clip_axis, polygon_area_centroid, Fit, LineFit, PlaneFit, P3};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    Strips,
+    EqualArea,
+}
+
+impl Scheme {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Scheme::Strips => "strips",
+            Scheme::EqualArea => "equal-area",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Scheme> {
+        match s {
+            "strips" => Some(Scheme::Strips),
+            "equal-area" | "equal_area" => Some(Scheme::EqualArea),
+            _ => None,
+        }
+    }
+}
+
+/// m sample points of an area, with their (strip, position-in-strip) structure used by the
+/// bundle map to choose the orientation of a correspondence.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    pub points: Vec<P3>,
+    /// strip index of each point (the position along the long axis / along the line)
+    pub strip: Vec<usize>,
+    /// number of strips
+    pub n_strips: usize,
+}
+
+impl Samples {
+    fn single(p: P3) -> Self {
+        Samples { points: vec![p], strip: vec![0], n_strips: 1 }
+    }
+}
+
+/// Samples `fit` with `m` points. `pairs`: under `Strips`, the number of points per strip
+/// position of a line (2 when the line is paired with a plane, so that every point on the line
+/// corresponds to two points on the plane).
+pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
+    if m <= 1 {
+        return Samples::single(fit.centroid());
+    }
+    match fit {
+        Fit::Point(p) => Samples { points: vec![p.centroid; m], strip: (0..m).collect(), n_strips: m },
+        Fit::Line(l) => sample_line(l, m, scheme, pairs),
+        Fit::Plane(p) => match scheme {
+            Scheme::Strips => sample_plane_strips(p, m),
+            Scheme::EqualArea => sample_plane_equal_area(p, m),
+        },
+    }
+}
+
+fn sample_line(l: &LineFit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
+    let pairs = pairs.max(1);
+    let k = m / pairs; // positions along the line
+    let mut s = Samples { points: Vec::with_capacity(m), strip: Vec::with_capacity(m), n_strips: 0 };
+    match scheme {
+        Scheme::Strips => {
+            let k = k.max(1);
+            s.n_strips = k;
+            for j in 0..k {
+                let f = if k == 1 { 0.5 } else { j as f64 / (k - 1) as f64 };
+                let p = l.at_arc_fraction(f);
+                for _ in 0..pairs {
+                    s.points.push(p);
+                    s.strip.push(j);
+                }
+            }
+        }
+        Scheme::EqualArea => {
+            s.n_strips = m;
+            for j in 0..m {
+                s.points.push(l.at_arc_fraction((j as f64 + 0.5) / m as f64));
+                s.strip.push(j);
+            }
+        }
+    }
+    s
+}
+
+/// Extent [lo, hi] of the polygon along v on the chord u = const.
+fn chord(poly: &[[f64; 2]], u: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let n = poly.len();
+    for i in 0..n {
+        let (p, q) = (poly[i], poly[(i + 1) % n]);
+        let (a, b) = (p[0].min(q[0]), p[0].max(q[0]));
+        if u < a || u > b {
+            continue;
+        }
+        let v = if (q[0] - p[0]).abs() < 1e-300 {
+            lo = lo.min(p[1].min(q[1]));
+            hi = hi.max(p[1].max(q[1]));
+            continue;
+        } else {
+            p[1] + (u - p[0]) / (q[0] - p[0]) * (q[1] - p[1])
+        };
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    (lo, hi)
+}
+
+fn sample_plane_strips(p: &PlaneFit, m: usize) -> Samples {
+    let k = (m / 2).max(1);
+    let [u0, u1] = p.u_range;
+    let mut s = Samples { points: Vec::with_capacity(2 * k), strip: Vec::with_capacity(2 * k), n_strips: k };
+    for j in 0..k {
+        let u = u0 + (j as f64 + 0.5) * (u1 - u0) / k as f64;
+        let (lo, hi) = chord(&p.polygon, u);
+        for f in [0.25, 0.75] {
+            s.points.push(p.to_3d([u, lo + f * (hi - lo)]));
+            s.strip.push(j);
+        }
+    }
+    s
+}
+
+fn area_of(poly: &[[f64; 2]]) -> f64 {
+    polygon_area_centroid(poly).0.abs()
+}
+
+/// The coordinate c (along `axis`) such that the part of `poly` with coord <= c has `target` area.
+fn split_at_area(poly: &[[f64; 2]], axis: usize, lo: f64, hi: f64, target: f64) -> f64 {
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..60 {
+        let c = 0.5 * (a + b);
+        if area_of(&clip_axis(poly, axis, c, true)) < target {
+            a = c;
+        } else {
+            b = c;
+        }
+        if b - a <= 1e-15 * (hi - lo).abs().max(1e-300) {
+            break;
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// Number of cells of each strip: `m` cells over `n_u` strips, spread evenly (Bresenham).
+pub fn cells_per_strip(m: usize, n_u: usize) -> Vec<usize> {
+    let (base, r) = (m / n_u, m % n_u);
+    (0..n_u).map(|j| base + ((j + 1) * r / n_u - j * r / n_u)).collect()
+}
+
+fn sample_plane_equal_area(p: &PlaneFit, m: usize) -> Samples {
+    let poly = &p.polygon;
+    let total = area_of(poly);
+    let (lu, lv) = (p.extents[0].max(1e-300), p.extents[1].max(1e-300));
+    let n_u = ((m as f64 * lu / lv).sqrt().round() as usize).clamp(1, m);
+    let counts = cells_per_strip(m, n_u);
+    let mut s = Samples { points: Vec::with_capacity(m), strip: Vec::with_capacity(m), n_strips: n_u };
+    let [umin, umax] = p.u_range;
+    let mut u_lo = umin;
+    let mut done = 0usize;
+    for (j, &c) in counts.iter().enumerate() {
+        done += c;
+        let u_hi = if j + 1 == n_u { umax } else { split_at_area(poly, 0, umin, umax, total * done as f64 / m as f64) };
+        let strip = clip_axis(&clip_axis(poly, 0, u_lo, false), 0, u_hi, true);
+        let a_strip = area_of(&strip);
+        let (vmin, vmax) = strip.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[1]), b.max(q[1])));
+        let mut v_lo = vmin;
+        for i in 0..c {
+            let v_hi = if i + 1 == c { vmax } else { split_at_area(&strip, 1, vmin, vmax, a_strip * (i + 1) as f64 / c as f64) };
+            let cell = clip_axis(&clip_axis(&strip, 1, v_lo, false), 1, v_hi, true);
+            let (_, cen) = polygon_area_centroid(&cell);
+            s.points.push(p.to_3d(cen));
+            s.strip.push(j);
+            v_lo = v_hi;
+        }
+        u_lo = u_hi;
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::{fit_plane, FitOptions};
+
+    fn rect() -> PlaneFit {
+        let mut pts = Vec::new();
+        for i in 0..=4 {
+            for j in 0..=2 {
+                pts.push(P3::new(0.02 * i as f64, 0.01 * j as f64, 0.0));
+            }
+        }
+        fit_plane(&pts, false, &FitOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn equal_area_cells_on_a_rectangle_are_a_regular_grid() {
+        let p = rect(); // 80 mm x 20 mm
+        let s = sample_plane_equal_area(&p, 8); // n_u = round(sqrt(8*4)) = 6 -> counts 1,2,1,2,1,1? check mean
+        assert_eq!(s.points.len(), 8);
+        let mean = s.points.iter().fold(P3::zeros(), |a, q| a + q) / 8.0;
+        assert!((mean - P3::new(0.04, 0.01, 0.0)).norm() < 1e-9);
+        let s = sample_plane_equal_area(&p, 16); // n_u = 8, 2 per strip
+        let mut xs: Vec<f64> = s.points.iter().map(|q| q.x).collect();
+        xs.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        assert!((xs[0] - 0.005).abs() < 1e-9, "{xs:?}");
+        let mut ys: Vec<f64> = s.points.iter().map(|q| q.y).collect();
+        ys.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        assert!((ys[0] - 0.005).abs() < 1e-9 && (ys[15] - 0.015).abs() < 1e-9, "{ys:?}");
+    }
+
+    #[test]
+    fn strips_place_two_points_per_strip_at_the_chord_quarters() {
+        let p = rect();
+        let s = sample_plane_strips(&p, 4);
+        assert_eq!(s.points.len(), 4);
+        let mut pts: Vec<(f64, f64)> = s.points.iter().map(|q| (q.x, q.y)).collect();
+        pts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let want = [(0.02, 0.005), (0.02, 0.015), (0.06, 0.005), (0.06, 0.015)];
+        for (g, w) in pts.iter().zip(want) {
+            assert!((g.0 - w.0).abs() < 1e-9 && (g.1 - w.1).abs() < 1e-9, "{pts:?}");
+        }
+    }
+
+    #[test]
+    fn cells_per_strip_sums_to_m() {
+        for m in 1..60 {
+            for n_u in 1..=m {
+                let c = cells_per_strip(m, n_u);
+                assert_eq!(c.iter().sum::<usize>(), m);
+                assert!(c.iter().all(|&k| k >= 1));
+            }
+        }
+    }
+}
