@@ -18,11 +18,9 @@ MESH_DIAGONAL_RANGE_M = (1.0e-3, 3.0)
 
 
 def units_scale(units: object, where: str) -> float:
-    """Metres per unit of ``units`` ("mm" -> 1e-3, "m" -> 1). ``where`` names the file for errors."""
+    """Metres per unit of ``units`` ("mm" -> 1e-3, "m" -> 1); ``where`` names the file."""
     if units not in UNIT_SCALE:
-        raise UnitsError(
-            f"{where}: unknown units {units!r}; declare units = \"mm\" or units = \"m\""
-        )
+        raise UnitsError(f'{where}: unknown units {units!r}; declare units = "mm" or units = "m"')
     return UNIT_SCALE[units]  # type: ignore[index]
 
 

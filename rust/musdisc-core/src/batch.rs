@@ -8,10 +8,18 @@ use rayon::prelude::*;
 /// Y (12 entries: F_o, M_o, F_i, M_i) of every muscle, line count and pose, as one array of
 /// shape (muscles, ns, poses, 12), C order. Inadmissible line counts give NaN rows.
 /// `forces[m]` is muscle m's PCSA * sigma (N), shared evenly over its n lines.
-pub fn sweep(models: &[&MuscleGeometry], forces: &[f64], ns: &[usize], poses: &[Pose], scheme: Scheme) -> Result<Vec<f64>, Error> {
+pub fn sweep(
+    models: &[&MuscleGeometry],
+    forces: &[f64],
+    ns: &[usize],
+    poses: &[Pose],
+    scheme: Scheme,
+) -> Result<Vec<f64>, Error> {
     let yl = y_len(0);
     let block = poses.len() * yl;
-    let tasks: Vec<(usize, usize)> = (0..models.len()).flat_map(|m| (0..ns.len()).map(move |k| (m, k))).collect();
+    let tasks: Vec<(usize, usize)> = (0..models.len())
+        .flat_map(|m| (0..ns.len()).map(move |k| (m, k)))
+        .collect();
     let blocks: Vec<Result<Vec<f64>, Error>> = tasks
         .par_iter()
         .map_init(Workspace::default, |ws, &(m, k)| {

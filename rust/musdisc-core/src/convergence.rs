@@ -43,11 +43,19 @@ fn norm(y: &[f64], a: usize, b: usize) -> f64 {
 }
 
 fn diff_norm(x: &[f64], y: &[f64], idx: &[(usize, usize)]) -> f64 {
-    idx.iter().flat_map(|&(a, b)| a..b).map(|i| (x[i] - y[i]).powi(2)).sum::<f64>().sqrt()
+    idx.iter()
+        .flat_map(|&(a, b)| a..b)
+        .map(|i| (x[i] - y[i]).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn norm_of(y: &[f64], idx: &[(usize, usize)]) -> f64 {
-    idx.iter().flat_map(|&(a, b)| a..b).map(|i| y[i] * y[i]).sum::<f64>().sqrt()
+    idx.iter()
+        .flat_map(|&(a, b)| a..b)
+        .map(|i| y[i] * y[i])
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Large-vs-reduced errors (eqs. 2.4-2.5), force and moment parts separately.
@@ -130,32 +138,64 @@ pub fn convergence(
     opts: &ConvergenceOptions,
 ) -> Result<Vec<PoseConvergence>, Error> {
     if !(total_force.is_finite() && total_force > 0.0) {
-        return Err(EffectError::BadParameter { what: "muscle force PCSA*sigma (N)".into(), value: total_force }.into());
+        return Err(EffectError::BadParameter {
+            what: "muscle force PCSA*sigma (N)".into(),
+            value: total_force,
+        }
+        .into());
     }
     if !(opts.tolerance > 0.0 && opts.tolerance < 1.0) {
-        return Err(EffectError::BadParameter { what: "tolerance (a fraction in (0, 1))".into(), value: opts.tolerance }.into());
+        return Err(EffectError::BadParameter {
+            what: "tolerance (a fraction in (0, 1))".into(),
+            value: opts.tolerance,
+        }
+        .into());
     }
-    if let Some(&d) = opts.densities_per_mm.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
-        return Err(EffectError::BadParameter { what: "density (lines/mm)".into(), value: d }.into());
+    if let Some(&d) = opts
+        .densities_per_mm
+        .iter()
+        .find(|d| !(d.is_finite() && **d > 0.0))
+    {
+        return Err(EffectError::BadParameter {
+            what: "density (lines/mm)".into(),
+            value: d,
+        }
+        .into());
     }
     if poses.is_empty() {
-        return Err(EffectError::Shape { what: "poses".into(), expected: "at least one pose".into(), got: "0".into() }.into());
+        return Err(EffectError::Shape {
+            what: "poses".into(),
+            expected: "at least one pose".into(),
+            got: "0".into(),
+        }
+        .into());
     }
     let scheme = opts.scheme;
     let longest_mm = model.longest() * 1000.0;
     let n_of = |d: f64| model.next_admissible(((d * longest_mm).round() as usize).max(1), scheme);
     let n_large = n_of(opts.large_density_per_mm);
-    let densities: Vec<f64> = opts.densities_per_mm.iter().copied().filter(|&d| d <= opts.large_density_per_mm).collect();
+    let densities: Vec<f64> = opts
+        .densities_per_mm
+        .iter()
+        .copied()
+        .filter(|&d| d <= opts.large_density_per_mm)
+        .collect();
     if densities.is_empty() {
-        let min = opts.densities_per_mm.iter().cloned().fold(f64::INFINITY, f64::min);
+        let min = opts
+            .densities_per_mm
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min);
         let max = opts.densities_per_mm.iter().cloned().fold(0.0, f64::max);
         return Err(EffectError::EmptySweep { min, max, n_large }.into());
     }
     let (c_o, c_i) = (model.origin_centroid, model.insertion_centroid);
     let l_ref = (c_o - c_i).norm().max(model.longest()).max(1e-6);
     let large_lines = model.lines(n_large, scheme)?;
-    let ranks: Vec<(usize, Vec<f64>)> =
-        poses.iter().map(|p| rank(&large_lines, p, &c_o, &c_i, l_ref, opts.rank_rtol)).collect::<Result<_, _>>()?;
+    let ranks: Vec<(usize, Vec<f64>)> = poses
+        .iter()
+        .map(|p| rank(&large_lines, p, &c_o, &c_i, l_ref, opts.rank_rtol))
+        .collect::<Result<_, _>>()?;
     let n_reduced = model.next_admissible(ranks[0].0, scheme);
 
     let mut ns: Vec<usize> = densities.iter().map(|&d| n_of(d)).collect();
@@ -172,7 +212,16 @@ pub fn convergence(
             let u = total_force / n as f64;
             let mut out = vec![0.0; ylen * poses.len()];
             for (p, pose) in poses.iter().enumerate() {
-                generalised_force_into(&lines, u, pose, &c_o, &c_i, refs, ws, &mut out[p * ylen..(p + 1) * ylen]);
+                generalised_force_into(
+                    &lines,
+                    u,
+                    pose,
+                    &c_o,
+                    &c_i,
+                    refs,
+                    ws,
+                    &mut out[p * ylen..(p + 1) * ylen],
+                );
             }
             Ok(out)
         })
@@ -187,7 +236,10 @@ pub fn convergence(
     for (p, (rk, sv)) in ranks.into_iter().enumerate() {
         let y_large = y_at(n_large, p);
         let f_scale = norm(&y_large, 0, 3).max(norm(&y_large, 6, 9));
-        let judged: Vec<bool> = slots.iter().map(|&s| norm(&y_large, s, s + 3) > 1e-9 * f_scale * l_ref).collect();
+        let judged: Vec<bool> = slots
+            .iter()
+            .map(|&s| norm(&y_large, s, s + 3) > 1e-9 * f_scale * l_ref)
+            .collect();
         let rows: Vec<SweepRow> = densities
             .iter()
             .map(|&d| {
@@ -204,11 +256,22 @@ pub fn convergence(
                         }
                     })
                     .collect();
-                SweepRow { density: d, n, y, rel_err }
+                SweepRow {
+                    density: d,
+                    n,
+                    y,
+                    rel_err,
+                }
             })
             .collect();
         // smallest density from which every larger density stays below the tolerance
-        let worst = |r: &SweepRow| r.rel_err.iter().filter(|e| !e.is_nan()).cloned().fold(0.0, f64::max);
+        let worst = |r: &SweepRow| {
+            r.rel_err
+                .iter()
+                .filter(|e| !e.is_nan())
+                .cloned()
+                .fold(0.0, f64::max)
+        };
         let mut conv: Option<usize> = None;
         for k in (0..rows.len()).rev() {
             if worst(&rows[k]) < opts.tolerance {

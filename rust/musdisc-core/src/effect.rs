@@ -24,7 +24,10 @@ pub struct Pose {
 
 impl Pose {
     pub fn identity() -> Self {
-        Pose { rotation: Matrix3::identity(), translation: P3::zeros() }
+        Pose {
+            rotation: Matrix3::identity(),
+            translation: P3::zeros(),
+        }
     }
     #[inline]
     pub fn apply(&self, body: Body, p: &P3) -> P3 {
@@ -110,9 +113,25 @@ pub fn generalised_force_into(
     }
 }
 
-pub fn generalised_force(lines: &Lines, u: f64, pose: &Pose, c_o: &P3, c_i: &P3, refs: &[RefPoint]) -> Vec<f64> {
+pub fn generalised_force(
+    lines: &Lines,
+    u: f64,
+    pose: &Pose,
+    c_o: &P3,
+    c_i: &P3,
+    refs: &[RefPoint],
+) -> Vec<f64> {
     let mut out = vec![0.0; y_len(refs.len())];
-    generalised_force_into(lines, u, pose, c_o, c_i, refs, &mut Workspace::default(), &mut out);
+    generalised_force_into(
+        lines,
+        u,
+        pose,
+        c_o,
+        c_i,
+        refs,
+        &mut Workspace::default(),
+        &mut out,
+    );
     out
 }
 
@@ -141,9 +160,19 @@ pub const RANK_RTOL: f64 = 1e-8;
 /// Numerical rank of A: the number of singular values above `rtol` times the largest, after
 /// dividing the moment rows by `length_scale` (m) so that all rows are forces (newtons) and the
 /// tolerance does not depend on the units.
-pub fn rank(lines: &Lines, pose: &Pose, c_o: &P3, c_i: &P3, length_scale: f64, rtol: f64) -> Result<(usize, Vec<f64>), EffectError> {
+pub fn rank(
+    lines: &Lines,
+    pose: &Pose,
+    c_o: &P3,
+    c_i: &P3,
+    length_scale: f64,
+    rtol: f64,
+) -> Result<(usize, Vec<f64>), EffectError> {
     if !(length_scale.is_finite() && length_scale > 0.0) {
-        return Err(EffectError::BadParameter { what: "length scale".into(), value: length_scale });
+        return Err(EffectError::BadParameter {
+            what: "length scale".into(),
+            value: length_scale,
+        });
     }
     let mut a = matrix_a(lines, pose, c_o, c_i);
     for k in 0..a.ncols() {
@@ -151,7 +180,10 @@ pub fn rank(lines: &Lines, pose: &Pose, c_o: &P3, c_i: &P3, length_scale: f64, r
             a[(r, k)] /= length_scale;
         }
     }
-    let s = a.singular_values().map_err(|_| EffectError::SvdFailed { rows: a.nrows(), cols: a.ncols() })?;
+    let s = a.singular_values().map_err(|_| EffectError::SvdFailed {
+        rows: a.nrows(),
+        cols: a.ncols(),
+    })?;
     let smax = s.iter().cloned().fold(0.0, f64::max);
     let r = s.iter().filter(|&&x| x > rtol * smax).count();
     Ok((r, s))

@@ -5,13 +5,25 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum FitError {
     #[error("a {shape} fit needs at least {needed} distinct points, got {got}; digitise more points or fit a simpler shape")]
-    TooFewPoints { shape: String, needed: usize, got: usize },
+    TooFewPoints {
+        shape: String,
+        needed: usize,
+        got: usize,
+    },
     #[error("point {index} has a non-finite coordinate ({value}); remove or fix it")]
     NonFinite { index: usize, value: f64 },
     #[error("points {first} and {second} are duplicates (distance {distance_m:.3e} m); remove one of them")]
-    DuplicatePoints { first: usize, second: usize, distance_m: f64 },
+    DuplicatePoints {
+        first: usize,
+        second: usize,
+        distance_m: f64,
+    },
     #[error("the points are collinear for a plane fit (second principal extent {extent_m:.3e} m < {tolerance_m:.3e} m over a length of {length_m:.3e} m); fit a line instead")]
-    Collinear { extent_m: f64, tolerance_m: f64, length_m: f64 },
+    Collinear {
+        extent_m: f64,
+        tolerance_m: f64,
+        length_m: f64,
+    },
     #[error("all points coincide (longest extent {extent_m:.3e} m); a {shape} needs an extended area: fit a point instead")]
     Coincident { shape: String, extent_m: f64 },
     #[error("the attachment is {extent_m:.3} m long (more than {max_m} m): the coordinates are probably in millimetres; convert them to metres (divide by 1000) or declare units = \"mm\"")]
@@ -19,7 +31,11 @@ pub enum FitError {
     #[error("polynomial order {order} is not supported; use 1, 2 or 3")]
     BadOrder { order: usize },
     #[error("least-squares fit is rank deficient ({rank} < {cols} parameters) for {points} points; use a lower order")]
-    RankDeficient { rank: usize, cols: usize, points: usize },
+    RankDeficient {
+        rank: usize,
+        cols: usize,
+        points: usize,
+    },
 }
 
 /// Errors from generating lines of action (`lines` module).
@@ -30,7 +46,12 @@ pub enum LinesError {
     #[error("line {line} has zero length between path points {from} and {to}; origin and insertion (or a via point) coincide")]
     ZeroLength { line: usize, from: usize, to: usize },
     #[error("bundle {bundle} refers to {side} sub-area {index}, but there are only {count}; fix the pairing")]
-    BadPairing { bundle: usize, side: String, index: usize, count: usize },
+    BadPairing {
+        bundle: usize,
+        side: String,
+        index: usize,
+        count: usize,
+    },
     #[error("the muscle has no bundles; give at least one origin and one insertion area")]
     NoBundles,
     #[error("bundle {bundle} has weight {weight}; weights must be finite and positive")]
@@ -41,7 +62,11 @@ pub enum LinesError {
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum EffectError {
     #[error("{what}: expected {expected}, got {got}")]
-    Shape { what: String, expected: String, got: String },
+    Shape {
+        what: String,
+        expected: String,
+        got: String,
+    },
     #[error("{what} must be finite and positive, got {value}")]
     BadParameter { what: String, value: f64 },
     #[error("singular value decomposition failed for a {rows}x{cols} matrix")]
@@ -57,7 +82,11 @@ pub enum Error {
     Fit(#[from] FitError),
     /// A fit error of one area of a muscle.
     #[error("{side} area {index}: {error}")]
-    Area { side: String, index: usize, error: FitError },
+    Area {
+        side: String,
+        index: usize,
+        error: FitError,
+    },
     #[error(transparent)]
     Lines(#[from] LinesError),
     #[error(transparent)]

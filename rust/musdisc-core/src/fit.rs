@@ -21,7 +21,11 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { max_extent_m: 0.5, duplicate_tol_m: 1e-9, collinear_rel_tol: 1e-3 }
+        Self {
+            max_extent_m: 0.5,
+            duplicate_tol_m: 1e-9,
+            collinear_rel_tol: 1e-3,
+        }
     }
 }
 
@@ -63,7 +67,11 @@ pub fn principal(points: &[P3]) -> Principal {
             }
         }
         let scale = far.powi(3) * n;
-        let flip = if m3.abs() > 1e-9 * scale { m3 < 0.0 } else { far_proj < 0.0 };
+        let flip = if m3.abs() > 1e-9 * scale {
+            m3 < 0.0
+        } else {
+            far_proj < 0.0
+        };
         if flip {
             a = -a;
         }
@@ -81,7 +89,11 @@ pub fn principal(points: &[P3]) -> Principal {
         }
         extents[k] = if points.is_empty() { 0.0 } else { hi - lo };
     }
-    Principal { centroid, axes, extents }
+    Principal {
+        centroid,
+        axes,
+        extents,
+    }
 }
 
 /// Checks finiteness, duplicates and plausible size. Returns the principal axes.
@@ -104,13 +116,20 @@ pub fn validate(points: &[P3], opts: &FitOptions) -> Result<Principal, FitError>
             let d = (points[j] - points[i]).norm();
             if d <= opts.duplicate_tol_m {
                 let (first, second) = (i.min(j), i.max(j));
-                return Err(FitError::DuplicatePoints { first, second, distance_m: d });
+                return Err(FitError::DuplicatePoints {
+                    first,
+                    second,
+                    distance_m: d,
+                });
             }
         }
     }
     let pr = principal(points);
     if pr.extents[0] > opts.max_extent_m {
-        return Err(FitError::ImplausibleSize { extent_m: pr.extents[0], max_m: opts.max_extent_m });
+        return Err(FitError::ImplausibleSize {
+            extent_m: pr.extents[0],
+            max_m: opts.max_extent_m,
+        });
     }
     Ok(pr)
 }
@@ -127,11 +146,20 @@ pub struct PointFit {
 
 pub fn fit_point(points: &[P3], opts: &FitOptions) -> Result<PointFit, FitError> {
     if points.is_empty() {
-        return Err(FitError::TooFewPoints { shape: "point".into(), needed: 1, got: 0 });
+        return Err(FitError::TooFewPoints {
+            shape: "point".into(),
+            needed: 1,
+            got: 0,
+        });
     }
     let pr = validate(points, opts)?;
     let (rms, max) = residuals(points.iter().map(|p| (p - pr.centroid).norm()));
-    Ok(PointFit { centroid: pr.centroid, rms, max_residual: max, extents: pr.extents })
+    Ok(PointFit {
+        centroid: pr.centroid,
+        rms,
+        max_residual: max,
+        extents: pr.extents,
+    })
 }
 
 fn residuals(it: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -187,7 +215,11 @@ impl LineFit {
         let tab = &self.arc_table;
         let k = tab.partition_point(|&a| a < target).clamp(1, tab.len() - 1);
         let (a0, a1) = (tab[k - 1], tab[k]);
-        let f = if a1 > a0 { (target - a0) / (a1 - a0) } else { 0.0 };
+        let f = if a1 > a0 {
+            (target - a0) / (a1 - a0)
+        } else {
+            0.0
+        };
         ((k - 1) as f64 + f) / (tab.len() - 1) as f64
     }
 
@@ -212,21 +244,36 @@ impl LineFit {
 ///
 /// The points are ordered along their principal direction (or kept in the given order when
 /// `ordered`), t is their cumulative chord length divided by the total.
-pub fn fit_line(points: &[P3], order: usize, ordered: bool, opts: &FitOptions) -> Result<LineFit, FitError> {
+pub fn fit_line(
+    points: &[P3],
+    order: usize,
+    ordered: bool,
+    opts: &FitOptions,
+) -> Result<LineFit, FitError> {
     if !(1..=3).contains(&order) {
         return Err(FitError::BadOrder { order });
     }
     let shape = format!("line of order {order}");
     if points.len() < order + 1 {
-        return Err(FitError::TooFewPoints { shape, needed: order + 1, got: points.len() });
+        return Err(FitError::TooFewPoints {
+            shape,
+            needed: order + 1,
+            got: points.len(),
+        });
     }
     let pr = validate(points, opts)?;
     if pr.extents[0] <= opts.duplicate_tol_m {
-        return Err(FitError::Coincident { shape, extent_m: pr.extents[0] });
+        return Err(FitError::Coincident {
+            shape,
+            extent_m: pr.extents[0],
+        });
     }
     let mut idx: Vec<usize> = (0..points.len()).collect();
     if !ordered {
-        let proj: Vec<f64> = points.iter().map(|p| (p - pr.centroid).dot(&pr.axes[0])).collect();
+        let proj: Vec<f64> = points
+            .iter()
+            .map(|p| (p - pr.centroid).dot(&pr.axes[0]))
+            .collect();
         idx.sort_by(|&a, &b| proj[a].partial_cmp(&proj[b]).unwrap().then(a.cmp(&b)));
     }
     let mut t = vec![0.0; points.len()];
@@ -247,13 +294,23 @@ pub fn fit_line(points: &[P3], order: usize, ordered: bool, opts: &FitOptions) -
     let r00 = r[(0, 0)].abs();
     let rank = (0..cols).filter(|&k| r[(k, k)].abs() > 1e-10 * r00).count();
     if rank < cols {
-        return Err(FitError::RankDeficient { rank, cols, points: m });
+        return Err(FitError::RankDeficient {
+            rank,
+            cols,
+            points: m,
+        });
     }
     let mut coeffs = vec![P3::zeros(); cols];
     for d in 0..3 {
         let b = DVector::from_fn(m, |i, _| points[i][d]);
         let qtb = q.transpose() * b;
-        let x = r.solve_upper_triangular(&qtb).ok_or(FitError::RankDeficient { rank, cols, points: m })?;
+        let x = r
+            .solve_upper_triangular(&qtb)
+            .ok_or(FitError::RankDeficient {
+                rank,
+                cols,
+                points: m,
+            })?;
         for k in 0..cols {
             coeffs[k][d] = x[k];
         }
@@ -269,7 +326,12 @@ pub fn fit_line(points: &[P3], order: usize, ordered: bool, opts: &FitOptions) -
         extents: pr.extents,
         arc_table: Vec::new(),
     };
-    let (rms, mx) = residuals(points.iter().zip(&fit.t).map(|(p, &ti)| (p - fit.eval(ti)).norm()));
+    let (rms, mx) = residuals(
+        points
+            .iter()
+            .zip(&fit.t)
+            .map(|(p, &ti)| (p - fit.eval(ti)).norm()),
+    );
     fit.rms = rms;
     fit.max_residual = mx;
     fit.build_arc_table();
@@ -308,15 +370,26 @@ impl PlaneFit {
 
 pub fn fit_plane(points: &[P3], outline: bool, opts: &FitOptions) -> Result<PlaneFit, FitError> {
     if points.len() < 3 {
-        return Err(FitError::TooFewPoints { shape: "plane".into(), needed: 3, got: points.len() });
+        return Err(FitError::TooFewPoints {
+            shape: "plane".into(),
+            needed: 3,
+            got: points.len(),
+        });
     }
     let pr = validate(points, opts)?;
     if pr.extents[0] <= opts.duplicate_tol_m {
-        return Err(FitError::Coincident { shape: "plane".into(), extent_m: pr.extents[0] });
+        return Err(FitError::Coincident {
+            shape: "plane".into(),
+            extent_m: pr.extents[0],
+        });
     }
     let tol = opts.collinear_rel_tol * pr.extents[0];
     if pr.extents[1] < tol {
-        return Err(FitError::Collinear { extent_m: pr.extents[1], tolerance_m: tol, length_m: pr.extents[0] });
+        return Err(FitError::Collinear {
+            extent_m: pr.extents[1],
+            tolerance_m: tol,
+            length_m: pr.extents[0],
+        });
     }
     // principal() diagonalises the covariance: the least-squares plane's normal is the third axis.
     let (u, v, normal) = (pr.axes[0], pr.axes[1], pr.axes[2]);
@@ -327,12 +400,21 @@ pub fn fit_plane(points: &[P3], outline: bool, opts: &FitOptions) -> Result<Plan
             [d.dot(&u), d.dot(&v)]
         })
         .collect();
-    let mut polygon = if outline { uv.clone() } else { convex_hull(&uv) };
+    let mut polygon = if outline {
+        uv.clone()
+    } else {
+        convex_hull(&uv)
+    };
     if polygon_area_signed(&polygon) < 0.0 {
         polygon.reverse();
     }
     let area = polygon_area_signed(&polygon);
-    let (mut ulo, mut uhi, mut vlo, mut vhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut ulo, mut uhi, mut vlo, mut vhi) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for q in &polygon {
         ulo = ulo.min(q[0]);
         uhi = uhi.max(q[0]);
@@ -358,12 +440,18 @@ pub fn fit_plane(points: &[P3], outline: bool, opts: &FitOptions) -> Result<Plan
 /// Andrew's monotone chain; counter-clockwise, no collinear points.
 pub fn convex_hull(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
     let mut p: Vec<[f64; 2]> = pts.to_vec();
-    p.sort_by(|a, b| a[0].partial_cmp(&b[0]).unwrap().then(a[1].partial_cmp(&b[1]).unwrap()));
+    p.sort_by(|a, b| {
+        a[0].partial_cmp(&b[0])
+            .unwrap()
+            .then(a[1].partial_cmp(&b[1]).unwrap())
+    });
     p.dedup();
     if p.len() < 3 {
         return p;
     }
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
     let mut lower: Vec<[f64; 2]> = Vec::new();
     for &q in &p {
         while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], q) <= 0.0 {
@@ -407,7 +495,9 @@ pub fn polygon_area_centroid(poly: &[[f64; 2]]) -> (f64, [f64; 2]) {
     }
     a *= 0.5;
     if a.abs() < 1e-300 {
-        let m = poly.iter().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        let m = poly
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
         let k = n.max(1) as f64;
         return (0.0, [m[0] / k, m[1] / k]);
     }
@@ -416,7 +506,13 @@ pub fn polygon_area_centroid(poly: &[[f64; 2]]) -> (f64, [f64; 2]) {
 
 /// Sutherland-Hodgman clip of a polygon to the half-plane `coord[axis] <= c` (keep_below) or `>= c`.
 pub fn clip_axis(poly: &[[f64; 2]], axis: usize, c: f64, keep_below: bool) -> Vec<[f64; 2]> {
-    let inside = |p: &[f64; 2]| if keep_below { p[axis] <= c } else { p[axis] >= c };
+    let inside = |p: &[f64; 2]| {
+        if keep_below {
+            p[axis] <= c
+        } else {
+            p[axis] >= c
+        }
+    };
     let n = poly.len();
     let mut out = Vec::with_capacity(n + 2);
     for i in 0..n {
@@ -478,7 +574,12 @@ pub struct ClassifyOptions {
 
 impl Default for ClassifyOptions {
     fn default() -> Self {
-        Self { point_max_extent_m: 0.015, line_max_aspect: 0.35, line_rms_tol_m: 0.001, line_gain: 1.5 }
+        Self {
+            point_max_extent_m: 0.015,
+            line_max_aspect: 0.35,
+            line_rms_tol_m: 0.001,
+            line_gain: 1.5,
+        }
     }
 }
 
@@ -492,9 +593,18 @@ pub struct Classification {
     pub line_rms: [f64; 3],
 }
 
-pub fn classify(points: &[P3], ordered: bool, c: &ClassifyOptions, opts: &FitOptions) -> Result<Classification, FitError> {
+pub fn classify(
+    points: &[P3],
+    ordered: bool,
+    c: &ClassifyOptions,
+    opts: &FitOptions,
+) -> Result<Classification, FitError> {
     if points.is_empty() {
-        return Err(FitError::TooFewPoints { shape: "attachment".into(), needed: 1, got: 0 });
+        return Err(FitError::TooFewPoints {
+            shape: "attachment".into(),
+            needed: 1,
+            got: 0,
+        });
     }
     let pr = validate(points, opts)?;
     let e = pr.extents;
@@ -511,7 +621,11 @@ pub fn classify(points: &[P3], ordered: bool, c: &ClassifyOptions, opts: &FitOpt
         let mut k = 1;
         while k < 3 {
             let (now, next) = (line_rms[k - 1], line_rms[k]);
-            if now.is_finite() && next.is_finite() && now > c.line_rms_tol_m && now >= c.line_gain * next {
+            if now.is_finite()
+                && next.is_finite()
+                && now > c.line_rms_tol_m
+                && now >= c.line_gain * next
+            {
                 k += 1;
             } else {
                 break;
@@ -521,7 +635,12 @@ pub fn classify(points: &[P3], ordered: bool, c: &ClassifyOptions, opts: &FitOpt
     } else {
         Shape::Plane
     };
-    Ok(Classification { shape, extents: e, aspect, line_rms })
+    Ok(Classification {
+        shape,
+        extents: e,
+        aspect,
+        line_rms,
+    })
 }
 
 /// A fitted attachment area of any shape.
@@ -573,7 +692,12 @@ impl Fit {
 }
 
 /// Fits `points` as `shape`.
-pub fn fit_shape(points: &[P3], shape: Shape, ordered: bool, opts: &FitOptions) -> Result<Fit, FitError> {
+pub fn fit_shape(
+    points: &[P3],
+    shape: Shape,
+    ordered: bool,
+    opts: &FitOptions,
+) -> Result<Fit, FitError> {
     Ok(match shape {
         Shape::Point => Fit::Point(fit_point(points, opts)?),
         Shape::Line(k) => Fit::Line(fit_line(points, k, ordered, opts)?),
@@ -592,24 +716,39 @@ mod tests {
         let f = |t: f64| P3::new(0.01 + 0.05 * t, 0.02 * t * t, -0.01 * t.powi(3));
         let pts: Vec<P3> = (0..30).map(|i| f(i as f64 / 29.0)).collect();
         let o = FitOptions::default();
-        let r: Vec<f64> = (1..=3).map(|k| fit_line(&pts, k, true, &o).unwrap().rms).collect();
+        let r: Vec<f64> = (1..=3)
+            .map(|k| fit_line(&pts, k, true, &o).unwrap().rms)
+            .collect();
         assert!(r[2] < 0.1 * r[0] && r[2] < 1e-4, "rms by order {r:?}");
         let fit = fit_line(&pts, 3, true, &o).unwrap();
         assert!((fit.eval(0.0) - f(0.0)).norm() < 2e-4 && (fit.eval(1.0) - f(1.0)).norm() < 2e-4);
         // unevenly spaced points on a straight line: exact at order 1
-        let s: Vec<P3> = [0.0, 0.1, 0.15, 0.5, 0.9, 1.0].iter().map(|&t| P3::new(0.04 * t, -0.02 * t, 0.01)).collect();
+        let s: Vec<P3> = [0.0, 0.1, 0.15, 0.5, 0.9, 1.0]
+            .iter()
+            .map(|&t| P3::new(0.04 * t, -0.02 * t, 0.01))
+            .collect();
         let l = fit_line(&s, 1, false, &o).unwrap();
         assert!(l.rms < 1e-12 && l.max_residual < 1e-12);
-        assert_relative_eq!(l.arc_length, (0.04f64.powi(2) + 0.02f64.powi(2)).sqrt(), epsilon = 1e-12);
+        assert_relative_eq!(
+            l.arc_length,
+            (0.04f64.powi(2) + 0.02f64.powi(2)).sqrt(),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
     fn straight_line_arc_length_and_arc_fraction() {
-        let pts: Vec<P3> = (0..11).map(|i| P3::new(0.003 * i as f64, 0.004 * i as f64, 0.0)).collect();
+        let pts: Vec<P3> = (0..11)
+            .map(|i| P3::new(0.003 * i as f64, 0.004 * i as f64, 0.0))
+            .collect();
         let fit = fit_line(&pts, 1, false, &FitOptions::default()).unwrap();
         assert_relative_eq!(fit.arc_length, 0.05, epsilon = 1e-9);
         let mid = fit.at_arc_fraction(0.5);
-        assert_relative_eq!((mid - P3::new(0.015, 0.02, 0.0)).norm(), 0.0, epsilon = 1e-9);
+        assert_relative_eq!(
+            (mid - P3::new(0.015, 0.02, 0.0)).norm(),
+            0.0,
+            epsilon = 1e-9
+        );
     }
 
     #[test]
@@ -630,23 +769,52 @@ mod tests {
     #[test]
     fn bad_inputs_are_typed() {
         let o = FitOptions::default();
-        assert!(matches!(fit_line(&[P3::zeros()], 1, false, &o), Err(FitError::TooFewPoints { .. })));
+        assert!(matches!(
+            fit_line(&[P3::zeros()], 1, false, &o),
+            Err(FitError::TooFewPoints { .. })
+        ));
         let col: Vec<P3> = (0..5).map(|i| P3::new(0.01 * i as f64, 0.0, 0.0)).collect();
-        assert!(matches!(fit_plane(&col, false, &o), Err(FitError::Collinear { .. })));
-        let dup = vec![P3::new(0.0, 0.0, 0.0), P3::new(0.01, 0.0, 0.0), P3::new(0.0, 0.0, 0.0)];
-        assert!(matches!(fit_point(&dup, &o), Err(FitError::DuplicatePoints { first: 0, second: 2, .. })));
+        assert!(matches!(
+            fit_plane(&col, false, &o),
+            Err(FitError::Collinear { .. })
+        ));
+        let dup = vec![
+            P3::new(0.0, 0.0, 0.0),
+            P3::new(0.01, 0.0, 0.0),
+            P3::new(0.0, 0.0, 0.0),
+        ];
+        assert!(matches!(
+            fit_point(&dup, &o),
+            Err(FitError::DuplicatePoints {
+                first: 0,
+                second: 2,
+                ..
+            })
+        ));
         let nan = vec![P3::new(f64::NAN, 0.0, 0.0)];
-        assert!(matches!(fit_point(&nan, &o), Err(FitError::NonFinite { index: 0, .. })));
-        let mm: Vec<P3> = (0..5).map(|i| P3::new(100.0 * i as f64, 0.0, 0.0)).collect();
-        assert!(matches!(fit_line(&mm, 1, false, &o), Err(FitError::ImplausibleSize { .. })));
+        assert!(matches!(
+            fit_point(&nan, &o),
+            Err(FitError::NonFinite { index: 0, .. })
+        ));
+        let mm: Vec<P3> = (0..5)
+            .map(|i| P3::new(100.0 * i as f64, 0.0, 0.0))
+            .collect();
+        assert!(matches!(
+            fit_line(&mm, 1, false, &o),
+            Err(FitError::ImplausibleSize { .. })
+        ));
     }
 
     #[test]
     fn classify_point_line_plane() {
         let (c, o) = (ClassifyOptions::default(), FitOptions::default());
-        let pt: Vec<P3> = (0..4).map(|i| P3::new(0.001 * i as f64, 0.0005 * (i % 2) as f64, 0.0)).collect();
+        let pt: Vec<P3> = (0..4)
+            .map(|i| P3::new(0.001 * i as f64, 0.0005 * (i % 2) as f64, 0.0))
+            .collect();
         assert_eq!(classify(&pt, false, &c, &o).unwrap().shape, Shape::Point);
-        let ln: Vec<P3> = (0..10).map(|i| P3::new(0.006 * i as f64, 0.0005 * (i % 2) as f64, 0.0)).collect();
+        let ln: Vec<P3> = (0..10)
+            .map(|i| P3::new(0.006 * i as f64, 0.0005 * (i % 2) as f64, 0.0))
+            .collect();
         assert_eq!(classify(&ln, false, &c, &o).unwrap().shape, Shape::Line(1));
         let mut pl = Vec::new();
         for i in 0..6 {

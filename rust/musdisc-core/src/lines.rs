@@ -82,7 +82,13 @@ impl MuscleGeometry {
             areas
                 .iter()
                 .enumerate()
-                .map(|(index, a)| fit_area(a, c, o).map_err(|error| Error::Area { side: side.into(), index, error }))
+                .map(|(index, a)| {
+                    fit_area(a, c, o).map_err(|error| Error::Area {
+                        side: side.into(),
+                        index,
+                        error,
+                    })
+                })
                 .collect()
         };
         let of = fit_side("origin", origins)?;
@@ -92,39 +98,67 @@ impl MuscleGeometry {
         if of.is_empty() || inf.is_empty() {
             return Err(err(LinesError::NoBundles));
         }
-        let pairs: Vec<(usize, usize, Option<f64>)> = match bundles {
-            Some(b) => b.to_vec(),
-            None if of.len() == inf.len() => (0..of.len()).map(|k| (k, k, None)).collect(),
-            None if inf.len() == 1 => (0..of.len()).map(|k| (k, 0, None)).collect(),
-            None if of.len() == 1 => (0..inf.len()).map(|k| (0, k, None)).collect(),
-            None => {
-                return Err(err(LinesError::BadPairing {
+        let pairs: Vec<(usize, usize, Option<f64>)> =
+            match bundles {
+                Some(b) => b.to_vec(),
+                None if of.len() == inf.len() => (0..of.len()).map(|k| (k, k, None)).collect(),
+                None if inf.len() == 1 => (0..of.len()).map(|k| (k, 0, None)).collect(),
+                None if of.len() == 1 => (0..inf.len()).map(|k| (0, k, None)).collect(),
+                None => return Err(err(LinesError::BadPairing {
                     bundle: 0,
-                    side: format!("{} origin and {} insertion sub-areas need an explicit `bundles` pairing;", of.len(), inf.len()),
+                    side: format!(
+                        "{} origin and {} insertion sub-areas need an explicit `bundles` pairing;",
+                        of.len(),
+                        inf.len()
+                    ),
                     index: 0,
                     count: 0,
-                }))
-            }
-        };
+                })),
+            };
         if pairs.is_empty() {
             return Err(err(LinesError::NoBundles));
         }
         let mut out = Vec::with_capacity(pairs.len());
         for (b, &(oi, ii, w)) in pairs.iter().enumerate() {
             if oi >= of.len() {
-                return Err(err(LinesError::BadPairing { bundle: b, side: "origin".into(), index: oi, count: of.len() }));
+                return Err(err(LinesError::BadPairing {
+                    bundle: b,
+                    side: "origin".into(),
+                    index: oi,
+                    count: of.len(),
+                }));
             }
             if ii >= inf.len() {
-                return Err(err(LinesError::BadPairing { bundle: b, side: "insertion".into(), index: ii, count: inf.len() }));
+                return Err(err(LinesError::BadPairing {
+                    bundle: b,
+                    side: "insertion".into(),
+                    index: ii,
+                    count: inf.len(),
+                }));
             }
             let weight = w.unwrap_or(of[oi].longest() + inf[ii].longest());
-            let weight = if weight > 0.0 { weight } else if w.is_none() { 1.0 } else { weight };
+            let weight = if weight > 0.0 {
+                weight
+            } else if w.is_none() {
+                1.0
+            } else {
+                weight
+            };
             if !(weight.is_finite() && weight > 0.0) {
                 return Err(err(LinesError::BadWeight { bundle: b, weight }));
             }
-            out.push(Bundle { origin: oi, insertion: ii, weight });
+            out.push(Bundle {
+                origin: oi,
+                insertion: ii,
+                weight,
+            });
         }
-        let all = |areas: &[AreaInput]| -> Vec<P3> { areas.iter().flat_map(|a| a.points.iter().copied()).collect() };
+        let all = |areas: &[AreaInput]| -> Vec<P3> {
+            areas
+                .iter()
+                .flat_map(|a| a.points.iter().copied())
+                .collect()
+        };
         let (po, pi) = (all(origins), all(insertions));
         let (pro, pri) = (crate::fit::principal(&po), crate::fit::principal(&pi));
         Ok(MuscleGeometry {
@@ -167,12 +201,19 @@ impl MuscleGeometry {
     /// Shares n lines among the bundles. n = 1 is the whole-muscle centroid line.
     pub fn allocate(&self, n: usize, scheme: Scheme) -> Result<Vec<usize>, LinesError> {
         if n == 0 {
-            return Err(LinesError::InadmissibleN { n, reason: "a muscle needs at least one line".into() });
+            return Err(LinesError::InadmissibleN {
+                n,
+                reason: "a muscle needs at least one line".into(),
+            });
         }
         if n == 1 {
             return Ok(vec![]);
         }
-        let g: Vec<usize> = self.bundles.iter().map(|b| self.granularity(b, scheme)).collect();
+        let g: Vec<usize> = self
+            .bundles
+            .iter()
+            .map(|b| self.granularity(b, scheme))
+            .collect();
         let mut m = g.clone();
         let used: usize = m.iter().sum();
         if used > n {
@@ -275,7 +316,12 @@ impl MuscleGeometry {
         let mut bodies = vec![Body::Origin];
         bodies.extend(self.vias.iter().map(|(_, b)| *b));
         bodies.push(Body::Insertion);
-        let lines = Lines { n, path_len: l, points, bodies };
+        let lines = Lines {
+            n,
+            path_len: l,
+            points,
+            bodies,
+        };
         lines.check()?;
         Ok(lines)
     }
@@ -304,9 +350,18 @@ fn orient(prev: &[P3], next: &Samples) -> Vec<P3> {
     let within_rev: Vec<usize> = g.iter().flat_map(|&(a, b)| (a..b).rev()).collect();
     let mut best = (f64::INFINITY, 0usize);
     let cands = [as_is, reversed, strips_rev, within_rev];
-    let scale: f64 = prev.iter().zip(pts).map(|(a, b)| (a - b).norm_squared()).sum::<f64>().max(1e-300);
+    let scale: f64 = prev
+        .iter()
+        .zip(pts)
+        .map(|(a, b)| (a - b).norm_squared())
+        .sum::<f64>()
+        .max(1e-300);
     for (k, c) in cands.iter().enumerate() {
-        let cost: f64 = prev.iter().zip(c).map(|(a, &j)| (a - pts[j]).norm_squared()).sum();
+        let cost: f64 = prev
+            .iter()
+            .zip(c)
+            .map(|(a, &j)| (a - pts[j]).norm_squared())
+            .sum();
         if cost < best.0 - 1e-12 * scale {
             best = (cost, k);
         }
@@ -334,7 +389,11 @@ impl Lines {
             let p = self.line(k);
             for j in 1..p.len() {
                 if (p[j] - p[j - 1]).norm() < 1e-12 {
-                    return Err(LinesError::ZeroLength { line: k, from: j - 1, to: j });
+                    return Err(LinesError::ZeroLength {
+                        line: k,
+                        from: j - 1,
+                        to: j,
+                    });
                 }
             }
         }
@@ -347,33 +406,75 @@ mod tests {
     use super::*;
 
     fn seg(a: P3, b: P3, n: usize) -> Vec<P3> {
-        (0..n).map(|i| a + (b - a) * (i as f64 / (n - 1) as f64)).collect()
+        (0..n)
+            .map(|i| a + (b - a) * (i as f64 / (n - 1) as f64))
+            .collect()
     }
 
     fn input(points: Vec<P3>, shape: Shape, body: Body) -> AreaInput {
-        AreaInput { points, shape: Some(shape), ordered: false, body }
+        AreaInput {
+            points,
+            shape: Some(shape),
+            ordered: false,
+            body,
+        }
     }
 
     #[test]
     fn line_line_matches_t_without_crossing() {
-        let o = input(seg(P3::new(0.0, 0.0, 0.0), P3::new(0.05, 0.0, 0.0), 11), Shape::Line(1), Body::Origin);
+        let o = input(
+            seg(P3::new(0.0, 0.0, 0.0), P3::new(0.05, 0.0, 0.0), 11),
+            Shape::Line(1),
+            Body::Origin,
+        );
         // insertion digitised in the opposite direction: the map must still not cross
-        let i = input(seg(P3::new(0.05, 0.0, 0.1), P3::new(0.0, 0.0, 0.1), 11), Shape::Line(1), Body::Insertion);
-        let m = MuscleGeometry::build(&[o], &[i], &[], None, &ClassifyOptions::default(), &FitOptions::default()).unwrap();
+        let i = input(
+            seg(P3::new(0.05, 0.0, 0.1), P3::new(0.0, 0.0, 0.1), 11),
+            Shape::Line(1),
+            Body::Insertion,
+        );
+        let m = MuscleGeometry::build(
+            &[o],
+            &[i],
+            &[],
+            None,
+            &ClassifyOptions::default(),
+            &FitOptions::default(),
+        )
+        .unwrap();
         for scheme in [Scheme::Strips, Scheme::EqualArea] {
             let l = m.lines(5, scheme).unwrap();
             for k in 0..5 {
                 let p = l.line(k);
-                assert!((p[1] - p[0] - P3::new(0.0, 0.0, 0.1)).norm() < 1e-9, "{scheme:?} {p:?}");
+                assert!(
+                    (p[1] - p[0] - P3::new(0.0, 0.0, 0.1)).norm() < 1e-9,
+                    "{scheme:?} {p:?}"
+                );
             }
         }
     }
 
     #[test]
     fn n1_is_centroid_to_centroid() {
-        let o = input(seg(P3::new(0.0, 0.0, 0.0), P3::new(0.05, 0.01, 0.0), 7), Shape::Line(1), Body::Origin);
-        let i = input(vec![P3::new(0.0, 0.0, 0.1), P3::new(0.002, 0.0, 0.1)], Shape::Point, Body::Insertion);
-        let m = MuscleGeometry::build(&[o.clone()], &[i.clone()], &[], None, &ClassifyOptions::default(), &FitOptions::default()).unwrap();
+        let o = input(
+            seg(P3::new(0.0, 0.0, 0.0), P3::new(0.05, 0.01, 0.0), 7),
+            Shape::Line(1),
+            Body::Origin,
+        );
+        let i = input(
+            vec![P3::new(0.0, 0.0, 0.1), P3::new(0.002, 0.0, 0.1)],
+            Shape::Point,
+            Body::Insertion,
+        );
+        let m = MuscleGeometry::build(
+            &[o.clone()],
+            &[i.clone()],
+            &[],
+            None,
+            &ClassifyOptions::default(),
+            &FitOptions::default(),
+        )
+        .unwrap();
         let l = m.lines(1, Scheme::Strips).unwrap();
         let co = o.points.iter().fold(P3::zeros(), |a, p| a + p) / 7.0;
         let ci = i.points.iter().fold(P3::zeros(), |a, p| a + p) / 2.0;
@@ -390,11 +491,22 @@ mod tests {
         }
         let o = input(pts, Shape::Plane, Body::Origin);
         let i = input(vec![P3::new(0.0, 0.0, 0.1)], Shape::Point, Body::Insertion);
-        let m = MuscleGeometry::build(&[o], &[i], &[], None, &ClassifyOptions::default(), &FitOptions::default()).unwrap();
+        let m = MuscleGeometry::build(
+            &[o],
+            &[i],
+            &[],
+            None,
+            &ClassifyOptions::default(),
+            &FitOptions::default(),
+        )
+        .unwrap();
         assert!(m.admissible(1, Scheme::Strips));
         assert!(!m.admissible(3, Scheme::Strips));
         assert!(m.admissible(4, Scheme::Strips));
         assert!(m.admissible(3, Scheme::EqualArea));
-        assert!(matches!(m.lines(3, Scheme::Strips), Err(LinesError::InadmissibleN { n: 3, .. })));
+        assert!(matches!(
+            m.lines(3, Scheme::Strips),
+            Err(LinesError::InadmissibleN { n: 3, .. })
+        ));
     }
 }

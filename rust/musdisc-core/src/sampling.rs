@@ -47,7 +47,11 @@ pub struct Samples {
 
 impl Samples {
     fn single(p: P3) -> Self {
-        Samples { points: vec![p], strip: vec![0], n_strips: 1 }
+        Samples {
+            points: vec![p],
+            strip: vec![0],
+            n_strips: 1,
+        }
     }
 }
 
@@ -59,7 +63,11 @@ pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
         return Samples::single(fit.centroid());
     }
     match fit {
-        Fit::Point(p) => Samples { points: vec![p.centroid; m], strip: (0..m).collect(), n_strips: m },
+        Fit::Point(p) => Samples {
+            points: vec![p.centroid; m],
+            strip: (0..m).collect(),
+            n_strips: m,
+        },
         Fit::Line(l) => sample_line(l, m, scheme, pairs),
         Fit::Plane(p) => match scheme {
             Scheme::Strips => sample_plane_strips(p, m),
@@ -71,13 +79,21 @@ pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
 fn sample_line(l: &LineFit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
     let pairs = pairs.max(1);
     let k = m / pairs; // positions along the line
-    let mut s = Samples { points: Vec::with_capacity(m), strip: Vec::with_capacity(m), n_strips: 0 };
+    let mut s = Samples {
+        points: Vec::with_capacity(m),
+        strip: Vec::with_capacity(m),
+        n_strips: 0,
+    };
     match scheme {
         Scheme::Strips => {
             let k = k.max(1);
             s.n_strips = k;
             for j in 0..k {
-                let f = if k == 1 { 0.5 } else { j as f64 / (k - 1) as f64 };
+                let f = if k == 1 {
+                    0.5
+                } else {
+                    j as f64 / (k - 1) as f64
+                };
                 let p = l.at_arc_fraction(f);
                 for _ in 0..pairs {
                     s.points.push(p);
@@ -88,7 +104,8 @@ fn sample_line(l: &LineFit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
         Scheme::EqualArea => {
             s.n_strips = m;
             for j in 0..m {
-                s.points.push(l.at_arc_fraction((j as f64 + 0.5) / m as f64));
+                s.points
+                    .push(l.at_arc_fraction((j as f64 + 0.5) / m as f64));
                 s.strip.push(j);
             }
         }
@@ -122,7 +139,11 @@ fn chord(poly: &[[f64; 2]], u: f64) -> (f64, f64) {
 fn sample_plane_strips(p: &PlaneFit, m: usize) -> Samples {
     let k = (m / 2).max(1);
     let [u0, u1] = p.u_range;
-    let mut s = Samples { points: Vec::with_capacity(2 * k), strip: Vec::with_capacity(2 * k), n_strips: k };
+    let mut s = Samples {
+        points: Vec::with_capacity(2 * k),
+        strip: Vec::with_capacity(2 * k),
+        n_strips: k,
+    };
     for j in 0..k {
         let u = u0 + (j as f64 + 0.5) * (u1 - u0) / k as f64;
         let (lo, hi) = chord(&p.polygon, u);
@@ -158,7 +179,9 @@ fn split_at_area(poly: &[[f64; 2]], axis: usize, lo: f64, hi: f64, target: f64) 
 /// Number of cells of each strip: `m` cells over `n_u` strips, spread evenly (Bresenham).
 pub fn cells_per_strip(m: usize, n_u: usize) -> Vec<usize> {
     let (base, r) = (m / n_u, m % n_u);
-    (0..n_u).map(|j| base + ((j + 1) * r / n_u - j * r / n_u)).collect()
+    (0..n_u)
+        .map(|j| base + ((j + 1) * r / n_u - j * r / n_u))
+        .collect()
 }
 
 fn sample_plane_equal_area(p: &PlaneFit, m: usize) -> Samples {
@@ -167,19 +190,35 @@ fn sample_plane_equal_area(p: &PlaneFit, m: usize) -> Samples {
     let (lu, lv) = (p.extents[0].max(1e-300), p.extents[1].max(1e-300));
     let n_u = ((m as f64 * lu / lv).sqrt().round() as usize).clamp(1, m);
     let counts = cells_per_strip(m, n_u);
-    let mut s = Samples { points: Vec::with_capacity(m), strip: Vec::with_capacity(m), n_strips: n_u };
+    let mut s = Samples {
+        points: Vec::with_capacity(m),
+        strip: Vec::with_capacity(m),
+        n_strips: n_u,
+    };
     let [umin, umax] = p.u_range;
     let mut u_lo = umin;
     let mut done = 0usize;
     for (j, &c) in counts.iter().enumerate() {
         done += c;
-        let u_hi = if j + 1 == n_u { umax } else { split_at_area(poly, 0, umin, umax, total * done as f64 / m as f64) };
+        let u_hi = if j + 1 == n_u {
+            umax
+        } else {
+            split_at_area(poly, 0, umin, umax, total * done as f64 / m as f64)
+        };
         let strip = clip_axis(&clip_axis(poly, 0, u_lo, false), 0, u_hi, true);
         let a_strip = area_of(&strip);
-        let (vmin, vmax) = strip.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| (a.min(q[1]), b.max(q[1])));
+        let (vmin, vmax) = strip
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| {
+                (a.min(q[1]), b.max(q[1]))
+            });
         let mut v_lo = vmin;
         for i in 0..c {
-            let v_hi = if i + 1 == c { vmax } else { split_at_area(&strip, 1, vmin, vmax, a_strip * (i + 1) as f64 / c as f64) };
+            let v_hi = if i + 1 == c {
+                vmax
+            } else {
+                split_at_area(&strip, 1, vmin, vmax, a_strip * (i + 1) as f64 / c as f64)
+            };
             let cell = clip_axis(&clip_axis(&strip, 1, v_lo, false), 1, v_hi, true);
             let (_, cen) = polygon_area_centroid(&cell);
             s.points.push(p.to_3d(cen));
@@ -219,7 +258,10 @@ mod tests {
         assert!((xs[0] - 0.005).abs() < 1e-9, "{xs:?}");
         let mut ys: Vec<f64> = s.points.iter().map(|q| q.y).collect();
         ys.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        assert!((ys[0] - 0.005).abs() < 1e-9 && (ys[15] - 0.015).abs() < 1e-9, "{ys:?}");
+        assert!(
+            (ys[0] - 0.005).abs() < 1e-9 && (ys[15] - 0.015).abs() < 1e-9,
+            "{ys:?}"
+        );
     }
 
     #[test]
@@ -231,7 +273,10 @@ mod tests {
         pts.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let want = [(0.02, 0.005), (0.02, 0.015), (0.06, 0.005), (0.06, 0.015)];
         for (g, w) in pts.iter().zip(want) {
-            assert!((g.0 - w.0).abs() < 1e-9 && (g.1 - w.1).abs() < 1e-9, "{pts:?}");
+            assert!(
+                (g.0 - w.0).abs() < 1e-9 && (g.1 - w.1).abs() < 1e-9,
+                "{pts:?}"
+            );
         }
     }
 
