@@ -467,8 +467,8 @@ mod tests {
             Body::Insertion,
         );
         let m = MuscleGeometry::build(
-            &[o.clone()],
-            &[i.clone()],
+            std::slice::from_ref(&o),
+            std::slice::from_ref(&i),
             &[],
             None,
             &ClassifyOptions::default(),
