@@ -60,6 +60,8 @@ project root when unset; any other unset variable is an error).
     relative to the manifest's folder); default the manifest's folder. ``provenance``,
     ``licence``: free text, copied to the Dataset. ``synthetic``: true for made-up datasets
     (default false). ``sigma_N_per_cm2``: default muscle tension, N/cm^2 (default 30).
+    ``expected``: for synthetic datasets, a JSON file holding an object of muscle name ->
+    closed-form results, copied unchanged to ``Dataset.expected``.
 
 ``[nms]`` (optional)
     ``file``: an NMSBuilder ``.nms`` file whose landmark clouds, landmarks and surfaces can be
@@ -124,13 +126,12 @@ reported with near matches. After conversion to metres, each sub-area must span 
 0.5 m, each muscle less than 3 m, and each mesh a bounding-box diagonal between 1 mm and 3 m,
 else a :class:`UnitsError` suggests the units to declare.
 
-``[expected.<muscle>]`` (optional, for synthetic datasets): tables of closed-form results,
-copied unchanged to ``Dataset.expected``.
 """
 
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import sys
 from collections.abc import Iterator
@@ -139,6 +140,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from musdisc.dataset import DEFAULT_SIGMA_PA, SHAPES, Area, Dataset, Mesh, Muscle
 from musdisc.errors import (
@@ -164,8 +166,17 @@ MAX_AREA_EXTENT_M = 0.5
 #: largest plausible extent of a whole muscle (origins, vias, insertions), metres
 MAX_MUSCLE_EXTENT_M = 3.0
 
-TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles", "expected")
-DATASET_KEYS = ("name", "units", "root", "provenance", "licence", "synthetic", "sigma_N_per_cm2")
+TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles")
+DATASET_KEYS = (
+    "name",
+    "units",
+    "root",
+    "provenance",
+    "licence",
+    "synthetic",
+    "sigma_N_per_cm2",
+    "expected",
+)
 NMS_KEYS = ("file", "units")
 BODY_KEYS = ("name", "meshes", "units")
 REFERENCE_KEYS = ("body", "landmark", "point", "units")
@@ -387,7 +398,10 @@ class _Loader:
                 file = self.resolve(self.string(t, "file", required=True) or "", "nms file")
                 self.nms = read_nms(file, self.units_of(t, "mm"))
         meshes: list[Mesh] = []
-        for i, t in enumerate(self.list_of_tables(doc.get("bodies", []), "bodies")):
+        with self.at(""):
+            body_tables = self.list_of_tables(doc.get("bodies", []), "bodies")
+            muscle_tables = self.list_of_tables(doc.get("muscles", []), "muscles")
+        for i, t in enumerate(body_tables):
             with self.at(f"[[bodies]] {i} ({t.get('name', '?')!r})"):
                 meshes.extend(self.body_table(t))
         refs: dict[str, tuple[str, np.ndarray]] = {}
@@ -399,7 +413,7 @@ class _Loader:
             with self.at(f"reference point {rname!r}"):
                 refs[rname] = self.reference_point(t)
         muscles: list[Muscle] = []
-        for i, t in enumerate(self.list_of_tables(doc.get("muscles", []), "muscles")):
+        for i, t in enumerate(muscle_tables):
             with self.at(f"muscle {t.get('name', i)!r}"):
                 m = self.muscle(t)
                 if any(m.name == other.name for other in muscles):
@@ -408,11 +422,10 @@ class _Loader:
         if not muscles:
             with self.at(""):
                 raise InputError("no [[muscles]] tables; describe at least one muscle")
-        expected = doc.get("expected", {})
-        with self.at("[expected]"):
-            if not isinstance(expected, dict):
-                raise InputError("[expected] must be a table of [expected.<muscle>] tables")
-            self.keys(expected, tuple(m.name for m in muscles), "[expected] (muscle names)")
+        expected: dict = {}
+        if "expected" in doc["dataset"]:
+            with self.at("[dataset] expected"):
+                expected = self.expected(doc["dataset"], tuple(m.name for m in muscles))
         landmarks = {}
         if self.nms is not None:
             landmarks = reference_landmarks(self.nms, frozenset(self.used_clouds))
@@ -428,6 +441,19 @@ class _Loader:
             synthetic=synthetic,
             expected=dict(expected),
         )
+
+    def expected(self, ds: dict, muscles: tuple[str, ...]) -> dict:
+        path = self.resolve(self.string(ds, "expected") or "", "expected-results file")
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise MalformedFileError(
+                f"{path}: line {exc.lineno}, column {exc.colno}: not valid JSON ({exc.msg})"
+            ) from None
+        if not isinstance(data, dict):
+            raise MalformedFileError(f"{path}: must hold a JSON object of muscle name -> results")
+        self.keys(data, muscles, f"{path.name} (muscle names)")
+        return data
 
     def body_table(self, t: dict) -> list[Mesh]:
         self.keys(t, BODY_KEYS, "[[bodies]]")
@@ -610,7 +636,7 @@ class _Loader:
             around = self.points(t["around"], UNIT_SCALE[units], "around")
             v = mesh.vertices
             centroids = (v[mesh.faces[:, 0]] + v[mesh.faces[:, 1]] + v[mesh.faces[:, 2]]) / 3.0
-            d = np.min(np.linalg.norm(centroids[:, None, :] - around[None, :, :], axis=2), axis=1)
+            d, _ = cKDTree(around).query(centroids)
             ids = np.flatnonzero(d <= radius)
             if len(ids) == 0:
                 raise InputError(

@@ -575,7 +575,7 @@ pub struct ClassifyOptions {
 impl Default for ClassifyOptions {
     fn default() -> Self {
         Self {
-            point_max_extent_m: 0.015,
+            point_max_extent_m: 0.02,
             line_max_aspect: 0.35,
             line_rms_tol_m: 0.001,
             line_gain: 1.5,

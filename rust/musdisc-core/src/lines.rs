@@ -18,7 +18,7 @@
 //! n = 1 is the centroid-to-centroid line (through the via areas' centroids).
 use crate::error::{Error, FitError, LinesError};
 use crate::fit::{classify, fit_shape, ClassifyOptions, Fit, FitOptions, Shape, P3};
-use crate::sampling::{sample, Samples, Scheme};
+use crate::sampling::{sample, strip_count, Samples, Scheme};
 
 /// The body an area is fixed to. Poses move the insertion body relative to the origin body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -294,11 +294,16 @@ impl MuscleGeometry {
                     .chain(std::iter::once(&self.insertions[b.insertion]))
                     .collect();
                 let pairs = self.granularity(b, scheme);
+                // every plane of the path gets the strip count of the first one
+                let n_strips = path.iter().find_map(|f| match f {
+                    Fit::Plane(p) => Some(strip_count(p, m)),
+                    _ => None,
+                });
                 let mut prev: Option<Vec<P3>> = None;
                 let mut cols: Vec<Vec<P3>> = Vec::with_capacity(l);
                 for f in path {
                     let per = if f.shape() == Shape::Plane { 1 } else { pairs };
-                    let s = sample(f, m, scheme, per);
+                    let s = sample(f, m, scheme, per, n_strips);
                     let ordered = match &prev {
                         None => s.points.clone(),
                         Some(p) => orient(p, &s),

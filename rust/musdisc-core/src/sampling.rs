@@ -58,7 +58,11 @@ impl Samples {
 /// Samples `fit` with `m` points. `pairs`: under `Strips`, the number of points per strip
 /// position of a line (2 when the line is paired with a plane, so that every point on the line
 /// corresponds to two points on the plane).
-pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
+///
+/// `n_strips`: under `EqualArea`, the number of strips of a plane (None: its own choice,
+/// [`strip_count`]); the bundle map gives every plane of a path the same number so that the
+/// correspondence between two planes converges to one smooth map as m grows.
+pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize, n_strips: Option<usize>) -> Samples {
     if m <= 1 {
         return Samples::single(fit.centroid());
     }
@@ -71,7 +75,7 @@ pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
         Fit::Line(l) => sample_line(l, m, scheme, pairs),
         Fit::Plane(p) => match scheme {
             Scheme::Strips => sample_plane_strips(p, m),
-            Scheme::EqualArea => sample_plane_equal_area(p, m),
+            Scheme::EqualArea => sample_plane_equal_area(p, m, n_strips.unwrap_or_else(|| strip_count(p, m))),
         },
     }
 }
@@ -184,11 +188,17 @@ pub fn cells_per_strip(m: usize, n_u: usize) -> Vec<usize> {
         .collect()
 }
 
-fn sample_plane_equal_area(p: &PlaneFit, m: usize) -> Samples {
+/// Number of equal-area strips of a plane for m cells: about sqrt(m * long / short), so that
+/// cells are roughly square.
+pub fn strip_count(p: &PlaneFit, m: usize) -> usize {
+    let (lu, lv) = (p.extents[0].max(1e-300), p.extents[1].max(1e-300));
+    ((m as f64 * lu / lv).sqrt().round() as usize).clamp(1, m.max(1))
+}
+
+fn sample_plane_equal_area(p: &PlaneFit, m: usize, n_u: usize) -> Samples {
     let poly = &p.polygon;
     let total = area_of(poly);
-    let (lu, lv) = (p.extents[0].max(1e-300), p.extents[1].max(1e-300));
-    let n_u = ((m as f64 * lu / lv).sqrt().round() as usize).clamp(1, m);
+    let n_u = n_u.clamp(1, m);
     let counts = cells_per_strip(m, n_u);
     let mut s = Samples {
         points: Vec::with_capacity(m),
@@ -248,11 +258,11 @@ mod tests {
     #[test]
     fn equal_area_cells_on_a_rectangle_are_a_regular_grid() {
         let p = rect(); // 80 mm x 20 mm
-        let s = sample_plane_equal_area(&p, 8); // n_u = round(sqrt(8*4)) = 6 -> counts 1,2,1,2,1,1? check mean
+        let s = sample_plane_equal_area(&p, 8, strip_count(&p, 8));
         assert_eq!(s.points.len(), 8);
         let mean = s.points.iter().fold(P3::zeros(), |a, q| a + q) / 8.0;
         assert!((mean - P3::new(0.04, 0.01, 0.0)).norm() < 1e-9);
-        let s = sample_plane_equal_area(&p, 16); // n_u = 8, 2 per strip
+        let s = sample_plane_equal_area(&p, 16, strip_count(&p, 16)); // 8 strips of 2 cells
         let mut xs: Vec<f64> = s.points.iter().map(|q| q.x).collect();
         xs.sort_by(|a, b| a.partial_cmp(b).unwrap());
         assert!((xs[0] - 0.005).abs() < 1e-9, "{xs:?}");

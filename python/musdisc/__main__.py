@@ -1,0 +1,5 @@
+import sys
+
+from musdisc.cli import main
+
+sys.exit(main())

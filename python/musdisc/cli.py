@@ -1,0 +1,313 @@
+"""The ``musdisc`` command line.
+
+    musdisc demo --out DIR                       # the whole pipeline on the embedded synthetic data
+    musdisc fit DATASET                          # classify and fit every attachment area
+    musdisc lines DATASET --muscle M -n 12 --out lines.csv
+    musdisc effect DATASET -n 12                 # generalised force vectors Y_n
+    musdisc convergence DATASET --out DIR        # density sweeps, minimum lines, large vs reduced
+    musdisc report DIR                           # DIR/report.html with figures
+
+DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
+Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
+no partial output is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+EPILOG = """\
+units: everything inside is SI (m, N, N m). Manifests declare the units of their coordinates
+(units = "mm" or "m"); implausible sizes are rejected with a message.
+
+examples:
+  musdisc demo --out out/demo
+  musdisc fit examples/lhdl_hip.toml
+  musdisc convergence examples/lhdl_hip.toml --out out/lhdl && musdisc report out/lhdl
+  musdisc effect examples/lhdl_hip.toml --muscle gluteus_medius -n 4 --scheme strips
+
+data: examples/*.toml find the shared test data through MUSDISC_SHARED_DATA
+(default ../shared/data relative to the project root).
+"""
+
+
+def _densities(text: str) -> list[float]:
+    """'0.01:1.0:0.01' (start:stop:step, inclusive) or '0.05,0.1,0.2'."""
+    try:
+        if ":" in text:
+            a, b, s = (float(x) for x in text.split(":"))
+            k = int(round((b - a) / s))
+            return [round(a + i * s, 10) for i in range(k + 1)]
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(
+            f"densities must be start:stop:step (e.g. 0.01:1:0.01) or a comma list; got {text!r}"
+        ) from e
+
+
+def _load(path: str):
+    from musdisc.io import load_dataset
+
+    return load_dataset(path)
+
+
+def _muscles(ds, names):
+    return [ds.muscle(n) for n in names] if names else list(ds.muscles)
+
+
+def cmd_fit(args) -> int:
+    from musdisc.lines import build
+
+    ds = _load(args.dataset)
+    out = []
+    for m in _muscles(ds, args.muscle):
+        core = build(m)
+        areas = {"origin": m.origins, "insertion": m.insertions, "via": m.vias}
+        for f in core.fits:
+            a = areas[f["side"]][f["index"]]
+            row = {
+                "muscle": m.name,
+                "side": f["side"],
+                "area": a.name,
+                "points": len(a.points),
+                "shape": f["shape"],
+                "forced": a.shape is not None,
+                "rms_mm": round(1e3 * f["rms"], 3),
+                "max_residual_mm": round(1e3 * f["max_residual"], 3),
+                "longest_mm": round(1e3 * f["longest"], 2),
+            }
+            if "area" in f:
+                row["area_mm2"] = round(1e6 * f["area"], 1)
+            if "arc_length" in f:
+                row["arc_length_mm"] = round(1e3 * f["arc_length"], 2)
+            out.append(row)
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print(f"{'muscle':24} {'side':9} {'area':34} {'pts':>4} {'shape':6} {'rms mm':>7} {'max mm':>7}")
+        for r in out:
+            shape = r["shape"] + ("*" if r["forced"] else "")
+            print(
+                f"{r['muscle'][:24]:24} {r['side']:9} {r['area'][:34]:34} {r['points']:4d} {shape:6} "
+                f"{r['rms_mm']:7.3f} {r['max_residual_mm']:7.3f}"
+            )
+        print("(* shape forced by the dataset; otherwise classified automatically)")
+    return 0
+
+
+def cmd_lines(args) -> int:
+    from musdisc.atomic import write_text
+    from musdisc.lines import build
+
+    ds = _load(args.dataset)
+    m = ds.muscle(args.muscle)
+    lines = build(m).lines(args.n, args.scheme)
+    rows = ["line,path_point,x_m,y_m,z_m"]
+    for k, line in enumerate(lines):
+        for j, p in enumerate(line):
+            rows.append(f"{k},{j},{p[0]:.9g},{p[1]:.9g},{p[2]:.9g}")
+    text = "\n".join(rows) + "\n"
+    if args.out:
+        write_text(args.out, text)
+        print(f"wrote {len(lines)} lines of {m.name} to {args.out}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def cmd_effect(args) -> int:
+    from musdisc.effect import effect, split
+    from musdisc.lines import build
+
+    ds = _load(args.dataset)
+    names = list(ds.reference_points)
+    out = []
+    for m in _muscles(ds, args.muscle):
+        core = build(m)
+        n = args.n if core.admissible(args.n, args.scheme) else core.next_admissible(args.n, args.scheme)
+        refs = [ds.reference_points[r][1] for r in names]
+        ins = {a.body for a in m.insertions}
+        bodies = ["insertion" if ds.reference_points[r][0] in ins else "origin" for r in names]
+        y = effect(
+            core, n, force=m.max_force_n, scheme=args.scheme,
+            refs=np.array(refs) if refs else None, ref_bodies=bodies or None,
+        )[0]
+        e = split(y, names)
+        out.append(
+            {
+                "muscle": m.name,
+                "n": n,
+                "requested_n": args.n,
+                "force_N": e.force_n.tolist(),
+                "moment_origin_Nm": e.moment_origin_nm.tolist(),
+                "force_insertion_N": e.force_insertion_n.tolist(),
+                "moment_insertion_Nm": e.moment_insertion_nm.tolist(),
+                "moments_about": {k: {"origin_bone_Nm": a.tolist(), "insertion_bone_Nm": b.tolist()}
+                                  for k, (a, b) in e.moments_about.items()},
+            }
+        )
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        for r in out:
+            note = "" if r["n"] == r["requested_n"] else f" (n={r['requested_n']} not admissible)"
+            print(f"{r['muscle']}: n = {r['n']}{note}")
+            for key in ("force_N", "moment_origin_Nm", "force_insertion_N", "moment_insertion_Nm"):
+                v = np.array(r[key])
+                print(f"  {key:22} [{v[0]:10.4f} {v[1]:10.4f} {v[2]:10.4f}]  |.| = {np.linalg.norm(v):.4f}")
+    return 0
+
+
+def cmd_convergence(args) -> int:
+    from musdisc.convergence import run_dataset
+
+    ds = _load(args.dataset)
+    res = run_dataset(
+        ds, args.out, scheme=args.scheme, densities=args.densities, tolerance=args.tolerance,
+        muscles=args.muscle, progress=not args.no_progress,
+    )
+    for m in res["muscles"]:
+        p = m["poses"][0]
+        dc = p["density_converged"]
+        dc = "not converged" if dc is None else f"{dc:.2f} lines/mm (n={p['n_converged']})"
+        print(
+            f"{m['name']:24} {'/'.join(m['origin_shapes'])}-{'/'.join(m['insertion_shapes'])}: "
+            f"rank {m['rank']}, reduced n={p['n_reduced']}, large n={p['n_large']}, converged {dc}, "
+            f"e_r moment {p['e_r_moment_pct']:.1f}%, e_r force {p['e_r_force_pct']:.2f}%"
+        )
+    print(f"wrote {Path(args.out) / 'convergence.json'}", file=sys.stderr)
+    return 0
+
+
+def cmd_report(args) -> int:
+    from musdisc.report import write_report
+
+    path = write_report(Path(args.dir), progress=not args.no_progress)
+    print(f"wrote {path}")
+    return 0
+
+
+def demo_manifest() -> Path:
+    """The embedded synthetic dataset (regenerated into a cache folder if data/ is absent)."""
+    here = Path(__file__).resolve().parents[2] / "data" / "synthetic" / "synthetic.toml"
+    if here.exists():
+        return here
+    import tempfile
+
+    from musdisc.synthetic import write
+
+    return write(Path(tempfile.gettempdir()) / "musdisc-synthetic")
+
+
+def cmd_demo(args) -> int:
+    from musdisc.convergence import run_dataset
+    from musdisc.io import load_dataset
+    from musdisc.report import write_report
+
+    manifest = demo_manifest()
+    print(f"demo dataset (synthetic, analytic geometry): {manifest}", file=sys.stderr)
+    ds = load_dataset(manifest)
+    res = run_dataset(ds, args.out, scheme=args.scheme, progress=not args.no_progress)
+    path = write_report(Path(args.out), progress=not args.no_progress)
+    for m in res["muscles"]:
+        p = m["poses"][0]
+        print(f"{m['name']:18} rank {m['rank']}, n_large {p['n_large']}, e_r moment {p['e_r_moment_pct']:.1f}%")
+    print(f"wrote {path}")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="musdisc",
+        description="Discretise muscles into lines of action from their attachment areas and "
+        "measure their mechanical effect (Valente, Chapter 3).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    from musdisc import __version__
+
+    p.add_argument("--version", action="version", version=f"musdisc {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add(name, help_, func):
+        s = sub.add_parser(name, help=help_, description=help_, epilog=EPILOG,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        s.set_defaults(func=func)
+        return s
+
+    def dataset(s):
+        s.add_argument("dataset", help="TOML manifest or NMSBuilder .nms file")
+
+    def scheme(s):
+        s.add_argument("--scheme", choices=["strips", "equal-area"], default="equal-area",
+                       help="sampling of the areas: the chapter's strips, or equal-area cells "
+                       "(midpoint quadrature, faster convergence); default equal-area")
+
+    def muscles(s):
+        s.add_argument("--muscle", action="append", help="only this muscle (repeatable)")
+
+    s = add("fit", "classify and fit every attachment area; print shapes and residuals", cmd_fit)
+    dataset(s)
+    muscles(s)
+    s.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    s = add("lines", "generate n lines of action of one muscle (CSV, metres)", cmd_lines)
+    dataset(s)
+    s.add_argument("--muscle", required=True, help="muscle name")
+    s.add_argument("-n", type=int, required=True, help="number of lines (1 = centroid to centroid)")
+    scheme(s)
+    s.add_argument("--out", help="CSV file to write (default: stdout)")
+
+    s = add("effect", "generalised force vector Y_n (forces N, moments N m)", cmd_effect)
+    dataset(s)
+    muscles(s)
+    s.add_argument("-n", type=int, required=True, help="number of lines (the next admissible is used)")
+    scheme(s)
+    s.add_argument("--json", action="store_true", help="print JSON")
+
+    s = add("convergence", "density sweep, converged density, minimum lines, large vs reduced errors",
+            cmd_convergence)
+    dataset(s)
+    s.add_argument("--out", required=True, help="output folder (convergence.json, CSV tables)")
+    muscles(s)
+    scheme(s)
+    s.add_argument("--tolerance", type=float, default=0.05,
+                   help="relative moment error that counts as converged (default 0.05)")
+    s.add_argument("--densities", type=_densities, default=None,
+                   help="lines per mm of the longest attachment dimension, start:stop:step or a "
+                   "comma list (default 0.01:1:0.01)")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    s = add("report", "write DIR/report.html with figures from a convergence run", cmd_report)
+    s.add_argument("dir", help="folder written by `musdisc convergence`")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    s = add("demo", "run fit -> lines -> convergence -> report on the embedded synthetic dataset",
+            cmd_demo)
+    s.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    scheme(s)
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from musdisc.errors import MusdiscError
+
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except MusdiscError as e:
+        print(f"musdisc {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        print(f"musdisc {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
