@@ -69,8 +69,8 @@ def random_area(rng: np.random.Generator, shape: str, centre: np.ndarray) -> np.
     raise ValueError(shape)
 
 
-def random_geometry(rng: np.random.Generator, o_shape: str, i_shape: str, via: bool) -> dict:
-    """Data of one muscle: origin, insertion and (optionally) a via point cloud."""
+def random_geometry(rng: np.random.Generator, o_shape: str, i_shape: str, via: str | None) -> dict:
+    """Data of one muscle: origin, insertion and a via point cloud fixed to body `via` (or none)."""
     c_o = rng.normal(scale=0.05, size=3)
     d = rng.normal(size=3)
     c_i = c_o + rng.uniform(0.10, 0.30) * d / np.linalg.norm(d)
@@ -82,19 +82,19 @@ def random_geometry(rng: np.random.Generator, o_shape: str, i_shape: str, via: b
     if via:
         side = np.cross(c_i - c_o, rng.normal(size=3))
         c_v = 0.5 * (c_o + c_i) + 0.03 * side / np.linalg.norm(side)
-        geo["via"] = (random_area(rng, "point", c_v), "point")
+        geo["via"] = (random_area(rng, "point", c_v), "point", via)
     return geo
 
 
 def muscle_of(geo: dict) -> _core.Muscle:
     pts_o, s_o = geo["origin"]
     pts_i, s_i = geo["insertion"]
-    vias = [] if geo["via"] is None else [(geo["via"][0], geo["via"][1], False, "origin")]
+    vias = [] if geo["via"] is None else [(geo["via"][0], geo["via"][1], False, geo["via"][2])]
     return _core.Muscle(origins=[(pts_o, s_o, False)], insertions=[(pts_i, s_i, False)], vias=vias)
 
 
 def moved_geometry(geo: dict, fn) -> dict:
-    return {k: None if v is None else (fn(v[0]), v[1]) for k, v in geo.items()}
+    return {k: None if v is None else (fn(v[0]), *v[1:]) for k, v in geo.items()}
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -127,15 +127,16 @@ def assert_y_close(actual, expected, m, force, rtol=1e-10):
     np.testing.assert_array_less(np.abs(actual - expected), atol + rtol * np.abs(expected))
 
 
-def bodies_of(m: _core.Muscle, via: bool) -> list[int]:
-    return [0, 0, 1] if via else [0, 1]
+def bodies_of(via: str | None) -> list[int]:
+    """Body (0 origin, 1 insertion) of each path point."""
+    return [0, 1] if via is None else [0, int(via == "insertion"), 1]
 
 
 # ---------------------------------------------------------------------------------------------
 # (a) Muscle.effect against the numpy oracle on Muscle.lines
 
 
-@pytest.mark.parametrize("via", [False, True], ids=["direct", "via"])
+@pytest.mark.parametrize("via", [None, "origin", "insertion"], ids=["direct", "via-o", "via-i"])
 @pytest.mark.parametrize("scheme", SCHEMES)
 @pytest.mark.parametrize(("o_shape", "i_shape"), list(itertools.product(SHAPES, SHAPES)))
 def test_effect_matches_numpy_oracle(o_shape, i_shape, scheme, via):
@@ -152,11 +153,11 @@ def test_effect_matches_numpy_oracle(o_shape, i_shape, scheme, via):
             assert scheme == "strips" and "plane" in (o_shape, i_shape) and n % 2 == 1
             continue
         lines = m.lines(n, scheme)
-        assert lines.shape == (n, 3 if via else 2, 3)
+        assert lines.shape == (n, 2 if via is None else 3, 3)
         if n == 1:
             np.testing.assert_allclose(lines[0, 0], m.origin_centroid, rtol=0, atol=1e-15)
             np.testing.assert_allclose(lines[0, -1], m.insertion_centroid, rtol=0, atol=1e-15)
-        bodies = bodies_of(m, via)
+        bodies = bodies_of(via)
         c_o, c_i = m.origin_centroid, m.insertion_centroid
         ref = generalised_force(lines, FORCE, c_o, c_i, None, bodies)
         assert_y_close(m.effect(n, FORCE, scheme), ref, m, FORCE)
@@ -168,7 +169,7 @@ def test_effect_matches_numpy_oracle(o_shape, i_shape, scheme, via):
         )
         # the identity pose is the reference pose, and without vias F_i = -F_o in every pose
         assert_y_close(m.effect(n, FORCE, scheme, poses=poses)[:1], ref, m, FORCE)
-        if not via:
+        if via is None:
             y = m.effect(n, FORCE, scheme, poses=poses)
             assert_y_close(y[:, 6:9], -y[:, 0:3], m, FORCE)
         checked += 1
@@ -232,7 +233,7 @@ cases = st.fixed_dictionaries(
         "i_shape": st.sampled_from(SHAPES),
         "scheme": st.sampled_from(SCHEMES),
         "n": st.sampled_from([1, 2, 3, 5, 8, 13, 24]),
-        "via": st.booleans(),
+        "via": st.sampled_from([None, "origin", "insertion"]),
         "seed": st.integers(0, 2**32 - 1),
     }
 )
@@ -300,7 +301,12 @@ def test_permuting_data_points_within_each_area_changes_nothing(case):
 @pytest.mark.parametrize("ref_body", ["origin", "insertion"])
 @pytest.mark.parametrize(
     ("o_shape", "i_shape", "via"),
-    [("plane", "line3", False), ("line1", "point", True), ("point", "plane", False)],
+    [
+        ("plane", "line3", None),
+        ("line1", "point", "origin"),
+        ("point", "plane", None),
+        ("line3", "line1", "insertion"),
+    ],
 )
 def test_moment_about_any_point_is_centroid_moment_plus_shift(o_shape, i_shape, via, ref_body):
     rng = np.random.default_rng(11)
@@ -327,8 +333,25 @@ def test_moment_about_any_point_is_centroid_moment_plus_shift(o_shape, i_shape, 
                 c_o,
                 m.insertion_centroid,
                 poses,
-                bodies_of(m, via),
+                bodies_of(via),
                 refs=r[None],
                 ref_bodies=[1 if ref_body == "insertion" else 0],
             )
             np.testing.assert_array_less(np.abs(y - direct), tol)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="Rust: the principal-axis sign of a mirror-symmetric area (zero skewness) falls to "
+    "the farthest-point tie, i.e. to point order / rounding, and equal-area strips are not "
+    "mirror-symmetric (cells_per_strip 1,2,2 for m = 5), so Y depends on the data order",
+)
+def test_symmetric_rectangle_is_independent_of_data_order():
+    """The 60 x 20 mm grid of data/synthetic/rectangle_to_arc (7 x 3 points) and an arc."""
+    grid = np.array([[x, y, 0.0] for y in (-0.01, 0.0, 0.01) for x in np.arange(-3, 4) * 0.01])
+    t = np.linspace(0.0, 1.0, 15)[:, None]
+    arc = np.hstack([0.03 * np.cos(np.pi * t), 0.01 + 0.03 * np.sin(np.pi * t), 0.12 + 0 * t])
+    ins = [(arc, "line3", False)]
+    y = _core.Muscle(origins=[(grid, "plane", False)], insertions=ins).effect(5, 300.0)
+    y_rev = _core.Muscle(origins=[(grid[::-1], "plane", False)], insertions=ins).effect(5, 300.0)
+    np.testing.assert_allclose(y_rev, y, rtol=1e-9, atol=1e-9 * 300.0)

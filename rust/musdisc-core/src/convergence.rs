@@ -129,6 +129,38 @@ pub fn moment_slots(n_refs: usize) -> Vec<usize> {
     v
 }
 
+/// The reduced representation: the smallest admissible n >= `rank` whose own A reaches that
+/// rank (n = rank lines can fall short, e.g. three equal-area cells of a symmetric patch lie on
+/// one line); at most `n_max`.
+pub fn reduced_n(
+    model: &MuscleGeometry,
+    scheme: Scheme,
+    rank_large: usize,
+    n_max: usize,
+    pose: &Pose,
+    l_ref: f64,
+    rtol: f64,
+) -> Result<usize, Error> {
+    let (c_o, c_i) = (model.origin_centroid, model.insertion_centroid);
+    let mut n = model.next_admissible(rank_large.max(1), scheme);
+    while n < n_max {
+        let lines = model.lines(n, scheme)?;
+        if rank(&lines, pose, &c_o, &c_i, l_ref, rtol)?.0 >= rank_large {
+            return Ok(n);
+        }
+        n = model.next_admissible(n + 1, scheme);
+    }
+    Ok(n_max)
+}
+
+/// Characteristic length of a muscle for the rank's row scaling, metres.
+pub fn length_scale(model: &MuscleGeometry) -> f64 {
+    (model.origin_centroid - model.insertion_centroid)
+        .norm()
+        .max(model.longest())
+        .max(1e-6)
+}
+
 /// Runs the sweep for one muscle in every pose. Poses move the insertion body.
 pub fn convergence(
     model: &MuscleGeometry,
@@ -190,13 +222,21 @@ pub fn convergence(
         return Err(EffectError::EmptySweep { min, max, n_large }.into());
     }
     let (c_o, c_i) = (model.origin_centroid, model.insertion_centroid);
-    let l_ref = (c_o - c_i).norm().max(model.longest()).max(1e-6);
+    let l_ref = length_scale(model);
     let large_lines = model.lines(n_large, scheme)?;
     let ranks: Vec<(usize, Vec<f64>)> = poses
         .iter()
         .map(|p| rank(&large_lines, p, &c_o, &c_i, l_ref, opts.rank_rtol))
         .collect::<Result<_, _>>()?;
-    let n_reduced = model.next_admissible(ranks[0].0, scheme);
+    let n_reduced = reduced_n(
+        model,
+        scheme,
+        ranks[0].0,
+        n_large,
+        &poses[0],
+        l_ref,
+        opts.rank_rtol,
+    )?;
 
     let mut ns: Vec<usize> = densities.iter().map(|&d| n_of(d)).collect();
     ns.push(n_large);

@@ -98,13 +98,13 @@ impl MuscleGeometry {
         if of.is_empty() || inf.is_empty() {
             return Err(err(LinesError::NoBundles));
         }
-        let pairs: Vec<(usize, usize, Option<f64>)> =
-            match bundles {
-                Some(b) => b.to_vec(),
-                None if of.len() == inf.len() => (0..of.len()).map(|k| (k, k, None)).collect(),
-                None if inf.len() == 1 => (0..of.len()).map(|k| (k, 0, None)).collect(),
-                None if of.len() == 1 => (0..inf.len()).map(|k| (0, k, None)).collect(),
-                None => return Err(err(LinesError::BadPairing {
+        let pairs: Vec<(usize, usize, Option<f64>)> = match bundles {
+            Some(b) => b.to_vec(),
+            None if of.len() == inf.len() => (0..of.len()).map(|k| (k, k, None)).collect(),
+            None if inf.len() == 1 => (0..of.len()).map(|k| (k, 0, None)).collect(),
+            None if of.len() == 1 => (0..inf.len()).map(|k| (0, k, None)).collect(),
+            None => {
+                return Err(err(LinesError::BadPairing {
                     bundle: 0,
                     side: format!(
                         "{} origin and {} insertion sub-areas need an explicit `bundles` pairing;",
@@ -113,8 +113,9 @@ impl MuscleGeometry {
                     ),
                     index: 0,
                     count: 0,
-                })),
-            };
+                }))
+            }
+        };
         if pairs.is_empty() {
             return Err(err(LinesError::NoBundles));
         }

@@ -62,7 +62,13 @@ impl Samples {
 /// `n_strips`: under `EqualArea`, the number of strips of a plane (None: its own choice,
 /// [`strip_count`]); the bundle map gives every plane of a path the same number so that the
 /// correspondence between two planes converges to one smooth map as m grows.
-pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize, n_strips: Option<usize>) -> Samples {
+pub fn sample(
+    fit: &Fit,
+    m: usize,
+    scheme: Scheme,
+    pairs: usize,
+    n_strips: Option<usize>,
+) -> Samples {
     if m <= 1 {
         return Samples::single(fit.centroid());
     }
@@ -75,7 +81,9 @@ pub fn sample(fit: &Fit, m: usize, scheme: Scheme, pairs: usize, n_strips: Optio
         Fit::Line(l) => sample_line(l, m, scheme, pairs),
         Fit::Plane(p) => match scheme {
             Scheme::Strips => sample_plane_strips(p, m),
-            Scheme::EqualArea => sample_plane_equal_area(p, m, n_strips.unwrap_or_else(|| strip_count(p, m))),
+            Scheme::EqualArea => {
+                sample_plane_equal_area(p, m, n_strips.unwrap_or_else(|| strip_count(p, m)))
+            }
         },
     }
 }

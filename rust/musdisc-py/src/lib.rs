@@ -3,7 +3,9 @@
 //! Every entry point checks array shapes, converts once, then runs the work with the GIL
 //! released through [`run`], which also maps the core's error enums to the typed exceptions of
 //! `musdisc.errors`.
-use musdisc_core::convergence::{convergence, ConvergenceOptions, PoseConvergence};
+use musdisc_core::convergence::{
+    convergence, length_scale, reduced_n, ConvergenceOptions, PoseConvergence,
+};
 use musdisc_core::effect::{generalised_force, matrix_a, rank, Pose, RefPoint, RANK_RTOL};
 use musdisc_core::fit::{self, ClassifyOptions, Fit, FitOptions, Shape, P3};
 use musdisc_core::lines::{AreaInput, Body, MuscleGeometry};
@@ -617,6 +619,38 @@ impl Muscle {
                 scale,
                 rtol,
             )?)
+        })
+    }
+
+    /// Minimum number of lines: (rank of A at `n_rank` lines, the smallest admissible n >= rank
+    /// whose A reaches that rank).
+    #[pyo3(signature = (scheme="equal-area", n_rank=None, rtol=RANK_RTOL))]
+    fn min_lines(
+        &self,
+        py: Python<'_>,
+        scheme: &str,
+        n_rank: Option<usize>,
+        rtol: f64,
+    ) -> PyResult<(usize, usize)> {
+        let scheme = scheme_of(scheme)?;
+        let m = self.inner.clone();
+        run(py, move || {
+            let n = m.next_admissible(
+                n_rank.unwrap_or(((m.longest() * 1000.0).round() as usize).max(60)),
+                scheme,
+            );
+            let l = m.lines(n, scheme)?;
+            let scale = length_scale(&m);
+            let pose = Pose::identity();
+            let (r, _) = rank(
+                &l,
+                &pose,
+                &m.origin_centroid,
+                &m.insertion_centroid,
+                scale,
+                rtol,
+            )?;
+            Ok((r, reduced_n(&m, scheme, r, n, &pose, scale, rtol)?))
         })
     }
 
