@@ -197,7 +197,7 @@ def machine() -> dict:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "cpu_count": os.cpu_count(),
-        "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -213,7 +213,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small workload for CI smoke runs")
     ap.add_argument("--seed", type=int, default=20240601)
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="rayon threads for the Rust sweep (sets RAYON_NUM_THREADS; default: all cores)",
+    )
     args = ap.parse_args(argv)
+    if args.threads is not None:  # read by rayon when its pool starts, at the first sweep
+        os.environ["RAYON_NUM_THREADS"] = str(args.threads)
+    threads = int(os.environ.get("RAYON_NUM_THREADS") or 0) or os.cpu_count()
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
 
     if args.quick:
         w = make_workload(muscles=20, ns=list(range(1, 41)), seed=args.seed)
@@ -266,9 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         "meets_target": bool(ratio >= TARGET_RATIO),
         "max_rel_diff": rel,
         "max_abs_diff": absd,
-        "threads": os.cpu_count(),
-        "rayon_num_threads_env": os.environ.get("RAYON_NUM_THREADS"),
-        "machine": machine(),
+        "threads": threads,
+        "machine": {**machine(), "load_average_1min_before": load_before},
     }
     print(json.dumps(report, indent=2))
     return 0 if rel < 1e-9 else 1

@@ -1,0 +1,173 @@
+"""The command line end to end: help, the demo, the LHDL study, and bad input (exit status 2,
+a message that says what and where, and no partial output)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from musdisc.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "python"), env.get("PYTHONPATH", "")])
+    return subprocess.run(
+        [sys.executable, "-m", "musdisc", *args], capture_output=True, text=True, env=env, cwd=cwd,
+        timeout=600,
+    )
+
+
+def test_help_teaches():
+    r = run_cli("--help")
+    assert r.returncode == 0
+    for word in ("demo", "fit", "lines", "effect", "convergence", "report", "examples:", "MUSDISC_SHARED_DATA"):
+        assert word in r.stdout
+    r = run_cli("convergence", "--help")
+    assert "--densities" in r.stdout and "lines per mm" in r.stdout
+
+
+def test_demo_writes_the_report(tmp_path):
+    out = tmp_path / "demo"
+    r = run_cli("demo", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "convergence.json").read_text())
+    assert res["dataset"]["synthetic"] is True
+    assert {m["name"] for m in res["muscles"]} == {
+        "segment_to_point", "disc_to_point", "twisted_segments", "rectangle_to_arc"}
+    html = (out / "report.html").read_text()
+    assert "SYNTHETIC" in html.upper()
+    for m in res["muscles"]:
+        assert m["name"] in html
+
+
+def test_fit_lines_effect_commands(tmp_path):
+    manifest = ROOT / "data" / "synthetic" / "synthetic.toml"
+    r = run_cli("fit", str(manifest), "--json")
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert {(x["muscle"], x["side"], x["shape"]) for x in rows} >= {
+        ("disc_to_point", "origin", "plane"), ("twisted_segments", "insertion", "line1")}
+    out = tmp_path / "lines.csv"
+    r = run_cli("lines", str(manifest), "--muscle", "disc_to_point", "-n", "7", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (14, 5)
+    np.testing.assert_allclose(data[data[:, 1] == 1, 2:], np.tile([0, 0, 0.1], (7, 1)), atol=1e-12)
+    r = run_cli("effect", str(manifest), "--muscle", "disc_to_point", "-n", "7", "--scheme", "strips", "--json")
+    assert r.returncode == 0, r.stderr
+    y = json.loads(r.stdout)[0]
+    assert y["n"] == 8 and y["requested_n"] == 7  # strips on a plane take an even n
+    assert np.linalg.norm(y["force_N"]) < 300.0
+
+
+def bad_manifest(tmp_path: Path, body: str) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(textwrap.dedent(body))
+    return p
+
+
+GOOD_HEAD = """
+[dataset]
+name = "bad"
+units = "mm"
+"""
+
+
+def muscle_block(name: str, origin: str, shape: str = "") -> str:
+    return f"""
+[[muscles]]
+name = "{name}"
+pcsa_cm2 = 5
+  [[muscles.origin]]
+  body = "a"
+  points = {origin}
+  {shape}
+  [[muscles.insertion]]
+  body = "b"
+  points = [[0, 0, 150]]
+"""
+
+
+@pytest.mark.parametrize(
+    "manifest, expect",
+    [
+        (None, "does not exist"),
+        ("[dataset\nname=1", "bad.toml"),
+        (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 0, 0], [20, 0, 0]]", 'shape = "plane"'),
+         "collinear"),
+        (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0]]", 'shape = "line1"'), "at least 2"),
+        (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 0, 0], [10, 0, 0]]", 'shape = "line1"'),
+         "duplicates"),
+        (GOOD_HEAD.replace('"mm"', '"m"') + muscle_block("m1", "[[0, 0, 0], [10, 5, 0], [20, 0, 3]]"),
+         "mm"),
+        (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 5, 0], [nan, 0, 3]]"), "m1"),
+    ],
+)
+def test_bad_input_exits_2_with_a_message_and_no_output(tmp_path, manifest, expect):
+    path = tmp_path / "missing.toml" if manifest is None else bad_manifest(tmp_path, manifest)
+    out = tmp_path / "out"
+    r = run_cli("convergence", str(path), "--out", str(out), "--no-progress")
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert expect in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_failing_second_muscle_leaves_nothing_behind(tmp_path):
+    good = muscle_block("good", "[[0, 0, 0], [10, 0, 0], [20, 0.5, 0], [30, 0, 0]]", 'shape = "line1"')
+    bad = muscle_block("broken", "[[0, 0, 0], [10, 0, 0], [20, 0, 0]]", 'shape = "plane"')
+    path = bad_manifest(tmp_path, GOOD_HEAD + good + bad)
+    out = tmp_path / "out"
+    assert main(["convergence", str(path), "--out", str(out), "--no-progress"]) == 2
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_unknown_muscle_lists_the_known_ones(capsys):
+    manifest = ROOT / "data" / "synthetic" / "synthetic.toml"
+    assert main(["effect", str(manifest), "--muscle", "gluteus", "-n", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "gluteus" in err and "disc_to_point" in err
+
+
+def test_lhdl_convergence_and_report(tmp_path, lhdl_manifest):
+    out = tmp_path / "lhdl"
+    r = run_cli("convergence", str(lhdl_manifest), "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "convergence.json").read_text())
+    names = [m["name"] for m in res["muscles"]]
+    assert names == ["gluteus_maximus", "gluteus_medius", "iliacus", "psoas_major"]
+    assert "Rizzoli" in res["dataset"]["licence"]
+    for m in res["muscles"]:
+        for key in ("name", "origin_shapes", "insertion_shapes", "min_lines", "longest_mm", "poses"):
+            assert key in m
+        assert set(m["origin_shapes"] + m["insertion_shapes"]) <= {"point", "line1", "line2", "line3", "plane"}
+        p = m["poses"][0]
+        assert p["pose"] == "reference"
+        for key in ("n_large", "density_converged", "n_converged", "e_a_moment_Nm", "e_r_moment_pct",
+                    "e_r_force_pct", "large", "reduced"):
+            assert key in p
+        for key in ("force_N", "moment_origin_Nm", "moment_insertion_Nm"):
+            assert len(p["large"][key]) == 3 and len(p["reduced"][key]) == 3
+        # the large representation is about 1 line/mm of the longest dimension
+        assert abs(p["n_large"] - m["longest_mm"]) <= 2
+        assert m["min_lines"] >= m["rank"] >= 1
+        # the chapter's finding: the force error of the reduced representation is below 1%
+        assert p["e_r_force_pct"] < 1.0, (m["name"], p["e_r_force_pct"])
+        # the moment errors are not small (the chapter's point)
+        assert p["e_r_moment_pct"] > 1.0
+    r = run_cli("report", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    html = (out / "report.html").read_text()
+    for n in names:
+        assert n in html
+    assert (out / "muscles.csv").read_text().count("\n") == 5
