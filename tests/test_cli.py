@@ -163,8 +163,12 @@ def test_lhdl_convergence_and_report(tmp_path, lhdl_manifest):
         assert m["min_lines"] >= m["rank"] >= 1
         # the chapter's finding: the force error of the reduced representation is below 1%
         assert p["e_r_force_pct"] < 1.0, (m["name"], p["e_r_force_pct"])
-        # the moment errors are not small (the chapter's point)
-        assert p["e_r_moment_pct"] > 1.0
+    by = {m["name"]: m["poses"][0] for m in res["muscles"]}
+    # single plane origins: the reduced representation misses the moment (the chapter's point)
+    assert by["gluteus_medius"]["e_r_moment_pct"] > 1.0 and by["iliacus"]["e_r_moment_pct"] > 1.0
+    # psoas: four point-like slips of equal weight through one via point; one line per slip is
+    # exact, so the reduced (4 lines) and large representations agree
+    assert by["psoas_major"]["n_reduced"] == 4 and by["psoas_major"]["e_r_moment_pct"] < 1e-9
     r = run_cli("report", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
     html = (out / "report.html").read_text()

@@ -466,8 +466,7 @@ def test_report_has_every_muscle_and_table_row(built):
     expected = [(m["name"], p["pose"], str(p["n_large"]), str(p["n_reduced"]))
                 for m in conv["muscles"] for p in m["poses"]]
     assert [tuple(r[:4]) for r in errs] == expected
-    for r, (m, p) in zip(errs, [(m, p) for m in conv["muscles"] for p in m["poses"]],
-                         strict=True):
+    for r, p in zip(errs, [p for m in conv["muscles"] for p in m["poses"]], strict=True):
         assert float(r[8]) == pytest.approx(p["e_r_force_pct"], rel=5e-3, abs=1e-12)
         if p["n_converged"] is not None:
             assert r[5] == str(p["n_converged"])
@@ -566,26 +565,32 @@ def test_meshes_are_subsampled(tmp_path, monkeypatch):
     assert sizes and max(sizes) == report.MAX_MESH_FACES  # the pelvis is dense near the muscle
 
 
-def test_failure_leaves_no_partial_output(tmp_path, monkeypatch):
+@pytest.mark.parametrize("where", ["_fig2", "Line3DCollection"])
+def test_failure_leaves_no_partial_output(tmp_path, monkeypatch, where):
+    """Drawing fails for the second muscle (after the first muscle's figures were saved; for
+    Line3DCollection, in the middle of a 3-D figure): no page, no figures, no temporaries."""
+    import matplotlib.pyplot as plt
+
     fabricate(tmp_path, n_poses=1)
+    open_before = plt.get_fignums()
     calls = []
-    real = report._fig2
+    real = getattr(report, where)
 
     def boom(*args, **kwargs):
         calls.append(1)
-        if len(calls) == 2:
+        if len(calls) == 3:  # Line3DCollection: large and reduced lines of muscle 1, then this
+            raise RuntimeError("drawing failed")
+        if where == "_fig2" and len(calls) == 2:
             raise RuntimeError("drawing failed")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(report, "_fig2", boom)
+    monkeypatch.setattr(report, where, boom)
     with pytest.raises(RuntimeError, match="drawing failed"):
         report.write_report(tmp_path)
     assert not (tmp_path / "report.html").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert not (tmp_path / "figures").exists() or not any((tmp_path / "figures").iterdir())
-    import matplotlib.pyplot as plt
-
-    assert plt.get_fignums() == []  # every figure closed, also on failure
+    assert plt.get_fignums() == open_before  # every figure closed, also on failure
 
 
 def test_failure_keeps_the_previous_report(tmp_path, monkeypatch):

@@ -19,6 +19,7 @@ temporary file, and both are moved into place only when everything has been draw
 
 from __future__ import annotations
 
+import contextlib
 import html
 import json
 import math
@@ -26,6 +27,7 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -152,11 +154,18 @@ def _schemes(conv: dict, muscle: dict) -> list[str]:
     return order
 
 
-def _save(fig: plt.Figure, path: Path) -> None:
+@contextlib.contextmanager
+def _figure(**kwargs: Any) -> Iterator[plt.Figure]:
+    """A new figure, closed on leaving the block, also when drawing fails."""
+    fig = plt.figure(**kwargs)
     try:
-        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+        yield fig
     finally:
         plt.close(fig)
+
+
+def _save(fig: plt.Figure, path: Path) -> None:
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
 
 
 # -- loading -------------------------------------------------------------------------------------
@@ -214,11 +223,17 @@ def _meshes(geom: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, np.ndarr
 
 # -- Fig. 3 analogue: convergence --------------------------------------------------------------
 def _fig3(conv: dict, muscle: dict, path: Path) -> None:
+    with _figure(figsize=(12.5, 8.6)) as fig:
+        _draw_fig3(fig, conv, muscle)
+        _save(fig, path)
+
+
+def _draw_fig3(fig: plt.Figure, conv: dict, muscle: dict) -> None:
     pose = _reference_pose(muscle)
     tol = _f(conv.get("settings", {}).get("tolerance", 0.05))
+    main = conv.get("settings", {}).get("scheme", "equal-area")
     schemes = _schemes(conv, muscle)
-    fig, axs = plt.subplots(2, 2, figsize=(12.5, 8.6))
-    (ax_m, ax_e), (ax_r, ax_f) = axs
+    (ax_m, ax_e), (ax_r, ax_f) = fig.subplots(2, 2)
     large = pose.get("large") or {}
     m_large = {
         "origin": _norm(large.get("moment_origin_Nm")),
@@ -259,7 +274,7 @@ def _fig3(conv: dict, muscle: dict, path: Path) -> None:
         ml = m_large[side]
         if math.isfinite(ml):
             ax_m.axhspan(ml * (1 - tol), ml * (1 + tol), color=_ATT_COLOR[side], alpha=0.12,
-                         label=f"||M_large|| {side} +/- {100 * tol:.0f}%")
+                         label=f"||M_large|| {side} ({main}) +/- {100 * tol:.0f}%")
             ax_e.axhline(tol * ml, color=_ATT_COLOR[side], lw=0.9, ls=":",
                          label=f"tolerance {100 * tol:.0f}% of ||M_large|| {side}")
     ax_r.axhline(100 * tol, color="C3", lw=1.0, ls=":", label=f"tolerance {100 * tol:.0f}%")
@@ -274,8 +289,8 @@ def _fig3(conv: dict, muscle: dict, path: Path) -> None:
     ax_fe.set_ylabel("force error ||F_large - F_n|| (N)", color="C4")
     if not sides:
         for ax in (ax_m, ax_e):
-            ax.text(0.5, 0.5, "no moment judged: both attachments are points,\n"
-                    "whose moments about their own centroids vanish",
+            ax.text(0.5, 0.5, "no moment judged: the moments about both attachment\n"
+                    "centroids are negligible (point attachments)",
                     ha="center", va="center", transform=ax.transAxes, fontsize=9)
     ax_m.set_ylabel("moment norm ||M_n|| (N m)")
     ax_e.set_ylabel("moment error ||M_large - M_n|| (N m)")
@@ -310,7 +325,6 @@ def _fig3(conv: dict, muscle: dict, path: Path) -> None:
         fontsize=11,
     )
     fig.subplots_adjust(hspace=0.32, wspace=0.32)
-    _save(fig, path)
 
 
 # -- Fig. 4 analogue: large vs reduced moments ---------------------------------------------------
@@ -336,8 +350,13 @@ def _fig4_groups(conv: dict) -> list[dict]:
 
 
 def _fig4(groups: list[dict], n_poses: int, path: Path, page: str) -> None:
+    with _figure(figsize=(max(6.0, 0.62 * len(groups) + 2.0), 5.6)) as fig:
+        _draw_fig4(fig.add_subplot(), groups, n_poses, page)
+        _save(fig, path)
+
+
+def _draw_fig4(ax: plt.Axes, groups: list[dict], n_poses: int, page: str) -> None:
     k = len(groups)
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.62 * k + 2.0), 5.6))
     x = np.arange(k, dtype=float)
     w = 0.38
     several = n_poses > 1
@@ -374,13 +393,12 @@ def _fig4(groups: list[dict], n_poses: int, path: Path, page: str) -> None:
     ax.set_xlim(-0.7, k - 0.3)
     ax.set_ylabel("muscle moment (N m)")
     ax.set_title(
-        "Muscle moments about the attachment centroids, large vs reduced representation"
-        f"{' (' + str(n_poses) + ' poses)' if several else ''}{page}; O = origin, I = insertion",
+        "Muscle moments about the attachment centroids, large vs reduced representation\n"
+        f"{str(n_poses) + ' poses, ' if several else ''}O = origin, I = insertion{page}",
         fontsize=10,
     )
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
-    _save(fig, path)
 
 
 # -- Fig. 2 analogue: geometry in 3-D ------------------------------------------------------------
@@ -393,7 +411,26 @@ def _subsample_lines(lines: np.ndarray | None, k: int) -> np.ndarray | None:
     return lines[idx]
 
 
+def _shaded(tris: np.ndarray, rgb=(0.85, 0.83, 0.78), alpha: float = 0.4) -> np.ndarray:
+    """RGBA per triangle, lit from a fixed direction (two-sided), for a readable bone surface."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    light = np.array([0.4, -0.5, 0.77])
+    light /= np.linalg.norm(light)
+    k = 0.5 + 0.5 * np.abs(n @ light)
+    out = np.empty((len(tris), 4))
+    out[:, :3] = np.asarray(rgb)[None, :] * k[:, None]
+    out[:, 3] = alpha
+    return out
+
+
 def _fig2(muscle: dict, mg: dict, meshes: list, path: Path) -> None:
+    with _figure(figsize=(8.4, 7.6)) as fig:
+        _draw_fig2(fig.add_subplot(projection="3d"), muscle, mg, meshes)
+        _save(fig, path)
+
+
+def _draw_fig2(ax: Any, muscle: dict, mg: dict, meshes: list) -> None:
     mm = 1000.0
     cloud: list[np.ndarray] = []
     for side in mg["points"].values():
@@ -404,12 +441,9 @@ def _fig2(muscle: dict, mg: dict, meshes: list, path: Path) -> None:
     for side in mg["fit"].values():
         for f in side.values():
             cloud += [np.asarray(v, float).reshape(-1, 3) for v in f.values()]
-    fig = plt.figure(figsize=(8.4, 7.6))
-    ax = fig.add_subplot(projection="3d")
     if not cloud:
         ax.text2D(0.5, 0.5, "no geometry stored for this muscle", ha="center",
                   transform=ax.transAxes)
-        _save(fig, path)
         return
     pts = np.vstack(cloud) * mm
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -430,9 +464,9 @@ def _fig2(muscle: dict, mg: dict, meshes: list, path: Path) -> None:
         tris_all = tris_all[np.sort(idx)]
     handles = []
     if len(tris_all):
-        ax.add_collection3d(Poly3DCollection(list(tris_all), facecolor="0.78", edgecolor="none",
-                                             alpha=0.16))
-        handles.append(Patch(facecolor="0.78", alpha=0.5, label="bones"))
+        ax.add_collection3d(Poly3DCollection(list(tris_all), facecolors=_shaded(tris_all),
+                                             edgecolors="none"))
+        handles.append(Patch(facecolor="#d9d4c7", alpha=0.7, label="bones"))
     # raw points
     for side, byk in mg["points"].items():
         col = _SIDE_COLOR.get(side, "0.3")
@@ -503,7 +537,6 @@ def _fig2(muscle: dict, mg: dict, meshes: list, path: Path) -> None:
                  fontsize=10)
     if handles:
         ax.legend(handles=handles, fontsize=7, loc="upper left")
-    _save(fig, path)
 
 
 # -- force error explanation ---------------------------------------------------------------------
@@ -698,11 +731,16 @@ def _table1_section(conv: dict) -> str:
             )
             same_shape = ours == (t1["origin"], t1["insertion"])
             same_n = _f(m.get("min_lines")) == _f(t1["min_lines"])
-            agree = (
-                "<span class='ok'>same</span>"
-                if same_shape and same_n
-                else "<span class='bad'>differs</span>"
-            )
+            if same_shape and same_n:
+                agree = "<span class='ok'>same</span>"
+            else:
+                agree = "; ".join(
+                    [
+                        "shapes same" if same_shape else "<span class='bad'>shapes differ</span>",
+                        "min lines same" if same_n
+                        else "<span class='bad'>min lines differ</span>",
+                    ]
+                )
             t1c = [_e(t1["muscle"]), _e(t1["origin"]), _e(t1["insertion"]),
                    _int(t1["min_lines"]), agree]
         else:
@@ -794,8 +832,9 @@ def _convergence_section(conv: dict, fig3: dict[str, str]) -> str:
                 f"<figure><img src='{_e(fig3[m['name']])}' alt='convergence of "
                 f"{_e(m['name'])}'><figcaption>{_e(m['name'])}: (a) moment norms about the "
                 "origin and insertion centroids with the tolerance band around the large "
-                "value; (b) their absolute errors against the large representation; (c) the "
-                "largest relative moment error over all judged moments, the convergence "
+                f"value of the main scheme ({_e(main)}); (b) their absolute errors against the "
+                "large representation; (c) the largest relative moment error over all judged "
+                "moments (also those about the extra moment points), the convergence "
                 "criterion; (d) the force norm and its error. Vertical lines: converged "
                 "densities. Strips dashed, equal-area solid.</figcaption></figure>"
             )

@@ -3,7 +3,8 @@
 //! For every line, the force on the origin bone acts at the origin point along the first
 //! segment (towards the next path point) and the force on the insertion bone acts at the
 //! insertion point along the last segment (towards the previous path point); without via
-//! points the two are opposite. With u = PCSA * sigma / n on every line:
+//! points the two are opposite. With u = PCSA * sigma / n on every line (times the line's
+//! bundle share factor, 1 for single-bundle muscles, see `Lines::shares`):
 //!
 //! `Y = [F_o, M_o, F_i, M_i, (M_o(r), M_i(r)) for each extra reference point r]`
 //!
@@ -94,6 +95,7 @@ pub fn generalised_force_into(
     let (mut fo, mut mo, mut fi, mut mi) = (P3::zeros(), P3::zeros(), P3::zeros(), P3::zeros());
     for k in 0..lines.n {
         let (po, eo, pi, ei) = ends(&pts[k * l..(k + 1) * l]);
+        let (eo, ei) = (eo * lines.shares[k], ei * lines.shares[k]);
         fo += eo;
         mo += (po - c_o).cross(&eo);
         fi += ei;
@@ -135,7 +137,7 @@ pub fn generalised_force(
     out
 }
 
-/// The matrix A (12 x n, column k = Y of line k with unit force): Y = A U.
+/// The matrix A (12 x n, column k = Y of line k with unit force): Y = A U, U_k = u * share_k.
 pub fn matrix_a(lines: &Lines, pose: &Pose, c_o: &P3, c_i: &P3) -> faer::Mat<f64> {
     let c_i = pose.apply(Body::Insertion, c_i);
     let mut ws = Workspace::default();

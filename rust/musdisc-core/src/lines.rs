@@ -16,6 +16,12 @@
 //! line length, so that lines do not cross; ties keep the first candidate.
 //!
 //! n = 1 is the centroid-to-centroid line (through the via areas' centroids).
+//!
+//! # Forces
+//! A single-bundle muscle carries u = F / n on every line (F = PCSA sigma). With several bundles,
+//! bundle b carries exactly the share w_b / W of F, spread evenly over its m_b lines, so that
+//! the integer allocation of lines does not change the bundles' shares (u = F / n whenever
+//! m_b / n = w_b / W); see [`Lines::shares`].
 use crate::error::{Error, FitError, LinesError};
 use crate::fit::{classify, fit_shape, ClassifyOptions, Fit, FitOptions, Shape, P3};
 use crate::sampling::{sample, strip_count, Samples, Scheme};
@@ -282,7 +288,10 @@ impl MuscleGeometry {
         let alloc = self.allocate(n, scheme)?;
         let l = self.path_len();
         let mut points = Vec::with_capacity(n * l);
+        let mut shares = Vec::with_capacity(n);
+        let wsum: f64 = self.bundles.iter().map(|b| b.weight).sum();
         if n == 1 {
+            shares.push(1.0);
             points.push(self.origin_centroid);
             for (v, _) in &self.vias {
                 points.push(v.centroid());
@@ -312,10 +321,14 @@ impl MuscleGeometry {
                     prev = Some(ordered.clone());
                     cols.push(ordered);
                 }
+                // the bundle carries the share w_b / W of the force, spread evenly over its lines;
+                // as a factor of the mean force per line F / n
+                let share = n as f64 * b.weight / wsum / m as f64;
                 for k in 0..m {
                     for c in &cols {
                         points.push(c[k]);
                     }
+                    shares.push(share);
                 }
             }
         }
@@ -327,6 +340,7 @@ impl MuscleGeometry {
             path_len: l,
             points,
             bodies,
+            shares,
         };
         lines.check()?;
         Ok(lines)
@@ -383,6 +397,9 @@ pub struct Lines {
     pub points: Vec<P3>,
     /// body of each path point
     pub bodies: Vec<Body>,
+    /// force of each line as a multiple of F / n: 1 for a single-bundle muscle; with several
+    /// bundles, n (w_b / W) / m_b, so that bundle b carries exactly its share w_b / W of F
+    pub shares: Vec<f64>,
 }
 
 impl Lines {

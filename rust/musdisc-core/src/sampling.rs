@@ -188,25 +188,54 @@ fn split_at_area(poly: &[[f64; 2]], axis: usize, lo: f64, hi: f64, target: f64) 
     0.5 * (a + b)
 }
 
-/// Number of cells of each strip: `m` cells over `n_u` strips, spread evenly (Bresenham).
+/// Number of cells of each strip: `m` cells over `n_u` strips, spread evenly and
+/// mirror-symmetrically (strip j and strip n_u - 1 - j get the same count), so that the cells of
+/// a mirror-symmetric area do not depend on the sign of its long axis. Needs `n_u` odd or
+/// `m % n_u` even (see [`symmetric_strip_count`]).
 pub fn cells_per_strip(m: usize, n_u: usize) -> Vec<usize> {
-    let (base, r) = (m / n_u, m % n_u);
-    (0..n_u)
-        .map(|j| base + ((j + 1) * r / n_u - j * r / n_u))
-        .collect()
+    let (base, mut r) = (m / n_u, m % n_u);
+    let mut c = vec![base; n_u];
+    if r % 2 == 1 {
+        debug_assert!(n_u % 2 == 1, "an odd remainder needs an odd strip count");
+        c[n_u / 2] += 1;
+        r -= 1;
+    }
+    let (half, pairs) = (n_u / 2, r / 2);
+    for i in 0..half {
+        if (i + 1) * pairs / half - i * pairs / half == 1 {
+            c[i] += 1;
+            c[n_u - 1 - i] += 1;
+        }
+    }
+    c
+}
+
+/// The strip count nearest `n_u` for which [`cells_per_strip`] is mirror-symmetric.
+pub fn symmetric_strip_count(m: usize, n_u: usize) -> usize {
+    let n_u = n_u.clamp(1, m.max(1));
+    if n_u % 2 == 0 && (m % n_u) % 2 == 1 {
+        if n_u < m {
+            n_u + 1
+        } else {
+            n_u - 1
+        }
+    } else {
+        n_u
+    }
 }
 
 /// Number of equal-area strips of a plane for m cells: about sqrt(m * long / short), so that
 /// cells are roughly square.
 pub fn strip_count(p: &PlaneFit, m: usize) -> usize {
     let (lu, lv) = (p.extents[0].max(1e-300), p.extents[1].max(1e-300));
-    ((m as f64 * lu / lv).sqrt().round() as usize).clamp(1, m.max(1))
+    let n_u = ((m as f64 * lu / lv).sqrt().round() as usize).clamp(1, m.max(1));
+    symmetric_strip_count(m, n_u)
 }
 
 fn sample_plane_equal_area(p: &PlaneFit, m: usize, n_u: usize) -> Samples {
     let poly = &p.polygon;
     let total = area_of(poly);
-    let n_u = n_u.clamp(1, m);
+    let n_u = symmetric_strip_count(m, n_u);
     let counts = cells_per_strip(m, n_u);
     let mut s = Samples {
         points: Vec::with_capacity(m),
@@ -300,11 +329,15 @@ mod tests {
 
     #[test]
     fn cells_per_strip_sums_to_m() {
-        for m in 1..60 {
+        for m in 1..80 {
             for n_u in 1..=m {
+                let n_u = symmetric_strip_count(m, n_u);
                 let c = cells_per_strip(m, n_u);
                 assert_eq!(c.iter().sum::<usize>(), m);
                 assert!(c.iter().all(|&k| k >= 1));
+                let rev: Vec<usize> = c.iter().rev().copied().collect();
+                assert_eq!(c, rev, "m {m} n_u {n_u}");
+                assert!(c.iter().max().unwrap() - c.iter().min().unwrap() <= 1);
             }
         }
     }
