@@ -1,6 +1,6 @@
 """Regenerates the embedded synthetic dataset in data/synthetic/ (see musdisc.synthetic).
 
-    python data/make_synthetic.py
+python data/make_synthetic.py
 """
 
 from __future__ import annotations

@@ -22,7 +22,11 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "python"), env.get("PYTHONPATH", "")])
     return subprocess.run(
-        [sys.executable, "-m", "musdisc", *args], capture_output=True, text=True, env=env, cwd=cwd,
+        [sys.executable, "-m", "musdisc", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
         timeout=600,
     )
 
@@ -30,7 +34,16 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 def test_help_teaches():
     r = run_cli("--help")
     assert r.returncode == 0
-    for word in ("demo", "fit", "lines", "effect", "convergence", "report", "examples:", "MUSDISC_SHARED_DATA"):
+    for word in (
+        "demo",
+        "fit",
+        "lines",
+        "effect",
+        "convergence",
+        "report",
+        "examples:",
+        "MUSDISC_SHARED_DATA",
+    ):
         assert word in r.stdout
     r = run_cli("convergence", "--help")
     assert "--densities" in r.stdout and "lines per mm" in r.stdout
@@ -43,7 +56,11 @@ def test_demo_writes_the_report(tmp_path):
     res = json.loads((out / "convergence.json").read_text())
     assert res["dataset"]["synthetic"] is True
     assert {m["name"] for m in res["muscles"]} == {
-        "segment_to_point", "disc_to_point", "twisted_segments", "rectangle_to_arc"}
+        "segment_to_point",
+        "disc_to_point",
+        "twisted_segments",
+        "rectangle_to_arc",
+    }
     html = (out / "report.html").read_text()
     assert "SYNTHETIC" in html.upper()
     for m in res["muscles"]:
@@ -56,14 +73,18 @@ def test_fit_lines_effect_commands(tmp_path):
     assert r.returncode == 0, r.stderr
     rows = json.loads(r.stdout)
     assert {(x["muscle"], x["side"], x["shape"]) for x in rows} >= {
-        ("disc_to_point", "origin", "plane"), ("twisted_segments", "insertion", "line1")}
+        ("disc_to_point", "origin", "plane"),
+        ("twisted_segments", "insertion", "line1"),
+    }
     out = tmp_path / "lines.csv"
     r = run_cli("lines", str(manifest), "--muscle", "disc_to_point", "-n", "7", "--out", str(out))
     assert r.returncode == 0, r.stderr
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     assert data.shape == (14, 5)
     np.testing.assert_allclose(data[data[:, 1] == 1, 2:], np.tile([0, 0, 0.1], (7, 1)), atol=1e-12)
-    r = run_cli("effect", str(manifest), "--muscle", "disc_to_point", "-n", "7", "--scheme", "strips", "--json")
+    r = run_cli(
+        "effect", str(manifest), "--muscle", "disc_to_point", "-n", "7", "--scheme", "strips", "--json"
+    )
     assert r.returncode == 0, r.stderr
     y = json.loads(r.stdout)[0]
     assert y["n"] == 8 and y["requested_n"] == 7  # strips on a plane take an even n
@@ -103,13 +124,16 @@ pcsa_cm2 = 5
     [
         (None, "does not exist"),
         ("[dataset\nname=1", "bad.toml"),
-        (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 0, 0], [20, 0, 0]]", 'shape = "plane"'),
-         "collinear"),
+        (
+            GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 0, 0], [20, 0, 0]]", 'shape = "plane"'),
+            "collinear",
+        ),
         (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0]]", 'shape = "line1"'), "at least 2"),
-        (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 0, 0], [10, 0, 0]]", 'shape = "line1"'),
-         "duplicates"),
-        (GOOD_HEAD.replace('"mm"', '"m"') + muscle_block("m1", "[[0, 0, 0], [10, 5, 0], [20, 0, 3]]"),
-         "mm"),
+        (
+            GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 0, 0], [10, 0, 0]]", 'shape = "line1"'),
+            "duplicates",
+        ),
+        (GOOD_HEAD.replace('"mm"', '"m"') + muscle_block("m1", "[[0, 0, 0], [10, 5, 0], [20, 0, 3]]"), "mm"),
         (GOOD_HEAD + muscle_block("m1", "[[0, 0, 0], [10, 5, 0], [nan, 0, 3]]"), "m1"),
     ],
 )
@@ -150,11 +174,25 @@ def test_lhdl_convergence_and_report(tmp_path, lhdl_manifest):
     for m in res["muscles"]:
         for key in ("name", "origin_shapes", "insertion_shapes", "min_lines", "longest_mm", "poses"):
             assert key in m
-        assert set(m["origin_shapes"] + m["insertion_shapes"]) <= {"point", "line1", "line2", "line3", "plane"}
+        assert set(m["origin_shapes"] + m["insertion_shapes"]) <= {
+            "point",
+            "line1",
+            "line2",
+            "line3",
+            "plane",
+        }
         p = m["poses"][0]
         assert p["pose"] == "reference"
-        for key in ("n_large", "density_converged", "n_converged", "e_a_moment_Nm", "e_r_moment_pct",
-                    "e_r_force_pct", "large", "reduced"):
+        for key in (
+            "n_large",
+            "density_converged",
+            "n_converged",
+            "e_a_moment_Nm",
+            "e_r_moment_pct",
+            "e_r_force_pct",
+            "large",
+            "reduced",
+        ):
             assert key in p
         for key in ("force_N", "moment_origin_Nm", "moment_insertion_Nm"):
             assert len(p["large"][key]) == 3 and len(p["reduced"][key]) == 3

@@ -18,7 +18,6 @@ from musdisc.lines import build
 SYNTHETIC = Path(__file__).resolve().parents[1] / "data" / "synthetic" / "synthetic.toml"
 
 
-
 def closed_form(name: str) -> np.ndarray:
     e = synthetic.expected()[name]
     return np.concatenate(

@@ -134,8 +134,12 @@ def cmd_effect(args) -> int:
         ins = {a.body for a in m.insertions}
         bodies = ["insertion" if ds.reference_points[r][0] in ins else "origin" for r in names]
         y = effect(
-            core, n, force=m.max_force_n, scheme=args.scheme,
-            refs=np.array(refs) if refs else None, ref_bodies=bodies or None,
+            core,
+            n,
+            force=m.max_force_n,
+            scheme=args.scheme,
+            refs=np.array(refs) if refs else None,
+            ref_bodies=bodies or None,
         )[0]
         e = split(y, names)
         out.append(
@@ -147,8 +151,10 @@ def cmd_effect(args) -> int:
                 "moment_origin_Nm": e.moment_origin_nm.tolist(),
                 "force_insertion_N": e.force_insertion_n.tolist(),
                 "moment_insertion_Nm": e.moment_insertion_nm.tolist(),
-                "moments_about": {k: {"origin_bone_Nm": a.tolist(), "insertion_bone_Nm": b.tolist()}
-                                  for k, (a, b) in e.moments_about.items()},
+                "moments_about": {
+                    k: {"origin_bone_Nm": a.tolist(), "insertion_bone_Nm": b.tolist()}
+                    for k, (a, b) in e.moments_about.items()
+                },
             }
         )
     if args.json:
@@ -168,8 +174,13 @@ def cmd_convergence(args) -> int:
 
     ds = _load(args.dataset)
     res = run_dataset(
-        ds, args.out, scheme=args.scheme, densities=args.densities, tolerance=args.tolerance,
-        muscles=args.muscle, progress=not args.no_progress,
+        ds,
+        args.out,
+        scheme=args.scheme,
+        densities=args.densities,
+        tolerance=args.tolerance,
+        muscles=args.muscle,
+        progress=not args.no_progress,
     )
     for m in res["muscles"]:
         p = m["poses"][0]
@@ -216,7 +227,9 @@ def cmd_demo(args) -> int:
     path = write_report(Path(args.out), progress=not args.no_progress)
     for m in res["muscles"]:
         p = m["poses"][0]
-        print(f"{m['name']:18} rank {m['rank']}, n_large {p['n_large']}, e_r moment {p['e_r_moment_pct']:.1f}%")
+        print(
+            f"{m['name']:18} rank {m['rank']}, n_large {p['n_large']}, e_r moment {p['e_r_moment_pct']:.1f}%"
+        )
     print(f"wrote {path}")
     return 0
 
@@ -235,8 +248,13 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def add(name, help_, func):
-        s = sub.add_parser(name, help=help_, description=help_, epilog=EPILOG,
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        s = sub.add_parser(
+            name,
+            help=help_,
+            description=help_,
+            epilog=EPILOG,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         s.set_defaults(func=func)
         return s
 
@@ -244,9 +262,13 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument("dataset", help="TOML manifest or NMSBuilder .nms file")
 
     def scheme(s):
-        s.add_argument("--scheme", choices=["strips", "equal-area"], default="equal-area",
-                       help="sampling of the areas: the chapter's strips, or equal-area cells "
-                       "(midpoint quadrature, faster convergence); default equal-area")
+        s.add_argument(
+            "--scheme",
+            choices=["strips", "equal-area"],
+            default="equal-area",
+            help="sampling of the areas: the chapter's strips, or equal-area cells "
+            "(midpoint quadrature, faster convergence); default equal-area",
+        )
 
     def muscles(s):
         s.add_argument("--muscle", action="append", help="only this muscle (repeatable)")
@@ -270,25 +292,35 @@ def parser() -> argparse.ArgumentParser:
     scheme(s)
     s.add_argument("--json", action="store_true", help="print JSON")
 
-    s = add("convergence", "density sweep, converged density, minimum lines, large vs reduced errors",
-            cmd_convergence)
+    s = add(
+        "convergence",
+        "density sweep, converged density, minimum lines, large vs reduced errors",
+        cmd_convergence,
+    )
     dataset(s)
     s.add_argument("--out", required=True, help="output folder (convergence.json, CSV tables)")
     muscles(s)
     scheme(s)
-    s.add_argument("--tolerance", type=float, default=0.05,
-                   help="relative moment error that counts as converged (default 0.05)")
-    s.add_argument("--densities", type=_densities, default=None,
-                   help="lines per mm of the longest attachment dimension, start:stop:step or a "
-                   "comma list (default 0.01:1:0.01)")
+    s.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.05,
+        help="relative moment error that counts as converged (default 0.05)",
+    )
+    s.add_argument(
+        "--densities",
+        type=_densities,
+        default=None,
+        help="lines per mm of the longest attachment dimension, start:stop:step or a "
+        "comma list (default 0.01:1:0.01)",
+    )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add("report", "write DIR/report.html with figures from a convergence run", cmd_report)
     s.add_argument("dir", help="folder written by `musdisc convergence`")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    s = add("demo", "run fit -> lines -> convergence -> report on the embedded synthetic dataset",
-            cmd_demo)
+    s = add("demo", "run fit -> lines -> convergence -> report on the embedded synthetic dataset", cmd_demo)
     s.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     scheme(s)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -76,7 +76,9 @@ def _sweep(pc: dict) -> dict:
     yl = np.asarray(pc["y_large"])
     rel = np.asarray(pc["rel_err"], dtype=float)
     with np.errstate(invalid="ignore"):
-        rel_max = np.where(np.all(np.isnan(rel), axis=1), 0.0, np.nanmax(np.nan_to_num(rel, nan=-1.0), axis=1))
+        rel_max = np.where(
+            np.all(np.isnan(rel), axis=1), 0.0, np.nanmax(np.nan_to_num(rel, nan=-1.0), axis=1)
+        )
     return {
         "density": pc["density"],
         "n": pc["n"],
@@ -266,11 +268,32 @@ def analyse_muscle(
 
 
 def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MAX_MESH_FACES):
-    faces = np.asarray(faces)
-    if len(faces) > max_faces:
-        faces = faces[np.linspace(0, len(faces) - 1, max_faces).astype(np.int64)]
-    used, inverse = np.unique(faces.ravel(), return_inverse=True)
-    return np.asarray(vertices)[used], inverse.reshape(faces.shape).astype(np.int64)
+    """Vertex clustering: merge the vertices in each cell of a grid, drop collapsed faces; the
+    grid is coarsened until at most ``max_faces`` remain. Keeps the surface closed-looking for
+    drawing (a figure, not a mesh for computation)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) <= max_faces:
+        used, inv = np.unique(f.ravel(), return_inverse=True)
+        return v[used], inv.reshape(f.shape)
+    lo = v.min(axis=0)
+    cell = np.linalg.norm(v.max(axis=0) - lo) / np.sqrt(max_faces)
+    for _ in range(30):
+        key = np.floor((v - lo) / cell).astype(np.int64)
+        _, cluster = np.unique(key, axis=0, return_inverse=True)
+        cluster = cluster.ravel()
+        g = cluster[f]
+        keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
+        g = np.unique(np.sort(g[keep], axis=1), axis=0) if keep.any() else g[:0]
+        if len(g) <= max_faces:
+            break
+        cell *= 1.15
+    counts = np.bincount(cluster, minlength=cluster.max() + 1).astype(np.float64)
+    centres = np.zeros((len(counts), 3))
+    np.add.at(centres, cluster, v)
+    centres /= np.maximum(counts, 1)[:, None]
+    used, inv = np.unique(g.ravel(), return_inverse=True)
+    return centres[used], inv.reshape(g.shape)
 
 
 def _csv(rows: list[dict]) -> str:
@@ -338,7 +361,8 @@ def run_dataset(
             "rank_rtol": 1e-8,
         },
         "reference_points": {
-            name: {"body": body, "point_m": np.asarray(p)} for name, (body, p) in dataset.reference_points.items()
+            name: {"body": body, "point_m": np.asarray(p)}
+            for name, (body, p) in dataset.reference_points.items()
         },
         "muscles": entries,
     }

@@ -82,7 +82,6 @@ class EmptySweepError(EffectError):
     """A density sweep with no admissible line count."""
 
 
-
 class InputError(MusdiscError):
     """A file or manifest cannot be used as given."""
 

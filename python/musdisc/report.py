@@ -763,7 +763,7 @@ def _table1_section(conv: dict) -> str:
         "<h2>Attachment shapes and minimum number of lines (cf. Table 1)</h2>"
         "<p>Left: the shapes fitted here, the rank of A and the minimum number of lines of "
         "action (the smallest number the sampling scheme admits that is at least the rank). "
-        "Right: the chapter's Table 1 for the same muscle (four samples per muscle there). "
+        "Right: the chapter's Table 1 for the same muscle (two to four samples per muscle there). "
         "The note explains any difference.</p>" + _table(head, rows)
     )
 

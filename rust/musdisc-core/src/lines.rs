@@ -13,7 +13,8 @@
 //!
 //! The orientation of each correspondence (the order of the next area's samples: as is,
 //! reversed, strips reversed, or reversed within strips) is the one with the least total squared
-//! line length, so that lines do not cross; ties keep the first candidate.
+//! line length, so that lines do not cross; ties keep the first candidate. It is decided once, at
+//! 64 lines per bundle, and used for every n, so that every n samples the same map.
 //!
 //! n = 1 is the centroid-to-centroid line (through the via areas' centroids).
 //!
@@ -60,7 +61,8 @@ pub struct MuscleGeometry {
     /// Mean of all origin (insertion) points: the reference points of the chapter's moments.
     pub origin_centroid: P3,
     pub insertion_centroid: P3,
-    /// Longest principal extent of all origin (insertion) points together, metres.
+    /// Length of the origin (insertion) attachment, metres: the sum of its sub-areas' longest
+    /// principal extents (the distance between separate sub-areas is not attachment).
     pub origin_longest: f64,
     pub insertion_longest: f64,
 }
@@ -169,18 +171,19 @@ impl MuscleGeometry {
         let (po, pi) = (all(origins), all(insertions));
         let (pro, pri) = (crate::fit::principal(&po), crate::fit::principal(&pi));
         Ok(MuscleGeometry {
+            origin_longest: of.iter().map(Fit::longest).sum(),
+            insertion_longest: inf.iter().map(Fit::longest).sum(),
             origins: of,
             insertions: inf,
             vias: vf.into_iter().zip(vias.iter().map(|a| a.body)).collect(),
             bundles: out,
             origin_centroid: pro.centroid,
             insertion_centroid: pri.centroid,
-            origin_longest: pro.extents[0],
-            insertion_longest: pri.extents[0],
         })
     }
 
-    /// Longest dimension of the muscle's attachments (origin or insertion), metres.
+    /// Longest dimension of the muscle's attachments (the longer of origin and insertion, each
+    /// the sum of its sub-areas' longest extents), metres: the base of the line density.
     pub fn longest(&self) -> f64 {
         self.origin_longest.max(self.insertion_longest)
     }
@@ -304,23 +307,8 @@ impl MuscleGeometry {
                     .chain(std::iter::once(&self.insertions[b.insertion]))
                     .collect();
                 let pairs = self.granularity(b, scheme);
-                // every plane of the path gets the strip count of the first one
-                let n_strips = path.iter().find_map(|f| match f {
-                    Fit::Plane(p) => Some(strip_count(p, m)),
-                    _ => None,
-                });
-                let mut prev: Option<Vec<P3>> = None;
-                let mut cols: Vec<Vec<P3>> = Vec::with_capacity(l);
-                for f in path {
-                    let per = if f.shape() == Shape::Plane { 1 } else { pairs };
-                    let s = sample(f, m, scheme, per, n_strips);
-                    let ordered = match &prev {
-                        None => s.points.clone(),
-                        Some(p) => orient(p, &s),
-                    };
-                    prev = Some(ordered.clone());
-                    cols.push(ordered);
-                }
+                let (_, orders) = sample_path(&path, ORIENTATION_SAMPLES, scheme, pairs, None);
+                let (cols, _) = sample_path(&path, m, scheme, pairs, Some(&orders));
                 // the bundle carries the share w_b / W of the force, spread evenly over its lines;
                 // as a factor of the mean force per line F / n
                 let share = n as f64 * b.weight / wsum / m as f64;
@@ -360,22 +348,31 @@ fn groups(strip: &[usize]) -> Vec<(usize, usize)> {
     g
 }
 
-/// Orders `next` to follow `prev` with the least total squared length.
-fn orient(prev: &[P3], next: &Samples) -> Vec<P3> {
-    let pts = &next.points;
+/// The candidate orders of `next`'s samples: as is, reversed, strips reversed, reversed within
+/// strips.
+fn candidates(next: &Samples) -> [Vec<usize>; 4] {
+    let n = next.points.len();
     let g = groups(&next.strip);
-    let as_is: Vec<usize> = (0..pts.len()).collect();
-    let reversed: Vec<usize> = (0..pts.len()).rev().collect();
-    let strips_rev: Vec<usize> = g.iter().rev().flat_map(|&(a, b)| a..b).collect();
-    let within_rev: Vec<usize> = g.iter().flat_map(|&(a, b)| (a..b).rev()).collect();
-    let mut best = (f64::INFINITY, 0usize);
-    let cands = [as_is, reversed, strips_rev, within_rev];
+    [
+        (0..n).collect(),
+        (0..n).rev().collect(),
+        g.iter().rev().flat_map(|&(a, b)| a..b).collect(),
+        g.iter().flat_map(|&(a, b)| (a..b).rev()).collect(),
+    ]
+}
+
+/// Index of the candidate order of `next` with the least total squared length to `prev`
+/// (ties keep the first).
+fn best_order(prev: &[P3], next: &Samples) -> usize {
+    let pts = &next.points;
+    let cands = candidates(next);
     let scale: f64 = prev
         .iter()
         .zip(pts)
         .map(|(a, b)| (a - b).norm_squared())
         .sum::<f64>()
         .max(1e-300);
+    let mut best = (f64::INFINITY, 0usize);
     for (k, c) in cands.iter().enumerate() {
         let cost: f64 = prev
             .iter()
@@ -386,8 +383,53 @@ fn orient(prev: &[P3], next: &Samples) -> Vec<P3> {
             best = (cost, k);
         }
     }
-    cands[best.1].iter().map(|&j| pts[j]).collect()
+    best.1
 }
+
+fn apply_order(next: &Samples, k: usize) -> Vec<P3> {
+    candidates(next)[k]
+        .iter()
+        .map(|&j| next.points[j])
+        .collect()
+}
+
+/// Samples of every area of a path with m points each, in the order given by `orders` (one per
+/// edge of the path), or in the least-squared-length order when `orders` is None; returns the
+/// orders used.
+fn sample_path(
+    path: &[&Fit],
+    m: usize,
+    scheme: Scheme,
+    pairs: usize,
+    orders: Option<&[usize]>,
+) -> (Vec<Vec<P3>>, Vec<usize>) {
+    // every plane of the path gets the strip count of the first one
+    let n_strips = path.iter().find_map(|f| match f {
+        Fit::Plane(p) => Some(strip_count(p, m)),
+        _ => None,
+    });
+    let mut cols: Vec<Vec<P3>> = Vec::with_capacity(path.len());
+    let mut used = Vec::with_capacity(path.len().saturating_sub(1));
+    for (e, f) in path.iter().enumerate() {
+        let per = if f.shape() == Shape::Plane { 1 } else { pairs };
+        let s = sample(f, m, scheme, per, n_strips);
+        if e == 0 {
+            cols.push(s.points);
+            continue;
+        }
+        let k = match orders {
+            Some(o) => o[e - 1],
+            None => best_order(&cols[e - 1], &s),
+        };
+        used.push(k);
+        cols.push(apply_order(&s, k));
+    }
+    (cols, used)
+}
+
+/// Resolution at which the orientation of every correspondence is decided, once for all n, so
+/// that the bundle map is the same map at every line count.
+const ORIENTATION_SAMPLES: usize = 64;
 
 /// n lines of action; each a polyline of `path_len` points (origin, vias, insertion).
 #[derive(Debug, Clone)]
