@@ -1,0 +1,94 @@
+"""Type stubs of the compiled core (rust/musdisc-py). All arrays float64, SI units."""
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Array = npt.NDArray[np.float64]
+AreaArg = tuple[Array, str | None, bool]  # points (n, 3) m, shape or None, ordered
+ViaArg = tuple[Array, str | None, bool, str]  # ... and body: "origin" | "insertion"
+
+def fit_point(points: Array) -> dict[str, Any]:
+    """Centroid of points (n, 3) m: centroid (3,), rms, max_residual, extents."""
+
+def fit_line(points: Array, order: int, ordered: bool = False) -> dict[str, Any]:
+    """Polynomial line: coeffs (order+1, 3), arc_length, t (n,), curve (65, 3), rms, max_residual."""
+
+def fit_plane(points: Array, outline: bool = False) -> dict[str, Any]:
+    """Plane: normal, u_axis, v_axis, polygon (q, 3), polygon_uv (q, 2), area m^2, extents, rms."""
+
+def classify(
+    points: Array, ordered: bool = False, thresholds: dict[str, float] | None = None
+) -> dict[str, Any]:
+    """shape ('point'|'line1'|'line2'|'line3'|'plane'), extents (3,), aspect, line_rms (3,)."""
+
+def sweep(
+    muscles: list[Muscle],
+    forces: Array,
+    ns: list[int],
+    poses: Array | None = None,
+    scheme: str = "equal-area",
+) -> Array:
+    """Y of every muscle x n x pose: (m, len(ns), p, 12); NaN where n is not admissible."""
+
+class Muscle:
+    """An immutable fitted muscle. Poses are (p, 4, 4) rigid transforms of the insertion body."""
+
+    def __init__(
+        self,
+        origins: list[AreaArg],
+        insertions: list[AreaArg],
+        vias: list[ViaArg] = ...,
+        bundles: list[tuple[int, int, float | None]] | None = None,
+        thresholds: dict[str, float] | None = None,
+    ) -> None: ...
+    @property
+    def origin_centroid(self) -> Array: ...
+    @property
+    def insertion_centroid(self) -> Array: ...
+    @property
+    def longest(self) -> float:
+        """Longest attachment dimension, m (sum of sub-area extents, the longer side)."""
+    @property
+    def fits(self) -> list[dict[str, Any]]: ...
+    @property
+    def bundles(self) -> list[tuple[int, int, float]]: ...
+    def admissible(self, n: int, scheme: str = "equal-area") -> bool: ...
+    def next_admissible(self, n: int, scheme: str = "equal-area") -> int: ...
+    def allocation(self, n: int, scheme: str = "equal-area") -> list[int]: ...
+    def lines(self, n: int, scheme: str = "equal-area") -> Array:
+        """(n, path_len, 3) m: origin, vias, insertion."""
+    def effect(
+        self,
+        n: int,
+        force: float,
+        scheme: str = "equal-area",
+        poses: Array | None = None,
+        refs: Array | None = None,
+        ref_bodies: list[str] | None = None,
+    ) -> Array:
+        """(p, 12 + 6k): F_o, M_o, F_i, M_i (N, N m), then per ref the two bones' moments."""
+    def matrix_a(self, n: int, scheme: str = "equal-area") -> Array:
+        """(12, n) unit wrenches."""
+    def rank(self, n: int, scheme: str = "equal-area", rtol: float = 1e-8) -> tuple[int, list[float]]: ...
+    def min_lines(
+        self, scheme: str = "equal-area", n_rank: int | None = None, rtol: float = 1e-8
+    ) -> tuple[int, int]:
+        """(rank of A, smallest admissible n reaching it)."""
+    def convergence(
+        self,
+        force: float,
+        poses: Array | None = None,
+        refs: Array | None = None,
+        ref_bodies: list[str] | None = None,
+        densities: Array | None = None,
+        large_density: float = 1.0,
+        tolerance: float = 0.05,
+        scheme: str = "equal-area",
+        rank_rtol: float = 1e-8,
+    ) -> list[dict[str, Any]]:
+        """One dict per pose: n_large, y_large, n_reduced, y_reduced, rank, singular_values,
+        density, n, y (rows, 12+6k), rel_err, judged, density_converged, n_converged, errors."""
