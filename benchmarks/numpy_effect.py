@@ -121,7 +121,10 @@ def segment_lines(
     equal-area scheme on a straight line); n = 1 joins the centroids (default: the midpoints).
     A point attachment is a segment with both ends equal. The k-th origin point is joined to the
     k-th insertion point, the insertion points taken in the given order or reversed, whichever
-    gives the smaller total squared length (ties keep the given order).
+    gives the smaller total squared length (ties keep the given order). For straight segments
+    this choice does not depend on n: with x_k = s_k - 1/2 (symmetric about 0), reversed minus
+    as-is costs 4 (sum_k x_k^2) (b - a).(d - c), so deciding it at every n (here) or once per
+    muscle (Rust, at 64 samples) is the same map.
     """
     a, b = np.asarray(origin_end, dtype=float)
     c, d = np.asarray(insertion_end, dtype=float)

@@ -340,18 +340,44 @@ def test_moment_about_any_point_is_centroid_moment_plus_shift(o_shape, i_shape, 
             np.testing.assert_array_less(np.abs(y - direct), tol)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Rust: the principal-axis sign of a mirror-symmetric area (zero skewness) falls to "
-    "the farthest-point tie, i.e. to point order / rounding, and equal-area strips are not "
-    "mirror-symmetric (cells_per_strip 1,2,2 for m = 5), so Y depends on the data order",
-)
-def test_symmetric_rectangle_is_independent_of_data_order():
-    """The 60 x 20 mm grid of data/synthetic/rectangle_to_arc (7 x 3 points) and an arc."""
+def symmetric_rectangle(order: str) -> list[_core.Muscle]:
+    """The 60 x 20 mm, 7 x 3 grid of data/synthetic/rectangle_to_arc (zero skewness on both
+    in-plane axes) to an arc, in the given data order, as origin and as insertion."""
     grid = np.array([[x, y, 0.0] for y in (-0.01, 0.0, 0.01) for x in np.arange(-3, 4) * 0.01])
+    grid = {
+        "as-is": grid,
+        "reversed": grid[::-1],  # the principal frame turns by 180 deg in its plane
+        "rows-swapped": grid.reshape(3, 7, 3)[::-1].reshape(-1, 3),  # the frame is mirrored
+    }[order]
     t = np.linspace(0.0, 1.0, 15)[:, None]
     arc = np.hstack([0.03 * np.cos(np.pi * t), 0.01 + 0.03 * np.sin(np.pi * t), 0.12 + 0 * t])
-    ins = [(arc, "line3", False)]
-    y = _core.Muscle(origins=[(grid, "plane", False)], insertions=ins).effect(5, 300.0)
-    y_rev = _core.Muscle(origins=[(grid[::-1], "plane", False)], insertions=ins).effect(5, 300.0)
-    np.testing.assert_allclose(y_rev, y, rtol=1e-9, atol=1e-9 * 300.0)
+    plane, line = (grid, "plane", False), (arc, "line3", False)
+    return [
+        _core.Muscle(origins=[plane], insertions=[line]),
+        _core.Muscle(origins=[line], insertions=[plane]),
+    ]
+
+
+def _assert_same_effect(a: list, b: list, ns) -> None:
+    for m, m2 in zip(a, b, strict=True):
+        for n, scheme in itertools.product(ns, SCHEMES):
+            if m.admissible(n, scheme):
+                y, y2 = m.effect(n, 300.0, scheme)[0], m2.effect(n, 300.0, scheme)[0]
+                np.testing.assert_array_less(np.abs(y2 - y), 1e-9 * tolerance_scale(m, 300.0))
+
+
+def test_symmetric_rectangle_does_not_depend_on_the_sign_of_its_long_axis():
+    """Mirror-symmetric equal-area strips: a turned principal frame gives the same lines."""
+    _assert_same_effect(symmetric_rectangle("as-is"), symmetric_rectangle("reversed"), range(1, 21))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="Rust: for an area with zero skewness on both in-plane axes, principal() fixes each "
+    "axis sign by the farthest-point tie, i.e. by data order, so the frame's handedness (the "
+    "normal's sign) depends on the order; the bundle map pairs samples in strip-major order, "
+    "and the orientation candidates tie on symmetric geometry, so equal-area Y changes (n = 4, "
+    "6-20 here); strips is unaffected",
+)
+def test_symmetric_rectangle_does_not_depend_on_the_handedness_of_its_frame():
+    _assert_same_effect(symmetric_rectangle("as-is"), symmetric_rectangle("rows-swapped"), [4, 7])

@@ -82,6 +82,10 @@ class EmptySweepError(EffectError):
     """A density sweep with no admissible line count."""
 
 
+class ModelError(MusdiscError, ValueError):
+    """A kinematic model that cannot be built (unsupported joint axis, bad index, not a tree)."""
+
+
 class InputError(MusdiscError):
     """A file or manifest cannot be used as given."""
 
@@ -125,6 +129,7 @@ __all__ = [
     "LinesError",
     "MalformedFileError",
     "MissingFileError",
+    "ModelError",
     "MusdiscError",
     "NonFiniteError",
     "ParameterError",

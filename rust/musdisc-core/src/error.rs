@@ -91,4 +91,21 @@ pub enum Error {
     Lines(#[from] LinesError),
     #[error(transparent)]
     Effect(#[from] EffectError),
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+}
+
+/// Errors from building or evaluating a kinematic model (`kinematics`).
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum KinematicsError {
+    #[error("the model description is not valid: {message}")]
+    Json { message: String },
+    #[error("joint {joint:?}: {reason}")]
+    Joint { joint: String, reason: String },
+    #[error("{what} index {index} is out of range (the model has {count})")]
+    Index { what: String, index: usize, count: usize },
+    #[error("body {body:?} has more than one parent joint ({first:?} and {second:?}); closed loops are not supported")]
+    NotATree { body: String, first: String, second: String },
+    #[error("poses: expected (p, {expected}) coordinate values, got {got} columns")]
+    PoseShape { expected: usize, got: usize },
 }

@@ -5,7 +5,9 @@
 //! * [`lines`]: n lines of action by a bundle map, through via areas;
 //! * [`effect`]: the generalised force vector Y_n = A_n U_n and rank(A);
 //! * [`convergence`]: density sweeps, the converged density, large-vs-reduced errors;
-//! * [`batch`]: many muscles x poses x line counts in parallel.
+//! * [`batch`]: many muscles x poses x line counts in parallel;
+//! * [`functions`], [`kinematics`]: OpenSim models: forward kinematics, path lengths and moment
+//!   arms from the analytic path Jacobian, batched over poses.
 //!
 //! SI units throughout (m, N, N m). No Python here: the bindings live in `musdisc-py`.
 pub mod batch;
@@ -13,7 +15,9 @@ pub mod convergence;
 pub mod effect;
 pub mod error;
 pub mod fit;
+pub mod functions;
+pub mod kinematics;
 pub mod lines;
 pub mod sampling;
 
-pub use error::{EffectError, Error, FitError, LinesError};
+pub use error::{EffectError, Error, FitError, KinematicsError, LinesError};

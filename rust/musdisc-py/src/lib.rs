@@ -10,7 +10,8 @@ use musdisc_core::effect::{generalised_force, matrix_a, rank, Pose, RefPoint, RA
 use musdisc_core::fit::{self, ClassifyOptions, Fit, FitOptions, Shape, P3};
 use musdisc_core::lines::{AreaInput, Body, MuscleGeometry};
 use musdisc_core::sampling::Scheme;
-use musdisc_core::{batch, EffectError as CoreEffectError, Error, FitError, LinesError};
+use musdisc_core::kinematics::{self, Model};
+use musdisc_core::{batch, EffectError as CoreEffectError, Error, FitError, KinematicsError, LinesError};
 use nalgebra::Matrix3;
 use numpy::ndarray::{Array, IxDyn};
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -35,6 +36,7 @@ mod errors {
     pyo3::import_exception!(musdisc.errors, ParameterError);
     pyo3::import_exception!(musdisc.errors, EffectError);
     pyo3::import_exception!(musdisc.errors, EmptySweepError);
+    pyo3::import_exception!(musdisc.errors, ModelError);
 }
 
 fn fit_err(e: &FitError, msg: String) -> PyErr {
@@ -70,6 +72,10 @@ fn to_py(e: Error) -> PyErr {
             CoreEffectError::BadParameter { .. } => ParameterError::new_err(msg),
             CoreEffectError::SvdFailed { .. } => EffectError::new_err(msg),
             CoreEffectError::EmptySweep { .. } => EmptySweepError::new_err(msg),
+        },
+        Error::Kinematics(k) => match k {
+            KinematicsError::PoseShape { .. } => ShapeMismatchError::new_err(msg),
+            _ => ModelError::new_err(msg),
         },
     }
 }
@@ -719,10 +725,83 @@ fn sweep<'py>(
     Ok(arr(py, &[nm, nn, np, 12], out))
 }
 
+/// An immutable kinematic model of an OpenSim-style musculoskeletal model.
+///
+/// Kinematics(model_json) with the JSON written by musdisc.io.osim.read_osim. Poses are
+/// (p, n_coordinates) float64 arrays of coordinate values (rad for rotational, m for
+/// translational coordinates), in the model's coordinate order.
+#[pyclass(frozen, module = "musdisc._core")]
+struct Kinematics {
+    inner: Arc<Model>,
+}
+
+fn poses_array(q: &PyReadonlyArray2<'_, f64>, nc: usize) -> PyResult<(usize, Vec<f64>)> {
+    let v = q.as_array();
+    if v.ncols() != nc {
+        return Err(shape_err("poses", &format!("(p, {nc})"), v.shape()));
+    }
+    Ok((v.nrows(), v.iter().copied().collect()))
+}
+
+#[pymethods]
+impl Kinematics {
+    #[new]
+    fn new(py: Python<'_>, model_json: String) -> PyResult<Self> {
+        let m = run(py, move || Ok(Model::from_json(&model_json)?))?;
+        Ok(Kinematics { inner: Arc::new(m) })
+    }
+    #[getter]
+    fn coordinate_names(&self) -> Vec<String> {
+        self.inner.spec.coordinates.iter().map(|c| c.name.clone()).collect()
+    }
+    #[getter]
+    fn body_names(&self) -> Vec<String> {
+        self.inner.spec.bodies.iter().map(|b| b.name.clone()).collect()
+    }
+    #[getter]
+    fn muscle_names(&self) -> Vec<String> {
+        self.inner.spec.muscles.iter().map(|m| m.name.clone()).collect()
+    }
+    /// Default coordinate values, (n_coordinates,).
+    #[getter]
+    fn default_pose<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
+        let v: Vec<f64> = self.inner.spec.coordinates.iter().map(|c| c.default).collect();
+        arr(py, &[v.len()], v)
+    }
+    /// Coordinate indices whose value changes muscle m's length.
+    fn spanned(&self, muscle: usize) -> PyResult<Vec<usize>> {
+        if muscle >= self.inner.n_muscles() {
+            return Err(shape_err("muscle index", &format!("< {}", self.inner.n_muscles()), &[muscle]));
+        }
+        Ok(self.inner.spanned(muscle).to_vec())
+    }
+    /// Body transforms in ground: (p, n_bodies, 4, 4).
+    fn body_transforms<'py>(&self, py: Python<'py>, poses: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyAny>> {
+        let (np, q) = poses_array(&poses, self.inner.n_coordinates())?;
+        let m = self.inner.clone();
+        let nb = m.n_bodies();
+        let out = run(py, move || kinematics::body_transforms(&m, &q))?;
+        Ok(arr(py, &[np, nb, 4, 4], out))
+    }
+    /// (lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq).
+    fn lengths_and_moment_arms<'py>(
+        &self,
+        py: Python<'py>,
+        poses: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let (np, q) = poses_array(&poses, self.inner.n_coordinates())?;
+        let m = self.inner.clone();
+        let (nm, nc) = (m.n_muscles(), m.n_coordinates());
+        let (l, r) = run(py, move || kinematics::lengths_and_moment_arms(&m, &q))?;
+        Ok((arr(py, &[np, nm], l), arr(py, &[np, nm, nc], r)))
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Muscle>()?;
+    m.add_class::<Kinematics>()?;
     m.add_function(wrap_pyfunction!(fit_point, m)?)?;
     m.add_function(wrap_pyfunction!(fit_line, m)?)?;
     m.add_function(wrap_pyfunction!(fit_plane, m)?)?;
