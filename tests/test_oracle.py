@@ -371,13 +371,7 @@ def test_symmetric_rectangle_does_not_depend_on_the_sign_of_its_long_axis():
     _assert_same_effect(symmetric_rectangle("as-is"), symmetric_rectangle("reversed"), range(1, 21))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Rust: for an area with zero skewness on both in-plane axes, principal() fixes each "
-    "axis sign by the farthest-point tie, i.e. by data order, so the frame's handedness (the "
-    "normal's sign) depends on the order; the bundle map pairs samples in strip-major order, "
-    "and the orientation candidates tie on symmetric geometry, so equal-area Y changes (n = 4, "
-    "6-20 here); strips is unaffected",
-)
 def test_symmetric_rectangle_does_not_depend_on_the_handedness_of_its_frame():
-    _assert_same_effect(symmetric_rectangle("as-is"), symmetric_rectangle("rows-swapped"), [4, 7])
+    """Plane normals point at the muscle's other end, so a mirrored principal frame (data order
+    deciding the axis signs of a symmetric area) gives the same lines."""
+    _assert_same_effect(symmetric_rectangle("as-is"), symmetric_rectangle("rows-swapped"), range(1, 21))

@@ -71,6 +71,8 @@ class Muscle:
         ref_bodies: list[str] | None = None,
     ) -> Array:
         """(p, 12 + 6k): F_o, M_o, F_i, M_i (N, N m), then per ref the two bones' moments."""
+    def line_shares(self, n: int, scheme: str = "equal-area") -> Array:
+        """(n,) force of each line as a multiple of F / n (bundle shares)."""
     def matrix_a(self, n: int, scheme: str = "equal-area") -> Array:
         """(12, n) unit wrenches."""
     def rank(self, n: int, scheme: str = "equal-area", rtol: float = 1e-8) -> tuple[int, list[float]]: ...

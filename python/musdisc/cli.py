@@ -186,10 +186,14 @@ def cmd_convergence(args) -> int:
         p = m["poses"][0]
         dc = p["density_converged"]
         dc = "not converged" if dc is None else f"{dc:.2f} lines/mm (n={p['n_converged']})"
+        # None: not judged (e.g. the moments about the centroids of a point-point muscle vanish)
+        erm, erf = p["e_r_moment_pct"], p["e_r_force_pct"]
+        erm = "n/a" if erm is None else f"{erm:.1f}%"
+        erf = "n/a" if erf is None else f"{erf:.2f}%"
         print(
             f"{m['name']:24} {'/'.join(m['origin_shapes'])}-{'/'.join(m['insertion_shapes'])}: "
             f"rank {m['rank']}, reduced n={p['n_reduced']}, large n={p['n_large']}, converged {dc}, "
-            f"e_r moment {p['e_r_moment_pct']:.1f}%, e_r force {p['e_r_force_pct']:.2f}%"
+            f"e_r moment {erm}, e_r force {erf}"
         )
     print(f"wrote {Path(args.out) / 'convergence.json'}", file=sys.stderr)
     return 0

@@ -62,6 +62,13 @@ project root when unset; any other unset variable is an error).
     (default false). ``sigma_N_per_cm2``: default muscle tension, N/cm^2 (default 30).
     ``expected``: for synthetic datasets, a JSON file holding an object of muscle name ->
     closed-form results, copied unchanged to ``Dataset.expected``.
+    ``tlem``: the TLEM 2.0 folder (``"${MUSDISC_SHARED_DATA}/tlem2"``, the one holding
+    ``tables_csv/``): the dataset is then the TLEM 2.0 lower limb read from its tables by
+    :func:`musdisc.io.tlem.load_tlem_dataset` (55 muscle parts, metres, common reference-pose
+    frame). ``units`` is then not needed (the tables fix their units; if given it must be "m"),
+    no other table ([nms], [[bodies]], [reference_points], [[muscles]]) may be given, and only
+    ``name``, ``root``, ``provenance``, ``licence`` (replacing TLEM's) and ``sigma_N_per_cm2``
+    (every muscle's tension) apply. Example: ``examples/tlem2_leg.toml``.
 
 ``[nms]`` (optional)
     ``file``: an NMSBuilder ``.nms`` file whose landmark clouds, landmarks and surfaces can be
@@ -176,7 +183,10 @@ DATASET_KEYS = (
     "synthetic",
     "sigma_N_per_cm2",
     "expected",
+    "tlem",
 )
+#: the [dataset] keys that apply to a TLEM 2.0 manifest (``tlem = ...``)
+TLEM_DATASET_KEYS = ("name", "units", "root", "provenance", "licence", "sigma_N_per_cm2", "tlem")
 NMS_KEYS = ("file", "units")
 BODY_KEYS = ("name", "meshes", "units")
 REFERENCE_KEYS = ("body", "landmark", "point", "units")
@@ -370,6 +380,14 @@ class _Loader:
                 raise InputError('missing the [dataset] table (with at least units = "mm")')
         with self.at("[dataset]"):
             ds = self.keys(doc["dataset"], DATASET_KEYS, "[dataset]")
+            if "tlem" in ds:
+                self.keys(ds, TLEM_DATASET_KEYS, "[dataset] of a TLEM 2.0 manifest (tlem = ...)")
+                if ds.get("units", "m") != "m":
+                    raise UnitsError(
+                        f"units = {ds['units']!r} with tlem: the TLEM 2.0 tables are in metres "
+                        "(remove units, or write units = \"m\")"
+                    )
+                ds = {"units": "m", **ds}
             if "units" not in ds:
                 raise UnitsError(
                     'missing required key \'units\': declare units = "mm" or units = "m" (the '
@@ -392,6 +410,8 @@ class _Loader:
             provenance = self.string(ds, "provenance") or ""
             licence = self.string(ds, "licence") or ""
             synthetic = self.boolean(ds, "synthetic", False)
+            if "tlem" in ds:
+                return self.tlem(doc, ds, provenance, licence)
         if "nms" in doc:
             with self.at("[nms]"):
                 t = self.keys(doc["nms"], NMS_KEYS, "[nms]")
@@ -441,6 +461,28 @@ class _Loader:
             synthetic=synthetic,
             expected=dict(expected),
         )
+
+    def tlem(self, doc: dict, ds: dict, provenance: str, licence: str) -> Dataset:
+        """The TLEM 2.0 dataset named by ``[dataset] tlem`` (with its few overrides)."""
+        import dataclasses
+
+        from musdisc.io.tlem import load_tlem_dataset
+
+        other = [k for k in doc if k != "dataset"]
+        if other:
+            raise InputError(
+                f"a TLEM 2.0 manifest (tlem = ...) takes only the [dataset] table; remove "
+                f"{', '.join(other)} (the dataset comes from the TLEM tables)"
+            )
+        folder = self.resolve(self.string(ds, "tlem", required=True) or "", "TLEM 2.0 folder (tlem)")
+        data = load_tlem_dataset(folder)
+        if "sigma_N_per_cm2" in ds:
+            data.muscles = tuple(dataclasses.replace(m, sigma_pa=self.sigma_pa) for m in data.muscles)
+        data.name = self.string(ds, "name") or data.name
+        data.provenance = provenance or data.provenance
+        data.licence = licence or data.licence
+        data.source = str(self.path)
+        return data
 
     def expected(self, ds: dict, muscles: tuple[str, ...]) -> dict:
         path = self.resolve(self.string(ds, "expected") or "", "expected-results file")

@@ -103,9 +103,17 @@ pub enum KinematicsError {
     #[error("joint {joint:?}: {reason}")]
     Joint { joint: String, reason: String },
     #[error("{what} index {index} is out of range (the model has {count})")]
-    Index { what: String, index: usize, count: usize },
+    Index {
+        what: String,
+        index: usize,
+        count: usize,
+    },
     #[error("body {body:?} has more than one parent joint ({first:?} and {second:?}); closed loops are not supported")]
-    NotATree { body: String, first: String, second: String },
+    NotATree {
+        body: String,
+        first: String,
+        second: String,
+    },
     #[error("poses: expected (p, {expected}) coordinate values, got {got} columns")]
     PoseShape { expected: usize, got: usize },
 }

@@ -12,13 +12,32 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "type")]
 pub enum FunctionSpec {
-    Constant { value: f64 },
-    Linear { slope: f64, intercept: f64 },
-    SimmSpline { x: Vec<f64>, y: Vec<f64> },
-    NaturalCubicSpline { x: Vec<f64>, y: Vec<f64> },
-    PiecewiseLinear { x: Vec<f64>, y: Vec<f64> },
-    Multiplier { scale: f64, function: Box<FunctionSpec> },
-    Polynomial { coefficients: Vec<f64> },
+    Constant {
+        value: f64,
+    },
+    Linear {
+        slope: f64,
+        intercept: f64,
+    },
+    SimmSpline {
+        x: Vec<f64>,
+        y: Vec<f64>,
+    },
+    NaturalCubicSpline {
+        x: Vec<f64>,
+        y: Vec<f64>,
+    },
+    PiecewiseLinear {
+        x: Vec<f64>,
+        y: Vec<f64>,
+    },
+    Multiplier {
+        scale: f64,
+        function: Box<FunctionSpec>,
+    },
+    Polynomial {
+        coefficients: Vec<f64>,
+    },
 }
 
 /// Cubic pieces y = y_k + b dx + c dx^2 + d dx^3 on [x_k, x_k+1).
@@ -49,13 +68,25 @@ impl Cubic {
         let n = x.len();
         let (mut b, mut c, mut d) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         if n < 2 {
-            return Cubic { x: x.to_vec(), y: y.to_vec(), b, c, d };
+            return Cubic {
+                x: x.to_vec(),
+                y: y.to_vec(),
+                b,
+                c,
+                d,
+            };
         }
         if n == 2 {
             let t = (x[1] - x[0]).max(TINY);
             b[0] = (y[1] - y[0]) / t;
             b[1] = b[0];
-            return Cubic { x: x.to_vec(), y: y.to_vec(), b, c, d };
+            return Cubic {
+                x: x.to_vec(),
+                y: y.to_vec(),
+                b,
+                c,
+                d,
+            };
         }
         let (nm1, nm2) = (n - 1, n - 2);
         d[0] = (x[1] - x[0]).max(TINY);
@@ -100,7 +131,13 @@ impl Cubic {
         }
         c[nm1] *= 3.0;
         d[nm1] = d[nm2];
-        Cubic { x: x.to_vec(), y: y.to_vec(), b, c, d }
+        Cubic {
+            x: x.to_vec(),
+            y: y.to_vec(),
+            b,
+            c,
+            d,
+        }
     }
 
     /// Natural cubic spline (second derivative zero at both ends).
@@ -112,7 +149,13 @@ impl Cubic {
                 b[0] = (y[1] - y[0]) / (x[1] - x[0]);
                 b[1] = b[0];
             }
-            return Cubic { x: x.to_vec(), y: y.to_vec(), b, c, d };
+            return Cubic {
+                x: x.to_vec(),
+                y: y.to_vec(),
+                b,
+                c,
+                d,
+            };
         }
         // second derivatives m_i: tridiagonal system, m_0 = m_{n-1} = 0
         let h: Vec<f64> = (0..n - 1).map(|i| x[i + 1] - x[i]).collect();
@@ -149,7 +192,13 @@ impl Cubic {
         }
         let k = n - 2;
         b[n - 1] = b[k] + 2.0 * c[k] * h[k] + 3.0 * d[k] * h[k] * h[k];
-        Cubic { x: x.to_vec(), y: y.to_vec(), b, c, d }
+        Cubic {
+            x: x.to_vec(),
+            y: y.to_vec(),
+            b,
+            c,
+            d,
+        }
     }
 
     fn eval(&self, t: f64) -> (f64, f64) {
@@ -164,13 +213,23 @@ impl Cubic {
             return (self.y[0] + (t - self.x[0]) * self.b[0], self.b[0]);
         }
         if t > self.x[n - 1] {
-            return (self.y[n - 1] + (t - self.x[n - 1]) * self.b[n - 1], self.b[n - 1]);
+            return (
+                self.y[n - 1] + (t - self.x[n - 1]) * self.b[n - 1],
+                self.b[n - 1],
+            );
         }
         // interval k with x[k] <= t < x[k+1] (t == x[n-1] uses the last interval's end)
-        let k = self.x.partition_point(|&v| v <= t).saturating_sub(1).min(n - 2);
+        let k = self
+            .x
+            .partition_point(|&v| v <= t)
+            .saturating_sub(1)
+            .min(n - 2);
         let dx = t - self.x[k];
         let (b, c, d) = (self.b[k], self.c[k], self.d[k]);
-        (self.y[k] + dx * (b + dx * (c + dx * d)), b + dx * (2.0 * c + 3.0 * d * dx))
+        (
+            self.y[k] + dx * (b + dx * (c + dx * d)),
+            b + dx * (2.0 * c + 3.0 * d * dx),
+        )
     }
 }
 
@@ -181,8 +240,12 @@ impl Function {
             FunctionSpec::Linear { slope, intercept } => Function::Linear(*slope, *intercept),
             FunctionSpec::SimmSpline { x, y } => Function::Spline(Cubic::fmm(x, y)),
             FunctionSpec::NaturalCubicSpline { x, y } => Function::Spline(Cubic::natural(x, y)),
-            FunctionSpec::PiecewiseLinear { x, y } => Function::PiecewiseLinear(x.clone(), y.clone()),
-            FunctionSpec::Multiplier { scale, function } => Function::Multiplier(*scale, Box::new(Function::from_spec(function))),
+            FunctionSpec::PiecewiseLinear { x, y } => {
+                Function::PiecewiseLinear(x.clone(), y.clone())
+            }
+            FunctionSpec::Multiplier { scale, function } => {
+                Function::Multiplier(*scale, Box::new(Function::from_spec(function)))
+            }
             FunctionSpec::Polynomial { coefficients } => Function::Polynomial(coefficients.clone()),
         }
     }
@@ -209,7 +272,13 @@ impl Function {
                 if n == 1 {
                     return (y[0], 0.0);
                 }
-                let k = if t <= x[0] { 0 } else if t >= x[n - 1] { n - 2 } else { x.partition_point(|&v| v <= t) - 1 };
+                let k = if t <= x[0] {
+                    0
+                } else if t >= x[n - 1] {
+                    n - 2
+                } else {
+                    x.partition_point(|&v| v <= t) - 1
+                };
                 let k = k.min(n - 2);
                 let s = (y[k + 1] - y[k]) / (x[k + 1] - x[k]);
                 (y[k] + s * (t - x[k]), s)
@@ -238,7 +307,11 @@ mod tests {
         for &t in ts {
             let h = 1e-6;
             let fd = (f.eval(t + h).0 - f.eval(t - h).0) / (2.0 * h);
-            assert!((fd - f.eval(t).1).abs() < 1e-6 * (1.0 + fd.abs()), "t {t}: {fd} vs {}", f.eval(t).1);
+            assert!(
+                (fd - f.eval(t).1).abs() < 1e-6 * (1.0 + fd.abs()),
+                "t {t}: {fd} vs {}",
+                f.eval(t).1
+            );
         }
     }
 
@@ -246,7 +319,10 @@ mod tests {
     fn splines_interpolate_and_differentiate() {
         let x = [-2.0, -1.0, 0.0, 0.5, 1.5, 3.0];
         let y = [0.3, -0.1, 0.2, 0.25, -0.4, 0.1];
-        for f in [Function::Spline(Cubic::fmm(&x, &y)), Function::Spline(Cubic::natural(&x, &y))] {
+        for f in [
+            Function::Spline(Cubic::fmm(&x, &y)),
+            Function::Spline(Cubic::natural(&x, &y)),
+        ] {
             for (a, b) in x.iter().zip(y) {
                 assert!((f.eval(*a).0 - b).abs() < 1e-12);
             }

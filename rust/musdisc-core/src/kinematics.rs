@@ -189,8 +189,13 @@ struct Joint {
 #[derive(Debug, Clone)]
 enum PointKind {
     Fixed,
-    Conditional { coord: usize, range: [f64; 2] },
-    Moving { f: [Option<(Function, usize)>; 3] },
+    Conditional {
+        coord: usize,
+        range: [f64; 2],
+    },
+    Moving {
+        f: Box<[Option<(Function, usize)>; 3]>,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -229,12 +234,17 @@ pub struct Workspace {
 }
 
 fn kerr(joint: &str, reason: String) -> KinematicsError {
-    KinematicsError::Joint { joint: joint.into(), reason }
+    KinematicsError::Joint {
+        joint: joint.into(),
+        reason,
+    }
 }
 
 impl Model {
     pub fn from_json(text: &str) -> Result<Model, KinematicsError> {
-        let spec: ModelSpec = serde_json::from_str(text).map_err(|e| KinematicsError::Json { message: e.to_string() })?;
+        let spec: ModelSpec = serde_json::from_str(text).map_err(|e| KinematicsError::Json {
+            message: e.to_string(),
+        })?;
         Model::new(spec)
     }
 
@@ -243,7 +253,11 @@ impl Model {
         let nc = spec.coordinates.len();
         let idx = |what: &str, i: usize, n: usize| -> Result<(), KinematicsError> {
             if i >= n {
-                Err(KinematicsError::Index { what: what.into(), index: i, count: n })
+                Err(KinematicsError::Index {
+                    what: what.into(),
+                    index: i,
+                    count: n,
+                })
             } else {
                 Ok(())
             }
@@ -278,8 +292,13 @@ impl Model {
             }
         }
         if order.len() != spec.joints.len() {
-            let k = (0..spec.joints.len()).find(|k| !order.contains(k)).unwrap_or(0);
-            return Err(kerr(&spec.joints[k].name, "is not connected to ground through its parents".into()));
+            let k = (0..spec.joints.len())
+                .find(|k| !order.contains(k))
+                .unwrap_or(0);
+            return Err(kerr(
+                &spec.joints[k].name,
+                "is not connected to ground through its parents".into(),
+            ));
         }
         let mut joints = Vec::with_capacity(order.len());
         for &k in &order {
@@ -290,7 +309,12 @@ impl Model {
                 let rotation = match a.kind.as_str() {
                     "rotation" => true,
                     "translation" => false,
-                    other => return Err(kerr(&j.name, format!("axis {a_i} has kind {other:?}; use rotation or translation"))),
+                    other => {
+                        return Err(kerr(
+                            &j.name,
+                            format!("axis {a_i} has kind {other:?}; use rotation or translation"),
+                        ))
+                    }
                 };
                 if a.coordinates.len() > 1 {
                     return Err(kerr(
@@ -310,7 +334,12 @@ impl Model {
                 if !(n > 0.0 && n.is_finite()) {
                     return Err(kerr(&j.name, format!("axis {a_i} has zero length")));
                 }
-                axes.push(Axis { rotation, axis: v / n, coord, f: Function::from_spec(&a.function) });
+                axes.push(Axis {
+                    rotation,
+                    axis: v / n,
+                    coord,
+                    f: Function::from_spec(&a.function),
+                });
             }
             coords.sort_unstable();
             joints.push(Joint {
@@ -339,14 +368,26 @@ impl Model {
             let mut own: Vec<usize> = Vec::new();
             for p in &m.points {
                 idx(&format!("body of a path point of {}", m.name), p.body, nb)?;
-                let offset = p.frame_offset.as_ref().map(frame_matrix).unwrap_or_else(Matrix4::identity);
+                let offset = p
+                    .frame_offset
+                    .as_ref()
+                    .map(frame_matrix)
+                    .unwrap_or_else(Matrix4::identity);
                 let kind = match p.kind.as_str() {
                     "fixed" => PointKind::Fixed,
                     "conditional" => {
-                        let coord = p.coordinate.ok_or_else(|| kerr(&m.name, format!("conditional point {:?} has no coordinate", p.name)))?;
+                        let coord = p.coordinate.ok_or_else(|| {
+                            kerr(
+                                &m.name,
+                                format!("conditional point {:?} has no coordinate", p.name),
+                            )
+                        })?;
                         idx("coordinate", coord, nc)?;
                         own.push(coord);
-                        PointKind::Conditional { coord, range: p.range.unwrap_or_else(wide) }
+                        PointKind::Conditional {
+                            coord,
+                            range: p.range.unwrap_or_else(wide),
+                        }
                     }
                     "moving" => {
                         let mk = |f: &Option<FunctionSpec>, c: Option<usize>| -> Result<Option<(Function, usize)>, KinematicsError> {
@@ -359,17 +400,31 @@ impl Model {
                                 _ => Ok(None),
                             }
                         };
-                        let f = [mk(&p.x, p.x_coordinate)?, mk(&p.y, p.y_coordinate)?, mk(&p.z, p.z_coordinate)?];
+                        let f = [
+                            mk(&p.x, p.x_coordinate)?,
+                            mk(&p.y, p.y_coordinate)?,
+                            mk(&p.z, p.z_coordinate)?,
+                        ];
                         for (_, c) in f.iter().flatten() {
                             if *c != usize::MAX {
                                 own.push(*c);
                             }
                         }
-                        PointKind::Moving { f }
+                        PointKind::Moving { f: Box::new(f) }
                     }
-                    other => return Err(kerr(&m.name, format!("path point {:?} has unknown type {other:?}", p.name))),
+                    other => {
+                        return Err(kerr(
+                            &m.name,
+                            format!("path point {:?} has unknown type {other:?}", p.name),
+                        ))
+                    }
                 };
-                points.push(Point { body: p.body, offset, location: Vector3::from(p.location), kind });
+                points.push(Point {
+                    body: p.body,
+                    offset,
+                    location: Vector3::from(p.location),
+                    kind,
+                });
             }
             // spanned: coordinates that some but not all path bodies depend on, and those of
             // conditional and moving points
@@ -386,7 +441,12 @@ impl Model {
             spanned.dedup();
             paths.push(Path { points, spanned });
         }
-        Ok(Model { spec, joints, paths, body_deps })
+        Ok(Model {
+            spec,
+            joints,
+            paths,
+            body_deps,
+        })
     }
 
     pub fn n_coordinates(&self) -> usize {
@@ -407,7 +467,12 @@ impl Model {
     }
 
     /// Joint transform X_FM and its derivatives with respect to its coordinates.
-    fn joint_transform(&self, j: &Joint, q: &[f64], d: &mut Vec<(usize, Matrix4<f64>)>) -> Matrix4<f64> {
+    fn joint_transform(
+        &self,
+        j: &Joint,
+        q: &[f64],
+        d: &mut Vec<(usize, Matrix4<f64>)>,
+    ) -> Matrix4<f64> {
         d.clear();
         let mut rots: Vec<(Matrix3<f64>, Matrix3<f64>, Option<usize>)> = Vec::with_capacity(3);
         let mut t = P3::zeros();
@@ -532,7 +597,13 @@ impl Model {
     }
 
     /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc).
-    pub fn length_and_moment_arms(&self, m: usize, q: &[f64], ws: &mut Workspace, ma: &mut [f64]) -> f64 {
+    pub fn length_and_moment_arms(
+        &self,
+        m: usize,
+        q: &[f64],
+        ws: &mut Workspace,
+        ma: &mut [f64],
+    ) -> f64 {
         let nc = self.n_coordinates();
         self.path_points(m, q, ws);
         ma.iter_mut().for_each(|v| *v = 0.0);
@@ -556,7 +627,11 @@ impl Model {
 fn check_poses(model: &Model, q: &[f64]) -> Result<usize, Error> {
     let nc = model.n_coordinates();
     if nc == 0 || q.len() % nc != 0 {
-        return Err(KinematicsError::PoseShape { expected: nc, got: q.len() }.into());
+        return Err(KinematicsError::PoseShape {
+            expected: nc,
+            got: q.len(),
+        }
+        .into());
     }
     Ok(q.len() / nc)
 }
@@ -595,7 +670,9 @@ pub fn body_transforms(model: &Model, q: &[f64]) -> Result<Vec<f64>, Error> {
         .into_par_iter()
         .map_init(Workspace::default, |ws, p| {
             let x = model.body_transforms(&q[p * nc..(p + 1) * nc], ws);
-            x.iter().flat_map(|m| m.transpose().iter().copied().collect::<Vec<f64>>()).collect()
+            x.iter()
+                .flat_map(|m| m.transpose().iter().copied().collect::<Vec<f64>>())
+                .collect()
         })
         .collect();
     Ok(rows.concat())

@@ -65,6 +65,16 @@ pub struct MuscleGeometry {
     /// principal extents (the distance between separate sub-areas is not attachment).
     pub origin_longest: f64,
     pub insertion_longest: f64,
+    /// Orientation of every correspondence of every bundle's path, per scheme (strips,
+    /// equal-area), decided once at build time.
+    orders: [Vec<Vec<usize>>; 2],
+}
+
+fn scheme_slot(s: Scheme) -> usize {
+    match s {
+        Scheme::Strips => 0,
+        Scheme::EqualArea => 1,
+    }
 }
 
 fn fit_area(a: &AreaInput, c: &ClassifyOptions, o: &FitOptions) -> Result<Fit, FitError> {
@@ -170,7 +180,16 @@ impl MuscleGeometry {
         };
         let (po, pi) = (all(origins), all(insertions));
         let (pro, pri) = (crate::fit::principal(&po), crate::fit::principal(&pi));
-        Ok(MuscleGeometry {
+        // plane normals point at the other end of the muscle, which fixes the handedness of
+        // each plane's frame by anatomy rather than by the order of the data
+        let (mut of, mut inf, mut vf) = (of, inf, vf);
+        for f in of.iter_mut() {
+            orient_plane(f, &pri.centroid);
+        }
+        for f in inf.iter_mut().chain(vf.iter_mut()) {
+            orient_plane(f, &pro.centroid);
+        }
+        let mut g = MuscleGeometry {
             origin_longest: of.iter().map(Fit::longest).sum(),
             insertion_longest: inf.iter().map(Fit::longest).sum(),
             origins: of,
@@ -179,7 +198,28 @@ impl MuscleGeometry {
             bundles: out,
             origin_centroid: pro.centroid,
             insertion_centroid: pri.centroid,
-        })
+            orders: [Vec::new(), Vec::new()],
+        };
+        for scheme in [Scheme::Strips, Scheme::EqualArea] {
+            let orders = (0..g.bundles.len())
+                .map(|b| {
+                    let path = g.path(b);
+                    let pairs = g.granularity(&g.bundles[b], scheme);
+                    sample_path(&path, ORIENTATION_SAMPLES, scheme, pairs, None).1
+                })
+                .collect();
+            g.orders[scheme_slot(scheme)] = orders;
+        }
+        Ok(g)
+    }
+
+    /// The areas of bundle b's path: origin sub-area, vias, insertion sub-area.
+    fn path(&self, b: usize) -> Vec<&Fit> {
+        let b = &self.bundles[b];
+        std::iter::once(&self.origins[b.origin])
+            .chain(self.vias.iter().map(|(f, _)| f))
+            .chain(std::iter::once(&self.insertions[b.insertion]))
+            .collect()
     }
 
     /// Longest dimension of the muscle's attachments (the longer of origin and insertion, each
@@ -301,14 +341,11 @@ impl MuscleGeometry {
             }
             points.push(self.insertion_centroid);
         } else {
-            for (b, &m) in self.bundles.iter().zip(&alloc) {
-                let path: Vec<&Fit> = std::iter::once(&self.origins[b.origin])
-                    .chain(self.vias.iter().map(|(f, _)| f))
-                    .chain(std::iter::once(&self.insertions[b.insertion]))
-                    .collect();
+            for (bi, (b, &m)) in self.bundles.iter().zip(&alloc).enumerate() {
+                let path = self.path(bi);
                 let pairs = self.granularity(b, scheme);
-                let (_, orders) = sample_path(&path, ORIENTATION_SAMPLES, scheme, pairs, None);
-                let (cols, _) = sample_path(&path, m, scheme, pairs, Some(&orders));
+                let orders = &self.orders[scheme_slot(scheme)][bi];
+                let (cols, _) = sample_path(&path, m, scheme, pairs, Some(orders));
                 // the bundle carries the share w_b / W of the force, spread evenly over its lines;
                 // as a factor of the mean force per line F / n
                 let share = n as f64 * b.weight / wsum / m as f64;
@@ -332,6 +369,20 @@ impl MuscleGeometry {
         };
         lines.check()?;
         Ok(lines)
+    }
+}
+
+/// Turns a plane fit's frame so that its normal points towards `target` (v = normal x u).
+fn orient_plane(f: &mut Fit, target: &P3) {
+    if let Fit::Plane(p) = f {
+        if (target - p.centroid).dot(&p.normal) < 0.0 {
+            p.normal = -p.normal;
+            p.v_axis = -p.v_axis;
+            for q in p.polygon.iter_mut() {
+                q[1] = -q[1];
+            }
+            p.polygon.reverse(); // keep it counter-clockwise in (u, v)
+        }
     }
 }
 

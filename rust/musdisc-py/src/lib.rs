@@ -8,10 +8,12 @@ use musdisc_core::convergence::{
 };
 use musdisc_core::effect::{generalised_force, matrix_a, rank, Pose, RefPoint, RANK_RTOL};
 use musdisc_core::fit::{self, ClassifyOptions, Fit, FitOptions, Shape, P3};
+use musdisc_core::kinematics::{self, Model};
 use musdisc_core::lines::{AreaInput, Body, MuscleGeometry};
 use musdisc_core::sampling::Scheme;
-use musdisc_core::kinematics::{self, Model};
-use musdisc_core::{batch, EffectError as CoreEffectError, Error, FitError, KinematicsError, LinesError};
+use musdisc_core::{
+    batch, EffectError as CoreEffectError, Error, FitError, KinematicsError, LinesError,
+};
 use nalgebra::Matrix3;
 use numpy::ndarray::{Array, IxDyn};
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -578,6 +580,19 @@ impl Muscle {
         Ok(arr(py, &[np, 12 + 6 * k], out))
     }
 
+    /// Force of each of the n lines as a multiple of F / n, (n,): 1 for a single-bundle muscle;
+    /// with several bundles each bundle carries exactly its weight's share of F.
+    #[pyo3(signature = (n, scheme="equal-area"))]
+    fn line_shares<'py>(
+        &self,
+        py: Python<'py>,
+        n: usize,
+        scheme: &str,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let l = self.lines_of(py, n, scheme_of(scheme)?)?;
+        Ok(arr(py, &[l.n], l.shares.clone()))
+    }
+
     /// A (12, n): column k is Y of line k with unit force, in the reference pose.
     #[pyo3(signature = (n, scheme="equal-area"))]
     fn matrix_a<'py>(
@@ -752,31 +767,60 @@ impl Kinematics {
     }
     #[getter]
     fn coordinate_names(&self) -> Vec<String> {
-        self.inner.spec.coordinates.iter().map(|c| c.name.clone()).collect()
+        self.inner
+            .spec
+            .coordinates
+            .iter()
+            .map(|c| c.name.clone())
+            .collect()
     }
     #[getter]
     fn body_names(&self) -> Vec<String> {
-        self.inner.spec.bodies.iter().map(|b| b.name.clone()).collect()
+        self.inner
+            .spec
+            .bodies
+            .iter()
+            .map(|b| b.name.clone())
+            .collect()
     }
     #[getter]
     fn muscle_names(&self) -> Vec<String> {
-        self.inner.spec.muscles.iter().map(|m| m.name.clone()).collect()
+        self.inner
+            .spec
+            .muscles
+            .iter()
+            .map(|m| m.name.clone())
+            .collect()
     }
     /// Default coordinate values, (n_coordinates,).
     #[getter]
     fn default_pose<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
-        let v: Vec<f64> = self.inner.spec.coordinates.iter().map(|c| c.default).collect();
+        let v: Vec<f64> = self
+            .inner
+            .spec
+            .coordinates
+            .iter()
+            .map(|c| c.default)
+            .collect();
         arr(py, &[v.len()], v)
     }
     /// Coordinate indices whose value changes muscle m's length.
     fn spanned(&self, muscle: usize) -> PyResult<Vec<usize>> {
         if muscle >= self.inner.n_muscles() {
-            return Err(shape_err("muscle index", &format!("< {}", self.inner.n_muscles()), &[muscle]));
+            return Err(shape_err(
+                "muscle index",
+                &format!("< {}", self.inner.n_muscles()),
+                &[muscle],
+            ));
         }
         Ok(self.inner.spanned(muscle).to_vec())
     }
     /// Body transforms in ground: (p, n_bodies, 4, 4).
-    fn body_transforms<'py>(&self, py: Python<'py>, poses: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyAny>> {
+    fn body_transforms<'py>(
+        &self,
+        py: Python<'py>,
+        poses: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let (np, q) = poses_array(&poses, self.inner.n_coordinates())?;
         let m = self.inner.clone();
         let nb = m.n_bodies();
