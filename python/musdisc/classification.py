@@ -225,9 +225,7 @@ def agreement_table(dataset: Dataset, labels) -> list[dict]:
                         f"{row['needed_points']} a {row['label']} needs"
                     )
                 if shape == "point" and len(pts) > 1 and expected != "point":
-                    notes.append(
-                        f"longest extent {row['extents_mm'][0]:.1f} mm is below the point threshold"
-                    )
+                    notes.append(f"longest extent {row['extents_mm'][0]:.1f} mm is below the point threshold")
                 if len(shared) > 1:
                     gp = _distinct(np.concatenate([_side_points(muscles[x], side) for x in shared]))
                     gs = classify(gp)["shape"]

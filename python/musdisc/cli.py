@@ -6,6 +6,7 @@
     musdisc effect DATASET -n 12                 # generalised force vectors Y_n
     musdisc convergence DATASET --out DIR        # density sweeps, minimum lines, large vs reduced
     musdisc report DIR                           # DIR/report.html with figures
+    musdisc momentarms MODEL.osim --motion POSES.mot --out MA.csv
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
 Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
@@ -199,6 +200,36 @@ def cmd_convergence(args) -> int:
     return 0
 
 
+def cmd_momentarms(args) -> int:
+    import warnings
+
+    from musdisc.atomic import write_text
+    from musdisc.io.motion import read_motion
+    from musdisc.kinematics import KinematicModel, PoseRangeWarning
+
+    km = KinematicModel.from_osim(args.model)
+    motion = read_motion(args.motion)
+    q = km.poses_from_motion(motion, missing=args.missing)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PoseRangeWarning)
+        km.check_ranges(q, where=str(args.motion))
+    for w in caught:
+        print(f"musdisc momentarms: warning: {w.message}", file=sys.stderr)
+    _, ma = km.lengths_and_moment_arms(q)
+    spans = [km.spanned(m) for m in range(len(km.muscle_names))]
+    rows = ["time,muscle,coordinate,moment_arm_m"]
+    for p, t in enumerate(motion.time):
+        for m, name in enumerate(km.muscle_names):
+            for c in spans[m]:
+                rows.append(f"{t:.6g},{name},{km.coordinate_names[c]},{ma[p, m, c]:.10g}")
+    write_text(args.out, "\n".join(rows) + "\n")
+    print(
+        f"wrote {args.out}: {len(motion.time)} poses x {sum(len(s) for s in spans)} muscle-coordinate pairs",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def cmd_report(args) -> int:
     from musdisc.report import write_report
 
@@ -319,6 +350,15 @@ def parser() -> argparse.ArgumentParser:
         "comma list (default 0.01:1:0.01)",
     )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    s = add("momentarms", "moment arms (-dL/dq, m) of every muscle about every coordinate it spans, "
+            "for every pose of a motion file", cmd_momentarms)
+    s.add_argument("model", help="OpenSim 4 model (.osim)")
+    s.add_argument("--motion", required=True,
+                   help=".mot/.sto with one pose per row (degrees when its header says inDegrees=yes)")
+    s.add_argument("--out", required=True, help="CSV to write: time,muscle,coordinate,moment_arm_m")
+    s.add_argument("--missing", choices=["error", "default"], default="error",
+                   help="coordinates absent from the motion: an error (default) or their default values")
 
     s = add("report", "write DIR/report.html with figures from a convergence run", cmd_report)
     s.add_argument("dir", help="folder written by `musdisc convergence`")

@@ -88,7 +88,8 @@ class KinematicModel:
             from musdisc.errors import UnknownNameError
 
             raise UnknownNameError(
-                f"{self.source or 'the model'} has no muscle {name!r}; it has: " + ", ".join(self.muscle_names)
+                f"{self.source or 'the model'} has no muscle {name!r}; it has: "
+                + ", ".join(self.muscle_names)
             ) from None
 
     def spanned(self, muscle: int | str) -> list[int]:

@@ -416,9 +416,7 @@ def _label(t: _Csv, line: int, text: str) -> ShapeLabel | None:
         return None
     m = _LABEL.match(text.strip())
     if not m:
-        raise t.error(
-            line, f"attachment label {text!r} is none of Point, Line (k), Area, LineArea (k), '-'"
-        )
+        raise t.error(line, f"attachment label {text!r} is none of Point, Line (k), Area, LineArea (k), '-'")
     kind = m.group(1).lower()
     order = int(m.group(2)) if m.group(2) else None
     if kind in ("line", "linearea") and order not in (1, 2, 3):
@@ -438,7 +436,10 @@ def _table1(t: _Csv) -> tuple[MusclePart, ...]:
     last: dict[int, tuple[str, int]] = {}
     for line, row in rows:
         if len(row) < 5:
-            raise t.error(line, f"expected at least 5 columns (muscle, # elements, type, origin, insertion), got {row!r}")
+            raise t.error(
+                line,
+                f"expected at least 5 columns (muscle, # elements, type, origin, insertion), got {row!r}",
+            )
         t.no_extra(line, row, 7)
         name = row[0]
         if not name:
@@ -454,7 +455,9 @@ def _table1(t: _Csv) -> tuple[MusclePart, ...]:
             text = row[col]
             if not text:  # a merged cell in the xlsx: the label above continues
                 if col not in last:
-                    raise t.error(line, f"no {('origin', 'insertion')[col - 3]} label and none above to continue")
+                    raise t.error(
+                        line, f"no {('origin', 'insertion')[col - 3]} label and none above to continue"
+                    )
                 text, start = last[col]
             else:
                 start = len(parsed)
@@ -470,10 +473,8 @@ def _table1(t: _Csv) -> tuple[MusclePart, ...]:
     out = []
     for line, name, n, kind, labels, mass, vol in parsed:
         shared = []
-        for col, (lab, start) in enumerate(labels):
-            group = [
-                p[1] for j, p in enumerate(parsed) if j >= start and p[4][col][1] == start
-            ]
+        for col, (_lab, start) in enumerate(labels):
+            group = [p[1] for j, p in enumerate(parsed) if j >= start and p[4][col][1] == start]
             shared.append(tuple(group) if group else (name,))
         out.append(
             MusclePart(
@@ -563,10 +564,14 @@ def _table_a7(t: _Csv, elements: tuple[Element, ...], notes: list[str]) -> dict[
         if len(row) < 5:
             raise t.error(line, f"expected 5 columns, got {row!r}")
         t.no_extra(line, row, 5)
-        fl, ts, pa, pcsa = (t.number(line, row[c], h) for c, h in zip(
-            range(1, 5), ("fibre length (cm)", "tendon slack length (cm)", "pennation (rad)", "PCSA (cm2)"),
-            strict=True,
-        ))
+        fl, ts, pa, pcsa = (
+            t.number(line, row[c], h)
+            for c, h in zip(
+                range(1, 5),
+                ("fibre length (cm)", "tendon slack length (cm)", "pennation (rad)", "PCSA (cm2)"),
+                strict=True,
+            )
+        )
         if fl <= 0 or pcsa <= 0 or ts < 0:
             raise t.error(line, "fibre length and PCSA must be positive, tendon slack length non-negative")
         rows.append((line, row[0], fl * 1e-2, ts * 1e-2, pa, pcsa * 1e-4))
@@ -653,7 +658,8 @@ def _table_a6(t: _Csv, notes: list[str]) -> tuple[Joint, ...]:
         j = next((x for x in out if x.name == jname), None)
         if j is None or (j.parent, j.child) != (parent, child):
             raise t.error(
-                t.rows[-1][0], f"expected joint {jname!r} between {parent} (first row) and {child} (second row)"
+                t.rows[-1][0],
+                f"expected joint {jname!r} between {parent} (first row) and {child} (second row)",
             )
     return tuple(out)
 
@@ -705,7 +711,9 @@ def _table_a1(t: _Csv) -> tuple[SegmentInertia, ...]:
         axes, moments, bounds = [], [], []
         for (ln, row), (ax, px) in zip(block, (("Ix", "Px"), ("Iy", "Py"), ("Iz", "Pz")), strict=True):
             if row[5] != ax or row[9] != px:
-                raise t.error(ln, f"expected {ax} in column 6 and {px} in column 10, got {row[5]!r}, {row[9]!r}")
+                raise t.error(
+                    ln, f"expected {ax} in column 6 and {px} in column 10, got {row[5]!r}, {row[9]!r}"
+                )
             axes.append(t.vector(ln, row[6:9], f"principal axis {ax}"))
             text = row[10].replace(" ", "")
             if text.startswith("<"):
@@ -732,7 +740,9 @@ def _table_a5(t: _Csv) -> tuple[WrapCylinder, ...]:
         r = t.number(line, row[8], f"{row[0]} radius")
         n = float(np.linalg.norm(a))
         if not 0.99 < n < 1.01 or r <= 0:
-            raise t.error(line, f"cylinder {row[0]!r}: the axis must be a unit vector and the radius positive")
+            raise t.error(
+                line, f"cylinder {row[0]!r}: the axis must be a unit vector and the radius positive"
+            )
         out.append(WrapCylinder(row[0], seg, c, a / n, r, line))
     return tuple(out)
 
@@ -882,7 +892,9 @@ def _area(
 ) -> Area:
     segs = {pp.segment for _, pp in items}
     if len(segs) != 1:
-        raise InputError(f"{tables.source('A3')}: {part}: the {what} points lie on several segments {sorted(segs)}")
+        raise InputError(
+            f"{tables.source('A3')}: {part}: the {what} points lie on several segments {sorted(segs)}"
+        )
     seg = segs.pop()
     pts = [origins[seg] + pp.position for _, pp in items if pp.position is not None]
     merged = _merge(pts)
