@@ -274,7 +274,7 @@ def test_dataset_muscles(tables, dataset):
     edl = dataset.muscle("extensor_digitorum_longus")
     assert [v.body for v in edl.vias] == ["tibia"] * 4 + ["foot"] * 2
     gm = dataset.muscle("gastrocnemius_medialis")  # tibial vias of a femur-to-foot muscle
-    assert "via 2 lies on the tibia" in gm.notes and "tibia" in gm.vias[1].source
+    assert "vias 2-7 lie on the tibia" in gm.notes and "tibia" in gm.vias[1].source
     psoas = dataset.muscle("psoas_major")
     assert psoas.origins[0].body == "pelvis" and not psoas.vias and "spine" in psoas.notes
     assert "no insertion" in dataset.muscle("tibialis_posterior_medialis").notes

@@ -32,6 +32,7 @@ also classifies the union of the group's points (``group_shape``, ``group_agree`
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 
 import numpy as np
@@ -69,8 +70,6 @@ def expected_shape(label) -> str | None:
     if label is None:
         return None
     if isinstance(label, str):
-        import re
-
         text = label.strip()
         if text in ("", "-"):
             return None

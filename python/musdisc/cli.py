@@ -182,6 +182,8 @@ def cmd_convergence(args) -> int:
         tolerance=args.tolerance,
         muscles=args.muscle,
         progress=not args.no_progress,
+        poses=args.poses,
+        about=args.about,
     )
     for m in res["muscles"]:
         p = m["poses"][0]
@@ -350,15 +352,40 @@ def parser() -> argparse.ArgumentParser:
         "comma list (default 0.01:1:0.01)",
     )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.add_argument(
+        "--poses",
+        choices=["reference", "rom"],
+        default="reference",
+        help="reference: the dataset as digitised; rom: the model's default pose and the "
+        "extreme poses of the chapter's Table 2 (needs [kinematics] in the manifest)",
+    )
+    s.add_argument(
+        "--about",
+        choices=["centroid", "joint"],
+        default="centroid",
+        help="judge moments about the attachment centroids (Chapter 3) or about the "
+        "centres of the joints each muscle spans (Chapter 4; needs [kinematics])",
+    )
 
-    s = add("momentarms", "moment arms (-dL/dq, m) of every muscle about every coordinate it spans, "
-            "for every pose of a motion file", cmd_momentarms)
+    s = add(
+        "momentarms",
+        "moment arms (-dL/dq, m) of every muscle about every coordinate it spans, "
+        "for every pose of a motion file",
+        cmd_momentarms,
+    )
     s.add_argument("model", help="OpenSim 4 model (.osim)")
-    s.add_argument("--motion", required=True,
-                   help=".mot/.sto with one pose per row (degrees when its header says inDegrees=yes)")
+    s.add_argument(
+        "--motion",
+        required=True,
+        help=".mot/.sto with one pose per row (degrees when its header says inDegrees=yes)",
+    )
     s.add_argument("--out", required=True, help="CSV to write: time,muscle,coordinate,moment_arm_m")
-    s.add_argument("--missing", choices=["error", "default"], default="error",
-                   help="coordinates absent from the motion: an error (default) or their default values")
+    s.add_argument(
+        "--missing",
+        choices=["error", "default"],
+        default="error",
+        help="coordinates absent from the motion: an error (default) or their default values",
+    )
 
     s = add("report", "write DIR/report.html with figures from a convergence run", cmd_report)
     s.add_argument("dir", help="folder written by `musdisc convergence`")

@@ -170,12 +170,22 @@ def analyse_muscle(
     large_density: float = 1.0,
     poses: np.ndarray | None = None,
     pose_names: list[str] | None = None,
+    pose_info: list[dict] | None = None,
+    refs: tuple[list[str], np.ndarray | None, list[str]] | None = None,
+    about_refs: bool = False,
 ) -> tuple[dict, dict]:
-    """Analyses one muscle under both schemes. Returns (JSON entry, geometry arrays)."""
+    """Analyses one muscle under both schemes. Returns (JSON entry, geometry arrays).
+
+    poses : (p, 4, 4) rigid transforms of the insertion side (default: the dataset's pose);
+    refs : (names, (k, 3) points in metres, bodies 'origin'|'insertion') for extra moments
+    (default: the dataset's reference points); about_refs : judge them instead of the centroids.
+    """
     core = build(muscle)
     force = muscle.max_force_n
-    ref_names, refs, ref_bodies = _reference_points(dataset, muscle)
+    ref_names, refs, ref_bodies = refs if refs is not None else _reference_points(dataset, muscle)
     pose_names = pose_names or ["reference"]
+    if poses is not None:
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
     dens = np.asarray(densities, dtype=np.float64)
     by_scheme = {
         s: core.convergence(
@@ -187,6 +197,7 @@ def analyse_muscle(
             large_density=large_density,
             tolerance=tolerance,
             scheme=s,
+            about_refs=about_refs,
         )
         for s in SCHEMES
     }
@@ -202,6 +213,7 @@ def analyse_muscle(
         e = pc["errors"]
         entry = {
             "pose": name,
+            **(pose_info[p] if pose_info else {}),
             "n_large": pc["n_large"],
             "density_converged": pc["density_converged"],
             "n_converged": pc["n_converged"],
@@ -214,9 +226,9 @@ def analyse_muscle(
             "reduced": _vectors(np.asarray(pc["y_reduced"]), pc["n_reduced"], ref_names),
             "schemes": {},
         }
-        if not pc["judged"][1]:
+        if not about_refs and not pc["judged"][1]:
             entry["e_r_moment_insertion_pct"] = None
-        if not pc["judged"][0]:
+        if not about_refs and not pc["judged"][0]:
             entry["e_r_moment_origin_pct"] = None
         for s, res in by_scheme.items():
             q = res[p]
@@ -316,15 +328,36 @@ def run_dataset(
     large_density: float = 1.0,
     muscles: list[str] | None = None,
     progress: bool = False,
+    poses: str = "reference",
+    about: str = "centroid",
 ) -> dict:
     """Runs the Chapter 3 study on ``dataset`` and writes the results into ``out_dir``.
 
+    poses : "reference" (the dataset as digitised) or "rom" (the model's default pose and the
+    extreme poses of the chapter's Table 2, one coordinate at a time; needs [kinematics]);
+    about : "centroid" (moments about the attachment centroids, as Chapter 3) or "joint"
+    (about the centres of the joints the muscle spans, as Chapter 4; needs [kinematics]).
     Returns the content of ``convergence.json``. Nothing is written unless every muscle succeeds.
     """
-    from musdisc.errors import ParameterError
+    from musdisc.errors import InputError, ParameterError
 
     if scheme not in SCHEMES:
         raise ParameterError(f"scheme must be one of {', '.join(SCHEMES)}; got {scheme!r}")
+    if poses not in ("reference", "rom"):
+        raise ParameterError(f"poses must be 'reference' or 'rom'; got {poses!r}")
+    if about not in ("centroid", "joint"):
+        raise ParameterError(f"about must be 'centroid' or 'joint'; got {about!r}")
+    link = None
+    if poses == "rom" or about == "joint":
+        from musdisc.rom import link_dataset
+
+        link = link_dataset(dataset)
+        if link is None:
+            raise InputError(
+                f"{dataset.source}: --poses rom and --about joint need a [kinematics] table in the "
+                "manifest linking the dataset's bodies to a kinematic model (see musdisc.rom)"
+            )
+    rom = link.poses() if (link is not None and poses == "rom") else None
     dens = DEFAULT_DENSITIES if densities is None else tuple(float(d) for d in densities)
     selected = [dataset.muscle(m) for m in muscles] if muscles else list(dataset.muscles)
     from tqdm.auto import tqdm
@@ -333,8 +366,28 @@ def run_dataset(
     bar = tqdm(selected, desc="convergence", unit="muscle", disable=not progress, leave=False)
     for m in bar:
         bar.set_postfix_str(m.name)
+        kw: dict = {}
+        if rom is not None:
+            kw["poses"] = link.transforms(m, np.array([p.q for p in rom]))
+            kw["pose_names"] = [p.name for p in rom]
+            kw["pose_info"] = [
+                {"coordinate": p.coordinate, "value_deg": p.value_deg, "note": p.note} for p in rom
+            ]
+        if about == "joint":
+            centres = link.joint_centres(m)
+            if not centres:
+                raise InputError(
+                    f"muscle {m.name!r} spans no joint of the kinematic model between its origin and "
+                    "insertion bodies; use --about centroid"
+                )
+            kw["refs"] = (
+                [c.name for c in centres],
+                np.array([c.point for c in centres]),
+                [c.side for c in centres],
+            )
+            kw["about_refs"] = True
         entry, geo = analyse_muscle(
-            dataset, m, scheme=scheme, densities=dens, tolerance=tolerance, large_density=large_density
+            dataset, m, scheme=scheme, densities=dens, tolerance=tolerance, large_density=large_density, **kw
         )
         entries.append(entry)
         geometry.update(geo)
@@ -359,6 +412,10 @@ def run_dataset(
             "densities_per_mm": list(dens),
             "large_density_per_mm": large_density,
             "rank_rtol": 1e-8,
+            "poses": poses,
+            "about": about,
+            "kinematic_model": link.km.source if link is not None else None,
+            "kinematics_notes": list(link.notes) if link is not None else [],
         },
         "reference_points": {
             name: {"body": body, "point_m": np.asarray(p)}

@@ -120,6 +120,8 @@ class Dataset:
     synthetic: bool = False
     #: closed-form generalised force vectors, for synthetic datasets (muscle -> dict)
     expected: dict[str, dict] = field(default_factory=dict)
+    #: how the dataset's bodies move: the manifest's [kinematics] table (see musdisc.rom)
+    kinematics: dict = field(default_factory=dict)
 
     def muscle(self, name: str) -> Muscle:
         for m in self.muscles:

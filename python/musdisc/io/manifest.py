@@ -173,7 +173,9 @@ MAX_AREA_EXTENT_M = 0.5
 #: largest plausible extent of a whole muscle (origins, vias, insertions), metres
 MAX_MUSCLE_EXTENT_M = 3.0
 
-TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles")
+TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles", "kinematics")
+#: [kinematics]: the model that moves the dataset's bodies (see musdisc.rom)
+KINEMATICS_KEYS = ("model", "build", "frames", "bodies", "pose")
 DATASET_KEYS = (
     "name",
     "units",
@@ -460,7 +462,19 @@ class _Loader:
             source=str(self.path),
             synthetic=synthetic,
             expected=dict(expected),
+            kinematics=self.kinematics(doc),
         )
+
+    def kinematics(self, doc: dict) -> dict:
+        """The [kinematics] table, with the model path resolved (musdisc.rom reads it)."""
+        if "kinematics" not in doc:
+            return {}
+        with self.at("[kinematics]"):
+            t = dict(self.keys(doc["kinematics"], KINEMATICS_KEYS, "[kinematics]"))
+            if "model" in t:
+                t["model"] = str(self.resolve(self.string(t, "model", required=True) or "", "kinematic model"))
+            t["manifest"] = str(self.path)
+            return t
 
     def tlem(self, doc: dict, ds: dict, provenance: str, licence: str) -> Dataset:
         """The TLEM 2.0 dataset named by ``[dataset] tlem`` (with its few overrides)."""
@@ -468,7 +482,7 @@ class _Loader:
 
         from musdisc.io.tlem import load_tlem_dataset
 
-        other = [k for k in doc if k != "dataset"]
+        other = [k for k in doc if k not in ("dataset", "kinematics")]
         if other:
             raise InputError(
                 f"a TLEM 2.0 manifest (tlem = ...) takes only the [dataset] table; remove "
@@ -482,6 +496,7 @@ class _Loader:
         data.provenance = provenance or data.provenance
         data.licence = licence or data.licence
         data.source = str(self.path)
+        data.kinematics = self.kinematics(doc) or data.kinematics
         return data
 
     def expected(self, ds: dict, muscles: tuple[str, ...]) -> dict:

@@ -98,11 +98,11 @@ Muscles
     ``"range"`` ([lo, hi]); the point is on the path when lo - 1e-5 <= q <= hi + 1e-5 (OpenSim's
     tolerance). Moving points add ``"x"``, ``"y"``, ``"z"`` (functions, always present: a
     missing ``x_location`` is OpenSim's default Constant 0, not the ``location`` component) and
-    ``"x_coordinate"``, ``"y_coordinate"``, ``"z_coordinate"`` (indices, or null: then the
-    function is evaluated at 0). Their location component is the function of the coordinate
-    CLAMPED to the coordinate's range; their ``location`` is ignored by OpenSim (it sets it to
-    NaN) and is given here as in the file, or zeros. The path length is the sum of the distances
-    between consecutive active points in ground.
+    ``"x_coordinate"``, ``"y_coordinate"``, ``"z_coordinate"`` (indices; OpenSim 4.6 requires
+    all three sockets, naming the same coordinate). Their location component is the function of
+    the coordinate CLAMPED to the coordinate's range; their ``location`` is ignored by OpenSim
+    (it sets it to NaN) and is given here as in the file, or zeros. The path length is the sum
+    of the distances between consecutive active points in ground.
 
 Warnings
     Components that are not represented are listed in ``warnings`` and each emitted as an
@@ -762,7 +762,10 @@ class _Reader:
                 holder = p.child(f"{axis}_location")
                 fn = None if holder is None else self.inner_function(holder, where)
                 out[axis] = fn if fn is not None else {"type": "Constant", "value": 0.0}
-                coords.append(self.coord_socket(p, f"socket_{axis}_coordinate"))
+                c = self.coord_socket(p, f"socket_{axis}_coordinate")
+                if c is None:
+                    raise self.err(p, f"{where} has no <socket_{axis}_coordinate> (OpenSim requires it)")
+                coords.append(c)
             if len(set(coords)) > 1:
                 raise self.err(p, f"{where}: x, y and z must depend on one coordinate (OpenSim requires it)")
             for axis, c in zip("xyz", coords, strict=True):

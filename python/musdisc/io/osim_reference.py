@@ -61,9 +61,12 @@ Path points
 
 Coordinates
     ``q`` is a 1-D array in the model's coordinate order (``default_q`` gives the default
-    pose). Locked coordinates are not special here: OpenSim's lock is a constraint that holds
-    the coordinate at the value the state has (initially ``default``); its kinematics is that
-    of the same q. Clamping is not applied to q either.
+    pose). Locked coordinates are not special here: in OpenSim a locked coordinate keeps the
+    value it has in the state (initially ``default``): ``Coordinate.setValue`` refuses to change
+    it (with a warning) and the lock constraint holds its speed at zero, but the kinematics at a
+    given q are those of the same q. Clamping is not applied to q either (OpenSim clamps a
+    clamped coordinate only in ``setValue(..., enforceConstraints=True)``); so callers set locked
+    coordinates to their default and keep clamped ones in range, as OpenSim would.
 """
 
 from __future__ import annotations
@@ -334,11 +337,8 @@ def _point_location(model: dict, point: dict, q: np.ndarray) -> np.ndarray:
     out = np.zeros(3)
     for i, axis in enumerate("xyz"):
         c = point[f"{axis}_coordinate"]
-        if c is None:
-            v = 0.0
-        else:
-            lo, hi = model["coordinates"][c]["range"]
-            v = min(max(q[c], lo), hi)  # OpenSim clamps to the coordinate's range here
+        lo, hi = model["coordinates"][c]["range"]
+        v = min(max(q[c], lo), hi)  # OpenSim clamps to the coordinate's range here
         out[i] = eval_function(point[axis], v)
     return out
 

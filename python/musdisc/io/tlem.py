@@ -372,7 +372,7 @@ class _Csv:
         return np.array([self.number(line, c, f"{what} {a}") for c, a in zip(cells, "XYZ", strict=False)])
 
     def header(self, need: tuple[str, ...], n_rows: int = 1) -> None:
-        """Checks that the first non-blank rows (joined per column) hold the named columns."""
+        """Checks that the first ``n_rows`` rows hold the named columns (case-insensitive)."""
         if not self.rows:
             raise self.error(1, "the file is empty")
         text = " ".join(c.lower() for _, row in self.rows[:n_rows] for c in row)
@@ -928,19 +928,24 @@ def _muscle(tables: TlemTables, part: MusclePart, origins: dict[str, np.ndarray]
         notes.append(f"{missing} has no insertion in Table A3; the insertion area is the other elements'")
     o_seg = ori[0][1].segment
     i_seg = ins[0][1].segment
-    origin = _area(tables, part.name, "origin", ori, origins, o_seg, "origin")  # type: ignore[arg-type]
+    o_what = "origin" if ori[0][1].kind == "origin" else "origin: their via 1 points, spine origin missing"
+    origin = _area(tables, part.name, "origin", ori, origins, o_seg, o_what)  # type: ignore[arg-type]
     insertion = _area(tables, part.name, "insertion", ins, origins, i_seg, "insertion")  # type: ignore[arg-type]
     vias = []
+    moved: dict[tuple[str, str], list[int]] = {}
     for k, items in enumerate(via_items):
         seg = items[0][1].segment
         body = seg
         if seg not in (o_seg, i_seg):
             body = o_seg if _tree_distance(seg, o_seg) < _tree_distance(seg, i_seg) else i_seg
-            notes.append(
-                f"via {k + 1} lies on the {seg}, neither the origin ({o_seg}) nor the insertion ({i_seg}) "
-                f"body: assigned to the {body} (musdisc muscles span two bodies)"
-            )
+            moved.setdefault((seg, body), []).append(k + 1)
         vias.append(_area(tables, part.name, f"via_{k + 1}", items, origins, body, f"via {k + 1}, {seg}"))
+    for (seg, body), ks in moved.items():
+        which = f"via {ks[0]} lies" if len(ks) == 1 else f"vias {_ranges(ks)} lie"
+        notes.append(
+            f"{which} on the {seg}, neither the origin ({o_seg}) nor the insertion ({i_seg}) body: "
+            f"assigned to the {body} (musdisc muscles span two bodies)"
+        )
     arch = [tables.architecture[e.name] for e in els]
     pcsa = float(sum(a.pcsa_m2 for a in arch))
     notes.append(f"PCSA {pcsa * 1e4:.3g} cm^2: the sum of the elements' Table A7 PCSA")
@@ -994,7 +999,7 @@ def load_tlem_dataset(folder: str | Path, *, meshes: bool = True) -> Dataset:
         mesh_list, lost = _meshes(tables.folder, origins)
         missing += lost
     provenance = (
-        f"{PROVENANCE}. Tables {tables.folder}/tables_csv (Table 1, A1-A3, A5-A7); reference pose: all "
+        f"{PROVENANCE}. Tables {tables.folder.name}/tables_csv (Table 1, A1-A3, A5-A7); reference pose: all "
         "segment frames parallel, segments joined at the Table A6 joint centres, common frame = pelvis "
         "frame (origin at the right hip centre, x anterior, y superior, z right)"
     )

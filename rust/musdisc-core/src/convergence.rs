@@ -23,6 +23,9 @@ pub struct ConvergenceOptions {
     pub tolerance: f64,
     pub scheme: Scheme,
     pub rank_rtol: f64,
+    /// Judge convergence and the large-vs-reduced moment errors on the moments about the extra
+    /// reference points (joint centres) instead of the attachment centroids.
+    pub about_refs: bool,
 }
 
 impl Default for ConvergenceOptions {
@@ -33,6 +36,7 @@ impl Default for ConvergenceOptions {
             tolerance: 0.05,
             scheme: Scheme::EqualArea,
             rank_rtol: RANK_RTOL,
+            about_refs: false,
         }
     }
 }
@@ -73,13 +77,17 @@ pub struct Errors {
     pub e_r_force_pct: f64,
 }
 
-pub fn errors(large: &[f64], reduced: &[f64]) -> Errors {
+/// Errors with the moment part made of the origin-bone moments at `origin_slots` and the
+/// insertion-bone moments at `insertion_slots` (offsets of 3-vectors in Y).
+pub fn errors_about(large: &[f64], reduced: &[f64], origin_slots: &[usize], insertion_slots: &[usize]) -> Errors {
     let pct = |e: f64, n: f64| if n > 0.0 { 100.0 * e / n } else { f64::NAN };
-    let m = [(3, 6), (9, 12)];
+    let o: Vec<(usize, usize)> = origin_slots.iter().map(|&s| (s, s + 3)).collect();
+    let i: Vec<(usize, usize)> = insertion_slots.iter().map(|&s| (s, s + 3)).collect();
+    let m: Vec<(usize, usize)> = o.iter().chain(&i).copied().collect();
     let f = [(0, 3), (6, 9)];
     let (eam, nm) = (diff_norm(large, reduced, &m), norm_of(large, &m));
-    let (eao, no) = (diff_norm(large, reduced, &[(3, 6)]), norm(large, 3, 6));
-    let (eai, ni) = (diff_norm(large, reduced, &[(9, 12)]), norm(large, 9, 12));
+    let (eao, no) = (diff_norm(large, reduced, &o), norm_of(large, &o));
+    let (eai, ni) = (diff_norm(large, reduced, &i), norm_of(large, &i));
     let (eaf, nf) = (diff_norm(large, reduced, &f), norm_of(large, &f));
     Errors {
         e_a_moment: eam,
@@ -91,6 +99,11 @@ pub fn errors(large: &[f64], reduced: &[f64]) -> Errors {
         e_a_force: eaf,
         e_r_force_pct: pct(eaf, nf),
     }
+}
+
+/// Errors of the moments about the attachment centroids (the chapter's eqs. 2.4-2.5).
+pub fn errors(large: &[f64], reduced: &[f64]) -> Errors {
+    errors_about(large, reduced, &[3], &[9])
 }
 
 #[derive(Debug, Clone)]
@@ -321,7 +334,13 @@ pub fn convergence(
             }
         }
         let y_reduced = y_at(n_reduced, p);
-        let errors = errors(&y_large, &y_reduced);
+        let errors = if opts.about_refs {
+            let o: Vec<usize> = (0..refs.len()).map(|r| 12 + 6 * r).collect();
+            let i: Vec<usize> = (0..refs.len()).map(|r| 15 + 6 * r).collect();
+            errors_about(&y_large, &y_reduced, &o, &i)
+        } else {
+            errors(&y_large, &y_reduced)
+        };
         out.push(PoseConvergence {
             n_large,
             y_large,

@@ -676,7 +676,7 @@ impl Muscle {
     }
 
     /// Density sweep and large-vs-reduced errors in each pose: list of dicts (one per pose).
-    #[pyo3(signature = (force, poses=None, refs=None, ref_bodies=None, densities=None, large_density=1.0, tolerance=0.05, scheme="equal-area", rank_rtol=RANK_RTOL))]
+    #[pyo3(signature = (force, poses=None, refs=None, ref_bodies=None, densities=None, large_density=1.0, tolerance=0.05, scheme="equal-area", rank_rtol=RANK_RTOL, about_refs=false))]
     #[allow(clippy::too_many_arguments)]
     fn convergence<'py>(
         &self,
@@ -690,12 +690,17 @@ impl Muscle {
         tolerance: f64,
         scheme: &str,
         rank_rtol: f64,
+        about_refs: bool,
     ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        if about_refs && refs.is_none() {
+            return Err(errors::ParameterError::new_err("about_refs=True needs reference points (refs)"));
+        }
         let mut opts = ConvergenceOptions {
             scheme: scheme_of(scheme)?,
             large_density_per_mm: large_density,
             tolerance,
             rank_rtol,
+            about_refs,
             ..Default::default()
         };
         if let Some(d) = densities {
