@@ -175,7 +175,7 @@ MAX_MUSCLE_EXTENT_M = 3.0
 
 TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles", "kinematics")
 #: [kinematics]: the model that moves the dataset's bodies (see musdisc.rom)
-KINEMATICS_KEYS = ("model", "build", "frames", "bodies", "pose")
+KINEMATICS_KEYS = ("model", "build", "tlem", "frames", "bodies", "pose")
 DATASET_KEYS = (
     "name",
     "units",
@@ -471,8 +471,9 @@ class _Loader:
             return {}
         with self.at("[kinematics]"):
             t = dict(self.keys(doc["kinematics"], KINEMATICS_KEYS, "[kinematics]"))
-            if "model" in t:
-                t["model"] = str(self.resolve(self.string(t, "model", required=True) or "", "kinematic model"))
+            for key in ("model", "tlem"):
+                if key in t:
+                    t[key] = str(self.resolve(self.string(t, key, required=True) or "", f"kinematics {key}"))
             t["manifest"] = str(self.path)
             return t
 
