@@ -88,7 +88,9 @@ def test_moment_arms_equal_opensim(km, tmp_path, monkeypatch):
     muscles = model.getMuscles()
     rng = np.random.default_rng(11)
     lo, hi = km.ranges[:, 0], km.ranges[:, 1]
-    poses = [p.q for p in rom_poses(km)] + [lo + (hi - lo) * rng.uniform(0.05, 0.95, len(lo)) for _ in range(2)]
+    poses = [p.q for p in rom_poses(km)] + [
+        lo + (hi - lo) * rng.uniform(0.05, 0.95, len(lo)) for _ in range(2)
+    ]
     worst_r = worst_l = worst_x = 0.0
     n = 0
     for q in poses:

@@ -759,11 +759,15 @@ def sample_points(x) -> np.ndarray:
     return np.unique(np.concatenate([np.linspace(lo - 0.6 * w, hi + 0.6 * w, 301), x, mids]))
 
 
-def xy_function(osim, cls_or_name, x, y):
+def xy_function(osim, cls_or_name, x, y, keep: list):
+    """An OpenSim x-y function with these knots (``keep`` holds what the SWIG proxy needs alive)."""
     if isinstance(cls_or_name, str):  # a type only registered by name (NaturalCubicSpline)
-        f = osim.SimmSpline.safeDownCast(osim.OpenSimObject.getDefaultInstanceOfType(cls_or_name).clone())
+        obj = osim.OpenSimObject.getDefaultInstanceOfType(cls_or_name).clone()
+        keep.append(obj)  # owns the C++ object; the down-cast proxy does not
+        f = osim.SimmSpline.safeDownCast(obj)
     else:
         f = cls_or_name()
+    keep.append(f)
     for a, b in zip(x, y, strict=True):
         f.addPoint(a, b)
     return f
@@ -782,7 +786,8 @@ def test_xy_functions_equal_opensims(osim, kind, knots):
     x, y = KNOTS[knots]
     cls = {"SimmSpline": osim.SimmSpline, "NaturalCubicSpline": "NaturalCubicSpline",
            "PiecewiseLinear": osim.PiecewiseLinearFunction}[kind]
-    assert_same(osim, xy_function(osim, cls, x, y), {"type": kind, "x": x, "y": y}, sample_points(x))
+    keep: list = []
+    assert_same(osim, xy_function(osim, cls, x, y, keep), {"type": kind, "x": x, "y": y}, sample_points(x))
 
 
 def test_natural_cubic_spline_is_read_as_a_simm_spline(osim):
@@ -801,11 +806,17 @@ def test_simple_functions_equal_opensims(osim):
     # coefficients are highest power first
     assert ref.eval_function({"type": "Polynomial", "coefficients": [1.0, 2.0, 3.0]}, 2.0) == 11.0
     x, y = KNOTS["uneven"]
-    inner = xy_function(osim, osim.SimmSpline, x, y)
+    keep: list = []
+    inner = xy_function(osim, osim.SimmSpline, x, y, keep)
     mult = osim.MultiplierFunction(inner, 1.7)
+    inner.thisown = False  # MultiplierFunction adopts its function (C++ ownership)
     nested = {"type": "Multiplier", "scale": 1.7, "function": {"type": "SimmSpline", "x": x, "y": y}}
     assert_same(osim, mult, nested, sample_points(x))
-    twice = osim.MultiplierFunction(osim.MultiplierFunction(osim.LinearFunction(1.0, 0.5), -2.0), 0.25)
+    lin = osim.LinearFunction(1.0, 0.5)
+    once = osim.MultiplierFunction(lin, -2.0)
+    lin.thisown = False
+    twice = osim.MultiplierFunction(once, 0.25)
+    once.thisown = False
     linear = {"type": "Linear", "slope": 1.0, "intercept": 0.5}
     inner_m = {"type": "Multiplier", "scale": -2.0, "function": linear}
     assert_same(osim, twice, {"type": "Multiplier", "scale": 0.25, "function": inner_m}, xs)

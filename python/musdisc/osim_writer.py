@@ -365,10 +365,15 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
             el.remove(old)
             path = ET.Element("GeometryPath", {"name": old.get("name", "path")})
             el.insert(i, path)
-        for c in list(path):
-            if c.tag in ("PathWrapSet", "PathPointSet"):
+        children = list(path)
+        old_points = path.find("PathPointSet")
+        i = children.index(old_points) if old_points is not None else 0
+        path.insert(i, _path_points(line_name, spec.lines[k], frames))
+        for j, c in enumerate(children):
+            if c.tag in ("PathWrapSet", "PathPointSet", "PathPoint", "ConditionalPathPoint"):
                 path.remove(c)
-        path.insert(0, _path_points(line_name, spec.lines[k], frames))
+                if c.tag == "PathWrapSet" and j > 0 and children[j - 1].tag is ET.Comment:
+                    path.remove(children[j - 1])  # the wrap set's description
         out.append(el)
     return out
 

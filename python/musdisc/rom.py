@@ -150,7 +150,7 @@ def link_dataset(dataset: Dataset) -> KinematicLink | None:
         x_db = {b: x[n] for n, b in enumerate(km.body_names)}
     else:
         raise InputError(f"{src}: [kinematics] frames must be \"body\" or \"ground\", got {frames!r}")
-    link = KinematicLink(km, body_map, x_db, source=src)
+    link = KinematicLink(km, body_map, x_db, source=src, notes=list(km.model.get("notes", [])))
     for m in dataset.muscles:  # every body must exist in the model
         link.muscle_bodies(m)
     return link
