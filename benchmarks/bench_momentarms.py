@@ -47,7 +47,11 @@ def main(argv=None) -> int:
         "muscles": len(km.muscle_names),
         "muscle_coordinate_pairs": pairs,
         "poses": args.poses,
-        "musdisc": {"seconds": best, "evaluations_per_s": evals / best, "us_per_evaluation": 1e6 * best / evals},
+        "musdisc": {
+            "seconds": best,
+            "evaluations_per_s": evals / best,
+            "us_per_evaluation": 1e6 * best / evals,
+        },
     }
     try:
         import opensim as osim
@@ -62,7 +66,10 @@ def main(argv=None) -> int:
                 state = model.initSystem()
                 coords = model.getCoordinateSet()
                 muscles = model.getMuscles()
-                objs = [(muscles.get(k), km.muscle_index(muscles.get(k).getName())) for k in range(muscles.getSize())]
+                objs = [
+                    (muscles.get(k), km.muscle_index(muscles.get(k).getName()))
+                    for k in range(muscles.getSize())
+                ]
                 cobj = [coords.get(n) for n in km.coordinate_names]
                 n_os, worst = 0, 0.0
                 t0 = time.perf_counter()

@@ -52,9 +52,10 @@ def test_lhdl_kinematics(motion, n, last):
     assert m.columns == HIP_COLUMNS and m.data.shape == (n, 9)
     assert m.in_degrees and m.header["version"] == "1" and m.header["nColumns"] == "10"
     np.testing.assert_allclose(m.time, np.round(np.arange(n) * 0.01, 10), atol=1e-12)
-    dof = {"hip_adduction": "hip_adduction_r", "hip_flexion": "hip_flexion_r", "hip_rotation": "hip_rotation_r"}
+    dof = {k: k + "_r" for k in ("hip_adduction", "hip_flexion", "hip_rotation")}
+    first = {"hip_adduction": -40.0, "hip_flexion": -10.0, "hip_rotation": -30.0}
     col = m.column(dof[motion])
-    assert col[-1] == last and col[0] == {"hip_adduction": -40.0, "hip_flexion": -10.0, "hip_rotation": -30.0}[motion]
+    assert col[0] == first[motion] and col[-1] == last
     assert np.all(np.diff(col) == 2.0)
     for other in set(dof.values()) - {dof[motion]}:
         assert np.all(m.column(other) == 0.0)
@@ -84,8 +85,9 @@ def test_lhdl_moment_arms(motion):
     assert m.name == "UNKNOWN" and not m.in_degrees
     assert m.columns == [f"hip_{motion}_r", *MUSCLES] and m.data.shape == (100, 9)
     np.testing.assert_array_equal(m.time, np.arange(100.0))
-    # the coordinate column is in degrees although the header says inDegrees=no (OpenSim's output)
-    lo, hi = {"flexion": (-10, 60), "adduction": (-40, 40), "rotation": (-30, 30)}[motion]
+    # the coordinate column is in degrees although the header says inDegrees=no (OpenSim's output);
+    # flexion spans the model's whole range (-10..90 deg), not the kinematics file's -10..60
+    lo, hi = {"flexion": (-10, 90), "adduction": (-40, 40), "rotation": (-30, 30)}[motion]
     assert m.column(f"hip_{motion}_r")[0] == lo and m.column(f"hip_{motion}_r")[-1] == hi
     assert np.all(np.abs(m.data[:, 1:]) < 0.1)  # moment arms, metres
     if motion == "flexion":
@@ -231,7 +233,7 @@ def sample():
     rng = np.random.default_rng(5)
     t = np.linspace(0.0, 1.0, 7)
     data = rng.normal(size=(7, 3)) * np.array([1.0, 1e-6, 1e4])
-    return t, ["hip_flexion_r", "knee angle", "psoas_r"], data
+    return t, ["hip_flexion_r", "knee_angle_r", "psoas_r"], data
 
 
 def test_write_sto_round_trip(tmp_path):
@@ -249,8 +251,10 @@ def test_write_sto_rejects_bad_shapes(tmp_path):
     t, cols, data = sample()
     with pytest.raises(ValueError, match="shape"):
         write_sto(tmp_path / "a.sto", t, cols[:2], data)
-    with pytest.raises(ValueError, match="tab"):
+    with pytest.raises(ValueError, match="white space"):
         write_sto(tmp_path / "a.sto", t, ["a\tb", "c", "d"], data)
+    with pytest.raises(ValueError, match="white space"):  # opensim.Storage splits labels on spaces
+        write_sto(tmp_path / "a.sto", t, ["knee angle", "c", "d"], data)
     with pytest.raises(ValueError, match="time"):
         write_sto(tmp_path / "a.sto", t, ["time", "c", "d"], data)
     assert not (tmp_path / "a.sto").exists()
@@ -272,11 +276,8 @@ def test_write_sto_is_read_by_opensim(tmp_path, monkeypatch):
     assert table.getNumRows() == 7 and list(table.getColumnLabels()) == cols
     assert table.getTableMetaDataAsString("inDegrees") == "yes"
     times = table.getIndependentColumn()
-    for i in range(7):
-        assert times[i] == t[i]
-        row = table.getRowAtIndex(i)
-        for j in range(3):
-            assert row[j] == data[i, j]
+    np.testing.assert_array_equal([times[i] for i in range(7)], t)
+    np.testing.assert_array_equal(table.getMatrix().to_numpy(), data)
 
     storage = osim.Storage(str(p))
     assert storage.getSize() == 7 and storage.getName() == "roundtrip" and storage.isInDegrees()

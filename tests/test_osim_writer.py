@@ -148,8 +148,7 @@ def test_names_forces_and_other_muscles_in_the_file(written, lhdl, n):
     forces = np.array([out_m[k]["max_isometric_force"] for k in _line_names(n)])
     np.testing.assert_allclose(forces, TOTAL_GMED * spec.shares / n, rtol=1e-15)
     assert forces.sum() == pytest.approx(TOTAL_GMED, rel=1e-12)
-    if n > 1:
-        assert np.ptp(forces) > 0 or n == 1  # unequal shares where given
+    assert (np.ptp(forces) > 1.0) == (n in (7, 40))  # unequal shares where given
     for k, name in enumerate(_line_names(n)):
         pts = out_m[name]["points"]
         assert [p["name"] for p in pts] == [f"{name}-P{j}" for j in range(1, len(spec.bodies) + 1)]
@@ -160,7 +159,7 @@ def test_names_forces_and_other_muscles_in_the_file(written, lhdl, n):
     assert root.tag == "OpenSimDocument" and root.get("Version") == "40600"
     text = path.read_text(encoding="utf-8")
     assert "Written by musdisc" in text and str(lhdl) in text and f"n = {n}" in text
-    assert "Rub" in text  # the Latin-1 credits survive, now as UTF-8
+    assert "Université Libre de Bruxelles" in text  # the Latin-1 credits survive, now as UTF-8
     assert not [p for p in path.parent.iterdir() if p.name.startswith(".")]  # no temporary files
 
 
@@ -226,7 +225,6 @@ def test_opensim_loads_names_forces_and_template(opensim_models, written, n):
     forces = np.array([muscles.get(name).getMaxIsometricForce() for name in _line_names(n)])
     np.testing.assert_allclose(forces, TOTAL_GMED * spec.shares / n, rtol=1e-15)
     assert forces.sum() == pytest.approx(TOTAL_GMED, rel=1e-12)
-    template = osim.Model  # noqa: F841 (keep the module referenced for the safeDownCast below)
     for name in _line_names(n):
         mu = muscles.get(name)
         assert mu.getConcreteClassName() == "Thelen2003Muscle"
@@ -273,7 +271,7 @@ def test_new_thelen_muscle_without_template(lhdl, base_km, tmp_path, monkeypatch
     extra = DiscretisedMuscle(
         "extra", spec.lines[:3], spec.bodies, 300.0,
         properties={"optimal_fiber_length": 0.08, "tendon_slack_length": 0.05,
-                    "pennation_angle_at_optimal": 0.1, "ignore_tendon_compliance": True},
+                    "pennation_angle_at_optimal": 0.1, "appliesForce": False},
     )
     out = write_discretised_osim(lhdl, tmp_path / "out" / "extra.osim", [extra], model_name="with_extra")
     monkeypatch.chdir(tmp_path)
@@ -285,7 +283,7 @@ def test_new_thelen_muscle_without_template(lhdl, base_km, tmp_path, monkeypatch
     assert mu.getConcreteClassName() == "Thelen2003Muscle"
     assert mu.getMaxIsometricForce() == 100.0
     assert (mu.getOptimalFiberLength(), mu.getTendonSlackLength()) == (0.08, 0.05)
-    assert mu.get_ignore_tendon_compliance() is True
+    assert mu.get_appliesForce() is False
 
 
 # --------------------------------------------------------------------------- references
@@ -317,11 +315,15 @@ def _with_references(lhdl: Path, tmp_path: Path) -> Path:
 			</objects>"""
     probes = """<ProbeSet name="probeset">
 			<objects>
-				<ActuatorPowerProbe name="pp"><actuator_names>glut_med1_r psoas_r</actuator_names></ActuatorPowerProbe>
+				<ActuatorPowerProbe name="pp">
+					<actuator_names>glut_med1_r psoas_r</actuator_names>
+				</ActuatorPowerProbe>
 			</objects>"""
     group = """</objects>
 			<groups>
-				<ObjectGroup name="abductors"><members>glut_med1_r glut_med2_r psoas_r glut_med3_r</members></ObjectGroup>
+				<ObjectGroup name="abductors">
+					<members>glut_med1_r glut_med2_r psoas_r glut_med3_r</members>
+				</ObjectGroup>
 			</groups>
 		</ForceSet>"""
     for old, new in (
@@ -353,8 +355,9 @@ def test_references_to_replaced_muscles(lhdl, base_km, tmp_path):
     assert members == _line_names(7) + ["psoas_r"]
     text = out.read_text(encoding="utf-8")
     assert "References removed" in text and "Groups updated" in text
+    after_note = text.split("-->", 1)[1]
     for m in GMED:
-        assert f">{m}<" not in text and f"/{m} " not in text and f"{m} " not in text.split("-->", 1)[1]
+        assert m not in after_note
 
 
 @pytest.mark.opensim
@@ -413,8 +416,11 @@ def test_opensim3_and_malformed_bases(lhdl_v3, base_km, tmp_path):
         write_discretised_osim(lhdl_v3, out, [gmed_spec(1, base_km)])
     assert "printToXML" in str(e.value) and str(lhdl_v3) in str(e.value)
     broken = tmp_path / "broken.osim"
-    broken.write_text('<?xml version="1.0"?>\n<OpenSimDocument Version="40000"><Model>\n</OpenSimDoc', "utf-8")
+    broken.write_text('<?xml version="1.0"?>\n<OpenSimDocument Version="40000"><Model>\n</Open', "utf-8")
     with pytest.raises(MalformedFileError, match="line 3"):
+        write_discretised_osim(broken, out, [gmed_spec(1, base_km)])
+    broken.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument>\n<Model>\n</Open', "utf-8")
+    with pytest.raises(MalformedFileError, match="line 4"):
         write_discretised_osim(broken, out, [gmed_spec(1, base_km)])
     other = tmp_path / "other.xml"
     other.write_text("<svg/>", "utf-8")
@@ -426,7 +432,7 @@ def test_opensim3_and_malformed_bases(lhdl_v3, base_km, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.osim", "other.xml"]
 
 
-def test_bad_specifications(lhdl, base_km, tmp_path):
+def test_bad_specifications(lhdl, base_km, written, tmp_path):
     good = gmed_spec(40, base_km)
     with pytest.raises(DiscretisedMuscleError, match="average 1"):
         _bad({"shares": np.full(40, 2.0)}, base_km)
@@ -448,11 +454,10 @@ def test_bad_specifications(lhdl, base_km, tmp_path):
     with pytest.raises(DiscretisedMuscleError, match="name"):
         _bad({"name": "gluteus medius"}, base_km)
     assert good.lines.flags.writeable is False
-    # a line named like a muscle that stays in the model
-    clash = _bad({"name": "glut_max", "lines": good.lines[:1], "replaces": ()}, base_km)
-    clash = DiscretisedMuscle("glut_max1", good.lines[:1], good.bodies, 10.0, template="glut_med1_r")
-    with pytest.raises(DiscretisedMuscleError, match="clash"):
-        write_discretised_osim(lhdl, tmp_path / "out.osim", [clash])
+    # lines named like muscles that stay in the model (a base that already has gluteus_medius_1..7)
+    clash = DiscretisedMuscle("gluteus_medius", good.lines[:3], good.bodies, 10.0, template="glut_max1_r")
+    with pytest.raises(DiscretisedMuscleError, match="clash with the force 'gluteus_medius_1'"):
+        write_discretised_osim(written[7][0], tmp_path / "out.osim", [clash])
     twice = [_bad({}, base_km), _bad({"name": "other", "replaces": ("glut_med1_r",)}, base_km)]
     with pytest.raises(DiscretisedMuscleError, match="replaced by both"):
         write_discretised_osim(lhdl, tmp_path / "out.osim", twice)

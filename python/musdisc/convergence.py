@@ -308,6 +308,25 @@ def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MAX_MESH
     return centres[used], inv.reshape(g.shape)
 
 
+def _agreement(dataset: Dataset) -> dict | None:
+    """The automatic shapes against the authors' own labels, for datasets that have them (TLEM
+    2.0 Table 1)."""
+    from musdisc.io.tlem import is_tlem_folder, read_tlem
+
+    folder = dataset.kinematics.get("tlem") or dataset.source
+    if not folder or not is_tlem_folder(folder):
+        import os
+
+        cand = os.path.join(str(folder), "..") if folder else None
+        if not (cand and is_tlem_folder(cand)):
+            return None
+        folder = cand
+    from musdisc.classification import agreement_summary, agreement_table
+
+    rows = agreement_table(dataset, read_tlem(folder))
+    return {"labels": "TLEM 2.0 Table 1 (Carbone et al. 2015)", "rows": rows, "summary": agreement_summary(rows)}
+
+
 def _csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     if rows:
@@ -425,6 +444,9 @@ def run_dataset(
     }
     if dataset.expected:
         result["expected"] = dataset.expected
+    agreement = _agreement(dataset)
+    if agreement is not None:
+        result["classification_agreement"] = agreement
     result = _clean(result)
     muscle_rows, sweep_rows = [], []
     for e in result["muscles"]:

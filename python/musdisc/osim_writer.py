@@ -98,7 +98,7 @@ class OsimWriterWarning(UserWarning):
     """References to a replaced muscle were removed from a controller, probe or other component."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DiscretisedMuscle:
     """n lines of action of one muscle, to be written as n muscles of an OpenSim model.
 
@@ -109,7 +109,8 @@ class DiscretisedMuscle:
     forces add up to ``max_isometric_force``. ``template`` names a muscle of the base model whose
     element (class and properties) every line copies, ``properties`` overrides scalar properties
     (``{"optimal_fiber_length": 0.07}``), ``replaces`` names base-model muscles to remove.
-    The arrays are copied and made read-only.
+    The arrays are copied and made read-only; instances compare (and hash) by identity, as
+    arrays have no single truth value.
     """
 
     name: str
@@ -266,9 +267,9 @@ def _parse(path: Path) -> ET.Element:
         parser.feed(text)
         root = parser.close()
     except ET.ParseError as e:
-        line = e.position[0] + (1 if m else 0) if hasattr(e, "position") else "?"
+        # the declaration was cut from line 1 without its newline: line numbers are the file's
         raise MalformedFileError(
-            f"{path} line {line}: not well-formed XML ({e}); is this an OpenSim .osim file?"
+            f"{path} line {e.position[0]}: not well-formed XML ({e}); is this an OpenSim .osim file?"
         ) from None
     return root
 
@@ -370,7 +371,7 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
         i = children.index(old_points) if old_points is not None else 0
         path.insert(i, _path_points(line_name, spec.lines[k], frames))
         for j, c in enumerate(children):
-            if c.tag in ("PathWrapSet", "PathPointSet", "PathPoint", "ConditionalPathPoint"):
+            if c.tag in ("PathWrapSet", "PathPointSet"):
                 path.remove(c)
                 if c.tag == "PathWrapSet" and j > 0 and children[j - 1].tag is ET.Comment:
                     path.remove(children[j - 1])  # the wrap set's description

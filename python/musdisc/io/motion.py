@@ -259,7 +259,8 @@ def write_sto(
 ) -> Path:
     """Write an OpenSim storage file (readable by ``opensim.Storage`` and ``TimeSeriesTable``).
 
-    time : (n,) s; columns : the m labels (without time); data : (n, m). The header has the
+    time : (n,) s; columns : the m labels (without time and without white space, which
+    ``opensim.Storage`` would split on); data : (n, m). The header has the
     name, ``version=1``, ``nRows``, ``nColumns`` (m + 1, counting time), ``inDegrees`` and
     ``endheader``; labels are tab-separated and numbers are written with full precision
     (``repr``; they read back exactly). Written atomically (temporary file, then renamed).
@@ -276,8 +277,9 @@ def write_sto(
     if not np.all(np.isfinite(t)):
         raise ValueError("time must be finite")
     for c in cols:
-        if not c or any(ch in c for ch in "\t\r\n") or c != c.strip():
-            raise ValueError(f"column label {c!r} is empty or has tabs, newlines or edge spaces")
+        if not c or any(ch.isspace() for ch in c):
+            raise ValueError(f"column label {c!r} is empty or has white space (opensim.Storage splits "
+                             "labels on white space)")
     if "time" in (c.lower() for c in cols):
         raise ValueError("'time' is written from the time argument; do not pass it as a column")
     if "\n" in name or "=" in name or not name.strip() or name.strip().lower() == "endheader":

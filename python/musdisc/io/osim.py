@@ -43,11 +43,17 @@ Coordinates
 Joints
     ``parent``/``child`` are the base bodies of the joint's ``socket_parent_frame`` and
     ``socket_child_frame``. Those sockets name a PhysicalOffsetFrame (usually one of the joint's
-    own ``<frames>``, whose ``socket_parent`` is a body path such as ``/bodyset/pelvis``,
-    ``../pelvis`` or another offset frame) or a body directly (``/bodyset/femur_r``,
-    ``/ground``); a frame attached to a body directly has the identity offset. An offset frame
-    on another offset frame is composed down to its body. ``orientation`` is OpenSim's
-    body-fixed X-Y-Z Euler angle sequence (R = Rx(a) Ry(b) Rz(c)), radians.
+    own ``<frames>``, whose ``socket_parent`` is a body path such as ``/bodyset/pelvis``, or
+    another offset frame) or a body directly (``/bodyset/femur_r``, ``/ground``); a socket
+    naming a body gives the identity offset. An offset frame on another offset frame is
+    composed down to its body (its ``orientation`` then comes from the composed rotation).
+    ``orientation`` is OpenSim's body-fixed X-Y-Z Euler angle sequence (R = Rx(a) Ry(b) Rz(c)),
+    radians. Socket paths are resolved as OpenSim does (absolute, or relative to the component
+    holding the socket: ``b1_offset`` from a joint is its own frame, ``..`` from a frame in a
+    body's ``<components>`` is the body); failing that, relative to the holder's owner, and
+    then as a name naming exactly one frame, so that ``../pelvis`` in a joint's frame (which
+    OpenSim 4.6 itself refuses) still means ``/bodyset/pelvis``. Frames may live in a joint's
+    ``<frames>``, a body's or the model's ``<components>`` or the ``<ComponentSet>``.
 
     ``axes`` describe X_FM(q), the transform from the parent offset frame F to the child offset
     frame M (conventions in :mod:`musdisc.io.osim_reference`): rotations about the rotation axes
