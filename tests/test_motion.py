@@ -209,6 +209,15 @@ def test_non_number_names_the_line(tmp_path):
         read_motion(p)
 
 
+def test_bad_header_values_name_the_line(tmp_path):
+    p = write(tmp_path, "deg.mot", "d\nversion=1\ninDegrees=maybe\nendheader\ntime\ta\n0\t1\n")
+    with pytest.raises(MalformedFileError, match=r"deg\.mot line 3: inDegrees='maybe'"):
+        read_motion(p)
+    p = write(tmp_path, "rows.mot", "d\nnRows=two\nendheader\ntime\ta\n0\t1\n")
+    with pytest.raises(MalformedFileError, match=r"rows\.mot line 2: header nRows='two'"):
+        read_motion(p)
+
+
 def test_no_endheader(tmp_path):
     p = write(tmp_path, "nohead.mot", "time\ta\n0\t1\n")
     with pytest.raises(MalformedFileError, match="endheader"):

@@ -7,6 +7,7 @@
     musdisc convergence DATASET --out DIR        # density sweeps, minimum lines, large vs reduced
     musdisc report DIR                           # DIR/report.html with figures
     musdisc momentarms MODEL.osim --motion POSES.mot --out MA.csv
+    musdisc build DATASET (--lines N | --density D | --converged) --osim OUT.osim
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
 Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
@@ -232,6 +233,25 @@ def cmd_momentarms(args) -> int:
     return 0
 
 
+def cmd_build(args) -> int:
+    from musdisc.build import build_osim
+
+    ds = _load(args.dataset)
+    counts = build_osim(
+        ds,
+        args.osim,
+        lines=args.lines,
+        density=args.density,
+        converged=args.converged,
+        scheme=args.scheme,
+        muscles=args.muscle,
+    )
+    for name, n in counts.items():
+        print(f"{name:24} {n} lines")
+    print(f"wrote {args.osim}: {sum(counts.values())} lines of action", file=sys.stderr)
+    return 0
+
+
 def cmd_report(args) -> int:
     from musdisc.report import write_report
 
@@ -366,6 +386,22 @@ def parser() -> argparse.ArgumentParser:
         help="judge moments about the attachment centroids (Chapter 3) or about the "
         "centres of the joints each muscle spans (Chapter 4; needs [kinematics])",
     )
+
+    s = add(
+        "build", "write the dataset's muscles discretised into lines of action as an OpenSim model", cmd_build
+    )
+    dataset(s)
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--lines", type=int, help="lines per muscle (the next admissible count is used)")
+    g.add_argument("--density", type=float, help="lines per mm of each muscle's longest attachment dimension")
+    g.add_argument(
+        "--converged",
+        action="store_true",
+        help="each muscle's converged line count (reference pose, 5%% tolerance)",
+    )
+    s.add_argument("--osim", required=True, help="OpenSim model to write (needs [kinematics] model)")
+    muscles(s)
+    scheme(s)
 
     s = add(
         "momentarms",

@@ -7,6 +7,9 @@ A dataset's ``[kinematics]`` table links it to a kinematic model::
     model = "opensim/LHDL_hip_r_v4.osim"          # OpenSim 4 model (relative to the dataset root)
     frames = "body"                                # how the dataset's coordinates relate to the model
     bodies = { pelvis = "pelvis", femur = "femur_r" }   # dataset body -> model body (default: same)
+    muscles = { gluteus_medius = ["glut_med1_r", "glut_med2_r", "glut_med3_r"] }  # model muscles
+    #                                  # a dataset muscle replaces in `musdisc build` (the first is the
+    #                                  # template whose properties every line keeps)
     # pose = { hip_flexion_r = 0.0 }               # with frames = "ground": the model pose (deg for
     #                                              # rotational, m for translational coordinates)
     #                                              # in which the data were digitised (default: defaults)

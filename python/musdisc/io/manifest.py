@@ -175,7 +175,7 @@ MAX_MUSCLE_EXTENT_M = 3.0
 
 TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles", "kinematics")
 #: [kinematics]: the model that moves the dataset's bodies (see musdisc.rom)
-KINEMATICS_KEYS = ("model", "build", "tlem", "frames", "bodies", "pose")
+KINEMATICS_KEYS = ("model", "build", "tlem", "frames", "bodies", "pose", "muscles")
 DATASET_KEYS = (
     "name",
     "units",

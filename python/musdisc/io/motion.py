@@ -144,6 +144,7 @@ def read_motion(path: str | Path) -> Motion:
 
     name = ""
     header: dict[str, str] = {}
+    header_line: dict[str, int] = {}
     comments: list[str] = []
     end = None
     first = next((ln.strip() for ln in lines if ln.strip()), "")
@@ -158,12 +159,14 @@ def read_motion(path: str | Path) -> Motion:
         kv = _KEY_VALUE.match(line)
         if kv:
             header[kv.group(1)] = kv.group(2)
+            header_line[kv.group(1)] = i + 1
             continue
         word, _, rest = line.partition(" ")
         if simm and word.lower() == "name" and not name:
             name = rest.strip()
         elif simm and re.fullmatch(r"[A-Za-z_]+", word):
             header[word] = rest.strip()
+            header_line[word] = i + 1
         elif not simm and line == first and not name:
             name = line
         else:
@@ -209,8 +212,8 @@ def read_motion(path: str | Path) -> Motion:
         raise MalformedFileError(f"{path}: the time column holds non-finite values")
     keep = [j for j in range(len(labels)) if j != t_col]
 
-    n_rows = _header_int(path, header, ("nRows", "datarows"))
-    n_cols = _header_int(path, header, ("nColumns", "datacolumns"))
+    n_rows = _header_int(path, header, header_line, ("nRows", "datarows"))
+    n_cols = _header_int(path, header, header_line, ("nColumns", "datacolumns"))
     if n_rows is not None and n_rows != len(rows):
         warnings.warn(f"{path}: the header says nRows={n_rows} but the file has {len(rows)} rows; "
                       f"reading the {len(rows)} rows", OpenSimWarning, stacklevel=2)
@@ -219,7 +222,7 @@ def read_motion(path: str | Path) -> Motion:
                       "labelled columns (with time); reading those", OpenSimWarning, stacklevel=2)
     deg = header.get("inDegrees", "no").strip().lower()
     if deg not in ("yes", "no", "true", "false"):
-        raise MalformedFileError(f"{path}: inDegrees={deg!r}; expected yes or no")
+        raise _bad(path, header_line["inDegrees"], f"inDegrees={deg!r}; expected yes or no")
     return Motion(
         name=name,
         time=time,
@@ -239,13 +242,13 @@ def _is_float(s: str) -> bool:
     return True
 
 
-def _header_int(path: Path, header: dict, keys: Sequence[str]) -> int | None:
+def _header_int(path: Path, header: dict, lines: dict, keys: Sequence[str]) -> int | None:
     for k in keys:
         if k in header:
             try:
                 return int(header[k])
             except ValueError:
-                raise MalformedFileError(f"{path}: header {k}={header[k]!r} is not an integer") from None
+                raise _bad(path, lines[k], f"header {k}={header[k]!r} is not an integer") from None
     return None
 
 

@@ -41,8 +41,9 @@ Functions (``eval_function``), as OpenSim 4.6 computes them
     * SimmSpline and NaturalCubicSpline (OpenSim 4.6 reads the latter as a SimmSpline): the
       Forsythe-Malcolm-Moler cubic spline ("Computer Methods for Mathematical Computations",
       routine SPLINE) with end conditions matching the third derivative at each end to that of
-      the cubic through the four end knots (divided differences; with 3 knots the third
-      derivative is 0 at both ends, with 2 knots the straight line). Every knot spacing is
+      the cubic through the four end knots (divided differences; with 3 knots this gives the
+      parabola through them, with 2 knots the straight line). NOT a natural spline (zero second
+      derivative at the ends), whatever the name NaturalCubicSpline says. Every knot spacing is
       taken as ``max(1e-7, x[i+1] - x[i])`` as OpenSim does. Outside [x0, xn] the spline is
       extended LINEARLY with its end slope (``y0 + b0 (x - x0)``), not by the end cubics.
     * PiecewiseLinear: linear between knots, and outside extended linearly with the slope of
@@ -55,8 +56,7 @@ Path points
       (OpenSim's tolerance); otherwise left out of the path.
     * moving: its location in the frame is ``(x(qx), y(qy), z(qz))`` where each q is the
       coordinate's value CLAMPED to the coordinate's range (OpenSim clamps here, whether or not
-      the coordinate is clamped), or 0 when the point has no coordinate for that component.
-      ``location`` is not used.
+      the coordinate is clamped). ``location`` is not used.
     The muscle path length is the sum of the distances between consecutive active points.
 
 Coordinates
@@ -85,6 +85,7 @@ __all__ = [
     "muscle_length",
     "muscle_path",
     "offset_transform",
+    "point_active",
     "point_in_ground",
     "rotation_xyz",
     "spline_coefficients",
