@@ -324,7 +324,11 @@ def _agreement(dataset: Dataset) -> dict | None:
     from musdisc.classification import agreement_summary, agreement_table
 
     rows = agreement_table(dataset, read_tlem(folder))
-    return {"labels": "TLEM 2.0 Table 1 (Carbone et al. 2015)", "rows": rows, "summary": agreement_summary(rows)}
+    return {
+        "labels": "TLEM 2.0 Table 1 (Carbone et al. 2015)",
+        "rows": rows,
+        "summary": agreement_summary(rows),
+    }
 
 
 def _csv(rows: list[dict]) -> str:
