@@ -114,3 +114,47 @@ def test_moment_arms_equal_opensim(km, tmp_path, monkeypatch):
     assert n > 50
     assert worst_x < 1e-9 and worst_l < 1e-9
     assert worst_r < 1e-6, worst_r
+
+
+@pytest.mark.parametrize("motion", ["flexion", "adduction", "rotation"])
+def test_momentarms_command_reproduces_opensims_muscle_analysis(motion, tmp_path):
+    """`musdisc momentarms` on the LHDL hip against the moment arms OpenSim's muscle analysis wrote
+    for the same model and motion (shared data, 8 decimals). The analysis files say inDegrees=no
+    but their coordinate column is in degrees: the test writes it as a degrees motion."""
+    from musdisc.cli import main
+    from musdisc.io.motion import read_motion, write_sto
+
+    model = model_path("lhdl")
+    ref = read_motion(shared_data_dir() / "lhdl_hip" / "opensim" / "moment_arms" / f"LHDL_hip_{motion}.mot")
+    coord = f"hip_{motion}_r"
+    poses = tmp_path / "poses.mot"
+    write_sto(poses, ref.time, [coord], ref.column(coord)[:, None], in_degrees=True)
+    out = tmp_path / "ma.csv"
+    assert main(["momentarms", str(model), "--motion", str(poses), "--out", str(out), "--missing", "default"]) == 0
+    rows = [line.split(",") for line in out.read_text().splitlines()[1:]]
+    got = {(float(t), m, c): float(v) for t, m, c, v in rows}
+    muscles = [c for c in ref.columns if c != coord]
+    assert len(muscles) == 8
+    worst = 0.0
+    for k, t in enumerate(ref.time):
+        for m in muscles:
+            worst = max(worst, abs(got[(float(f"{t:.6g}"), m, coord)] - ref.column(m)[k]))
+    assert worst < 2e-8, worst  # the file's 8 decimals
+
+
+def test_momentarms_command_bad_input(tmp_path, capsys):
+    from musdisc.cli import main
+    from musdisc.io.motion import write_sto
+
+    model = model_path("lhdl")
+    poses = tmp_path / "poses.mot"
+    write_sto(poses, [0.0, 1.0], ["hip_flexion_r"], np.array([[0.0], [200.0]]), in_degrees=True)
+    out = tmp_path / "ma.csv"
+    # coordinates missing from the motion: an error naming them, nothing written
+    assert main(["momentarms", str(model), "--motion", str(poses), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "hip_adduction_r" in err and not out.exists()
+    # a pose outside the coordinate's range: computed, with a warning naming it
+    assert main(["momentarms", str(model), "--motion", str(poses), "--out", str(out), "--missing", "default"]) == 0
+    err = capsys.readouterr().err
+    assert "hip_flexion_r" in err and "range" in err and out.exists()

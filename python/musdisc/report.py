@@ -11,6 +11,13 @@
 * a Fig. 4 analogue: ||M_large||, ||M_reduced|| and e_a per muscle and attachment;
 * the large-vs-reduced errors per muscle and pose, with the force errors checked against the
   chapter's e_r,f < 1%;
+* with several poses (``--poses rom``), a range-of-motion section: Fig. 5 and Fig. 6 analogues
+  (moments and absolute errors in the extreme poses next to the reference pose), the converged
+  densities and the relative moment errors over muscles and poses next to the chapter's
+  numbers, the poses (Table 2 values, clipping) and min/mean/max per muscle over the poses;
+* with ``classification_agreement`` (TLEM 2.0), the automatic shapes against the expert labels;
+* with ``settings.about == "joint"``, moments and errors about the joint centres (Chapter 4
+  style) instead of the attachment centroids, said in the header and in "How to read this".
 * Fig. 2 analogues: the fitted areas, the attachment points and the lines on the bones.
 
 Nothing is left half-written: the figures are drawn into a temporary folder and the page into a
@@ -53,10 +60,15 @@ MAX_LARGE_LINES_DRAWN = 60
 MAX_MESH_FACES = 4000
 #: Bars per Fig. 4 page.
 FIG4_GROUPS_PER_PAGE = 30
+#: Muscle-attachment groups per Fig. 5 / Fig. 6 page.
+ROM_GROUPS_PER_PAGE = 20
+#: A muscle counts as broad when it has a plane attachment or when its longest attachment
+#: dimension (``longest_mm``) is above this, millimetres.
+BROAD_LONGEST_MM = 60.0
 DPI = 110
 _SIDE_COLOR = {"origin": "#c0392b", "insertion": "#2c6fbb", "via": "#2e8b57"}
 _ATT_COLOR = {"origin": "C0", "insertion": "C1"}
-_FIGURE_PREFIXES = ("fig2_", "fig3_", "fig4_")
+_FIGURE_PREFIXES = ("fig2_", "fig3_", "fig4_", "fig5_", "fig6_")
 SIDES = ("origin", "insertion")
 
 
@@ -327,26 +339,138 @@ def _draw_fig3(fig: plt.Figure, conv: dict, muscle: dict) -> None:
     fig.subplots_adjust(hspace=0.32, wspace=0.32)
 
 
-# -- Fig. 4 analogue: large vs reduced moments ---------------------------------------------------
-def _fig4_groups(conv: dict) -> list[dict]:
+# -- moments per attachment (centroid) or per joint centre ---------------------------------------
+def _about(conv: dict) -> str:
+    """'joint' when the moments and errors are about the joint centres, else 'centroid'."""
+    return "joint" if (conv.get("settings") or {}).get("about") == "joint" else "centroid"
+
+
+def _split_poses(muscle: dict) -> tuple[dict, list[dict]]:
+    """(reference pose, the other poses: the extreme poses of a range-of-motion run)."""
+    ref = _reference_pose(muscle)
+    return ref, [p for p in muscle.get("poses") or [] if p is not ref]
+
+
+def _several_poses(conv: dict) -> bool:
+    return any(len(m.get("poses") or []) > 1 for m in conv["muscles"])
+
+
+def _others_label(conv: dict) -> str:
+    """What the poses other than the reference are called."""
+    return "extreme poses" if (conv.get("settings") or {}).get("poses") == "rom" else "other poses"
+
+
+def _slot_key(slot: tuple) -> str:
+    return slot[1] if slot[0] == "centroid" else f"{slot[1]}@{slot[2]}"
+
+
+def _slot_vector(pose: dict, which: str, slot: tuple) -> np.ndarray:
+    """The moment vector (N m) of the large or reduced representation at a slot:
+    ("centroid", side) or ("joint", centre, "origin_bone" | "insertion_bone")."""
+    v = pose.get(which) or {}
+    if slot[0] == "centroid":
+        return _arr(v.get(f"moment_{slot[1]}_Nm"))
+    return _arr(((v.get("moments_about") or {}).get(slot[1]) or {}).get(f"{slot[2]}_Nm"))
+
+
+def _slot_values(pose: dict, slot: tuple) -> tuple[float, float, float]:
+    """(||M_large||, ||M_reduced||, e_a = ||M_large - M_reduced||) at a slot; NaNs when the slot
+    is not judged in this pose."""
+    if not _judged(pose, _slot_key(slot)):
+        return (math.nan, math.nan, math.nan)
+    a, b = _slot_vector(pose, "large", slot), _slot_vector(pose, "reduced", slot)
+    la, lb = _norm(a), _norm(b)
+    ea = _norm(a - b) if a.shape == b.shape else math.nan
+    return (la, lb, ea)
+
+
+def _joint_centres(muscle: dict) -> list[str]:
+    out: list[str] = []
+    for p in muscle.get("poses") or []:
+        for r in ((p.get("large") or {}).get("moments_about") or {}):
+            if r not in out:
+                out.append(r)
+    return out
+
+
+def _same_both_bones(poses: list[dict], centre: str) -> bool:
+    """True when the moments about a joint centre on the origin and on the insertion bone have
+    the same norms and errors in every pose (straight lines: equal and opposite)."""
+    for p in poses:
+        o = _slot_values(p, ("joint", centre, "origin_bone"))
+        i = _slot_values(p, ("joint", centre, "insertion_bone"))
+        for a, b in zip(o, i, strict=True):
+            if math.isfinite(a) != math.isfinite(b):
+                return False
+            if math.isfinite(a) and abs(a - b) > 1e-6 * max(abs(a), abs(b), 1e-9):
+                return False
+    return True
+
+
+def _muscle_slots(conv: dict, muscle: dict) -> list[tuple[str, tuple]]:
+    """(tag, slot) of every moment of a muscle that is judged in some pose: the origin (O) and
+    insertion (I) centroids, or with about=joint each joint centre (one group when both bones
+    carry the same moment about it, else one per bone)."""
+    poses = muscle.get("poses") or []
+    if _about(conv) == "centroid":
+        return [
+            (tag, ("centroid", side))
+            for side, tag in (("origin", "O"), ("insertion", "I"))
+            if any(_judged(p, side) for p in poses)
+        ]
+    out: list[tuple[str, tuple]] = []
+    for c in _joint_centres(muscle):
+        bones = [b for b in ("origin_bone", "insertion_bone")
+                 if any(_judged(p, f"{c}@{b}") for p in poses)]
+        if len(bones) == 2 and _same_both_bones(poses, c):
+            out.append((c, ("joint", c, "origin_bone")))
+        else:
+            out += [(f"{c}, {'O' if b == 'origin_bone' else 'I'} bone", ("joint", c, b))
+                    for b in bones]
+    return out
+
+
+def _moment_groups(conv: dict) -> list[dict]:
+    """One group per muscle and judged moment: label, muscle, and (||M_large||, ||M_reduced||,
+    e_a) in the reference pose ("ref") and in each other pose ("others")."""
     groups = []
     for m in conv["muscles"]:
-        poses = m.get("poses") or []
-        for side, tag in (("origin", "O"), ("insertion", "I")):
-            if not any(_judged(p, side) for p in poses):
-                continue
-            ps = [p for p in poses if _judged(p, side)]
+        ref, others = _split_poses(m)
+        for tag, slot in _muscle_slots(conv, m):
             groups.append(
                 {
                     "label": f"{m['name']} ({tag})",
-                    "large": [_norm((p.get("large") or {}).get(f"moment_{side}_Nm")) for p in ps],
-                    "reduced": [
-                        _norm((p.get("reduced") or {}).get(f"moment_{side}_Nm")) for p in ps
-                    ],
-                    "e_a": [_f(p.get(f"e_a_moment_{side}_Nm")) for p in ps],
+                    "muscle": m["name"],
+                    "ref": _slot_values(ref, slot),
+                    "others": [_slot_values(p, slot) for p in others],
                 }
             )
     return groups
+
+
+def _combined_moment(conv: dict, pose: dict) -> float:
+    """||M_large|| of all the judged moments of a pose stacked, N m: [M_o, M_i] about the
+    attachment centroids, or with about=joint both bones about every joint centre (the norm
+    e_r is relative to); NaN when nothing is judged."""
+    if _about(conv) == "centroid":
+        slots = [("centroid", s) for s in SIDES]
+    else:
+        centres = ((pose.get("large") or {}).get("moments_about") or {})
+        slots = [("joint", c, b) for c in centres for b in ("origin_bone", "insertion_bone")]
+    vals = [_norm(_slot_vector(pose, "large", s)) for s in slots if _judged(pose, _slot_key(s))]
+    if not vals:
+        return math.nan
+    return float(math.sqrt(sum(v * v for v in vals)))
+
+
+# -- Fig. 4 analogue: large vs reduced moments ---------------------------------------------------
+def _fig4_groups(conv: dict) -> list[dict]:
+    """Fig. 4 is the reference pose (the other poses are in Fig. 5 and 6)."""
+    return [
+        {"label": g["label"], "large": [g["ref"][0]], "reduced": [g["ref"][1]],
+         "e_a": [g["ref"][2]]}
+        for g in _moment_groups(conv)
+    ]
 
 
 def _fig4(groups: list[dict], n_poses: int, path: Path, page: str) -> None:

@@ -79,7 +79,12 @@ pub struct Errors {
 
 /// Errors with the moment part made of the origin-bone moments at `origin_slots` and the
 /// insertion-bone moments at `insertion_slots` (offsets of 3-vectors in Y).
-pub fn errors_about(large: &[f64], reduced: &[f64], origin_slots: &[usize], insertion_slots: &[usize]) -> Errors {
+pub fn errors_about(
+    large: &[f64],
+    reduced: &[f64],
+    origin_slots: &[usize],
+    insertion_slots: &[usize],
+) -> Errors {
     let pct = |e: f64, n: f64| if n > 0.0 { 100.0 * e / n } else { f64::NAN };
     let o: Vec<(usize, usize)> = origin_slots.iter().map(|&s| (s, s + 3)).collect();
     let i: Vec<(usize, usize)> = insertion_slots.iter().map(|&s| (s, s + 3)).collect();

@@ -3,7 +3,9 @@
 //! * `SimmSpline`: the Forsythe-Malcolm-Moler cubic spline (end conditions matching the third
 //!   derivatives of cubics through the first and last four knots), linear extrapolation with the
 //!   end slopes outside the knots, as OpenSim's `SimmSpline`;
-//! * `NaturalCubicSpline`: zero second derivative at both ends;
+//! * `NaturalCubicSpline`: OpenSim 4.6 has no such class and reads the element as a SimmSpline,
+//!   so it is evaluated as one ([`Cubic::natural`] is the textbook natural spline, kept for use
+//!   outside OpenSim models);
 //! * `PiecewiseLinear`, `Linear`, `Constant`, `Polynomial` (coefficients from the highest
 //!   power down, as SimTK::Function::Polynomial), `Multiplier` (scale x function).
 use serde::Deserialize;
@@ -141,7 +143,7 @@ impl Cubic {
     }
 
     /// Natural cubic spline (second derivative zero at both ends).
-    fn natural(x: &[f64], y: &[f64]) -> Cubic {
+    pub fn natural(x: &[f64], y: &[f64]) -> Cubic {
         let n = x.len();
         let (mut b, mut c, mut d) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         if n < 3 {
@@ -239,7 +241,8 @@ impl Function {
             FunctionSpec::Constant { value } => Function::Constant(*value),
             FunctionSpec::Linear { slope, intercept } => Function::Linear(*slope, *intercept),
             FunctionSpec::SimmSpline { x, y } => Function::Spline(Cubic::fmm(x, y)),
-            FunctionSpec::NaturalCubicSpline { x, y } => Function::Spline(Cubic::natural(x, y)),
+            // OpenSim 4.6 reads a NaturalCubicSpline element as a SimmSpline
+            FunctionSpec::NaturalCubicSpline { x, y } => Function::Spline(Cubic::fmm(x, y)),
             FunctionSpec::PiecewiseLinear { x, y } => {
                 Function::PiecewiseLinear(x.clone(), y.clone())
             }

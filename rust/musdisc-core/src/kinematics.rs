@@ -7,7 +7,8 @@
 //! `X_FM = [R1 R2 R3, t]`: rotations about the rotation axes by f_i(q) applied in sequence
 //! (body-fixed), and the translation t = sum_j f_j(q) a_j along the translation axes, expressed in
 //! the parent (F) frame. Path points: fixed, conditional (active while their coordinate is within
-//! its range) and moving (location components are functions of coordinates).
+//! its range, widened by 1e-5 as OpenSim does) and moving (location components are functions of
+//! their coordinates clamped to the coordinates' ranges, as OpenSim evaluates them).
 use crate::error::{Error, KinematicsError};
 use crate::fit::P3;
 use crate::functions::{Function, FunctionSpec};
@@ -140,6 +141,9 @@ pub struct ModelSpec {
     #[serde(default)]
     pub muscles: Vec<MuscleSpec>,
 }
+
+/// Tolerance of OpenSim's ConditionalPathPoint range test.
+const CONDITIONAL_TOL: f64 = 1e-5;
 
 /// 4x4 homogeneous transform of an offset frame (translation, XYZ body-fixed Euler angles).
 pub fn frame_matrix(f: &FrameSpec) -> Matrix4<f64> {
@@ -560,18 +564,26 @@ impl Model {
             match &p.kind {
                 PointKind::Fixed => {}
                 PointKind::Conditional { coord, range } => {
+                    // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
                     let v = q[*coord];
-                    if v < range[0] || v > range[1] {
+                    if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
                         continue;
                     }
                 }
                 PointKind::Moving { f } => {
                     for (k, fc) in f.iter().enumerate() {
                         if let Some((func, c)) = fc {
-                            let x = if *c == usize::MAX { 0.0 } else { q[*c] };
+                            // OpenSim evaluates a moving point at its coordinate clamped to the
+                            // coordinate's range (constant beyond it)
+                            let (x, inside) = if *c == usize::MAX {
+                                (0.0, false)
+                            } else {
+                                let [lo, hi] = self.spec.coordinates[*c].range;
+                                (q[*c].clamp(lo, hi), q[*c] >= lo && q[*c] <= hi)
+                            };
                             let (v, dv) = func.eval(x);
                             loc[k] = v;
-                            if *c != usize::MAX {
+                            if inside {
                                 dloc[k] = Some((*c, dv));
                             }
                         }

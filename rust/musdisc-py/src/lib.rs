@@ -693,7 +693,9 @@ impl Muscle {
         about_refs: bool,
     ) -> PyResult<Vec<Bound<'py, PyDict>>> {
         if about_refs && refs.is_none() {
-            return Err(errors::ParameterError::new_err("about_refs=True needs reference points (refs)"));
+            return Err(errors::ParameterError::new_err(
+                "about_refs=True needs reference points (refs)",
+            ));
         }
         let mut opts = ConvergenceOptions {
             scheme: scheme_of(scheme)?,
