@@ -130,7 +130,10 @@ def test_momentarms_command_reproduces_opensims_muscle_analysis(motion, tmp_path
     poses = tmp_path / "poses.mot"
     write_sto(poses, ref.time, [coord], ref.column(coord)[:, None], in_degrees=True)
     out = tmp_path / "ma.csv"
-    assert main(["momentarms", str(model), "--motion", str(poses), "--out", str(out), "--missing", "default"]) == 0
+    assert (
+        main(["momentarms", str(model), "--motion", str(poses), "--out", str(out), "--missing", "default"])
+        == 0
+    )
     rows = [line.split(",") for line in out.read_text().splitlines()[1:]]
     got = {(float(t), m, c): float(v) for t, m, c, v in rows}
     muscles = [c for c in ref.columns if c != coord]
@@ -155,6 +158,9 @@ def test_momentarms_command_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "hip_adduction_r" in err and not out.exists()
     # a pose outside the coordinate's range: computed, with a warning naming it
-    assert main(["momentarms", str(model), "--motion", str(poses), "--out", str(out), "--missing", "default"]) == 0
+    assert (
+        main(["momentarms", str(model), "--motion", str(poses), "--out", str(out), "--missing", "default"])
+        == 0
+    )
     err = capsys.readouterr().err
     assert "hip_flexion_r" in err and "range" in err and out.exists()
