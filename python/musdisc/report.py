@@ -473,43 +473,44 @@ def _fig4_groups(conv: dict) -> list[dict]:
     ]
 
 
-def _fig4(groups: list[dict], n_poses: int, path: Path, page: str) -> None:
-    with _figure(figsize=(max(6.0, 0.62 * len(groups) + 2.0), 5.6)) as fig:
-        _draw_fig4(fig.add_subplot(), groups, n_poses, page)
+def _moments_about_text(about: str) -> str:
+    if about == "joint":
+        return ("about the joint centres (O bone / I bone: the moment on the origin / insertion "
+                "bone, where they differ)")
+    return "about the attachment centroids, O = origin, I = insertion"
+
+
+def _bar_width(k: int) -> float:
+    """Figure width (inches) for k groups of bars."""
+    return max(6.0, 0.62 * k + 2.0)
+
+
+def _fig4(groups: list[dict], path: Path, page: str, *, about: str = "centroid",
+          pose_text: str = "") -> None:
+    with _figure(figsize=(_bar_width(len(groups)), 5.6)) as fig:
+        _draw_fig4(fig.add_subplot(), groups, page, about=about, pose_text=pose_text)
         _save(fig, path)
 
 
-def _draw_fig4(ax: plt.Axes, groups: list[dict], n_poses: int, page: str) -> None:
+def _draw_fig4(ax: plt.Axes, groups: list[dict], page: str, *, about: str = "centroid",
+               pose_text: str = "") -> None:
     k = len(groups)
     x = np.arange(k, dtype=float)
     w = 0.38
-    several = n_poses > 1
     top = 0.0
     for off, key, color, lab in (
         (-w / 2, "large", "#4c72b0", "large representation ||M_large||"),
         (w / 2, "reduced", "#dd8452", "reduced representation ||M_reduced||"),
     ):
         st = [_stats(g[key]) for g in groups]
-        mean = np.array([s[0] if s[4] else 0.0 for s in st])
-        lo = np.array([s[0] - s[2] if s[4] else 0.0 for s in st])
-        hi = np.array([s[3] - s[0] if s[4] else 0.0 for s in st])
-        if several:
-            ax.bar(x + off, mean, w, color=color, label=lab + " (mean, min-max over poses)",
-                   yerr=np.vstack([lo, hi]), capsize=3, error_kw={"lw": 0.9})
-            top = max(top, float(np.max(mean + hi)))
-        else:
-            ax.bar(x + off, mean, w, color=color, label=lab)
-            top = max(top, float(np.max(mean)))
+        mean = np.array([s_[0] if s_[4] else 0.0 for s_ in st])
+        ax.bar(x + off, mean, w, color=color, label=lab)
+        top = max(top, float(np.max(mean)))
     top = top if top > 0 else 1.0
     for xi, g in zip(x, groups, strict=True):
-        mean, _, lo, hi, cnt = _stats(g["e_a"])
+        mean, _, _, _, cnt = _stats(g["e_a"])
         hgt = max([v for v in g["large"] + g["reduced"] if math.isfinite(v)] or [0.0])
-        if cnt == 0:
-            txt = "e_a n/a"
-        elif several:
-            txt = f"e_a {mean:.2g}\n({lo:.2g}-{hi:.2g})"
-        else:
-            txt = f"e_a {mean:.2g}"
+        txt = f"e_a {mean:.2g}" if cnt else "e_a n/a"
         ax.text(xi, hgt + 0.03 * top, txt, ha="center", va="bottom", fontsize=7)
     ax.set_ylim(0, top * 1.25)
     ax.set_xticks(x)
@@ -517,8 +518,94 @@ def _draw_fig4(ax: plt.Axes, groups: list[dict], n_poses: int, page: str) -> Non
     ax.set_xlim(-0.7, k - 0.3)
     ax.set_ylabel("muscle moment (N m)")
     ax.set_title(
-        "Muscle moments about the attachment centroids, large vs reduced representation\n"
-        f"{str(n_poses) + ' poses, ' if several else ''}O = origin, I = insertion{page}",
+        "Muscle moments, large vs reduced representation" + (f", {pose_text}" if pose_text else "")
+        + f"\n{_moments_about_text(about)}{page}",
+        fontsize=10,
+    )
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+
+
+# -- Fig. 5 and Fig. 6 analogues: the extreme poses ----------------------------------------------
+def _whiskers(values: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(mean, mean - min, max - mean, has values) per group, zeros where a group has none."""
+    st = [_stats(v) for v in values]
+    has = np.array([s_[4] > 0 for s_ in st])
+    mean = np.array([s_[0] if s_[4] else 0.0 for s_ in st])
+    lo = np.array([s_[0] - s_[2] if s_[4] else 0.0 for s_ in st])
+    hi = np.array([s_[3] - s_[0] if s_[4] else 0.0 for s_ in st])
+    return mean, lo, hi, has
+
+
+def _fig5(groups: list[dict], path: Path, page: str, *, about: str, others: str,
+          n_others: int) -> None:
+    with _figure(figsize=(_bar_width(len(groups)), 6.0)) as fig:
+        _draw_fig5(fig.add_subplot(), groups, page, about=about, others=others, n_others=n_others)
+        _save(fig, path)
+
+
+def _draw_fig5(ax: plt.Axes, groups: list[dict], page: str, *, about: str, others: str,
+               n_others: int) -> None:
+    k = len(groups)
+    x = np.arange(k, dtype=float)
+    w = 0.38
+    top = 0.0
+    for j, (off, color, lab) in enumerate((
+        (-w / 2, "#4c72b0", "large ||M_large||"),
+        (w / 2, "#dd8452", "reduced ||M_reduced||"),
+    )):
+        mean, lo, hi, _ = _whiskers([[v[j] for v in g["others"]] for g in groups])
+        ax.bar(x + off, mean, w, color=color, label=f"{lab}, {others}: mean, min-max",
+               yerr=np.vstack([lo, hi]), capsize=3, error_kw={"lw": 0.9, "ecolor": "0.15"})
+        ref = np.array([g["ref"][j] for g in groups])
+        ax.scatter(x + off, np.where(np.isfinite(ref), ref, np.nan), marker="D", s=26,
+                   facecolor="white" if j else "k", edgecolor="k", zorder=3, lw=1.0,
+                   label=f"{lab}, reference pose")
+        fin = np.concatenate([mean + hi, ref[np.isfinite(ref)]])
+        top = max(top, float(np.max(fin)) if fin.size else 0.0)
+    top = top if top > 0 else 1.0
+    ax.set_ylim(0, top * 1.12)
+    ax.set_xticks(x)
+    ax.set_xticklabels([g["label"] for g in groups], rotation=40, ha="right", fontsize=8)
+    ax.set_xlim(-0.7, k - 0.3)
+    ax.set_ylabel("muscle moment (N m)")
+    ax.set_title(
+        f"Muscle moments in the {others} ({n_others} poses) vs the reference pose (cf. Fig. 5)"
+        f"\n{_moments_about_text(about)}{page}",
+        fontsize=10,
+    )
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right", ncol=2)
+
+
+def _fig6(groups: list[dict], path: Path, page: str, *, about: str, others: str,
+          n_others: int) -> None:
+    with _figure(figsize=(_bar_width(len(groups)), 6.0)) as fig:
+        _draw_fig6(fig.add_subplot(), groups, page, about=about, others=others, n_others=n_others)
+        _save(fig, path)
+
+
+def _draw_fig6(ax: plt.Axes, groups: list[dict], page: str, *, about: str, others: str,
+               n_others: int) -> None:
+    k = len(groups)
+    x = np.arange(k, dtype=float)
+    w = 0.38
+    ref = np.array([g["ref"][2] for g in groups])
+    ref_h = np.where(np.isfinite(ref), ref, 0.0)
+    ax.bar(x - w / 2, ref_h, w, color="#8c8c8c", label="reference pose")
+    mean, lo, hi, _ = _whiskers([[v[2] for v in g["others"]] for g in groups])
+    ax.bar(x + w / 2, mean, w, color="#c44e52", label=f"{others} ({n_others}): mean, min-max",
+           yerr=np.vstack([lo, hi]), capsize=3, error_kw={"lw": 0.9, "ecolor": "0.15"})
+    top = max(float(np.max(ref_h)), float(np.max(mean + hi)))
+    top = top if top > 0 else 1.0
+    ax.set_ylim(0, top * 1.12)
+    ax.set_xticks(x)
+    ax.set_xticklabels([g["label"] for g in groups], rotation=40, ha="right", fontsize=8)
+    ax.set_xlim(-0.7, k - 0.3)
+    ax.set_ylabel("absolute moment error e_a = ||M_large - M_reduced|| (N m)")
+    ax.set_title(
+        f"Absolute moment errors, reference pose vs {others} (cf. Fig. 6)"
+        f"\n{_moments_about_text(about)}{page}",
         fontsize=10,
     )
     ax.grid(axis="y", alpha=0.3)
@@ -809,15 +896,94 @@ def _header(conv: dict) -> str:
         ["Muscle tension sigma", f"{sig_s} N/cm<sup>2</sup>"],
         ["Extra moment points", ref_s],
         ["Muscles", str(len(conv["muscles"]))],
+        ["Poses", _poses_text(conv)],
+        ["Moments and errors about", _about_text(conv)],
     ]
+    if st.get("kinematic_model"):
+        info.append(["Kinematic model", _e(st.get("kinematic_model"))])
+    if _about(conv) == "joint":
+        parts.append(
+            "<p class='warn'><b>Moments about the joint centres.</b> This run was made with "
+            "<code>about = joint</code>: every moment, e<sub>a</sub> and e<sub>r</sub> in this "
+            f"report is about the centres of the joints each muscle spans ({_e(_centres_text(conv))}"
+            "), in the style of Chapter 4, <b>not</b> about the attachment centroids of "
+            "Chapter 3. The chapter's numbers quoted below are about the centroids.</p>"
+        )
     parts.append(_table(["", ""], info))
     parts.append("<h3>Provenance</h3><pre class='txt'>" + _e(ds.get("provenance", "")) + "</pre>")
     parts.append("<h3>Licence</h3><pre class='txt'>" + _e(ds.get("licence", "")) + "</pre>")
     return "\n".join(parts)
 
 
+def _all_joint_centres(conv: dict) -> list[str]:
+    out: list[str] = []
+    for m in conv["muscles"]:
+        out += [c for c in _joint_centres(m) if c not in out]
+    return out
+
+
+def _centres_text(conv: dict) -> str:
+    return ", ".join(_all_joint_centres(conv)) or "none stored"
+
+
+def _about_text(conv: dict) -> str:
+    if _about(conv) == "joint":
+        return ("<b>the joint centres</b> the muscle spans (Chapter 4 style): "
+                f"{_e(_centres_text(conv))}")
+    return "the attachment centroids (Chapter 3)"
+
+
+def _pose_names(conv: dict) -> list[str]:
+    out: list[str] = []
+    for m in conv["muscles"]:
+        out += [str(p.get("pose", "")) for p in m.get("poses") or [] if p.get("pose") not in out]
+    return out
+
+
+def _poses_text(conv: dict) -> str:
+    names = _pose_names(conv)
+    kind = (conv.get("settings") or {}).get("poses")
+    if kind == "rom":
+        return (f"{len(names)}: the reference pose and {len(names) - 1} extreme poses of the "
+                "range of motion (Table 2), one coordinate at a time")
+    if len(names) <= 1:
+        return f"1 ({_e(names[0] if names else 'reference')})"
+    return f"{len(names)}: {_e(', '.join(names))}"
+
+
 def _how_to_read(conv: dict) -> str:
     tol = 100 * _f((conv.get("settings") or {}).get("tolerance", 0.05))
+    return _how_to_read_base(tol) + _how_to_read_extra(conv)
+
+
+def _how_to_read_extra(conv: dict) -> str:
+    parts = []
+    if _about(conv) == "joint":
+        parts.append(
+            "<p><b>This run: moments about the joint centres.</b> Here the moments, "
+            "e<sub>a</sub> and e<sub>r</sub> are not about the attachment centroids but about "
+            "the centres of the joints each muscle spans (as in Chapter 4 of the thesis: "
+            f"{_e(_centres_text(conv))}), on the origin bone and on the insertion bone. A "
+            "centroid is the point about which a muscle's moment is smallest, so moments about "
+            "a joint centre are larger and their relative errors smaller than the chapter's, "
+            "whose numbers (about the centroids) are quoted for orientation only. The "
+            "convergence sweeps (Fig. 3 analogues) still plot the centroid moments, which is "
+            "what the sweep stores; the convergence criterion includes the joint-centre "
+            "moments.</p>"
+        )
+    if _several_poses(conv):
+        parts.append(
+            "<p><b>Several poses.</b> Fig. 4 shows the reference pose. The range-of-motion "
+            f"section compares it with the {_e(_others_label(conv))}: each pose moves one "
+            "joint coordinate to the end of its range (the chapter's Table 2, clipped to the "
+            "kinematic model's range where it is narrower), and the insertion bone moves with "
+            "it. The chapter gives mean, minimum and maximum over four anatomical samples; this "
+            "report has one sample per muscle, so its ranges are over the poses only.</p>"
+        )
+    return "\n".join(parts)
+
+
+def _how_to_read_base(tol: float) -> str:
     return f"""
 <h2>How to read this</h2>
 <p>A muscle pulls on a bone over an area, not at a point. Models replace it by a few straight
@@ -988,15 +1154,24 @@ def _convergence_section(conv: dict, fig3: dict[str, str]) -> str:
 
 def _errors_section(conv: dict, fig4: list[str], mgs: dict[str, dict]) -> str:
     parts = ["<h2>Large vs reduced representation (cf. Fig. 4)</h2>"]
+    if _about(conv) == "joint":
+        where = ("about the joint centres the muscle spans (label: muscle (centre); "
+                 "\"O bone\" / \"I bone\" where the moments on the origin and insertion bones "
+                 "differ, else one bar for both)")
+        left_out = "Moments that are not judged are left out."
+    else:
+        where = "about the centroids of the origin (O) and insertion (I) attachments"
+        left_out = ("Attachments whose moment is negligible (point attachments) are left "
+                    "out.")
+    several = (" Reference pose only; the other poses are in the range-of-motion section "
+               "(Fig. 5 and 6 analogues).") if _several_poses(conv) else ""
     if fig4:
         for rel in fig4:
             parts.append(
                 f"<figure><img src='{_e(rel)}' alt='large vs reduced moments'><figcaption>Norms "
-                "of the muscle moments about the centroids of the origin (O) and insertion (I) "
-                "attachments, large and reduced representation, with the absolute error "
-                "e<sub>a</sub> (N m) above each pair. Attachments whose moment is negligible "
-                "(point attachments) are left out. With several poses: mean, and min-max "
-                "over poses.</figcaption></figure>"
+                f"of the muscle moments {where}, large and reduced representation, with the "
+                f"absolute error e<sub>a</sub> (N m) above each pair. {left_out}{several}"
+                "</figcaption></figure>"
             )
     else:
         parts.append("<p>No muscle has a judged moment (all attachments are points), so there "
@@ -1027,10 +1202,7 @@ def _errors_section(conv: dict, fig4: list[str], mgs: dict[str, dict]) -> str:
     vals = []
     for m in conv["muscles"]:
         p = _reference_pose(m)
-        large = p.get("large") or {}
-        ml = math.hypot(
-            *(_norm(large.get(f"moment_{s}_Nm")) if _judged(p, s) else 0.0 for s in SIDES)
-        )
+        ml = _combined_moment(conv, p)
         if math.isfinite(ml) and ml >= thesis.NEGLIGIBLE_MOMENT_NM:
             vals.append(_f(p.get("e_r_moment_pct")))
     mean, _, lo, hi, cnt = _stats(vals)
@@ -1044,6 +1216,9 @@ def _errors_section(conv: dict, fig4: list[str], mgs: dict[str, dict]) -> str:
     )
     nl = f"{nl_lo:.0f}-{nl_hi:.0f}" if nl_cnt else "&ndash;"
     lo_ch, hi_ch = thesis.LARGE_N_RANGE
+    joint = (" Here the errors are about the joint centres, the chapter's about the attachment "
+             "centroids: the numbers are not directly comparable." if _about(conv) == "joint"
+             else "")
     parts.append(
         f"<p>In the reference pose the chapter found a mean relative moment error of "
         f"{ch['mean']:.0f}% ({ch['min']:.0f}-{ch['max']:.0f}%) over the muscles whose moment "
@@ -1054,7 +1229,7 @@ def _errors_section(conv: dict, fig4: list[str], mgs: dict[str, dict]) -> str:
         f"mean absolute errors from {thesis.REFERENCE_POSE['e_a_broad_Nm']['min']} N m "
         f"(gluteus maximus) to {thesis.REFERENCE_POSE['e_a_broad_Nm']['max']} N m (vastus "
         f"medialis); {here}. The large representations had {lo_ch}-{hi_ch} lines there and "
-        f"{nl} here.</p>"
+        f"{nl} here.{joint}</p>"
     )
     return "\n".join(parts)
 
