@@ -532,8 +532,8 @@ def _whiskers(values: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.nda
     st = [_stats(v) for v in values]
     has = np.array([s_[4] > 0 for s_ in st])
     mean = np.array([s_[0] if s_[4] else 0.0 for s_ in st])
-    lo = np.array([s_[0] - s_[2] if s_[4] else 0.0 for s_ in st])
-    hi = np.array([s_[3] - s_[0] if s_[4] else 0.0 for s_ in st])
+    lo = np.array([max(s_[0] - s_[2], 0.0) if s_[4] else 0.0 for s_ in st])
+    hi = np.array([max(s_[3] - s_[0], 0.0) if s_[4] else 0.0 for s_ in st])
     return mean, lo, hi, has
 
 
@@ -551,8 +551,8 @@ def _draw_fig5(ax: plt.Axes, groups: list[dict], page: str, *, about: str, other
     w = 0.38
     top = 0.0
     for j, (off, color, lab) in enumerate((
-        (-w / 2, "#4c72b0", "large ||M_large||"),
-        (w / 2, "#dd8452", "reduced ||M_reduced||"),
+        (-w / 2, "#4c72b0", "large"),
+        (w / 2, "#dd8452", "reduced"),
     )):
         mean, lo, hi, _ = _whiskers([[v[j] for v in g["others"]] for g in groups])
         ax.bar(x + off, mean, w, color=color, label=f"{lab}, {others}: mean, min-max",
@@ -572,10 +572,10 @@ def _draw_fig5(ax: plt.Axes, groups: list[dict], page: str, *, about: str, other
     ax.set_title(
         f"Muscle moments in the {others} ({n_others} poses) vs the reference pose (cf. Fig. 5)"
         f"\n{_moments_about_text(about)}{page}",
-        fontsize=10,
+        fontsize=10, pad=40,
     )
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right", ncol=2)
+    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
 
 
 def _fig6(groups: list[dict], path: Path, page: str, *, about: str, others: str,
@@ -606,10 +606,10 @@ def _draw_fig6(ax: plt.Axes, groups: list[dict], page: str, *, about: str, other
     ax.set_title(
         f"Absolute moment errors, reference pose vs {others} (cf. Fig. 6)"
         f"\n{_moments_about_text(about)}{page}",
-        fontsize=10,
+        fontsize=10, pad=26,
     )
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
 
 
 # -- Fig. 2 analogue: geometry in 3-D ------------------------------------------------------------
@@ -1234,6 +1234,367 @@ def _errors_section(conv: dict, fig4: list[str], mgs: dict[str, dict]) -> str:
     return "\n".join(parts)
 
 
+# -- range of motion ------------------------------------------------------------------------------
+# Table 2 rows by the coordinate names of the kinematic models (OpenSim and TLEM names).
+_TABLE2_KEYS = (("hip_flex", 0), ("hip_add", 1), ("hip_rot", 2), ("knee", 3), ("ankle", 4))
+
+
+def _table2_text(pose_name: str, coordinate: str | None) -> str:
+    """The chapter's Table 2 value of an extreme pose, from the coordinate's name."""
+    c = (coordinate or "").lower()
+    end = "min" if pose_name.endswith("_min") else "max" if pose_name.endswith("_max") else ""
+    for key, k in _TABLE2_KEYS:
+        if key in c and end:
+            row = thesis.TABLE2[k]
+            return f"{row[end + '_deg']:g} ({_e(row['joint'])} {_e(row['dof'])})"
+    return "&ndash;"
+
+
+def _broad_reason(muscle: dict) -> str:
+    """Why a muscle counts as broad ('' when it does not): a plane attachment, or a longest
+    attachment dimension above BROAD_LONGEST_MM."""
+    shapes = list(muscle.get("origin_shapes") or []) + list(muscle.get("insertion_shapes") or [])
+    if "plane" in shapes:
+        return "plane attachment"
+    longest = _f(muscle.get("longest_mm"))
+    if math.isfinite(longest) and longest > BROAD_LONGEST_MM:
+        return f"longest dimension {longest:.0f} mm"
+    return ""
+
+
+def _single_line(muscle: dict) -> bool:
+    """rank(A) = 1: every line has the same wrench, one line is exact (point-point muscles)."""
+    return _f(muscle.get("rank")) == 1
+
+
+def _rom_poses(muscle: dict, which: str) -> list[dict]:
+    ref, others = _split_poses(muscle)
+    return {"reference": [ref], "others": others, "all": [ref, *others]}[which]
+
+
+def _muscle_er(conv: dict, muscle: dict, which: str) -> tuple[float, float, str]:
+    """(e_r in %, ||M_large|| in N m, why excluded or '') of a muscle in the reference pose or
+    averaged over the other poses (the chapter's per-muscle means)."""
+    poses = _rom_poses(muscle, which)
+    if not poses:
+        return (math.nan, math.nan, "no pose")
+    if _single_line(muscle):
+        return (math.nan, math.nan, "single line (rank 1)")
+    ers = [v for p in poses if math.isfinite(v := _f(p.get("e_r_moment_pct")))]
+    ms = [v for p in poses if math.isfinite(v := _combined_moment(conv, p))]
+    if not ers or not ms:
+        return (math.nan, math.nan, "no judged moment")
+    moment = float(np.mean(ms))
+    if moment < thesis.NEGLIGIBLE_MOMENT_NM:
+        return (math.nan, moment, f"moment below {thesis.NEGLIGIBLE_MOMENT_NM:g} N m")
+    return (float(np.mean(ers)), moment, "")
+
+
+def _er_row(conv: dict, which: str, broad: bool, label: str, chapter: dict) -> list[str]:
+    vals, excluded = [], []
+    for m in conv["muscles"]:
+        if broad and not _broad_reason(m):
+            continue
+        er, _, why = _muscle_er(conv, m, which)
+        if why:
+            excluded.append(f"{_e(m['name'])} ({_e(why)})")
+        else:
+            vals.append((er, m["name"]))
+    if vals:
+        mean = float(np.mean([v for v, _ in vals]))
+        lo, hi = min(vals), max(vals)
+        here = [str(len(vals)), f"{mean:.1f}",
+                f"{lo[0]:.1f}-{hi[0]:.1f} ({_e(lo[1])} - {_e(hi[1])})"]
+    else:
+        here = ["0", "&ndash;", "&ndash;"]
+    ch = (f"{chapter['mean']:.0f}% ({chapter['min']:.0f}-{chapter['max']:.0f}%)"
+          + (f"; {_e(chapter['min_muscle'])} - {_e(chapter['max_muscle'])}"
+             if "min_muscle" in chapter else ""))
+    exc = "; ".join(excluded) if excluded else "none"
+    return [label, *here, ch, f"<span class='small'>{exc}</span>"]
+
+
+def _density_values(conv: dict, which: str, multi_only: bool) -> list[float]:
+    return [
+        _f(p.get("density_converged"))
+        for m in conv["muscles"]
+        if not (multi_only and _single_line(m))
+        for p in _rom_poses(m, which)
+    ]
+
+
+def _density_row(label: str, vals: list[float], chapter: str) -> list[str]:
+    mean, sd, _, dmax, cnt = _stats(vals)
+    n_not = sum(1 for v in vals if not math.isfinite(v))
+    ms = f"{mean:.3f} &plusmn; {sd:.3f}" if cnt else "&ndash;"
+    mx = f"{dmax:.2f}" if cnt else "&ndash;"
+    return [label, str(len(vals)), str(cnt), ms, mx, str(n_not), chapter]
+
+
+def _pose_table(conv: dict) -> str:
+    rows = []
+    for name in _pose_names(conv):
+        found = [(m, p) for m in conv["muscles"] for p in m.get("poses") or []
+                 if p.get("pose") == name]
+        p0 = found[0][1]
+        dens = [_f(p.get("density_converged")) for _, p in found]
+        md, _, _, _, cnt = _stats(dens)
+        ers = []
+        for m, p in found:
+            ml = _combined_moment(conv, p)
+            er = _f(p.get("e_r_moment_pct"))
+            if not _single_line(m) and math.isfinite(er) and math.isfinite(ml) \
+                    and ml >= thesis.NEGLIGIBLE_MOMENT_NM:
+                ers.append(er)
+        me, _, _, _, ecnt = _stats(ers)
+        note = str(p0.get("note") or "")
+        rows.append([
+            _e(name),
+            _e(p0.get("coordinate") or ("all at their reference value" if name == "reference"
+                                        else "")) or "&ndash;",
+            _fmt(p0.get("value_deg"), 4) if p0.get("value_deg") is not None else "&ndash;",
+            _table2_text(name, p0.get("coordinate")),
+            f"<span class='bad'>clipped</span>: {_e(note)}" if note else "",
+            str(len(found)),
+            str(len(found) - cnt),
+            f"{md:.3f}" if cnt else "&ndash;",
+            f"{me:.1f} ({ecnt})" if ecnt else "&ndash;",
+        ])
+    head = ["Pose", "Coordinate", "value (deg)", "Table 2 (deg)", "note", "muscles",
+            "not converged", "mean converged density (lines/mm)",
+            "mean e<sub>r</sub> moment (%) (muscles)"]
+    return _table(head, rows, num_from=5)
+
+
+def _mmm(vals: list[float], sig: int = 3) -> str:
+    """'min / mean / max' of the finite values."""
+    mean, _, lo, hi, cnt = _stats(vals)
+    if not cnt:
+        return "&ndash;"
+    return f"{_fmt(lo, sig)} / {_fmt(mean, sig)} / {_fmt(hi, sig)}"
+
+
+def _per_muscle_table(conv: dict) -> str:
+    rows = []
+    for m in conv["muscles"]:
+        poses = m.get("poses") or []
+        dens = [_f(p.get("density_converged")) for p in poses]
+        rows.append([
+            _e(m["name"]),
+            _e(_broad_reason(m)) or "no",
+            str(len(poses)),
+            _mmm([_combined_moment(conv, p) for p in poses]),
+            _mmm([_f(p.get("e_a_moment_Nm")) for p in poses]),
+            _mmm([_f(p.get("e_r_moment_pct")) for p in poses]),
+            _mmm(dens),
+            str(sum(1 for v in dens if not math.isfinite(v))),
+        ])
+    head = ["Muscle", "broad", "poses", "||M_large|| (N m) min / mean / max",
+            "e<sub>a</sub> moment (N m) min / mean / max",
+            "e<sub>r</sub> moment (%) min / mean / max",
+            "converged density (lines/mm) min / mean / max", "not converged"]
+    return _table(head, rows, num_from=2)
+
+
+def _rom_section(conv: dict, fig5: list[str], fig6: list[str]) -> str:
+    st = conv.get("settings") or {}
+    others = _others_label(conv)
+    main = st.get("scheme", "equal-area")
+    joint = _about(conv) == "joint"
+    names = _pose_names(conv)
+    parts = [f"<h2>Range of motion: the reference pose and the {_e(others)} "
+             "(cf. Fig. 5, Fig. 6)</h2>"]
+    intro = (f"<p>{len(names)} poses: the reference pose and {len(names) - 1} {_e(others)}")
+    if st.get("kinematic_model"):
+        intro += f", moved by the kinematic model <code>{_e(st['kinematic_model'])}</code>"
+    intro += (". The chapter analysed the reference pose and the nine extreme poses of Table 2 "
+              f"(one coordinate at a time) on {thesis.N_SAMPLES} samples, "
+              f"{thesis.N_SAMPLES * thesis.N_POSES_PER_SAMPLE} poses in all; here there is one "
+              "sample, so minima and maxima are over the poses only. Moments and errors are "
+              + ("<b>about the joint centres</b> (not the attachment centroids)." if joint
+                 else "about the attachment centroids, as in the chapter.") + "</p>")
+    parts.append(intro)
+    notes = st.get("kinematics_notes") or []
+    if notes:
+        parts.append("<p>Kinematics notes:</p><ul>"
+                     + "".join(f"<li>{_e(n)}</li>" for n in notes) + "</ul>")
+    parts.append("<h3>Poses (cf. Table 2)</h3>"
+                 "<p>The value each pose gives its coordinate, the chapter's Table 2 value, and "
+                 "a note where Table 2 lies outside the model's range and was clipped to it. "
+                 "The last columns summarise the muscles in that pose (mean e<sub>r</sub> over "
+                 "the muscles counted as in the table of relative errors below).</p>"
+                 + _pose_table(conv))
+    # converged densities
+    ch = thesis.HEADLINE["convergence_density_per_mm"]
+    ch_s = (f"{ch['mean']} &plusmn; {ch['sd']} (max {ch['max']}), all muscles in all "
+            f"{thesis.N_SAMPLES * thesis.N_POSES_PER_SAMPLE} poses")
+    rows = []
+    for multi in (False, True):
+        who = "muscles with more than one line" if multi else "all muscles"
+        for which, lab in (("all", "all poses"), ("reference", "reference pose"),
+                           ("others", others)):
+            rows.append(_density_row(f"{who}, {lab}", _density_values(conv, which, multi),
+                                     ch_s if which == "all" else ""))
+    head = ["Muscle-poses", "count", "converged", "mean &plusmn; SD (lines/mm)",
+            "max (lines/mm)", "not converged", "chapter (lines/mm)"]
+    parts.append(
+        f"<h3>Converged line densities over muscles and poses (cf. {ch['mean']} &plusmn; "
+        f"{ch['sd']} lines/mm)</h3>"
+        f"<p>The smallest density from which the relative moment error stays below "
+        f"{100 * ch['tolerance']:.0f}% ({_e(main)} scheme), mean &plusmn; sample SD and maximum "
+        "over the muscle-pose pairs that converged on the density grid; \"not converged\" "
+        "counts the pairs that did not. Single-line muscles (rank(A) = 1 in the reference pose: "
+        "every line has the same wrench, so any n is exact) converge at the first density of "
+        "the grid by construction; the lower rows leave them out.</p>"
+        + _table(head, rows, num_from=1)
+    )
+    # relative errors
+    rows = [
+        _er_row(conv, "reference", False, "reference pose, all muscles",
+                thesis.REFERENCE_POSE["e_r_overall_pct"]),
+        _er_row(conv, "reference", True, "reference pose, broad muscles",
+                thesis.REFERENCE_POSE["e_r_broad_pct"]),
+        _er_row(conv, "others", False, f"{others}, all muscles",
+                thesis.EXTREME_POSES["e_r_overall_pct"]),
+        _er_row(conv, "others", True, f"{others}, broad muscles",
+                thesis.EXTREME_POSES["e_r_broad_pct"]),
+    ]
+    head = ["Poses, muscles", "muscles", "mean e<sub>r</sub> (%)",
+            "range of the muscle values (%) (min - max muscle)", "chapter", "left out (why)"]
+    broad = [f"{_e(m['name'])} ({_e(r)})" for m in conv["muscles"] if (r := _broad_reason(m))]
+    parts.append(
+        "<h3>Relative moment errors, reference pose vs the "
+        f"{_e(others)} (cf. 40% and 42%)</h3>"
+        "<p>e<sub>r</sub> of the moment part of Y between the large and the reduced "
+        "representation. Per muscle: e<sub>r</sub> in the reference pose, or its mean over "
+        f"the {_e(others)}; then the mean over the muscles and the range of the muscle values, "
+        "as the chapter reports them. As in the chapter, muscles whose moment ||M_large|| "
+        f"(in the reference pose, or its mean over the {_e(others)}) is below "
+        f"{thesis.NEGLIGIBLE_MOMENT_NM:g} N m are left out (the chapter left out Tibialis "
+        "Anterior, Tibialis Posterior and Adductor Longus); so are single-line muscles (exact "
+        "with one line) and muscles with no judged moment. <b>Broad muscles</b>, by the rule "
+        f"used here: a plane attachment, or a longest attachment dimension above "
+        f"{BROAD_LONGEST_MM:g} mm. Here: {'; '.join(broad) if broad else 'none'}. The chapter's "
+        f"broad muscles: {_e(', '.join(thesis.BROAD_MUSCLES))}."
+        + (" The chapter's values are about the attachment centroids, these about the joint "
+           "centres." if joint else "") + "</p>"
+        + _table(head, rows, num_from=1)
+    )
+    # figures
+    cap_about = ("about the joint centres the muscle spans" if joint
+                 else "about the centroids of the origin (O) and insertion (I) attachments")
+    parts.append(f"<h3>Muscle moments in the {_e(others)} (cf. Fig. 5)</h3>")
+    if fig5:
+        for rel in fig5:
+            parts.append(
+                f"<figure><img src='{_e(rel)}' alt='moments in the {_e(others)}'><figcaption>"
+                f"Norms of the muscle moments {cap_about}, large (blue) and reduced (orange) "
+                f"representation. Bars: mean over the {_e(others)}; whiskers: min-max over poses "
+                "(the reference pose excluded, as in the chapter's Fig. 5); diamonds: the "
+                "reference pose (Fig. 4; filled: large, open: reduced).</figcaption></figure>"
+            )
+    else:
+        parts.append("<p>No muscle has a judged moment, so there is no moment to compare.</p>")
+    parts.append(f"<h3>Absolute moment errors, reference pose vs {_e(others)} (cf. Fig. 6)</h3>")
+    if fig6:
+        for rel in fig6:
+            parts.append(
+                f"<figure><img src='{_e(rel)}' alt='absolute moment errors'><figcaption>"
+                f"e<sub>a</sub> = ||M_large - M_reduced|| {cap_about}: grey, the reference pose "
+                f"(one sample, one value); red, the mean over the {_e(others)} with min-max "
+                "whiskers.</figcaption></figure>"
+            )
+    parts.append(
+        "<h3>Per muscle over all poses</h3>"
+        "<p>Minimum / mean / maximum over all poses (reference included) of the stacked moment "
+        "||M_large|| that e<sub>r</sub> is relative to, of e<sub>a</sub> and e<sub>r</sub> of "
+        "the moments, and of the converged density.</p>" + _per_muscle_table(conv)
+    )
+    return "\n".join(parts)
+
+
+# -- classification agreement -----------------------------------------------------------------------
+def _yes_no(v: Any) -> str:
+    if v is None:
+        return "&ndash;"
+    return "<span class='ok'>yes</span>" if v else "<span class='bad'>no</span>"
+
+
+def _pct_text(k: Any, pct: Any, of: Any) -> str:
+    p = _f(pct)
+    return f"{_int(k)} of {_int(of)} ({p:.1f}%)" if math.isfinite(p) else f"{_int(k)} of {_int(of)}"
+
+
+def _confusion_table(matrix: dict, row_head: str) -> str:
+    cols: list[str] = []
+    for r in matrix.values():
+        cols += [c for c in r if c not in cols]
+    rows = []
+    for e, r in matrix.items():
+        total = sum(int(r.get(c, 0)) for c in cols)
+        rows.append([_e(e), *(str(int(r.get(c, 0))) for c in cols), str(total)])
+    totals = [str(sum(int(r.get(c, 0)) for r in matrix.values())) for c in cols]
+    rows.append(["<b>total</b>", *totals, str(sum(int(t) for t in totals))])
+    return _table([row_head, *(_e(c) for c in cols), "total"], rows, num_from=1)
+
+
+def _agreement_section(conv: dict) -> str:
+    ca = conv.get("classification_agreement")
+    if not isinstance(ca, dict):
+        return ""
+    s = ca.get("summary") or {}
+    rows_in = ca.get("rows") or []
+    labels = ca.get("labels", "expert labels")
+    parts = [f"<h2>Automatic attachment shapes vs {_e(labels)}</h2>",
+             "<p>musdisc's automatic classification of every origin and insertion area (all "
+             "sub-areas of a side together, with the muscle's threshold overrides) against the "
+             "labels given by the dataset's authors. <i>Exact</i>: the same shape and line order "
+             "(a line-like area, \"LineArea (k)\", accepts a plane or a line of order k); "
+             "<i>category</i>: point / line / plane, line order ignored. A side with fewer "
+             "distinct points than its label needs (1 for a point, k + 1 for a line of order k, "
+             "3 for an area) cannot be classified as labelled whatever its true shape.</p>"]
+    info = [
+        ["sides compared (with a label)", _int(s.get("compared"))],
+        ["sides without a label", _int(s.get("unlabelled"))],
+        ["exact agreement", _pct_text(s.get("agree"), s.get("agree_pct"), s.get("compared"))],
+        ["category agreement (point / line / plane)",
+         _pct_text(s.get("agree_category"), s.get("agree_category_pct"), s.get("compared"))],
+        ["sides with enough points for their label", _int(s.get("enough_points"))],
+        ["exact agreement over those",
+         _pct_text(s.get("agree_enough"), s.get("agree_enough_pct"), s.get("enough_points"))],
+        ["sides with too few points", _int(s.get("too_few_points"))],
+        ["shared labels (one label for several parts): the union agrees",
+         _pct_text(s.get("groups_agree"), s.get("groups_agree_pct"), s.get("groups"))],
+    ]
+    parts.append("<h3>Agreement summary</h3>" + _table(["Quantity", "Value"], info))
+    few = s.get("too_few_points_rows") or []
+    if few:
+        parts.append("<p class='small'>Sides with too few points for their label: "
+                     + _e(", ".join(str(x) for x in few)) + ".</p>")
+    if isinstance(s.get("confusion"), dict):
+        parts.append("<h3>Confusion matrix (rows: label as a musdisc class; columns: musdisc's "
+                     "shape)</h3>" + _confusion_table(s["confusion"], "label"))
+    if isinstance(s.get("confusion_category"), dict):
+        parts.append("<h3>Point / line / plane confusion matrix</h3><p class='small'>A "
+                     "LineArea label counts as a plane where musdisc says plane, as a line "
+                     "otherwise.</p>" + _confusion_table(s["confusion_category"], "label"))
+    rows = []
+    for r in rows_in:
+        ext = " &times; ".join(_fmt(v) for v in r.get("extents_mm") or []) or "&ndash;"
+        rows.append([
+            _e(r.get("muscle", "")), _e(r.get("side", "")), _int(r.get("n_points")), ext,
+            _e(r.get("label") if r.get("label") is not None else "-"),
+            _e(r.get("expected") or "-"), _e(r.get("shape", "")),
+            _yes_no(r.get("agree")), _yes_no(r.get("agree_category")),
+            _yes_no(r.get("enough_points")), _e(r.get("note", "")),
+        ])
+    head = ["Muscle", "Side", "points", "extents (mm)", "label", "expected", "musdisc", "exact",
+            "category", "enough points", "note"]
+    parts.append(f"<h3>Per muscle and side</h3><details><summary>{len(rows)} sides (click to "
+                 "open)</summary>" + _table(head, rows) + "</details>")
+    return "\n".join(parts)
+
+
 def _geometry_section(conv: dict, fig2: dict[str, str]) -> str:
     parts = [
         "<h2>Attachment areas and lines of action (cf. Fig. 2)</h2>",
@@ -1251,7 +1612,8 @@ def _geometry_section(conv: dict, fig2: dict[str, str]) -> str:
     return "\n".join(parts)
 
 
-def _page(conv: dict, fig2: dict, fig3: dict, fig4: list, mgs: dict) -> str:
+def _page(conv: dict, fig2: dict, fig3: dict, fig4: list, mgs: dict,
+          fig5: list | None = None, fig6: list | None = None) -> str:
     ds = conv.get("dataset") or {}
     title = f"musdisc report: {_e(ds.get('name', ''))}"
     body = "\n".join(
@@ -1260,8 +1622,10 @@ def _page(conv: dict, fig2: dict, fig3: dict, fig4: list, mgs: dict) -> str:
             _how_to_read(conv),
             _table1_section(conv),
             _fits_section(conv),
+            _agreement_section(conv),
             _convergence_section(conv, fig3),
             _errors_section(conv, fig4, mgs),
+            _rom_section(conv, fig5 or [], fig6 or []) if _several_poses(conv) else "",
             _geometry_section(conv, fig2),
             f"<hr><p class='small'>Method and reference numbers: {_e(thesis.CITATION)}</p>",
         ]
@@ -1337,15 +1701,30 @@ def _render(conv: dict, geom: dict, tmp: Path, progress: bool) -> tuple[str, lis
         _fig2(m, mgs[m["name"]], meshes, tmp / n2)
         fig2[m["name"]] = f"figures/{n2}"
         names += [n3, n2]
+    about = _about(conv)
+    several = _several_poses(conv)
     groups = _fig4_groups(conv)
-    n_poses = max((len(m.get("poses") or []) for m in muscles), default=1)
     fig4: list[str] = []
     pages = [groups[k:k + FIG4_GROUPS_PER_PAGE]
              for k in range(0, len(groups), FIG4_GROUPS_PER_PAGE)]
     for j, chunk in enumerate(pages):
         n4 = f"fig4_{j + 1:02d}.png"
         label = f", part {j + 1} of {len(pages)}" if len(pages) > 1 else ""
-        _fig4(chunk, n_poses, tmp / n4, label)
+        _fig4(chunk, tmp / n4, label, about=about, pose_text="reference pose" if several else "")
         fig4.append(f"figures/{n4}")
         names.append(n4)
-    return _page(conv, fig2, fig3, fig4, mgs), names
+    fig5: list[str] = []
+    fig6: list[str] = []
+    if several:
+        others = _others_label(conv)
+        n_others = max(len(_split_poses(m)[1]) for m in muscles)
+        rom = _moment_groups(conv)
+        pages = [rom[k:k + ROM_GROUPS_PER_PAGE] for k in range(0, len(rom), ROM_GROUPS_PER_PAGE)]
+        for j, chunk in enumerate(pages):
+            label = f", part {j + 1} of {len(pages)}" if len(pages) > 1 else ""
+            for prefix, draw, out in (("fig5", _fig5, fig5), ("fig6", _fig6, fig6)):
+                name = f"{prefix}_{j + 1:02d}.png"
+                draw(chunk, tmp / name, label, about=about, others=others, n_others=n_others)
+                out.append(f"figures/{name}")
+                names.append(name)
+    return _page(conv, fig2, fig3, fig4, mgs, fig5, fig6), names

@@ -230,9 +230,9 @@ pub struct Model {
 /// Per-thread scratch space.
 #[derive(Debug, Clone, Default)]
 pub struct Workspace {
-    xg: Vec<Matrix4<f64>>,
+    pub(crate) xg: Vec<Matrix4<f64>>,
     /// dxg[b * nc + c]: derivative of body b's transform in ground with respect to coordinate c
-    dxg: Vec<Matrix4<f64>>,
+    pub(crate) dxg: Vec<Matrix4<f64>>,
     pts: Vec<P3>,
     dpts: Vec<P3>,
 }
@@ -525,7 +525,7 @@ impl Model {
     }
 
     /// Forward kinematics with derivatives into the workspace.
-    fn forward(&self, q: &[f64], ws: &mut Workspace) {
+    pub(crate) fn forward(&self, q: &[f64], ws: &mut Workspace) {
         let (nb, nc) = (self.n_bodies(), self.n_coordinates());
         ws.xg.clear();
         ws.xg.resize(nb, Matrix4::identity());
@@ -636,7 +636,7 @@ impl Model {
     }
 }
 
-fn check_poses(model: &Model, q: &[f64]) -> Result<usize, Error> {
+pub(crate) fn check_poses(model: &Model, q: &[f64]) -> Result<usize, Error> {
     let nc = model.n_coordinates();
     if nc == 0 || q.len() % nc != 0 {
         return Err(KinematicsError::PoseShape {

@@ -12,12 +12,15 @@
 //! SI units throughout (m, N, N m). No Python here: the bindings live in `musdisc-py`.
 pub mod batch;
 pub mod convergence;
+pub mod dynamics;
 pub mod effect;
 pub mod error;
 pub mod fit;
 pub mod functions;
+pub mod gait;
 pub mod kinematics;
 pub mod lines;
+pub mod optimization;
 pub mod sampling;
 
 pub use error::{EffectError, Error, FitError, KinematicsError, LinesError};

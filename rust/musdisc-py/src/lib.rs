@@ -6,8 +6,10 @@
 use musdisc_core::convergence::{
     convergence, length_scale, reduced_n, ConvergenceOptions, PoseConvergence,
 };
+use musdisc_core::dynamics::{self, ExternalLoad};
 use musdisc_core::effect::{generalised_force, matrix_a, rank, Pose, RefPoint, RANK_RTOL};
 use musdisc_core::fit::{self, ClassifyOptions, Fit, FitOptions, Shape, P3};
+use musdisc_core::gait::{self, ActuatorSpec};
 use musdisc_core::kinematics::{self, Model};
 use musdisc_core::lines::{AreaInput, Body, MuscleGeometry};
 use musdisc_core::sampling::Scheme;
@@ -765,6 +767,41 @@ fn poses_array(q: &PyReadonlyArray2<'_, f64>, nc: usize) -> PyResult<(usize, Vec
     Ok((v.nrows(), v.iter().copied().collect()))
 }
 
+fn loads_of(
+    loads: Option<PyReadonlyArray3<'_, f64>>,
+    load_bodies: Option<Vec<usize>>,
+    np: usize,
+    nb: usize,
+) -> PyResult<Vec<Vec<ExternalLoad>>> {
+    let bodies = load_bodies.unwrap_or_default();
+    let mut per_frame: Vec<Vec<ExternalLoad>> = vec![Vec::new(); np];
+    if let Some(l) = loads {
+        let v = l.as_array();
+        if v.shape() != [np, bodies.len(), 9] {
+            return Err(shape_err(
+                "loads",
+                &format!("({np}, {}, 9)", bodies.len()),
+                v.shape(),
+            ));
+        }
+        if let Some(&b) = bodies.iter().find(|&&b| b >= nb) {
+            return Err(shape_err("load body index", &format!("< {nb}"), &[b]));
+        }
+        for (p, frame) in per_frame.iter_mut().enumerate() {
+            for (k, &b) in bodies.iter().enumerate() {
+                let r = |o: usize| P3::new(v[[p, k, o]], v[[p, k, o + 1]], v[[p, k, o + 2]]);
+                frame.push(ExternalLoad {
+                    body: b,
+                    force: r(0),
+                    point: r(3),
+                    torque: r(6),
+                });
+            }
+        }
+    }
+    Ok(per_frame)
+}
+
 #[pymethods]
 impl Kinematics {
     #[new]
@@ -834,6 +871,115 @@ impl Kinematics {
         let out = run(py, move || kinematics::body_transforms(&m, &q))?;
         Ok(arr(py, &[np, nb, 4, 4], out))
     }
+    /// Inverse dynamics: generalised forces (p, n_coordinates) (N m or N) for coordinates q, their
+    /// rates qd and accelerations qdd (p, n_coordinates), under gravity and external loads
+    /// loads (p, k, 9) = force (N), point (m), torque (N m) in ground on bodies load_bodies (k,).
+    #[pyo3(signature = (q, qd, qdd, loads=None, load_bodies=None))]
+    fn inverse_dynamics<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        qd: PyReadonlyArray2<'py, f64>,
+        qdd: PyReadonlyArray2<'py, f64>,
+        loads: Option<PyReadonlyArray3<'py, f64>>,
+        load_bodies: Option<Vec<usize>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let nc = self.inner.n_coordinates();
+        let (np, q) = poses_array(&q, nc)?;
+        let (np2, qd) = poses_array(&qd, nc)?;
+        let (np3, qdd) = poses_array(&qdd, nc)?;
+        if np2 != np || np3 != np {
+            return Err(shape_err(
+                "qd and qdd",
+                &format!("({np}, {nc}) like q"),
+                &[np2, np3],
+            ));
+        }
+        let per_frame = loads_of(loads, load_bodies, np, self.inner.n_bodies())?;
+        let m = self.inner.clone();
+        let out = run(py, move || {
+            dynamics::inverse_dynamics(&m, &q, &qd, &qdd, &per_frame)
+        })?;
+        Ok(arr(py, &[np, nc], out))
+    }
+
+    /// Static optimisation (min sum a^2, ideal force generators): dict with controls (p, m + k)
+    /// (muscles then actuators), forces (p, m + k) (N or N m), tau (p, n_coordinates), status
+    /// (p,) str, residual (p,), iterations (p,). actuators_json: list of actuator dicts; rows:
+    /// the coordinate indices whose generalised force is matched.
+    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_bounds=(0.0, 1.0)))]
+    #[allow(clippy::too_many_arguments)]
+    fn static_optimization<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        qd: PyReadonlyArray2<'py, f64>,
+        qdd: PyReadonlyArray2<'py, f64>,
+        actuators_json: String,
+        rows: Vec<usize>,
+        loads: Option<PyReadonlyArray3<'py, f64>>,
+        load_bodies: Option<Vec<usize>>,
+        muscle_bounds: (f64, f64),
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let nc = self.inner.n_coordinates();
+        let (np, q) = poses_array(&q, nc)?;
+        let (_, qd) = poses_array(&qd, nc)?;
+        let (_, qdd) = poses_array(&qdd, nc)?;
+        if let Some(&r) = rows.iter().find(|&&r| r >= nc) {
+            return Err(shape_err(
+                "rows (coordinate indices)",
+                &format!("< {nc}"),
+                &[r],
+            ));
+        }
+        let acts: Vec<ActuatorSpec> = serde_json::from_str(&actuators_json)
+            .map_err(|e| errors::ModelError::new_err(format!("actuators: {e}")))?;
+        let per_frame = loads_of(loads, load_bodies, np, self.inner.n_bodies())?;
+        let m = self.inner.clone();
+        let frames = run(py, move || {
+            gait::static_optimization(&m, &q, &qd, &qdd, &per_frame, &acts, muscle_bounds, &rows)
+        })?;
+        let n = frames.first().map(|f| f.controls.len()).unwrap_or(0);
+        let d = PyDict::new(py);
+        d.set_item(
+            "controls",
+            arr(
+                py,
+                &[np, n],
+                frames.iter().flat_map(|f| f.controls.clone()).collect(),
+            ),
+        )?;
+        d.set_item(
+            "forces",
+            arr(
+                py,
+                &[np, n],
+                frames.iter().flat_map(|f| f.forces.clone()).collect(),
+            ),
+        )?;
+        d.set_item(
+            "tau",
+            arr(
+                py,
+                &[np, nc],
+                frames.iter().flat_map(|f| f.tau.clone()).collect(),
+            ),
+        )?;
+        d.set_item(
+            "status",
+            frames.iter().map(|f| f.status.name()).collect::<Vec<_>>(),
+        )?;
+        d.set_item(
+            "residual",
+            frames.iter().map(|f| f.residual).collect::<Vec<_>>(),
+        )?;
+        d.set_item(
+            "iterations",
+            frames.iter().map(|f| f.iterations).collect::<Vec<_>>(),
+        )?;
+        Ok(d)
+    }
+
     /// (lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq).
     fn lengths_and_moment_arms<'py>(
         &self,

@@ -1,0 +1,257 @@
+//! Static optimisation over a motion (ideal force generators, F = a F0): the generalised forces
+//! from inverse dynamics are shared among the muscles (moment arms from the path Jacobian) and
+//! the reserve / residual actuators, frame by frame (warm-started, in parallel over chunks).
+use crate::dynamics::{inverse_dynamics_frame, ExternalLoad};
+use crate::error::Error;
+use crate::fit::P3;
+use crate::kinematics::{check_poses, Model, Workspace};
+use crate::optimization::{solve, Status};
+use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
+use rayon::prelude::*;
+use serde::Deserialize;
+
+/// A non-muscle actuator (the JSON written by musdisc.io.loads.read_actuators).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "type")]
+pub enum ActuatorSpec {
+    CoordinateActuator {
+        #[serde(default)]
+        name: String,
+        coordinate: usize,
+        optimal_force: f64,
+        min_control: f64,
+        max_control: f64,
+    },
+    PointActuator {
+        #[serde(default)]
+        name: String,
+        body: usize,
+        point: [f64; 3],
+        point_is_global: bool,
+        direction: [f64; 3],
+        force_is_global: bool,
+        optimal_force: f64,
+        min_control: f64,
+        max_control: f64,
+    },
+    TorqueActuator {
+        #[serde(default)]
+        name: String,
+        body_a: usize,
+        body_b: usize,
+        axis: [f64; 3],
+        torque_is_global: bool,
+        optimal_force: f64,
+        min_control: f64,
+        max_control: f64,
+    },
+}
+
+impl ActuatorSpec {
+    pub fn bounds(&self) -> (f64, f64) {
+        match self {
+            ActuatorSpec::CoordinateActuator {
+                min_control,
+                max_control,
+                ..
+            }
+            | ActuatorSpec::PointActuator {
+                min_control,
+                max_control,
+                ..
+            }
+            | ActuatorSpec::TorqueActuator {
+                min_control,
+                max_control,
+                ..
+            } => (*min_control, *max_control),
+        }
+    }
+}
+
+fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
+    let rt = m.fixed_view::<3, 3>(0, 0).transpose();
+    let p = -(rt * m.fixed_view::<3, 1>(0, 3));
+    let mut x = Matrix4::identity();
+    x.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+    x.fixed_view_mut::<3, 1>(0, 3).copy_from(&p);
+    x
+}
+
+fn angular_jacobian(model: &Model, ws: &Workspace, b: usize, j: usize) -> P3 {
+    let nc = model.n_coordinates();
+    let rt = ws.xg[b].fixed_view::<3, 3>(0, 0).transpose();
+    let w = ws.dxg[b * nc + j].fixed_view::<3, 3>(0, 0) * rt;
+    Vector3::new(
+        0.5 * (w[(2, 1)] - w[(1, 2)]),
+        0.5 * (w[(0, 2)] - w[(2, 0)]),
+        0.5 * (w[(1, 0)] - w[(0, 1)]),
+    )
+}
+
+/// Column of generalised forces of actuator `act` at unit control (workspace at the frame's q).
+fn actuator_column(model: &Model, ws: &Workspace, act: &ActuatorSpec, col: &mut [f64]) {
+    let nc = model.n_coordinates();
+    col.iter_mut().for_each(|v| *v = 0.0);
+    match act {
+        ActuatorSpec::CoordinateActuator {
+            coordinate,
+            optimal_force,
+            ..
+        } => col[*coordinate] = *optimal_force,
+        ActuatorSpec::PointActuator {
+            body,
+            point,
+            point_is_global,
+            direction,
+            force_is_global,
+            optimal_force,
+            ..
+        } => {
+            let x = ws.xg[*body];
+            let local = if *point_is_global {
+                rigid_inverse(&x) * Vector3::from(*point).push(1.0)
+            } else {
+                Vector3::from(*point).push(1.0)
+            };
+            let d = Vector3::from(*direction);
+            let d = if *force_is_global {
+                d
+            } else {
+                x.fixed_view::<3, 3>(0, 0) * d
+            };
+            let f = d * *optimal_force;
+            for &j in model.body_dependencies(*body) {
+                col[j] += f.dot(&(ws.dxg[body * nc + j] * local).xyz());
+            }
+        }
+        ActuatorSpec::TorqueActuator {
+            body_a,
+            body_b,
+            axis,
+            torque_is_global,
+            optimal_force,
+            ..
+        } => {
+            let ax = Vector3::from(*axis);
+            let ax = if *torque_is_global {
+                ax
+            } else {
+                ws.xg[*body_a].fixed_view::<3, 3>(0, 0) * ax
+            };
+            let t = ax * *optimal_force;
+            for &j in model.body_dependencies(*body_a) {
+                col[j] += t.dot(&angular_jacobian(model, ws, *body_a, j));
+            }
+            for &j in model.body_dependencies(*body_b) {
+                col[j] -= t.dot(&angular_jacobian(model, ws, *body_b, j));
+            }
+        }
+    }
+}
+
+/// Per-frame static optimisation results.
+#[derive(Debug, Clone)]
+pub struct SoFrame {
+    /// controls: muscles first (activations), then the actuators
+    pub controls: Vec<f64>,
+    /// forces: muscles a F0 (N); actuators control x optimal force (N or N m)
+    pub forces: Vec<f64>,
+    pub status: Status,
+    pub residual: f64,
+    pub iterations: usize,
+    pub tau: Vec<f64>,
+}
+
+/// Static optimisation of p frames (q, qd, qdd (p, nc)); `rows`: the coordinates whose
+/// generalised force is matched (the unlocked ones).
+#[allow(clippy::too_many_arguments)]
+pub fn static_optimization(
+    model: &Model,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+    loads: &[Vec<ExternalLoad>],
+    actuators: &[ActuatorSpec],
+    muscle_bounds: (f64, f64),
+    rows: &[usize],
+) -> Result<Vec<SoFrame>, Error> {
+    let np = check_poses(model, q)?;
+    let (nc, nm, na) = (model.n_coordinates(), model.n_muscles(), actuators.len());
+    let n = nm + na;
+    let f0: Vec<f64> = model
+        .spec
+        .muscles
+        .iter()
+        .map(|m| m.max_isometric_force)
+        .collect();
+    let mut lb = vec![muscle_bounds.0; nm];
+    let mut ub = vec![muscle_bounds.1; nm];
+    for a in actuators {
+        let (l, u) = a.bounds();
+        lb.push(l);
+        ub.push(u);
+    }
+    // chunks of consecutive frames, warm-started within a chunk
+    let chunk = (np / (2 * rayon::current_num_threads()).max(1)).max(1);
+    let starts: Vec<usize> = (0..np).step_by(chunk).collect();
+    let empty = Vec::new();
+    let out: Vec<Vec<SoFrame>> = starts
+        .par_iter()
+        .map(|&s| {
+            let mut ws = Workspace::default();
+            let mut warm: Option<Vec<i8>> = None;
+            let mut ma = vec![0.0; nc];
+            let mut col = vec![0.0; nc];
+            let mut frames = Vec::new();
+            for p in s..(s + chunk).min(np) {
+                let r = p * nc..(p + 1) * nc;
+                let l = loads.get(p).unwrap_or(&empty);
+                let tau = inverse_dynamics_frame(
+                    model,
+                    &q[r.clone()],
+                    &qd[r.clone()],
+                    &qdd[r.clone()],
+                    l,
+                    &mut ws,
+                );
+                // workspace is at q: muscle moment arms and actuator columns
+                let mut a = DMatrix::zeros(rows.len(), n);
+                for m in 0..nm {
+                    model.length_and_moment_arms(m, &q[r.clone()], &mut ws, &mut ma);
+                    for (i, &c) in rows.iter().enumerate() {
+                        a[(i, m)] = ma[c] * f0[m];
+                    }
+                }
+                for (k, act) in actuators.iter().enumerate() {
+                    actuator_column(model, &ws, act, &mut col);
+                    for (i, &c) in rows.iter().enumerate() {
+                        a[(i, nm + k)] = col[c];
+                    }
+                }
+                let t = DVector::from_iterator(rows.len(), rows.iter().map(|&c| tau[c]));
+                let sol = solve(&a, &t, &lb, &ub, warm.as_deref(), 500);
+                warm = Some(sol.active.clone());
+                let mut forces: Vec<f64> = (0..nm).map(|m| sol.a[m] * f0[m]).collect();
+                for (k, act) in actuators.iter().enumerate() {
+                    let of = match act {
+                        ActuatorSpec::CoordinateActuator { optimal_force, .. }
+                        | ActuatorSpec::PointActuator { optimal_force, .. }
+                        | ActuatorSpec::TorqueActuator { optimal_force, .. } => *optimal_force,
+                    };
+                    forces.push(sol.a[nm + k] * of);
+                }
+                frames.push(SoFrame {
+                    controls: sol.a,
+                    forces,
+                    status: sol.status,
+                    residual: sol.residual,
+                    iterations: sol.iterations,
+                    tau,
+                });
+            }
+            frames
+        })
+        .collect();
+    Ok(out.concat())
+}
