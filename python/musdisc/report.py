@@ -441,6 +441,7 @@ def _moment_groups(conv: dict) -> list[dict]:
                 {
                     "label": f"{m['name']} ({tag})",
                     "muscle": m["name"],
+                    "single_line": _f(m.get("rank")) == 1,
                     "ref": _slot_values(ref, slot),
                     "others": [_slot_values(p, slot) for p in others],
                 }
@@ -1502,8 +1503,12 @@ def _rom_section(conv: dict, fig5: list[str], fig6: list[str]) -> str:
                 f"<figure><img src='{_e(rel)}' alt='absolute moment errors'><figcaption>"
                 f"e<sub>a</sub> = ||M_large - M_reduced|| {cap_about}: grey, the reference pose "
                 f"(one sample, one value); red, the mean over the {_e(others)} with min-max "
-                "whiskers.</figcaption></figure>"
+                "whiskers. Single-line muscles (rank(A) = 1, e<sub>a</sub> = 0 by construction) "
+                "are left out.</figcaption></figure>"
             )
+    else:
+        parts.append("<p>No muscle with more than one line has a judged moment, so there is no "
+                     "error to show.</p>")
     parts.append(
         "<h3>Per muscle over all poses</h3>"
         "<p>Minimum / mean / maximum over all poses (reference included) of the stacked moment "
@@ -1719,10 +1724,14 @@ def _render(conv: dict, geom: dict, tmp: Path, progress: bool) -> tuple[str, lis
         others = _others_label(conv)
         n_others = max(len(_split_poses(m)[1]) for m in muscles)
         rom = _moment_groups(conv)
-        pages = [rom[k:k + ROM_GROUPS_PER_PAGE] for k in range(0, len(rom), ROM_GROUPS_PER_PAGE)]
-        for j, chunk in enumerate(pages):
-            label = f", part {j + 1} of {len(pages)}" if len(pages) > 1 else ""
-            for prefix, draw, out in (("fig5", _fig5, fig5), ("fig6", _fig6, fig6)):
+        # e_a of a single-line muscle is zero by construction: Fig. 6 leaves them out
+        for prefix, draw, out, gs in (
+            ("fig5", _fig5, fig5, rom),
+            ("fig6", _fig6, fig6, [g for g in rom if not g["single_line"]]),
+        ):
+            pages = [gs[k:k + ROM_GROUPS_PER_PAGE] for k in range(0, len(gs), ROM_GROUPS_PER_PAGE)]
+            for j, chunk in enumerate(pages):
+                label = f", part {j + 1} of {len(pages)}" if len(pages) > 1 else ""
                 name = f"{prefix}_{j + 1:02d}.png"
                 draw(chunk, tmp / name, label, about=about, others=others, n_others=n_others)
                 out.append(f"figures/{name}")

@@ -9,7 +9,7 @@
 use crate::error::Error;
 use crate::fit::P3;
 use crate::kinematics::{check_poses, Model, Workspace};
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 /// An external load on a body: force (N), its point of application (m) and a free torque (N m),
@@ -59,6 +59,75 @@ fn inertia_matrix(i: &[f64; 6]) -> Matrix3<f64> {
     Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
 }
 
+/// Kinematics of every body's centre of mass for one frame: acceleration, angular velocity and
+/// angular acceleration in ground; leaves the workspace at q.
+pub struct BodyMotion {
+    pub acc: Vec<P3>,
+    pub omega: Vec<P3>,
+    pub alpha: Vec<P3>,
+    jv: Vec<P3>,
+    jw: Vec<P3>,
+}
+
+pub fn body_motion(
+    model: &Model,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+    ws: &mut Workspace,
+) -> BodyMotion {
+    let (nb, nc) = (model.n_bodies(), model.n_coordinates());
+    let scale = qd.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let h = 1e-5 / scale;
+    let qp: Vec<f64> = q.iter().zip(qd).map(|(a, v)| a + h * v).collect();
+    let qm: Vec<f64> = q.iter().zip(qd).map(|(a, v)| a - h * v).collect();
+    let jp = jacobians(model, &qp, ws);
+    let jm = jacobians(model, &qm, ws);
+    let j0 = jacobians(model, q, ws); // leaves the workspace at q
+    let mut acc = vec![P3::zeros(); nb];
+    let mut omega = vec![P3::zeros(); nb];
+    let mut alpha = vec![P3::zeros(); nb];
+    for b in 1..nb {
+        for &j in model.body_dependencies(b) {
+            let k = b * nc + j;
+            omega[b] += j0.jw[k] * qd[j];
+            acc[b] += j0.jv[k] * qdd[j] + (jp.jv[k] - jm.jv[k]) * (qd[j] / (2.0 * h));
+            alpha[b] += j0.jw[k] * qdd[j] + (jp.jw[k] - jm.jw[k]) * (qd[j] / (2.0 * h));
+        }
+    }
+    BodyMotion {
+        acc,
+        omega,
+        alpha,
+        jv: j0.jv,
+        jw: j0.jw,
+    }
+}
+
+/// Gravity of the model (default -9.80665 y).
+pub fn gravity(model: &Model) -> P3 {
+    Vector3::from(model.spec.gravity.unwrap_or([0.0, -9.80665, 0.0]))
+}
+
+/// Inertial force m (a - g) and moment about the COM I alpha + w x I w of body b, in ground.
+pub fn inertial_wrench(model: &Model, ws: &Workspace, bm: &BodyMotion, b: usize) -> (P3, P3) {
+    let body = &model.spec.bodies[b];
+    let r = ws.xg[b].fixed_view::<3, 3>(0, 0).into_owned();
+    let ig = r * inertia_matrix(&body.inertia) * r.transpose();
+    let (w, al) = (bm.omega[b], bm.alpha[b]);
+    (
+        (bm.acc[b] - gravity(model)) * body.mass,
+        ig * al + w.cross(&(ig * w)),
+    )
+}
+
+/// A point of body b currently at `point` (ground) in body b's frame.
+pub fn to_local(ws: &Workspace, b: usize, point: &P3) -> nalgebra::Vector4<f64> {
+    let x = ws.xg[b];
+    let rt = x.fixed_view::<3, 3>(0, 0).transpose();
+    (rt * (point - x.fixed_view::<3, 1>(0, 3))).push(1.0)
+}
+
 /// Generalised forces (nc) for one frame.
 pub fn inverse_dynamics_frame(
     model: &Model,
@@ -69,49 +138,21 @@ pub fn inverse_dynamics_frame(
     ws: &mut Workspace,
 ) -> Vec<f64> {
     let (nb, nc) = (model.n_bodies(), model.n_coordinates());
-    let scale = qd.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-    let h = 1e-5 / scale;
-    let qp: Vec<f64> = q.iter().zip(qd).map(|(a, v)| a + h * v).collect();
-    let qm: Vec<f64> = q.iter().zip(qd).map(|(a, v)| a - h * v).collect();
-    let jp = jacobians(model, &qp, ws);
-    let jm = jacobians(model, &qm, ws);
-    let j0 = jacobians(model, q, ws); // leaves the workspace at q
-    let g = Vector3::from(model.spec.gravity.unwrap_or([0.0, -9.80665, 0.0]));
+    let bm = body_motion(model, q, qd, qdd, ws);
     let mut tau = vec![0.0; nc];
     for b in 1..nb {
-        let body = &model.spec.bodies[b];
-        let deps = model.body_dependencies(b);
-        let (mut w, mut a, mut al) = (P3::zeros(), P3::zeros(), P3::zeros());
-        for &j in deps {
+        let (f, m) = inertial_wrench(model, ws, &bm, b);
+        for &j in model.body_dependencies(b) {
             let k = b * nc + j;
-            w += j0.jw[k] * qd[j];
-            a += j0.jv[k] * qdd[j] + (jp.jv[k] - jm.jv[k]) * (qd[j] / (2.0 * h));
-            al += j0.jw[k] * qdd[j] + (jp.jw[k] - jm.jw[k]) * (qd[j] / (2.0 * h));
-        }
-        let r = ws.xg[b].fixed_view::<3, 3>(0, 0).into_owned();
-        let ig = r * inertia_matrix(&body.inertia) * r.transpose();
-        let f = (a - g) * body.mass;
-        let m = ig * al + w.cross(&(ig * w));
-        for &j in deps {
-            let k = b * nc + j;
-            tau[j] += f.dot(&j0.jv[k]) + m.dot(&j0.jw[k]);
+            tau[j] += f.dot(&bm.jv[k]) + m.dot(&bm.jw[k]);
         }
     }
     for l in loads {
         let b = l.body;
-        let xinv = {
-            let x = ws.xg[b];
-            let rt = x.fixed_view::<3, 3>(0, 0).transpose();
-            let p = -(rt * x.fixed_view::<3, 1>(0, 3));
-            let mut m = Matrix4::identity();
-            m.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-            m.fixed_view_mut::<3, 1>(0, 3).copy_from(&p);
-            m
-        };
-        let local = xinv * l.point.push(1.0);
+        let local = to_local(ws, b, &l.point);
         for &j in model.body_dependencies(b) {
             let jp_col = (ws.dxg[b * nc + j] * local).xyz();
-            tau[j] -= l.force.dot(&jp_col) + l.torque.dot(&j0.jw[b * nc + j]);
+            tau[j] -= l.force.dot(&jp_col) + l.torque.dot(&bm.jw[b * nc + j]);
         }
     }
     tau

@@ -255,3 +255,146 @@ pub fn static_optimization(
         .collect();
     Ok(out.concat())
 }
+
+/// Reaction force and moment (6) at each of `joints` (indices into the model's joints) on the
+/// joint's child body, at the origin of the joint frame in the child, expressed in ground, for
+/// p frames with muscle forces `muscle_forces` (p, m) N and actuator forces `actuator_forces`
+/// (p, k) (control x optimal force): the resultant of the inertial forces of the child's subtree
+/// minus every force applied to it from outside the joint (gravity, muscles, external loads,
+/// point and torque actuators), as OpenSim's JointReaction reports it.
+#[allow(clippy::too_many_arguments)]
+pub fn joint_reactions(
+    model: &Model,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+    loads: &[Vec<ExternalLoad>],
+    muscle_forces: &[f64],
+    actuators: &[ActuatorSpec],
+    actuator_forces: &[f64],
+    joints: &[usize],
+) -> Result<Vec<f64>, Error> {
+    use crate::dynamics::{body_motion, inertial_wrench};
+    let np = check_poses(model, q)?;
+    let (nc, nm, na, nb) = (
+        model.n_coordinates(),
+        model.n_muscles(),
+        actuators.len(),
+        model.n_bodies(),
+    );
+    let subtrees: Vec<Vec<bool>> = joints
+        .iter()
+        .map(|&j| {
+            let st = model.subtree(model.spec.joints[j].child);
+            (0..nb).map(|b| st.contains(&b)).collect()
+        })
+        .collect();
+    let empty = Vec::new();
+    let rows: Vec<Vec<f64>> = (0..np)
+        .into_par_iter()
+        .map_init(Workspace::default, |ws, p| {
+            let r = p * nc..(p + 1) * nc;
+            let qp = &q[r.clone()];
+            let bm = body_motion(model, qp, &qd[r.clone()], &qdd[r], ws);
+            // applied point forces (body, point, force) and pure torques (body, torque)
+            let mut forces: Vec<(usize, P3, P3)> = Vec::new();
+            let mut torques: Vec<(usize, P3)> = Vec::new();
+            for l in loads.get(p).unwrap_or(&empty) {
+                forces.push((l.body, l.point, l.force));
+                torques.push((l.body, l.torque));
+            }
+            for m in 0..nm {
+                let t = muscle_forces[p * nm + m];
+                if t == 0.0 {
+                    continue;
+                }
+                let pts = model.path_points_in_ground(m, qp, ws);
+                for k in 0..pts.len() {
+                    let mut f = P3::zeros();
+                    if k + 1 < pts.len() {
+                        f += (pts[k + 1].1 - pts[k].1).normalize() * t;
+                    }
+                    if k > 0 {
+                        f += (pts[k - 1].1 - pts[k].1).normalize() * t;
+                    }
+                    forces.push((pts[k].0, pts[k].1, f));
+                }
+            }
+            for (k, act) in actuators.iter().enumerate() {
+                let c = actuator_forces[p * na + k];
+                match act {
+                    ActuatorSpec::CoordinateActuator { .. } => {} // mobility forces act across their own joint
+                    ActuatorSpec::PointActuator {
+                        body,
+                        point,
+                        point_is_global,
+                        direction,
+                        force_is_global,
+                        optimal_force,
+                        ..
+                    } => {
+                        let x = ws.xg[*body];
+                        let pg = if *point_is_global {
+                            Vector3::from(*point)
+                        } else {
+                            (x * Vector3::from(*point).push(1.0)).xyz()
+                        };
+                        let d = Vector3::from(*direction);
+                        let d = if *force_is_global {
+                            d
+                        } else {
+                            x.fixed_view::<3, 3>(0, 0) * d
+                        };
+                        let _ = optimal_force;
+                        forces.push((*body, pg, d * c));
+                    }
+                    ActuatorSpec::TorqueActuator {
+                        body_a,
+                        body_b,
+                        axis,
+                        torque_is_global,
+                        ..
+                    } => {
+                        let ax = Vector3::from(*axis);
+                        let ax = if *torque_is_global {
+                            ax
+                        } else {
+                            ws.xg[*body_a].fixed_view::<3, 3>(0, 0) * ax
+                        };
+                        torques.push((*body_a, ax * c));
+                        torques.push((*body_b, -ax * c));
+                    }
+                }
+            }
+            let mut out = Vec::with_capacity(6 * joints.len());
+            for (ji, &j) in joints.iter().enumerate() {
+                let spec = &model.spec.joints[j];
+                let xc = ws.xg[spec.child] * crate::kinematics::frame_matrix(&spec.child_offset);
+                let pj: P3 = xc.fixed_view::<3, 1>(0, 3).into_owned();
+                let inside = &subtrees[ji];
+                let (mut f, mut m) = (P3::zeros(), P3::zeros());
+                for (b, _) in inside.iter().enumerate().skip(1).filter(|(_, &i)| i) {
+                    let (fi, mi) = inertial_wrench(model, ws, &bm, b);
+                    let c = (ws.xg[b] * Vector3::from(model.spec.bodies[b].com).push(1.0)).xyz();
+                    f += fi;
+                    m += (c - pj).cross(&fi) + mi;
+                }
+                for (b, pt, fa) in &forces {
+                    if inside[*b] {
+                        f -= fa;
+                        m -= (pt - pj).cross(fa);
+                    }
+                }
+                for (b, ta) in &torques {
+                    if inside[*b] {
+                        m -= ta;
+                    }
+                }
+                out.extend_from_slice(f.as_slice());
+                out.extend_from_slice(m.as_slice());
+            }
+            out
+        })
+        .collect();
+    Ok(rows.concat())
+}

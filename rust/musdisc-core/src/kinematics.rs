@@ -608,6 +608,53 @@ impl Model {
         }
     }
 
+    /// Active path points of muscle m in ground with their bodies (forward kinematics already in
+    /// the workspace for q).
+    pub fn path_points_in_ground(
+        &self,
+        m: usize,
+        q: &[f64],
+        ws: &mut Workspace,
+    ) -> Vec<(usize, P3)> {
+        self.path_points(m, q, ws);
+        let bodies: Vec<usize> = self.paths[m]
+            .points
+            .iter()
+            .filter(|p| match &p.kind {
+                PointKind::Conditional { coord, range } => {
+                    let v = q[*coord];
+                    v >= range[0] - CONDITIONAL_TOL && v <= range[1] + CONDITIONAL_TOL
+                }
+                _ => true,
+            })
+            .map(|p| p.body)
+            .collect();
+        bodies.into_iter().zip(ws.pts.iter().copied()).collect()
+    }
+
+    /// Bodies whose chain to ground passes through `body` (itself included).
+    pub fn subtree(&self, body: usize) -> Vec<usize> {
+        let nb = self.n_bodies();
+        let mut parent = vec![usize::MAX; nb];
+        for j in &self.joints {
+            parent[j.child] = j.parent;
+        }
+        (0..nb)
+            .filter(|&b| {
+                let mut c = b;
+                loop {
+                    if c == body {
+                        return true;
+                    }
+                    if c == usize::MAX || c == 0 {
+                        return false;
+                    }
+                    c = parent[c];
+                }
+            })
+            .collect()
+    }
+
     /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc).
     pub fn length_and_moment_arms(
         &self,

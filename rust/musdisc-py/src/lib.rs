@@ -980,6 +980,48 @@ impl Kinematics {
         Ok(d)
     }
 
+    /// Joint reactions (p, len(joints), 6): force (N) and moment (N m) on each joint's child body
+    /// at the joint frame's origin in the child, in ground, given muscle forces (p, m) and
+    /// actuator forces (p, k) (control x optimal force) from static optimisation.
+    #[pyo3(signature = (q, qd, qdd, joints, muscle_forces, actuators_json, actuator_forces, loads=None, load_bodies=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn joint_reactions<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        qd: PyReadonlyArray2<'py, f64>,
+        qdd: PyReadonlyArray2<'py, f64>,
+        joints: Vec<usize>,
+        muscle_forces: PyReadonlyArray2<'py, f64>,
+        actuators_json: String,
+        actuator_forces: PyReadonlyArray2<'py, f64>,
+        loads: Option<PyReadonlyArray3<'py, f64>>,
+        load_bodies: Option<Vec<usize>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let nc = self.inner.n_coordinates();
+        let (np, q) = poses_array(&q, nc)?;
+        let (_, qd) = poses_array(&qd, nc)?;
+        let (_, qdd) = poses_array(&qdd, nc)?;
+        let (_, mf) = poses_array(&muscle_forces, self.inner.n_muscles())?;
+        let acts: Vec<ActuatorSpec> = serde_json::from_str(&actuators_json)
+            .map_err(|e| errors::ModelError::new_err(format!("actuators: {e}")))?;
+        let (_, af) = poses_array(&actuator_forces, acts.len())?;
+        if let Some(&j) = joints.iter().find(|&&j| j >= self.inner.spec.joints.len()) {
+            return Err(shape_err(
+                "joint index",
+                &format!("< {}", self.inner.spec.joints.len()),
+                &[j],
+            ));
+        }
+        let per_frame = loads_of(loads, load_bodies, np, self.inner.n_bodies())?;
+        let m = self.inner.clone();
+        let nj = joints.len();
+        let out = run(py, move || {
+            gait::joint_reactions(&m, &q, &qd, &qdd, &per_frame, &mf, &acts, &af, &joints)
+        })?;
+        Ok(arr(py, &[np, nj, 6], out))
+    }
+
     /// (lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq).
     fn lengths_and_moment_arms<'py>(
         &self,
