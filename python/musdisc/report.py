@@ -1292,13 +1292,14 @@ def _muscle_er(conv: dict, muscle: dict, which: str) -> tuple[float, float, str]
 
 
 def _er_row(conv: dict, which: str, broad: bool, label: str, chapter: dict) -> list[str]:
-    vals, excluded = [], []
+    vals: list[tuple[float, str]] = []
+    excluded: dict[str, list[str]] = {}
     for m in conv["muscles"]:
         if broad and not _broad_reason(m):
             continue
         er, _, why = _muscle_er(conv, m, which)
         if why:
-            excluded.append(f"{_e(m['name'])} ({_e(why)})")
+            excluded.setdefault(why, []).append(m["name"])
         else:
             vals.append((er, m["name"]))
     if vals:
@@ -1311,7 +1312,7 @@ def _er_row(conv: dict, which: str, broad: bool, label: str, chapter: dict) -> l
     ch = (f"{chapter['mean']:.0f}% ({chapter['min']:.0f}-{chapter['max']:.0f}%)"
           + (f"; {_e(chapter['min_muscle'])} - {_e(chapter['max_muscle'])}"
              if "min_muscle" in chapter else ""))
-    exc = "; ".join(excluded) if excluded else "none"
+    exc = "; ".join(f"{_e(why)}: {_e(', '.join(ms))}" for why, ms in excluded.items()) or "none"
     return [label, *here, ch, f"<span class='small'>{exc}</span>"]
 
 

@@ -96,6 +96,30 @@ pub fn solve(
         if violated {
             continue;
         }
+        // the free variables cannot reach tau: release a bound variable that can reduce the
+        // residual (the residual's gradient points into the box), or stop when none can: the
+        // residual is then the least the bounds allow (box KKT conditions), an infeasible frame
+        let res = &r - &af * &xf;
+        if res.norm() > 1e-9 * scale {
+            let mut best = (0.0, usize::MAX);
+            for j in 0..n {
+                if active[j] == 0 {
+                    continue;
+                }
+                let col = a.column(j);
+                let g = col.dot(&res) / col.norm().max(1e-300);
+                let helps = if active[j] < 0 { g } else { -g };
+                if helps > best.0 + 1e-12 * scale {
+                    best = (helps, j);
+                }
+            }
+            if best.1 == usize::MAX {
+                status = Status::Infeasible;
+                break;
+            }
+            active[best.1] = 0;
+            continue;
+        }
         // multipliers of the fixed bounds: mu = a - A^T lambda (>= 0 at lower, <= 0 at upper)
         let atl = a.transpose() * &lambda;
         let mut worst = (0.0, usize::MAX);
@@ -119,6 +143,9 @@ pub fn solve(
     let residual = (a * &x - tau).norm();
     if status == Status::Solved && residual > 1e-6 * scale {
         status = Status::Infeasible;
+    }
+    if status == Status::Infeasible && residual <= 1e-6 * scale {
+        status = Status::Solved;
     }
     let _ = lambda;
     Solution {

@@ -1036,6 +1036,38 @@ impl Kinematics {
     }
 }
 
+/// min sum a^2 s.t. A a = tau, lb <= a <= ub (the static-optimisation QP of one frame):
+/// (a (n,), status, residual, iterations). A : (m, n).
+#[pyfunction]
+fn qp_min_norm<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<'py, f64>,
+    tau: PyReadonlyArray1<'py, f64>,
+    lb: PyReadonlyArray1<'py, f64>,
+    ub: PyReadonlyArray1<'py, f64>,
+) -> PyResult<(Bound<'py, PyAny>, String, f64, usize)> {
+    let av = a.as_array();
+    let (m, n) = (av.nrows(), av.ncols());
+    let t = tau.as_array().to_vec();
+    let (l, u) = (lb.as_array().to_vec(), ub.as_array().to_vec());
+    if t.len() != m || l.len() != n || u.len() != n {
+        return Err(shape_err(
+            "tau, lb, ub",
+            &format!("({m},), ({n},), ({n},)"),
+            &[t.len(), l.len(), u.len()],
+        ));
+    }
+    let am = nalgebra::DMatrix::from_fn(m, n, |i, j| av[[i, j]]);
+    let tv = nalgebra::DVector::from_vec(t);
+    let sol = py.detach(|| musdisc_core::optimization::solve(&am, &tv, &l, &u, None, 1000));
+    Ok((
+        arr(py, &[n], sol.a),
+        sol.status.name().to_string(),
+        sol.residual,
+        sol.iterations,
+    ))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -1046,5 +1078,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit_plane, m)?)?;
     m.add_function(wrap_pyfunction!(classify, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(qp_min_norm, m)?)?;
     Ok(())
 }

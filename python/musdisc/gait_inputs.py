@@ -1,0 +1,261 @@
+"""Coordinates, speeds and accelerations from inverse kinematics, processed as OpenSim 4.6 does.
+
+    times, q, qdot, qddot = prepare_coordinates(read_motion("walk_ik.mot"), read_osim(m), 0.5, 1.6, 6.0)
+
+``q`` (n, n_coordinates) in the model's coordinate order, radians and metres; ``qdot`` and ``qddot``
+their first and second time derivatives; ``times`` (n,) s, the time stamps OpenSim computes at.
+
+What OpenSim does (read from the 4.6 sources and checked against OpenSim's own objects)
+------------------------------------------------------------------------------------------
+``InverseDynamicsTool`` (and ``AnalyzeTool``, which runs StaticOptimization and JointReaction)
+process the coordinates file, when ``lowpass_cutoff_frequency_for_coordinates`` >= 0, as:
+
+1. ``Storage.pad(n // 2)``: n // 2 rows are prepended and appended by reflecting *and negating*
+   about the end points (``x' = 2 x[0] - x[k]``), which keeps value and slope continuous; the time
+   column is padded the same way, so it runs on, uniformly, before and after the data.
+2. ``Storage.lowpassIIR(fc)``: if the time steps are not uniform (``mean dt - min dt`` above machine
+   epsilon; the IK file's 8-digit times are not), the padded storage is first **resampled** at the
+   smallest time step with an interpolating quintic natural spline (``GCVSpline`` of degree 5 with
+   zero error variance, i.e. no smoothing), on the grid t[0], t[0] + dt, ... (accumulated,
+   while <= the last time). Hence OpenSim's output times such as 0.4999993 instead of 0.5.
+   Then every column goes through ``Signal::LowpassIIR``: a **3rd-order** Butterworth low-pass
+   (bilinear transform with pre-warping, ``wa = tan(pi fc T)``), run forward then backward (zero
+   phase, effectively 6th order, -6 dB at fc), each pass starting with its first three outputs set
+   equal to its inputs. A cut-off at or above half the sampling rate becomes 0.49 fs (warned).
+3. Degrees are converted to radians for the coordinates whose motion type is rotational (coupled
+   coordinates such as gait2392's pelvis_tx are left alone), see :meth:`Motion.coordinates`.
+4. A ``GCVSplineSet`` of degree 5 is fitted to every column of the whole (padded, resampled,
+   filtered) storage: again an interpolating natural quintic spline (``f''' = f'''' = 0`` at both
+   ends), not a smoothing one.
+
+``InverseDynamicsTool`` then evaluates q, q' and q'' of those splines at the storage's own times
+inside [t0, t1] (from the last time <= t0 to the last time <= t1). ``AnalyzeTool`` instead builds
+its states with ``formCompleteStorages``: q at the storage times and u = q' of the quintic spline
+there; StaticOptimization's target accelerations are then the derivative of a *second* quintic
+spline fitted through those u samples (``GCVSplineSet(5, states)``), so its qddot differs slightly
+from the inverse dynamics tool's q''. ``tool="analyze"`` reproduces that. Without filtering (a
+negative or ``None`` cut-off) steps 1-2 are skipped and the splines go through the raw rows.
+
+How close this is
+-----------------
+Every step is reproduced exactly: the natural quintic interpolant is unique, so scipy's
+``make_interp_spline(k=5)`` with zero third and fourth derivatives at the ends is OpenSim's
+GCVSpline; the IIR recursion is OpenSim's, coefficient for coefficient. On gait2392 (IK file,
+6 Hz, 0.5-1.6 s) the padded, resampled and filtered storage equals OpenSim's ``Storage.pad`` /
+``lowpassIIR`` output to 2e-14 deg, and q, qdot, qddot equal ``opensim.GCVSplineSet(5, ...)`` on
+OpenSim's own filtered storage to about 1e-12 of their magnitude (tests/test_gait_inputs.py).
+OpenSim's ``InverseDynamicsSolver`` fed with these q, qdot, qddot reproduces the
+InverseDynamicsTool's joint moments to ~1e-8 N m, i.e. to the tool's 8-digit output.
+
+Missing coordinate columns: ``missing="error"`` (default) raises, naming them; ``"default"`` uses
+the coordinate's default value, as the inverse dynamics tool does (AnalyzeTool uses 0).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.interpolate import BSpline, make_interp_spline
+from scipy.signal import lfilter, lfiltic
+
+from musdisc.errors import InputError
+from musdisc.io.motion import Motion
+
+__all__ = [
+    "FilterWarning",
+    "TOOLS",
+    "TimeRangeError",
+    "filter_storage",
+    "lowpass_iir",
+    "natural_spline",
+    "opensim_pad",
+    "prepare_coordinates",
+]
+
+#: which OpenSim tool's processing :func:`prepare_coordinates` reproduces
+TOOLS = ("inverse_dynamics", "analyze")
+
+_EPS = float(np.finfo(float).eps)  # SimTK::Eps
+_MAX_RESAMPLE_SIZE = 100000  # OpenSim::Storage::MAX_RESAMPLE_SIZE
+
+
+class FilterWarning(UserWarning):
+    """A filter setting OpenSim changes (a cut-off above half the sampling rate)."""
+
+
+class TimeRangeError(InputError, ValueError):
+    """A time window that the data does not cover, or an empty one."""
+
+
+def opensim_pad(a: np.ndarray, n_pad: int) -> np.ndarray:
+    """OpenSim's ``Signal::Pad`` along axis 0: ``n_pad`` rows prepended and appended, reflected
+    and negated about the end values (``2 a[0] - a[k]``), so value and slope stay continuous."""
+    a = np.asarray(a, dtype=np.float64)
+    n = len(a)
+    if n_pad == 0:
+        return a.copy()
+    if n_pad < 0 or n_pad > n - 1:
+        raise ValueError(f"pad size {n_pad} must be between 0 and {n - 1} (the number of rows - 1)")
+    pre = 2.0 * a[0] - a[n_pad:0:-1]
+    post = 2.0 * a[-1] - a[n - 2:n - 2 - n_pad:-1] if n_pad < n - 1 else 2.0 * a[-1] - a[n - 2::-1]
+    return np.concatenate([pre, a, post])
+
+
+def _butter3(T: float, fc: float) -> tuple[np.ndarray, np.ndarray]:
+    wa = np.tan(2.0 * np.pi * fc * T / 2.0)
+    wa2, wa3 = wa * wa, wa * wa * wa
+    den = (wa + 1.0) * (wa * wa + wa + 1.0)
+    b = np.array([wa3, 3 * wa3, 3 * wa3, wa3]) / den
+    a = np.array([1.0, (3 * wa3 + 2 * wa2 - 2 * wa - 3) / den, (3 * wa3 - 2 * wa2 - 2 * wa + 3) / den,
+                  (wa - 1) * (wa2 - wa + 1) / den])
+    return b, a
+
+
+def _one_pass(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    # OpenSim: y[0..2] = x[0..2], then the recursion from i = 3
+    y = np.empty_like(x)
+    y[:3] = x[:3]
+    zi = lfiltic(b, a, y=x[2::-1], x=x[2::-1])
+    y[3:], _ = lfilter(b, a, x[3:], zi=zi)
+    return y
+
+
+def lowpass_iir(signal: np.ndarray, dt: float, fc: float) -> np.ndarray:
+    """OpenSim's ``Signal::LowpassIIR`` on each column of ``signal`` ((n,) or (n, m)): a 3rd-order
+    Butterworth low-pass with cut-off ``fc`` Hz at sample interval ``dt`` s, forward then backward.
+    A cut-off >= half the sampling rate becomes 0.49 / dt, with a :class:`FilterWarning`."""
+    x = np.asarray(signal, dtype=np.float64)
+    if dt <= 0 or not np.isfinite(dt):
+        raise ValueError(f"sample interval {dt} must be positive")
+    if len(x) < 4:
+        raise ValueError(f"{len(x)} samples: the IIR filter needs at least 4")
+    fs = 1.0 / dt
+    if fc >= 0.5 * fs:
+        warnings.warn(f"cut-off {fc} Hz is not below half the sampling rate ({0.5 * fs:.4g} Hz); "
+                      f"using {0.49 * fs:.4g} Hz as OpenSim does", FilterWarning, stacklevel=2)
+        fc = 0.49 * fs
+    b, a = _butter3(dt, fc)
+    cols = x.reshape(len(x), -1)
+    out = np.empty_like(cols)
+    for j in range(cols.shape[1]):
+        f = _one_pass(b, a, cols[:, j])
+        out[:, j] = _one_pass(b, a, f[::-1].copy())[::-1]
+    return out.reshape(x.shape)
+
+
+def natural_spline(x: np.ndarray, y: np.ndarray, degree: int = 5) -> BSpline:
+    """The interpolating natural spline of odd ``degree`` (1, 3, 5, 7) through (x, y) along axis 0:
+    OpenSim's ``GCVSpline(degree, ...)`` with zero error variance (Woltring's GCVSPL then fits the
+    data exactly). Derivatives of order (degree + 1) / 2 ... degree - 1 vanish at both ends."""
+    if degree not in (1, 3, 5, 7):
+        raise ValueError(f"degree {degree}: OpenSim's GCVSpline supports 1, 3, 5 and 7")
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    m = (degree + 1) // 2
+    if len(x) < 2 * m:
+        raise ValueError(f"{len(x)} points: a degree-{degree} GCVSpline needs at least {2 * m}")
+    if degree == 1:
+        return make_interp_spline(x, y, k=1)
+    z = np.zeros(y.shape[1:])
+    bc = [(k, z) for k in range(m, degree)]
+    return make_interp_spline(x, y, k=degree, bc_type=(bc, bc))
+
+
+def _resample_grid(first: float, last: float, dt: float) -> np.ndarray:
+    # GCVSplineSet::constructStorage(0, dt): x accumulated, while x <= last
+    xs = []
+    x = first
+    while x <= last:
+        xs.append(x)
+        if x < last:
+            x += dt
+        else:
+            break
+    return np.array(xs)
+
+
+def filter_storage(
+    time: np.ndarray, data: np.ndarray, lowpass_hz: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """OpenSim's ``Storage.pad(n // 2)`` then ``Storage.lowpassIIR(lowpass_hz)`` (with its
+    resampling when the time steps are not uniform). Returns the new (times, data), data in the
+    same units as given. ``lowpass_hz`` None or negative: returned unchanged (copies)."""
+    t = np.asarray(time, dtype=np.float64)
+    d = np.asarray(data, dtype=np.float64)
+    if lowpass_hz is None or lowpass_hz < 0:
+        return t.copy(), d.copy()
+    n_pad = len(t) // 2
+    t = opensim_pad(t, n_pad)
+    d = opensim_pad(d, n_pad)
+    dtmin = float(np.min(np.diff(t)))
+    avg = (t[-1] - t[0]) / (len(t) - 1)
+    if dtmin < _EPS:
+        raise InputError("the time column has repeated or decreasing times: it cannot be resampled")
+    if avg - dtmin > _EPS:
+        if (t[-1] - t[0]) / dtmin > _MAX_RESAMPLE_SIZE:
+            dtmin = (t[-1] - t[0]) / _MAX_RESAMPLE_SIZE
+        grid = _resample_grid(t[0], t[-1], dtmin)
+        d = natural_spline(t, d, 5)(grid)
+        t = grid
+    return t, lowpass_iir(d, dtmin, float(lowpass_hz))
+
+
+def _index_at_or_before(times: np.ndarray, t: float) -> int:
+    # Storage::findIndex: the last row with time <= t (0 if t precedes every row)
+    return max(int(np.searchsorted(times, t, side="right")) - 1, 0)
+
+
+def prepare_coordinates(
+    motion: Motion,
+    model: dict,
+    t0: float,
+    t1: float,
+    lowpass_hz: float | None,
+    *,
+    tool: str = "inverse_dynamics",
+    missing: str = "error",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(times (n,), q, qdot, qddot (n, n_coordinates)) as OpenSim's tools compute them (module
+    docstring): ``tool="inverse_dynamics"`` (InverseDynamicsTool: q'' of the quintic spline) or
+    ``"analyze"`` (AnalyzeTool, StaticOptimization, JointReaction: u = q' sampled, qddot = the
+    derivative of a quintic spline through u). Radians, metres, seconds; ``model`` is a
+    :func:`musdisc.io.osim.read_osim` dict; ``lowpass_hz`` None (or negative) for no filtering.
+
+    The window [t0, t1] must lie within the motion's time range (OpenSim would silently compute
+    in its padding); the first time is the last storage time <= t0, so it can precede t0 by less
+    than a step (0.4999993 for 0.5 on gait2392). TimeRangeError otherwise.
+    """
+    if tool not in TOOLS:
+        raise ValueError(f"tool must be one of {TOOLS}, not {tool!r}")
+    where = motion.where
+    first, last = float(motion.time[0]), float(motion.time[-1])
+    if not (np.isfinite(t0) and np.isfinite(t1)) or t1 <= t0:
+        raise TimeRangeError(f"{where}: time window [{t0}, {t1}] is empty or not finite; give t0 < t1")
+    tol = 1e-9 * max(1.0, abs(first), abs(last))
+    if t0 < first - tol or t1 > last + tol:
+        raise TimeRangeError(
+            f"{where}: time window [{t0}, {t1}] s is outside the data ({first} to {last} s); choose a "
+            "window inside the motion"
+        )
+    if len(motion.time) < 6:
+        raise InputError(f"{where}: {len(motion.time)} rows; OpenSim's quintic splines need at least 6")
+    # filtering and splines are linear, so filtering radians equals OpenSim's filtering of the
+    # file's degrees followed by the conversion (to rounding)
+    q_all = motion.coordinates(model, missing=missing)
+    times, filtered = filter_storage(motion.time, q_all, lowpass_hz)
+    # OpenSim's time selection on the processed storage
+    i0 = _index_at_or_before(times, max(times[0], t0))
+    i1 = _index_at_or_before(times, min(times[-1], t1))
+    sel = slice(i0, i1 + 1)
+    spline = natural_spline(times, filtered, 5)
+    q = spline(times[sel])
+    if tool == "inverse_dynamics":
+        qdot = spline(times[sel], 1)
+        qddot = spline(times[sel], 2)
+    else:
+        u = spline(times, 1)
+        qdot = u[sel]
+        qddot = natural_spline(times, u, 5)(times[sel], 1)
+    return times[sel].copy(), q, qdot, qddot
+
