@@ -102,13 +102,13 @@ pub fn solve(
         let res = &r - &af * &xf;
         if res.norm() > 1e-9 * scale {
             let mut best = (0.0, usize::MAX);
-            for j in 0..n {
-                if active[j] == 0 {
+            for (j, &state) in active.iter().enumerate() {
+                if state == 0 {
                     continue;
                 }
                 let col = a.column(j);
                 let g = col.dot(&res) / col.norm().max(1e-300);
-                let helps = if active[j] < 0 { g } else { -g };
+                let helps = if state < 0 { g } else { -g };
                 if helps > best.0 + 1e-12 * scale {
                     best = (helps, j);
                 }

@@ -1,0 +1,487 @@
+"""Readers of OpenSim external loads (``ExternalLoads`` .xml + its data file) and actuator sets.
+
+    model = read_osim("subject01_simbody.osim")
+    loads = read_external_loads("subject01_walk1_grf.xml", model)
+    sample = loads.at(times)            # sample.force[k], .point[k], .torque[k]: (n_times, 3)
+    actuators = read_actuators("gait2392_SO_Residual_Actuators.xml", model)
+
+External loads
+--------------
+Every enabled ``<ExternalForce>`` of the file becomes an :class:`ExternalForceSpec`: the body it is
+applied to, the bodies its force and point are expressed in (body indices into ``model["bodies"]``,
+0 = ground; an empty name means ground, as in OpenSim), and its force, point and torque columns.
+The data file is the ``<datafile>``, relative to the xml's folder (OpenSim changes into that folder
+to read it). Columns are found as OpenSim's ``Storage::getColumnIndicesForIdentifier`` finds them:
+every column whose label *starts with* the identifier, in file order, and there must be exactly
+three (``ground_force_v`` -> ``ground_force_vx``, ``_vy``, ``_vz``; ``ground_torque_`` ->
+``ground_torque_x``, ...). An identifier that is empty or ``Unassigned`` means "none": a force
+without a point acts at the applied body's origin; a force needs a force or a torque, and a point
+makes no sense without a force (OpenSim's rules, the same errors).
+
+Interpolation, as OpenSim's ``ExternalForce`` does it
+    With 4 rows or more OpenSim fits each column with ``GCVSpline(3, ...)`` at zero error variance:
+    the interpolating *natural cubic* spline through every sample (no smoothing); 2-3 rows are
+    interpolated linearly, 1 row is a constant. :meth:`ExternalLoads.at` does the same
+    (``method="opensim"``, the default; it equals ``ExternalForce.getForceAtTime`` /
+    ``getPointAtTime`` / ``getTorqueAtTime`` to 1e-12 N on gait2392). ``method="linear"`` is
+    plain linear interpolation; on gait2392's 600 Hz ground reactions it differs from OpenSim's by
+    up to 0.27 N (force), 0.1 mm (point) and 0.14 N m (torque) between samples, and not at all at the
+    samples. Times outside the data are a :class:`TimeRangeError` (OpenSim would extrapolate).
+
+Filtering
+    OpenSim never filters the ground-reaction data itself. ``lowpass_cutoff_frequency_for_load_kinematics``
+    (an ExternalLoads property in OpenSim 4) filters the *load kinematics* file
+    (``external_loads_model_kinematics_file``), which OpenSim uses only to re-express points given
+    in ground in the applied bodies' frames; musdisc ignores that file (with a note in
+    :attr:`ExternalLoads.notes`) and reports the two properties. ``read_external_loads(...,
+    lowpass_hz=f)`` optionally filters every data column with OpenSim's coordinate filter (pad,
+    resample when needed, 3rd-order Butterworth forward and backward, see
+    :mod:`musdisc.gait_inputs`) before interpolation: a musdisc option, not OpenSim behaviour.
+
+Actuators
+---------
+:func:`read_actuators` reads a ``ForceSet`` file of CoordinateActuator, PointActuator and
+TorqueActuator objects into plain dicts (``name``, ``type``, ``enabled``, ``optimal_force``,
+``min_control``, ``max_control`` and the type's own fields, body and coordinate names resolved
+to indices). Properties missing from an object take the values of the file's ``<defaults>``
+object of that type, else OpenSim 4.6's defaults (as OpenSim does): optimal force 1, controls
+-inf..inf, PointActuator point 0, point_is_global false, direction (1, 0, 0), force_is_global
+false, TorqueActuator axis (0, 0, 1), torque_is_global true. Directions and axes are normalised
+(OpenSim applies them as unit vectors). Any other type in the set is a MalformedFileError naming
+them all.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
+from musdisc.io.motion import Motion, read_motion
+from musdisc.io.osim import _Node, _parse_xml
+
+__all__ = [
+    "ACTUATOR_TYPES",
+    "ExternalForceSpec",
+    "ExternalLoads",
+    "LoadSample",
+    "TimeRangeError",
+    "read_actuators",
+    "read_external_loads",
+]
+
+#: the actuator classes :func:`read_actuators` understands
+ACTUATOR_TYPES = ("CoordinateActuator", "PointActuator", "TorqueActuator")
+
+
+class TimeRangeError(InputError, ValueError):
+    """Times outside the data, or an empty time window."""
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _load_xml(path: Path, what: str) -> _Node:
+    if not path.is_file():
+        raise MissingFileError(f"{what} file {path} does not exist; check the path")
+    root = _parse_xml(path.read_bytes(), path)
+    return root
+
+
+def _find(root: _Node, tag: str) -> _Node | None:
+    if root.tag == tag:
+        return root
+    for c in root.children:
+        found = _find(c, tag)
+        if found is not None:
+            return found
+    return None
+
+
+def _text(node: _Node, tag: str, default: str = "") -> str:
+    c = node.child(tag)
+    return default if c is None else c.text
+
+
+def _bad(path: Path, node: _Node, what: str) -> MalformedFileError:
+    return MalformedFileError(f"{path} line {node.line}: {node.describe()}: {what}")
+
+
+def _bool(path: Path, node: _Node, tag: str, default: bool) -> bool:
+    c = node.child(tag)
+    if c is None or not c.text:
+        return default
+    t = c.text.lower()
+    if t in ("true", "1"):
+        return True
+    if t in ("false", "0"):
+        return False
+    raise _bad(path, c, f"expected true or false, found {c.text!r}")
+
+
+def _floats(path: Path, node: _Node, n: int) -> list[float]:
+    try:
+        values = [float(t) for t in node.text.split()]  # float() reads inf, -infinity, nan
+    except ValueError:
+        raise _bad(path, node, f"expected {n} number(s), found {node.text!r}") from None
+    if len(values) != n or any(math.isnan(v) for v in values):
+        raise _bad(path, node, f"expected {n} number(s), found {node.text!r}")
+    return values
+
+
+def _body_index(model: dict, name: str, where: str, role: str) -> int:
+    """Body index of an OpenSim body name ('ground', 'pelvis', '/bodyset/pelvis', '/ground')."""
+    raw = name.strip()
+    key = raw.rsplit("/", 1)[-1] if raw.startswith("/") else raw
+    names = [b["name"] for b in model["bodies"]]
+    if key in names:
+        return names.index(key)
+    raise UnknownNameError(
+        f"{where}: {role} {raw!r} is not a body of model {model.get('name', '')!r} "
+        f"({model.get('source', '')}); its bodies are: {', '.join(names)}"
+    )
+
+
+def _assigned(identifier: str) -> bool:
+    return bool(identifier.strip()) and identifier != "Unassigned"
+
+
+# --------------------------------------------------------------------------- external loads
+
+
+@dataclass(frozen=True)
+class ExternalForceSpec:
+    """One OpenSim ExternalForce.
+
+    applied_to_body, force_expressed_in_body : body indices into ``model["bodies"]`` (0 = ground);
+    point_expressed_in_body : body index, or None without a point; force_columns, point_columns,
+    torque_columns : the three data columns (x, y, z in file order) or None. The point is in metres
+    in ``point_expressed_in_body``; the torque is expressed in ``force_expressed_in_body``.
+    """
+
+    name: str
+    applied_to_body: int
+    applied_to_body_name: str
+    force_expressed_in_body: int
+    point_expressed_in_body: int | None
+    force_identifier: str
+    point_identifier: str
+    torque_identifier: str
+    force_columns: tuple[str, str, str] | None
+    point_columns: tuple[str, str, str] | None
+    torque_columns: tuple[str, str, str] | None
+
+    @property
+    def applies_force(self) -> bool:
+        return self.force_columns is not None
+
+    @property
+    def specifies_point(self) -> bool:
+        return self.point_columns is not None
+
+    @property
+    def applies_torque(self) -> bool:
+        return self.torque_columns is not None
+
+
+@dataclass(frozen=True, eq=False)
+class LoadSample:
+    """External loads at given times: ``force``, ``point``, ``torque`` (n_forces, n_times, 3), N,
+    m, N m, in the order of :attr:`ExternalLoads.forces` (``force[k]`` is force k's (n_times, 3)).
+    A force without a point has point 0 (the applied body's origin, in that body); absent forces
+    or torques are zeros."""
+
+    times: np.ndarray
+    force: np.ndarray
+    point: np.ndarray
+    torque: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class ExternalLoads:
+    """An OpenSim ExternalLoads file with its data (see the module docstring)."""
+
+    name: str
+    path: Path
+    datafile: Path
+    data: Motion
+    forces: list[ExternalForceSpec]
+    kinematics_file: str | None = None
+    kinematics_lowpass_hz: float | None = None
+    lowpass_hz: float | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data.time
+
+    def names(self) -> list[str]:
+        return [f.name for f in self.forces]
+
+    def _columns(self, cols: tuple[str, str, str]) -> np.ndarray:
+        return np.column_stack([self.data.column(c) for c in cols])
+
+    def at(self, times, method: str = "opensim") -> LoadSample:
+        """Forces, points and torques at ``times`` (s), interpolated as OpenSim's ExternalForce
+        does (``method="opensim"``: natural cubic spline through every sample with >= 4 rows,
+        linear with 2-3, constant with 1) or linearly (``method="linear"``). TimeRangeError for
+        times outside the data."""
+        if method not in ("opensim", "linear"):
+            raise ValueError(f"method must be 'opensim' or 'linear', not {method!r}")
+        t = np.atleast_1d(np.asarray(times, dtype=np.float64))
+        if t.ndim != 1:
+            raise ValueError(f"times must be 1-D, got shape {t.shape}")
+        lo, hi = float(self.time[0]), float(self.time[-1])
+        tol = 1e-9 * max(1.0, abs(lo), abs(hi))
+        if len(t) and (not np.all(np.isfinite(t)) or t.min() < lo - tol or t.max() > hi + tol):
+            bad = t[~np.isfinite(t) | (t < lo - tol) | (t > hi + tol)]
+            raise TimeRangeError(
+                f"{self.path}: time(s) {bad[:5].tolist()} outside the data of {self.datafile} "
+                f"({lo} to {hi} s); ask for times inside the data"
+            )
+        t = np.clip(t, lo, hi)
+        nf = len(self.forces)
+        out = {k: np.zeros((nf, len(t), 3)) for k in ("force", "point", "torque")}
+        n = len(self.time)
+        for k, f in enumerate(self.forces):
+            for key, cols in (("force", f.force_columns), ("point", f.point_columns),
+                              ("torque", f.torque_columns)):
+                if cols is None:
+                    continue
+                y = self._columns(cols)
+                if n == 1:
+                    out[key][k] = y[0]
+                elif method == "linear" or n < 4:
+                    out[key][k] = np.column_stack([np.interp(t, self.time, y[:, j]) for j in range(3)])
+                else:
+                    out[key][k] = CubicSpline(self.time, y, bc_type="natural")(t)
+        return LoadSample(times=t, force=out["force"], point=out["point"], torque=out["torque"])
+
+
+def _identifier_columns(loads_path: Path, data: Motion, force: str, kind: str,
+                        identifier: str) -> tuple[str, str, str]:
+    found = [c for c in data.columns if c.startswith(identifier)]
+    if len(found) != 3:
+        expected = ", ".join(identifier + a for a in ("x", "y", "z"))
+        got = f"matches {', '.join(found)}" if found else "matches no column"
+        raise UnknownNameError(
+            f"{loads_path}: ExternalForce {force!r}: {kind} identifier {identifier!r} {got} of "
+            f"{data.where}; OpenSim needs exactly 3 columns starting with it (e.g. {expected}). "
+            f"The file's columns: {', '.join(data.columns)}"
+        )
+    return (found[0], found[1], found[2])
+
+
+def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | None = None) -> ExternalLoads:
+    """Read an OpenSim ExternalLoads .xml and its data file (module docstring).
+
+    ``model`` is a :func:`musdisc.io.osim.read_osim` dict (bodies are resolved to its indices).
+    ``lowpass_hz``: optionally filter every data column with OpenSim's coordinate filter (not
+    something OpenSim does to loads). Errors: MissingFileError (xml or data file),
+    MalformedFileError (no ExternalLoads, bad values, a force with neither force nor torque),
+    UnknownNameError (a body the model lacks, an identifier without exactly 3 columns).
+    """
+    path = Path(xml_path)
+    root = _load_xml(path, "external loads")
+    el = _find(root, "ExternalLoads")
+    if el is None:
+        raise MalformedFileError(f"{path}: no <ExternalLoads> element; is this an OpenSim external loads file?")
+    datafile_text = _text(el, "datafile")
+    if not datafile_text:
+        raise MalformedFileError(f"{path} line {el.line}: <ExternalLoads> has no <datafile>; name the "
+                                 "ground reaction .mot/.sto file there")
+    datafile = Path(datafile_text)
+    if not datafile.is_absolute():
+        datafile = path.parent / datafile
+    if not datafile.is_file():
+        raise MissingFileError(f"{path}: data file {datafile_text!r} ({datafile}) does not exist; the "
+                               "datafile is relative to the xml's folder")
+    data = read_motion(datafile)
+    notes: list[str] = []
+    if lowpass_hz is not None and lowpass_hz >= 0:
+        from musdisc.gait_inputs import filter_storage
+
+        ft, fd = filter_storage(data.time, data.data, lowpass_hz)
+        first, last = data.time[0], data.time[-1]
+        keep = (ft >= first - 1e-12) & (ft <= last + 1e-12)
+        data = Motion(name=data.name, time=ft[keep], columns=list(data.columns), data=fd[keep],
+                      in_degrees=data.in_degrees, header=dict(data.header), path=data.path)
+        notes.append(f"every column of {datafile.name} low-pass filtered at {lowpass_hz} Hz "
+                     "(musdisc option; OpenSim does not filter ground reactions)")
+    kin = _text(el, "external_loads_model_kinematics_file") or None
+    kin_lp_text = _text(el, "lowpass_cutoff_frequency_for_load_kinematics")
+    kin_lp = None
+    if kin_lp_text:
+        try:
+            kin_lp = float(kin_lp_text)
+        except ValueError:
+            raise _bad(path, el.child("lowpass_cutoff_frequency_for_load_kinematics"),
+                       f"not a number: {kin_lp_text!r}") from None
+    if kin:
+        notes.append(
+            f"external_loads_model_kinematics_file {kin!r} ignored: OpenSim uses it (filtered at "
+            f"{kin_lp} Hz) to re-express points given in ground in the applied bodies; here points stay "
+            "in the body they are expressed in"
+        )
+    forces: list[ExternalForceSpec] = []
+    objects = el.child("objects")
+    nodes = [] if objects is None else list(objects.children)
+    others = [n for n in nodes if n.tag != "ExternalForce"]
+    if others:
+        raise MalformedFileError(
+            f"{path}: ExternalLoads may only hold ExternalForce objects; found "
+            + ", ".join(f"<{n.tag} name={n.name!r}> (line {n.line})" for n in others)
+        )
+    for node in nodes:
+        where = f"{path} line {node.line}: ExternalForce {node.name!r}"
+        disabled = _bool(path, node, "isDisabled", False) or not _bool(path, node, "appliesForce", True)
+        if disabled:
+            notes.append(f"ExternalForce {node.name!r} is disabled and left out")
+            continue
+        applied = _text(node, "applied_to_body")
+        if not applied:
+            raise _bad(path, node, "has no <applied_to_body>; name the body the force acts on")
+        fid, pid, tid = (_text(node, k) for k in ("force_identifier", "point_identifier", "torque_identifier"))
+        has_f, has_p, has_t = _assigned(fid), _assigned(pid), _assigned(tid)
+        if not has_f and not has_t:
+            raise _bad(path, node, "applies neither a force nor a torque (force_identifier and "
+                       "torque_identifier are empty)")
+        if has_p and not has_f:
+            raise _bad(path, node, "specifies a point but no force")
+        applied_i = _body_index(model, applied, where, "applied_to_body")
+        f_in = _text(node, "force_expressed_in_body") or "ground"
+        p_in = _text(node, "point_expressed_in_body") or "ground"
+        forces.append(ExternalForceSpec(
+            name=node.name,
+            applied_to_body=applied_i,
+            applied_to_body_name=model["bodies"][applied_i]["name"],
+            force_expressed_in_body=_body_index(model, f_in, where, "force_expressed_in_body"),
+            point_expressed_in_body=_body_index(model, p_in, where, "point_expressed_in_body") if has_p else None,
+            force_identifier=fid,
+            point_identifier=pid,
+            torque_identifier=tid,
+            force_columns=_identifier_columns(path, data, node.name, "force", fid) if has_f else None,
+            point_columns=_identifier_columns(path, data, node.name, "point", pid) if has_p else None,
+            torque_columns=_identifier_columns(path, data, node.name, "torque", tid) if has_t else None,
+        ))
+    if not forces:
+        raise MalformedFileError(f"{path}: no enabled ExternalForce in <ExternalLoads>")
+    return ExternalLoads(name=el.name, path=path, datafile=datafile, data=data, forces=forces,
+                         kinematics_file=kin, kinematics_lowpass_hz=kin_lp,
+                         lowpass_hz=lowpass_hz if lowpass_hz is not None and lowpass_hz >= 0 else None,
+                         notes=notes)
+
+
+# --------------------------------------------------------------------------- actuators
+
+_COMMON = {"optimal_force": 1.0, "min_control": -math.inf, "max_control": math.inf}
+_CLASS_DEFAULTS: dict[str, dict] = {
+    "CoordinateActuator": {"coordinate": ""},
+    "PointActuator": {"body": "", "point": [0.0, 0.0, 0.0], "point_is_global": False,
+                      "direction": [1.0, 0.0, 0.0], "force_is_global": False},
+    "TorqueActuator": {"bodyA": "", "bodyB": "", "axis": [0.0, 0.0, 1.0], "torque_is_global": True},
+}
+_VECTORS = {"point", "direction", "axis"}
+_BOOLS = {"point_is_global", "force_is_global", "torque_is_global"}
+_SCALARS = {"optimal_force", "min_control", "max_control"}
+_STRINGS = {"coordinate", "body", "bodyA", "bodyB"}
+
+
+def _properties(path: Path, node: _Node, base: dict) -> dict:
+    props = dict(base)
+    for key in props:
+        c = node.child(key)
+        if c is None or (not c.text and key not in _STRINGS):
+            continue
+        if key in _VECTORS:
+            props[key] = _floats(path, c, 3)
+        elif key in _BOOLS:
+            props[key] = _bool(path, node, key, props[key])
+        elif key in _SCALARS:
+            props[key] = _floats(path, c, 1)[0]
+        else:
+            props[key] = c.text
+    return props
+
+
+def _unit(path: Path, node: _Node, v: list[float], what: str) -> list[float]:
+    n = math.sqrt(sum(x * x for x in v))
+    if n == 0 or not math.isfinite(n):
+        raise _bad(path, node, f"{what} {v} is not a direction (zero or not finite)")
+    return [x / n for x in v]
+
+
+def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
+    """Read an OpenSim actuator set (a ``ForceSet`` file such as gait2392_SO_Residual_Actuators.xml).
+
+    Returns one dict per object, in file order::
+
+        common: {"name", "type", "enabled", "optimal_force", "min_control", "max_control"}
+        CoordinateActuator: + {"coordinate": index into model["coordinates"], "coordinate_name"}
+        PointActuator: + {"body": body index, "body_name", "point": [3] m (in the body, or ground
+                          if point_is_global), "point_is_global", "direction": unit [3] (in ground
+                          if force_is_global, else in the body), "force_is_global"}
+        TorqueActuator: + {"bodyA", "bodyB": body indices, "bodyA_name", "bodyB_name", "axis": unit
+                          [3] (in ground if torque_is_global, else in bodyA), "torque_is_global"}
+
+    The force of a PointActuator is control x optimal_force along direction; a TorqueActuator
+    applies control x optimal_force about axis to bodyA and the opposite to bodyB.
+    MalformedFileError for unknown actuator types (all named) or bad values; UnknownNameError
+    for a body or coordinate the model lacks.
+    """
+    path = Path(xml_path)
+    root = _load_xml(path, "actuator set")
+    fs = _find(root, "ForceSet")
+    if fs is None:
+        raise MalformedFileError(f"{path}: no <ForceSet> element; is this an OpenSim actuator (force set) file?")
+    defaults: dict[str, dict] = {t: {**_COMMON, **d} for t, d in _CLASS_DEFAULTS.items()}
+    dnode = fs.child("defaults")
+    if dnode is not None:
+        for d in dnode.children:
+            if d.tag in defaults:
+                defaults[d.tag] = _properties(path, d, defaults[d.tag])
+    objects = fs.child("objects")
+    nodes = [] if objects is None else list(objects.children)
+    unknown = [n for n in nodes if n.tag not in ACTUATOR_TYPES]
+    if unknown:
+        raise MalformedFileError(
+            f"{path}: unsupported actuator type(s): "
+            + ", ".join(f"<{n.tag} name={n.name!r}> (line {n.line})" for n in unknown)
+            + f"; musdisc reads {', '.join(ACTUATOR_TYPES)}"
+        )
+    coord_names = [c["name"] for c in model["coordinates"]]
+    out = []
+    for node in nodes:
+        where = f"{path} line {node.line}: {node.tag} {node.name!r}"
+        p = _properties(path, node, defaults[node.tag])
+        enabled = not _bool(path, node, "isDisabled", False) and _bool(path, node, "appliesForce", True)
+        a = {"name": node.name, "type": node.tag, "enabled": enabled, "optimal_force": p["optimal_force"],
+             "min_control": p["min_control"], "max_control": p["max_control"]}
+        if a["min_control"] > a["max_control"]:
+            raise _bad(path, node, f"min_control {a['min_control']} > max_control {a['max_control']}")
+        if node.tag == "CoordinateActuator":
+            name = p["coordinate"]
+            if name not in coord_names:
+                raise UnknownNameError(
+                    f"{where}: coordinate {name!r} is not in model {model.get('name', '')!r}; its "
+                    f"coordinates are: {', '.join(coord_names)}"
+                )
+            a.update(coordinate=coord_names.index(name), coordinate_name=name)
+        elif node.tag == "PointActuator":
+            b = _body_index(model, p["body"] or "", where, "body")
+            a.update(body=b, body_name=model["bodies"][b]["name"], point=p["point"],
+                     point_is_global=p["point_is_global"],
+                     direction=_unit(path, node, p["direction"], "direction"),
+                     force_is_global=p["force_is_global"])
+        else:
+            ba = _body_index(model, p["bodyA"] or "", where, "bodyA")
+            bb = _body_index(model, p["bodyB"] or "", where, "bodyB")
+            a.update(bodyA=ba, bodyB=bb, bodyA_name=model["bodies"][ba]["name"],
+                     bodyB_name=model["bodies"][bb]["name"], axis=_unit(path, node, p["axis"], "axis"),
+                     torque_is_global=p["torque_is_global"])
+        out.append(a)
+    return out
