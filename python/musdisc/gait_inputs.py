@@ -24,6 +24,8 @@ process the coordinates file, when ``lowpass_cutoff_frequency_for_coordinates`` 
    equal to its inputs. A cut-off at or above half the sampling rate becomes 0.49 fs (warned).
 3. Degrees are converted to radians for the coordinates whose motion type is rotational (coupled
    coordinates such as gait2392's pelvis_tx are left alone), see :meth:`Motion.coordinates`.
+   (musdisc converts first and then filters: every step is linear, so this differs from
+   OpenSim's order by rounding only, ~1e-16 relative.)
 4. A ``GCVSplineSet`` of degree 5 is fitted to every column of the whole (padded, resampled,
    filtered) storage: again an interpolating natural quintic spline (``f''' = f'''' = 0`` at both
    ends), not a smoothing one.
@@ -33,8 +35,9 @@ inside [t0, t1] (from the last time <= t0 to the last time <= t1). ``AnalyzeTool
 its states with ``formCompleteStorages``: q at the storage times and u = q' of the quintic spline
 there; StaticOptimization's target accelerations are then the derivative of a *second* quintic
 spline fitted through those u samples (``GCVSplineSet(5, states)``), so its qddot differs slightly
-from the inverse dynamics tool's q''. ``tool="analyze"`` reproduces that. Without filtering (a
-negative or ``None`` cut-off) steps 1-2 are skipped and the splines go through the raw rows.
+from the inverse dynamics tool's q'' (on gait2392 by up to 0.01 rad/s^2, ankle_angle_r, against
+peaks of 98 rad/s^2: 1e-4). ``tool="analyze"`` reproduces that. Without filtering (a negative or
+``None`` cut-off) steps 1-2 are skipped and the splines go through the raw rows.
 
 How close this is
 -----------------
@@ -45,7 +48,10 @@ GCVSpline; the IIR recursion is OpenSim's, coefficient for coefficient. On gait2
 ``lowpassIIR`` output to 2e-14 deg, and q, qdot, qddot equal ``opensim.GCVSplineSet(5, ...)`` on
 OpenSim's own filtered storage to about 1e-12 of their magnitude (tests/test_gait_inputs.py).
 OpenSim's ``InverseDynamicsSolver`` fed with these q, qdot, qddot reproduces the
-InverseDynamicsTool's joint moments to ~1e-8 N m, i.e. to the tool's 8-digit output.
+InverseDynamicsTool's joint moments to 5e-9 N m, i.e. to the tool's 8-digit output, and the
+``tool="analyze"`` q and qdot equal an AnalyzeTool StatesReporter's states to its 8 digits.
+(The shipped ``reference/InverseDynamicsOutput.sto`` is another matter: it was made with
+different body inertias; see ``test_inverse_dynamics_against_the_shipped_reference``.)
 
 Missing coordinate columns: ``missing="error"`` (default) raises, naming them; ``"default"`` uses
 the coordinate's default value, as the inverse dynamics tool does (AnalyzeTool uses 0).
@@ -60,6 +66,7 @@ from scipy.interpolate import BSpline, make_interp_spline
 from scipy.signal import lfilter, lfiltic
 
 from musdisc.errors import InputError
+from musdisc.io.loads import TimeRangeError
 from musdisc.io.motion import Motion
 
 __all__ = [
@@ -82,10 +89,6 @@ _MAX_RESAMPLE_SIZE = 100000  # OpenSim::Storage::MAX_RESAMPLE_SIZE
 
 class FilterWarning(UserWarning):
     """A filter setting OpenSim changes (a cut-off above half the sampling rate)."""
-
-
-class TimeRangeError(InputError, ValueError):
-    """A time window that the data does not cover, or an empty one."""
 
 
 def opensim_pad(a: np.ndarray, n_pad: int) -> np.ndarray:

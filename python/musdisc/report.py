@@ -8,7 +8,8 @@
 * the quality of the fits of the attachment areas;
 * Fig. 3 analogues: ||M_n||, ||M_large - M_n|| and the force vs line density, both schemes;
 * the comparison of the two sampling schemes;
-* a Fig. 4 analogue: ||M_large||, ||M_reduced|| and e_a per muscle and attachment;
+* a Fig. 4 analogue: ||M_large||, ||M_reduced|| and e_a per muscle and attachment, in the
+  reference pose;
 * the large-vs-reduced errors per muscle and pose, with the force errors checked against the
   chapter's e_r,f < 1%;
 * with several poses (``--poses rom``), a range-of-motion section: Fig. 5 and Fig. 6 analogues
@@ -964,10 +965,11 @@ def _how_to_read_extra(conv: dict) -> str:
             "<p><b>This run: moments about the joint centres.</b> Here the moments, "
             "e<sub>a</sub> and e<sub>r</sub> are not about the attachment centroids but about "
             "the centres of the joints each muscle spans (as in Chapter 4 of the thesis: "
-            f"{_e(_centres_text(conv))}), on the origin bone and on the insertion bone. A "
-            "centroid is the point about which a muscle's moment is smallest, so moments about "
-            "a joint centre are larger and their relative errors smaller than the chapter's, "
-            "whose numbers (about the centroids) are quoted for orientation only. The "
+            f"{_e(_centres_text(conv))}), on the origin bone and on the insertion bone. The "
+            "centroid is the point that gives a muscle its smallest moment (the chapter's "
+            "discussion), so moments about a joint centre are larger and their relative errors "
+            "usually smaller than the chapter's, whose numbers (about the centroids) are quoted "
+            "for orientation only. The "
             "convergence sweeps (Fig. 3 analogues) still plot the centroid moments, which is "
             "what the sweep stores; the convergence criterion includes the joint-centre "
             "moments.</p>"

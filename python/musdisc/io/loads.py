@@ -49,6 +49,11 @@ object of that type, else OpenSim 4.6's defaults (as OpenSim does): optimal forc
 false, TorqueActuator axis (0, 0, 1), torque_is_global true. Directions and axes are normalised
 (OpenSim applies them as unit vectors). Any other type in the set is a MalformedFileError naming
 them all.
+
+A quirk of OpenSim: it registers a file's ``<defaults>`` objects as the process-wide defaults of
+their types, so after reading gait2392_SO_Residual_Actuators.xml (defaults: optimal_force 1000)
+every actuator read later *in the same process* without an optimal_force gets 1000, not 1.
+musdisc applies each file's own defaults only, which is what OpenSim does in a fresh process.
 """
 
 from __future__ import annotations
@@ -289,7 +294,8 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
     root = _load_xml(path, "external loads")
     el = _find(root, "ExternalLoads")
     if el is None:
-        raise MalformedFileError(f"{path}: no <ExternalLoads> element; is this an OpenSim external loads file?")
+        raise MalformedFileError(
+            f"{path}: no <ExternalLoads> element; is this an OpenSim external loads file?")
     datafile_text = _text(el, "datafile")
     if not datafile_text:
         raise MalformedFileError(f"{path} line {el.line}: <ExternalLoads> has no <datafile>; name the "
@@ -306,8 +312,10 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
         from musdisc.gait_inputs import filter_storage
 
         ft, fd = filter_storage(data.time, data.data, lowpass_hz)
-        first, last = data.time[0], data.time[-1]
-        keep = (ft >= first - 1e-12) & (ft <= last + 1e-12)
+        # keep the grid from the last time <= the first sample to the first time >= the last one
+        i0 = max(int(np.searchsorted(ft, data.time[0], side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(ft, data.time[-1], side="left")), len(ft) - 1)
+        keep = slice(i0, i1 + 1)
         data = Motion(name=data.name, time=ft[keep], columns=list(data.columns), data=fd[keep],
                       in_degrees=data.in_degrees, header=dict(data.header), path=data.path)
         notes.append(f"every column of {datafile.name} low-pass filtered at {lowpass_hz} Hz "
@@ -345,7 +353,7 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
         applied = _text(node, "applied_to_body")
         if not applied:
             raise _bad(path, node, "has no <applied_to_body>; name the body the force acts on")
-        fid, pid, tid = (_text(node, k) for k in ("force_identifier", "point_identifier", "torque_identifier"))
+        fid, pid, tid = (_text(node, k + "_identifier") for k in ("force", "point", "torque"))
         has_f, has_p, has_t = _assigned(fid), _assigned(pid), _assigned(tid)
         if not has_f and not has_t:
             raise _bad(path, node, "applies neither a force nor a torque (force_identifier and "
@@ -355,12 +363,13 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
         applied_i = _body_index(model, applied, where, "applied_to_body")
         f_in = _text(node, "force_expressed_in_body") or "ground"
         p_in = _text(node, "point_expressed_in_body") or "ground"
+        p_index = _body_index(model, p_in, where, "point_expressed_in_body") if has_p else None
         forces.append(ExternalForceSpec(
             name=node.name,
             applied_to_body=applied_i,
             applied_to_body_name=model["bodies"][applied_i]["name"],
             force_expressed_in_body=_body_index(model, f_in, where, "force_expressed_in_body"),
-            point_expressed_in_body=_body_index(model, p_in, where, "point_expressed_in_body") if has_p else None,
+            point_expressed_in_body=p_index,
             force_identifier=fid,
             point_identifier=pid,
             torque_identifier=tid,
@@ -437,7 +446,8 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
     root = _load_xml(path, "actuator set")
     fs = _find(root, "ForceSet")
     if fs is None:
-        raise MalformedFileError(f"{path}: no <ForceSet> element; is this an OpenSim actuator (force set) file?")
+        raise MalformedFileError(
+            f"{path}: no <ForceSet> element; is this an OpenSim actuator (force set) file?")
     defaults: dict[str, dict] = {t: {**_COMMON, **d} for t, d in _CLASS_DEFAULTS.items()}
     dnode = fs.child("defaults")
     if dnode is not None:
