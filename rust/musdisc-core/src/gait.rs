@@ -173,7 +173,7 @@ pub fn static_optimization(
     qdd: &[f64],
     loads: &[Vec<ExternalLoad>],
     actuators: &[ActuatorSpec],
-    muscle_bounds: (f64, f64),
+    muscle_bounds: (&[f64], &[f64]),
     rows: &[usize],
 ) -> Result<Vec<SoFrame>, Error> {
     let np = check_poses(model, q)?;
@@ -185,8 +185,15 @@ pub fn static_optimization(
         .iter()
         .map(|m| m.max_isometric_force)
         .collect();
-    let mut lb = vec![muscle_bounds.0; nm];
-    let mut ub = vec![muscle_bounds.1; nm];
+    if muscle_bounds.0.len() != nm || muscle_bounds.1.len() != nm {
+        return Err(crate::error::KinematicsError::PoseShape {
+            expected: nm,
+            got: muscle_bounds.0.len(),
+        }
+        .into());
+    }
+    let mut lb = muscle_bounds.0.to_vec();
+    let mut ub = muscle_bounds.1.to_vec();
     for a in actuators {
         let (l, u) = a.bounds();
         lb.push(l);
@@ -200,7 +207,7 @@ pub fn static_optimization(
         .par_iter()
         .map(|&s| {
             let mut ws = Workspace::default();
-            let mut warm: Option<Vec<i8>> = None;
+            let mut warm: Option<Vec<f64>> = None;
             let mut ma = vec![0.0; nc];
             let mut col = vec![0.0; nc];
             let mut frames = Vec::new();
@@ -231,7 +238,9 @@ pub fn static_optimization(
                 }
                 let t = DVector::from_iterator(rows.len(), rows.iter().map(|&c| tau[c]));
                 let sol = solve(&a, &t, &lb, &ub, warm.as_deref(), 500);
-                warm = Some(sol.active.clone());
+                if sol.status == Status::Solved {
+                    warm = Some(sol.lambda.clone());
+                }
                 let mut forces: Vec<f64> = (0..nm).map(|m| sol.a[m] * f0[m]).collect();
                 for (k, act) in actuators.iter().enumerate() {
                     let of = match act {

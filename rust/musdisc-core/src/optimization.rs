@@ -1,12 +1,16 @@
 //! Static optimisation: at each frame, minimise sum_i a_i^2 subject to A a = tau and
-//! lb <= a <= ub (muscles 0..1 as ideal force generators F = a F0; reserves within their control
-//! limits), by a primal active-set method on the bound constraints: the free variables take the
-//! minimum-norm solution of the equality constraints (a_F = A_F^T lambda with
-//! (A_F A_F^T) lambda = tau - A_B a_B, Cholesky, SVD pseudo-inverse when singular), violated
-//! bounds are fixed, and fixed variables whose bound multiplier has the wrong sign are released.
-//! The method is exact for this convex QP and warm-starts from the previous frame's active set.
-//! An infeasible frame (no activations within bounds reach tau) is an outcome, not an error: it
-//! comes back with its status and residual.
+//! lb <= a <= ub (muscles as ideal force generators F = a F0 within their activation bounds;
+//! reserves within their control limits).
+//!
+//! Solved through its dual: a(lambda) = clip(A^T lambda, lb, ub) and the dual function
+//! D(lambda) = lambda . tau - sum_i phi_i((A^T lambda)_i), phi_i(s) = max over a in [lb, ub] of
+//! (s a - a^2 / 2), is concave, piecewise quadratic and differentiable with gradient
+//! tau - A a(lambda). A semismooth Newton method with a backtracking line search maximises it:
+//! the step solves (A_F A_F^T) d = tau - A a(lambda) over the variables strictly inside their
+//! bounds (Cholesky, SVD pseudo-inverse when singular). It converges in a few iterations to the
+//! exact solution of this convex QP and is warm-started across frames by the previous lambda.
+//! When no activations within bounds reach tau the dual is unbounded: the frame comes back with
+//! status "infeasible" and the residual ||A a - tau|| it got to, as data, not as an error.
 use nalgebra::{DMatrix, DVector};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,43 +39,76 @@ pub struct Solution {
     /// ||A a - tau|| (the units of tau)
     pub residual: f64,
     pub iterations: usize,
-    /// bound state of each variable at the solution: -1 lower, 0 free, +1 upper (warm start)
-    pub active: Vec<i8>,
+    /// the dual variables (one per equality), for warm starts
+    pub lambda: Vec<f64>,
 }
 
-/// Solves min sum a^2 s.t. A a = tau, lb <= a <= ub. `a` is (m x n) row-major.
+fn clip(s: f64, l: f64, u: f64) -> f64 {
+    s.max(l).min(u)
+}
+
+fn dual(
+    a: &DMatrix<f64>,
+    tau: &DVector<f64>,
+    lb: &[f64],
+    ub: &[f64],
+    lambda: &DVector<f64>,
+) -> (f64, DVector<f64>, DVector<f64>) {
+    let s = a.transpose() * lambda;
+    let x = DVector::from_iterator(s.len(), (0..s.len()).map(|i| clip(s[i], lb[i], ub[i])));
+    let phi: f64 = (0..s.len()).map(|i| s[i] * x[i] - 0.5 * x[i] * x[i]).sum();
+    (lambda.dot(tau) - phi, s, x)
+}
+
+/// Solves min sum a^2 s.t. A a = tau, lb <= a <= ub (A is m x n).
 pub fn solve(
     a: &DMatrix<f64>,
     tau: &DVector<f64>,
     lb: &[f64],
     ub: &[f64],
-    warm: Option<&[i8]>,
+    warm: Option<&[f64]>,
     max_iter: usize,
 ) -> Solution {
     let (m, n) = (a.nrows(), a.ncols());
-    let mut active: Vec<i8> = warm.map(|w| w.to_vec()).unwrap_or_else(|| vec![0; n]);
-    let tol = 1e-10;
     let scale = tau.amax().max(1.0);
-    let mut x = DVector::zeros(n);
-    let mut lambda = DVector::zeros(m);
+    let tol = 1e-9 * scale;
+    let mut lambda = match warm {
+        Some(w) if w.len() == m => DVector::from_column_slice(w),
+        _ => DVector::zeros(m),
+    };
+    let (mut d, mut s, mut x) = dual(a, tau, lb, ub, &lambda);
     let mut status = Status::IterationLimit;
     let mut it = 0;
     while it < max_iter {
         it += 1;
-        // fixed values
-        let mut r = tau.clone();
-        for j in 0..n {
-            if active[j] != 0 {
-                x[j] = if active[j] < 0 { lb[j] } else { ub[j] };
-                r -= a.column(j) * x[j];
-            }
+        let r = tau - a * &x;
+        if r.norm() <= tol {
+            status = Status::Solved;
+            break;
         }
-        let free: Vec<usize> = (0..n).filter(|&j| active[j] == 0).collect();
+        // the variables strictly inside their bounds (the generalised Jacobian); when there are
+        // none (e.g. lambda = 0 puts every muscle at its lower bound) the branch that points
+        // uphill: a variable at a bound the residual would pull inside
+        let mut free: Vec<usize> = (0..n).filter(|&i| s[i] > lb[i] && s[i] < ub[i]).collect();
+        if free.len() < m {
+            let g = a.transpose() * &r;
+            free = (0..n)
+                .filter(|&i| (s[i] > lb[i] || g[i] > 0.0) && (s[i] < ub[i] || g[i] < 0.0))
+                .collect();
+        }
+        if free.is_empty() {
+            status = Status::Infeasible;
+            break;
+        }
         let af = DMatrix::from_fn(m, free.len(), |i, k| a[(i, free[k])]);
-        let mm = &af * af.transpose();
-        lambda = match mm.clone().cholesky() {
+        let mut h = &af * af.transpose();
+        let reg = 1e-14 * h.trace().max(1e-300);
+        for i in 0..m {
+            h[(i, i)] += reg;
+        }
+        let step = match h.clone().cholesky() {
             Some(c) => c.solve(&r),
-            None => match mm.svd(true, true).pseudo_inverse(1e-12 * scale) {
+            None => match h.svd(true, true).pseudo_inverse(1e-12 * scale) {
                 Ok(p) => p * &r,
                 Err(_) => {
                     status = Status::NumericalFailure;
@@ -79,81 +116,64 @@ pub fn solve(
                 }
             },
         };
-        let xf = af.transpose() * &lambda;
-        // bound violations of the free variables: fix them all
-        let mut violated = false;
-        for (k, &j) in free.iter().enumerate() {
-            let v = xf[k];
-            x[j] = v;
-            if v < lb[j] - tol {
-                active[j] = -1;
-                violated = true;
-            } else if v > ub[j] + tol {
-                active[j] = 1;
-                violated = true;
-            }
+        let slope = r.dot(&step);
+        if !(slope.is_finite()) || slope <= 0.0 {
+            // no ascent direction: the variables at their bounds cannot reduce the residual
+            status = Status::Infeasible;
+            break;
         }
-        if violated {
-            continue;
-        }
-        // the free variables cannot reach tau: release a bound variable that can reduce the
-        // residual (the residual's gradient points into the box), or stop when none can: the
-        // residual is then the least the bounds allow (box KKT conditions), an infeasible frame
-        let res = &r - &af * &xf;
-        if res.norm() > 1e-9 * scale {
-            let mut best = (0.0, usize::MAX);
-            for (j, &state) in active.iter().enumerate() {
-                if state == 0 {
-                    continue;
-                }
-                let col = a.column(j);
-                let g = col.dot(&res) / col.norm().max(1e-300);
-                let helps = if state < 0 { g } else { -g };
-                if helps > best.0 + 1e-12 * scale {
-                    best = (helps, j);
-                }
-            }
-            if best.1 == usize::MAX {
-                status = Status::Infeasible;
+        let mut t = 1.0;
+        let mut accepted = false;
+        let rnorm = r.norm();
+        for _ in 0..60 {
+            let trial = &lambda + &step * t;
+            let (dt, st, xt) = dual(a, tau, lb, ub, &trial);
+            // sufficient ascent of the dual, or (near the solution, where D is flat to rounding)
+            // a smaller residual
+            let ascent = dt >= d + 1e-4 * t * slope;
+            let closer = (tau - a * &xt).norm() < 0.5 * rnorm;
+            if ascent || closer {
+                lambda = trial;
+                d = dt;
+                s = st;
+                x = xt;
+                accepted = true;
                 break;
             }
-            active[best.1] = 0;
-            continue;
+            t *= 0.5;
         }
-        // multipliers of the fixed bounds: mu = a - A^T lambda (>= 0 at lower, <= 0 at upper)
-        let atl = a.transpose() * &lambda;
-        let mut worst = (0.0, usize::MAX);
-        for j in 0..n {
-            if active[j] == 0 {
-                continue;
-            }
-            let mu = x[j] - atl[j];
-            let wrong = if active[j] < 0 { -mu } else { mu };
-            if wrong > worst.0 + 1e-12 * scale {
-                worst = (wrong, j);
-            }
+        if !accepted {
+            status = Status::Infeasible;
+            break;
         }
-        if worst.1 != usize::MAX {
-            active[worst.1] = 0;
-            continue;
+        if lambda.amax() > 1e12 * scale {
+            status = Status::Infeasible; // the dual diverges: tau is out of reach
+            break;
         }
-        status = Status::Solved;
-        break;
     }
     let residual = (a * &x - tau).norm();
-    if status == Status::Solved && residual > 1e-6 * scale {
-        status = Status::Infeasible;
-    }
-    if status == Status::Infeasible && residual <= 1e-6 * scale {
+    if status != Status::Solved && status != Status::NumericalFailure && residual <= tol {
         status = Status::Solved;
     }
-    let _ = lambda;
+    if status == Status::IterationLimit {
+        // an unbounded dual grows without end; distinguish it from slow convergence
+        let r = tau - a * &x;
+        let s2 = a.transpose() * &r;
+        let stuck = (0..n).all(|i| {
+            let at_lb = s[i] <= lb[i] && s2[i] <= 0.0;
+            let at_ub = s[i] >= ub[i] && s2[i] >= 0.0;
+            at_lb || at_ub || s2[i].abs() <= 1e-9 * scale
+        });
+        if stuck {
+            status = Status::Infeasible;
+        }
+    }
     Solution {
         a: x.iter().copied().collect(),
         status,
         residual,
         iterations: it,
-        active,
+        lambda: lambda.iter().copied().collect(),
     }
 }
 

@@ -907,7 +907,7 @@ impl Kinematics {
     /// (muscles then actuators), forces (p, m + k) (N or N m), tau (p, n_coordinates), status
     /// (p,) str, residual (p,), iterations (p,). actuators_json: list of actuator dicts; rows:
     /// the coordinate indices whose generalised force is matched.
-    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_bounds=(0.0, 1.0)))]
+    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_lower=None, muscle_upper=None))]
     #[allow(clippy::too_many_arguments)]
     fn static_optimization<'py>(
         &self,
@@ -919,8 +919,19 @@ impl Kinematics {
         rows: Vec<usize>,
         loads: Option<PyReadonlyArray3<'py, f64>>,
         load_bodies: Option<Vec<usize>>,
-        muscle_bounds: (f64, f64),
+        muscle_lower: Option<Vec<f64>>,
+        muscle_upper: Option<Vec<f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let nmus = self.inner.n_muscles();
+        let lower = muscle_lower.unwrap_or_else(|| vec![0.0; nmus]);
+        let upper = muscle_upper.unwrap_or_else(|| vec![1.0; nmus]);
+        if lower.len() != nmus || upper.len() != nmus {
+            return Err(shape_err(
+                "muscle bounds",
+                &format!("({nmus},)"),
+                &[lower.len(), upper.len()],
+            ));
+        }
         let nc = self.inner.n_coordinates();
         let (np, q) = poses_array(&q, nc)?;
         let (_, qd) = poses_array(&qd, nc)?;
@@ -937,7 +948,16 @@ impl Kinematics {
         let per_frame = loads_of(loads, load_bodies, np, self.inner.n_bodies())?;
         let m = self.inner.clone();
         let frames = run(py, move || {
-            gait::static_optimization(&m, &q, &qd, &qdd, &per_frame, &acts, muscle_bounds, &rows)
+            gait::static_optimization(
+                &m,
+                &q,
+                &qd,
+                &qdd,
+                &per_frame,
+                &acts,
+                (&lower, &upper),
+                &rows,
+            )
         })?;
         let n = frames.first().map(|f| f.controls.len()).unwrap_or(0);
         let d = PyDict::new(py);

@@ -1,0 +1,316 @@
+"""Inverse dynamics, static optimisation and joint reaction over a motion (the Rust core), as
+OpenSim's tools define them, with OpenSim's coordinate processing (:mod:`musdisc.gait_inputs`).
+
+    musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml [--actuators ACT.xml]
+                 [--t0 T --t1 T] [--lowpass HZ] --out DIR
+
+writes ``inverse_dynamics.sto`` (``<coordinate>_moment`` / ``_force``, N m or N),
+``so_activation.sto`` and ``so_force.sto`` (muscles, then the actuators), ``joint_reaction.sto``
+(``<joint>_on_<child>_in_ground_fx ... _mz`` and ``_px .. _pz``, the reaction on the joint's child
+body at the origin of the joint frame in the child, as OpenSim's JointReaction reports it) and
+``summary.json`` (per joint the peak resultant contact force in N and body weights and its time,
+the per-frame solver statuses, timing), plus ``figures/joint_contact.png`` and ``gait.html``.
+
+Static optimisation minimises sum a^2 over muscles (ideal force generators F = a F0, 0 <= a <= 1,
+OpenSim's ``use_muscle_physiology = false``) and the actuators (within their control limits),
+matching the inverse-dynamics generalised force of every unlocked coordinate; a frame the
+actuators cannot balance comes back with status "infeasible" and its residual (N m), not as an
+error. The physiological mode (force-length-velocity with a rigid tendon) is not implemented yet:
+``physiology=True`` raises a ParameterError.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from musdisc.atomic import atomic_path, write_text
+from musdisc.errors import ParameterError
+from musdisc.kinematics import KinematicModel
+
+__all__ = ["GaitResult", "run_gait", "write_gait"]
+
+
+@dataclass
+class GaitResult:
+    times: np.ndarray
+    coordinate_names: list[str]
+    tau: np.ndarray
+    actuator_names: list[str]
+    controls: np.ndarray
+    forces: np.ndarray
+    status: list[str]
+    residual: np.ndarray
+    joint_names: list[str]
+    child_names: list[str]
+    reactions: np.ndarray  # (p, joints, 6): force N, moment N m, in ground, on child
+    reaction_points: np.ndarray  # (p, joints, 3) m, ground
+    body_weight_n: float
+    timing_s: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    n_muscles: int = 0
+
+
+#: the lower activation bound OpenSim gives a muscle class that has a minimum activation
+MINIMUM_ACTIVATION = {"Thelen2003Muscle": 0.01, "Millard2012EquilibriumMuscle": 0.01}
+
+
+def muscle_control_bounds(model: dict) -> tuple[list[float], list[float]]:
+    """Activation bounds of every muscle as OpenSim's static optimisation uses them: the muscle's
+    min_control / max_control, where a Thelen or Millard muscle's minimum activation (default
+    0.01) is the lower bound."""
+    lower, upper = [], []
+    for m in model["muscles"]:
+        props = m.get("properties", {})
+        lo = float(props.get("min_control", 0.0))
+        lo = max(lo, float(props.get("minimum_activation", MINIMUM_ACTIVATION.get(m.get("class", ""), 0.0))))
+        lower.append(lo)
+        upper.append(float(props.get("max_control", 1.0)))
+    return lower, upper
+
+
+def _rust_actuator(a: dict) -> dict:
+    t = a["type"]
+    common = {
+        "type": t,
+        "name": a.get("name", ""),
+        "optimal_force": float(a["optimal_force"]),
+        "min_control": float(a["min_control"]),
+        "max_control": float(a["max_control"]),
+    }
+    if t == "CoordinateActuator":
+        return {**common, "coordinate": int(a["coordinate"])}
+    if t == "PointActuator":
+        return {
+            **common,
+            "body": int(a["body"]),
+            "point": list(a["point"]),
+            "point_is_global": bool(a["point_is_global"]),
+            "direction": list(a["direction"]),
+            "force_is_global": bool(a["force_is_global"]),
+        }
+    if t == "TorqueActuator":
+        return {
+            **common,
+            "body_a": int(a["bodyA"]),
+            "body_b": int(a["bodyB"]),
+            "axis": list(a["axis"]),
+            "torque_is_global": bool(a["torque_is_global"]),
+        }
+    raise ParameterError(f"actuator {a.get('name')!r}: type {t!r} is not supported")
+
+
+def _loads_in_ground(
+    km: KinematicModel, loads, times: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, list[int]]:
+    """(p, k, 9) force, point, torque in ground for every external force."""
+    s = loads.at(times)
+    x = km.body_transforms(q)
+    out = np.zeros((len(times), len(loads.forces), 9))
+    for k, f in enumerate(loads.forces):
+        force, point, torque = s.force[k], s.point[k], s.torque[k]
+        rf = x[:, f.force_expressed_in_body, :3, :3]
+        force_g = np.einsum("pij,pj->pi", rf, force)
+        torque_g = np.einsum("pij,pj->pi", rf, torque)
+        if f.point_expressed_in_body is None:  # no point: the body's origin
+            point_g = x[:, f.applied_to_body, :3, 3]
+        else:
+            xp = x[:, f.point_expressed_in_body]
+            point_g = np.einsum("pij,pj->pi", xp[:, :3, :3], point) + xp[:, :3, 3]
+        out[:, k, 0:3], out[:, k, 3:6], out[:, k, 6:9] = force_g, point_g, torque_g
+    return out, [f.applied_to_body for f in loads.forces]
+
+
+def run_gait(
+    model_path: str | Path,
+    ik_path: str | Path,
+    loads_xml: str | Path,
+    *,
+    actuators_xml: str | Path | None = None,
+    t0: float | None = None,
+    t1: float | None = None,
+    lowpass: float | None = None,
+    physiology: bool = False,
+    joints: list[str] | None = None,
+    model: dict | None = None,
+) -> GaitResult:
+    """Runs inverse dynamics, static optimisation and joint reaction (see the module docstring).
+    ``model`` may give an already-read model dict for ``model_path``."""
+    from musdisc.gait_inputs import prepare_coordinates
+    from musdisc.io.loads import read_actuators, read_external_loads
+    from musdisc.io.motion import read_motion
+    from musdisc.io.osim import read_osim
+
+    if physiology:
+        raise ParameterError(
+            "static optimisation with muscle physiology (force-length-velocity) is not implemented yet; "
+            "use --physiology off (ideal force generators, as the thesis)"
+        )
+    timing = {}
+    t = time.perf_counter()
+    model = model if model is not None else read_osim(model_path)
+    km = KinematicModel(model, source=str(model_path))
+    motion = read_motion(ik_path)
+    t0 = float(motion.time[0]) if t0 is None else float(t0)
+    t1 = float(motion.time[-1]) if t1 is None else float(t1)
+    loads = read_external_loads(loads_xml, model)
+    acts = read_actuators(actuators_xml, model) if actuators_xml is not None else []
+    acts = [a for a in acts if a.get("enabled", True)]
+    rust_acts = json.dumps([_rust_actuator(a) for a in acts])
+    times, q, qd, qdd = prepare_coordinates(motion, model, t0, t1, lowpass, tool="inverse_dynamics")
+    times2, q2, qd2, qdd2 = prepare_coordinates(motion, model, t0, t1, lowpass, tool="analyze")
+    lg, lb = _loads_in_ground(km, loads, times, q)
+    lg2, _ = _loads_in_ground(km, loads, times2, q2)
+    timing["inputs_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    tau = km.core.inverse_dynamics(q, qd, qdd, lg, lb)
+    timing["inverse_dynamics_s"] = time.perf_counter() - t
+
+    rows = [i for i, c in enumerate(model["coordinates"]) if not c.get("locked", False)]
+    t = time.perf_counter()
+    lower, upper = muscle_control_bounds(model)
+    so = km.core.static_optimization(q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper)
+    timing["static_optimization_s"] = time.perf_counter() - t
+
+    jnames = [j["name"] for j in model["joints"]]
+    sel = list(range(len(jnames))) if joints is None else [jnames.index(j) for j in joints]
+    nm = len(km.muscle_names)
+    forces = np.asarray(so["forces"])
+    t = time.perf_counter()
+    reac = km.core.joint_reactions(q2, qd2, qdd2, sel, forces[:, :nm], rust_acts, forces[:, nm:], lg2, lb)
+    timing["joint_reaction_s"] = time.perf_counter() - t
+    x = km.body_transforms(q2)
+    from musdisc.io.osim_reference import offset_transform
+
+    points = np.stack(
+        [
+            (x[:, model["joints"][j]["child"]] @ offset_transform(model["joints"][j]["child_offset"]))[
+                :, :3, 3
+            ]
+            for j in sel
+        ],
+        axis=1,
+    )
+    mass = sum(b["mass"] for b in model["bodies"])
+    g = np.linalg.norm(model.get("gravity") or [0, -9.80665, 0])
+    return GaitResult(
+        times=times2,
+        coordinate_names=km.coordinate_names,
+        tau=np.asarray(tau),
+        actuator_names=km.muscle_names + [a["name"] for a in acts],
+        controls=np.asarray(so["controls"]),
+        forces=forces,
+        status=list(so["status"]),
+        residual=np.asarray(so["residual"]),
+        joint_names=[jnames[j] for j in sel],
+        child_names=[km.body_names[model["joints"][j]["child"]] for j in sel],
+        reactions=np.asarray(reac),
+        reaction_points=points,
+        body_weight_n=float(mass * g),
+        timing_s=timing,
+        notes=list(loads.notes),
+        n_muscles=nm,
+    )
+
+
+def _sto(path: Path, times, columns, data, name: str) -> None:
+    from musdisc.io.motion import write_sto
+
+    write_sto(path, times, columns, np.asarray(data), name=name, in_degrees=False)
+
+
+def write_gait(result: GaitResult, out_dir: str | Path, model: dict, *, progress: bool = False) -> dict:
+    """Writes the STO files, summary.json and the contact-force figure; returns the summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    kinds = {c["name"]: c.get("motion_type", "rotational") for c in model["coordinates"]}
+    id_cols = [f"{n}_{'force' if kinds[n] == 'translational' else 'moment'}" for n in result.coordinate_names]
+    r = result
+    jr_cols, jr_data = [], []
+    for k, (j, child) in enumerate(zip(r.joint_names, r.child_names, strict=True)):
+        for comp, idx in (("fx", 0), ("fy", 1), ("fz", 2), ("mx", 3), ("my", 4), ("mz", 5)):
+            jr_cols.append(f"{j}_on_{child}_in_ground_{comp}")
+            jr_data.append(r.reactions[:, k, idx])
+        for comp, idx in (("px", 0), ("py", 1), ("pz", 2)):
+            jr_cols.append(f"{j}_on_{child}_in_ground_{comp}")
+            jr_data.append(r.reaction_points[:, k, idx])
+    resultant = np.linalg.norm(r.reactions[:, :, :3], axis=2)
+    joints = {}
+    for k, j in enumerate(r.joint_names):
+        i = int(np.argmax(resultant[:, k]))
+        joints[j] = {
+            "child": r.child_names[k],
+            "peak_N": float(resultant[i, k]),
+            "peak_BW": float(resultant[i, k] / r.body_weight_n),
+            "time_s": float(r.times[i]),
+            "frame": i,
+        }
+    n = len(r.times)
+    summary = {
+        "frames": n,
+        "t0": float(r.times[0]),
+        "t1": float(r.times[-1]),
+        "body_weight_N": r.body_weight_n,
+        "joints": joints,
+        "so_status": {s: r.status.count(s) for s in sorted(set(r.status))},
+        "so_status_per_frame": r.status,
+        "so_residual_per_frame": r.residual.tolist(),
+        "timing_s": r.timing_s,
+        "per_frame_ms": {
+            k.replace("_s", ""): 1e3 * v / max(n, 1) for k, v in r.timing_s.items() if k != "inputs_s"
+        },
+        "notes": r.notes,
+    }
+    _sto(out / "inverse_dynamics.sto", r.times, id_cols, r.tau, "Inverse Dynamics")
+    _sto(out / "so_activation.sto", r.times, r.actuator_names, r.controls, "Static Optimization activations")
+    _sto(out / "so_force.sto", r.times, r.actuator_names, r.forces, "Static Optimization forces")
+    _sto(out / "joint_reaction.sto", r.times, jr_cols, np.stack(jr_data, axis=1), "Joint Reaction")
+    _figure(r, resultant, out)
+    write_text(out / "summary.json", json.dumps(summary, indent=1))
+    return summary
+
+
+def _figure(r: GaitResult, resultant: np.ndarray, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pct = 100 * (r.times - r.times[0]) / (r.times[-1] - r.times[0])
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    try:
+        for k, j in enumerate(r.joint_names):
+            if any(s in j for s in ("hip", "knee", "ankle")):
+                ax.plot(pct, resultant[:, k] / r.body_weight_n, label=j)
+        ax.set_xlabel("% of the analysed window (gait cycle)")
+        ax.set_ylabel("joint contact force (body weights)")
+        ax.set_title("joint reaction on the child body, resultant (musdisc)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        (out / "figures").mkdir(exist_ok=True)
+        with atomic_path(out / "figures" / "joint_contact.png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
+    rows = "".join(
+        f"<tr><td>{j}</td><td>{np.max(resultant[:, k]) / r.body_weight_n:.2f}</td>"
+        f"<td>{r.times[int(np.argmax(resultant[:, k]))]:.3f}</td></tr>"
+        for k, j in enumerate(r.joint_names)
+        if any(s in j for s in ("hip", "knee", "ankle"))
+    )
+    write_text(
+        out / "gait.html",
+        f"""<!doctype html><html><head><meta charset="utf-8"><title>musdisc gait</title>
+<style>body{{font-family:sans-serif;max-width:900px;margin:2em auto}}
+td,th{{padding:2px 8px}}</style></head><body>
+<h1>Joint contact forces</h1><p>Static optimisation (sum of squared activations, ideal force generators), then
+joint reaction on each joint's child body; resultant force in body weights ({r.body_weight_n:.1f} N).</p>
+<img src="figures/joint_contact.png" alt="joint contact forces"><table><tr><th>joint</th><th>peak (BW)</th>
+<th>at t (s)</th></tr>{rows}</table></body></html>
+""",
+    )
