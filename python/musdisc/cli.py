@@ -8,6 +8,7 @@
     musdisc report DIR                           # DIR/report.html with figures
     musdisc momentarms MODEL.osim --motion POSES.mot --out MA.csv
     musdisc build DATASET (--lines N | --density D | --converged) --osim OUT.osim
+    musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml --actuators ACT.xml --out DIR
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
 Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -252,6 +254,47 @@ def cmd_build(args) -> int:
     return 0
 
 
+def cmd_gait(args) -> int:
+    import tempfile
+
+    from musdisc.gait import run_gait, write_gait
+    from musdisc.io.osim import read_osim
+
+    model = read_osim(args.model)
+    res = run_gait(
+        args.model,
+        args.ik,
+        args.external_loads,
+        actuators_xml=args.actuators,
+        t0=args.t0,
+        t1=args.t1,
+        lowpass=args.lowpass,
+        physiology=args.physiology == "on",
+        model=model,
+    )
+    out = Path(args.out)
+    # write everything into a fresh folder next to the output, then move the files in
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{out.name}.", dir=out.parent) as tmp:
+        summary = write_gait(res, tmp, model)
+        out.mkdir(parents=True, exist_ok=True)
+        for f in sorted(Path(tmp).rglob("*")):
+            if f.is_file():
+                dest = out / f.relative_to(tmp)
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(f, dest)
+    for j in ("hip", "knee", "ankle"):
+        for name, v in summary["joints"].items():
+            if name.startswith(j):
+                print(
+                    f"{name:10} peak {v['peak_BW']:.2f} BW ({v['peak_N']:.0f} N) at t = {v['time_s']:.3f} s"
+                )
+    st = summary["so_status"]
+    print(f"static optimisation: {st}; per frame {summary['per_frame_ms']}", file=sys.stderr)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
 def cmd_report(args) -> int:
     from musdisc.report import write_report
 
@@ -402,6 +445,27 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--osim", required=True, help="OpenSim model to write (needs [kinematics] model)")
     muscles(s)
     scheme(s)
+
+    s = add(
+        "gait",
+        "inverse dynamics, static optimisation and joint reaction over a walking trial "
+        "(OpenSim's definitions)",
+        cmd_gait,
+    )
+    s.add_argument("model", help="OpenSim 4 model (.osim)")
+    s.add_argument("--ik", required=True, help="inverse-kinematics motion (.mot)")
+    s.add_argument("--external-loads", required=True, help="OpenSim ExternalLoads .xml (with its GRF .mot)")
+    s.add_argument("--actuators", help="reserve/residual actuator set .xml")
+    s.add_argument("--t0", type=float, help="start time, s (default: the motion's first)")
+    s.add_argument("--t1", type=float, help="end time, s (default: the motion's last)")
+    s.add_argument("--lowpass", type=float, help="low-pass cut-off for the coordinates, Hz (as OpenSim)")
+    s.add_argument(
+        "--physiology",
+        choices=["off", "on"],
+        default="off",
+        help="off: ideal force generators F = a F0 (the thesis); on: not implemented yet",
+    )
+    s.add_argument("--out", required=True, help="output folder")
 
     s = add(
         "momentarms",

@@ -228,8 +228,16 @@ def write_gait(result: GaitResult, out_dir: str | Path, model: dict, *, progress
     """Writes the STO files, summary.json and the contact-force figure; returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    kinds = {c["name"]: c.get("motion_type", "rotational") for c in model["coordinates"]}
-    id_cols = [f"{n}_{'force' if kinds[n] == 'translational' else 'moment'}" for n in result.coordinate_names]
+    # OpenSim labels a coordinate's generalised force "_force" when it drives only translations
+    drives: dict[int, set[str]] = {}
+    for j in model["joints"]:
+        for ax in j["axes"]:
+            for c in ax["coordinates"]:
+                drives.setdefault(c, set()).add(ax["kind"])
+    id_cols = [
+        f"{n}_{'force' if drives.get(i) == {'translation'} else 'moment'}"
+        for i, n in enumerate(result.coordinate_names)
+    ]
     r = result
     jr_cols, jr_data = [], []
     for k, (j, child) in enumerate(zip(r.joint_names, r.child_names, strict=True)):
