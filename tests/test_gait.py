@@ -205,3 +205,59 @@ def test_unknown_load_body(tmp_path, capsys):
     args = ["gait", str(MODEL), "--ik", str(IK), "--external-loads", str(bad), "--out", str(tmp_path / "o")]
     assert main(args) == 2
     assert "calcaneus_right" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.opensim
+def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, opensim_so, tmp_path):
+    """--jr-on parent --jr-in child/parent against OpenSim's JointReaction with the same options."""
+    from musdisc.gait import run_gait, write_gait
+    from musdisc.io.osim import read_osim
+    from musdisc.opensim_runs import run_joint_reaction
+
+    model = read_osim(MODEL)
+    res = run_gait(MODEL, IK, GRF, actuators_xml=ACT, t0=WINDOW[0], t1=WINDOW[1], lowpass=6.0, model=model)
+    # the reactions from OpenSim's own static-optimisation forces isolate the joint reaction
+    import json as _json
+
+    from musdisc.gait import _loads_in_ground, _rust_actuator
+    from musdisc.gait_inputs import prepare_coordinates
+    from musdisc.io.loads import read_actuators, read_external_loads
+    from musdisc.kinematics import KinematicModel
+
+    km = KinematicModel(model)
+    times, q, qd, qdd = prepare_coordinates(read_motion(IK), model, *WINDOW, 6.0, tool="analyze")
+    lg, lb = _loads_in_ground(km, read_external_loads(GRF, model), times, q)
+    acts = read_actuators(ACT, model)
+    f_os = np.stack([opensim_so.forces.column(n) for n in res.actuator_names], axis=1)
+    nm = res.n_muscles
+    res.reactions = km.core.joint_reactions(
+        q,
+        qd,
+        qdd,
+        list(range(len(model["joints"]))),
+        f_os[:, :nm],
+        _json.dumps([_rust_actuator(a) for a in acts]),
+        f_os[:, nm:],
+        lg,
+        lb,
+    )
+    for on, frame in (("parent", "child"), ("child", "parent"), ("parent", "ground")):
+        d = tmp_path / f"{on}_{frame}"
+        write_gait(res, d, model, on=on, frame=frame)
+        mine = read_motion(d / "joint_reaction.sto")
+        ref = run_joint_reaction(
+            MODEL,
+            IK,
+            GRF,
+            opensim_so.forces,
+            *WINDOW,
+            ["hip_r", "knee_r"],
+            [on] * 2,
+            [frame] * 2,
+            lowpass=6.0,
+            actuators_xml=ACT,
+        ).table
+        for c in ref.columns:
+            if c.startswith(("hip_r", "knee_r")) and c[-2] in "fm":
+                r = ref.column(c)
+                assert np.abs(mine.column(c) - r).max() < 1e-3 * np.abs(r).max() + 1e-4, c

@@ -257,10 +257,16 @@ def cmd_build(args) -> int:
 def cmd_gait(args) -> int:
     import tempfile
 
+    from tqdm.auto import tqdm
+
     from musdisc.gait import run_gait, write_gait
     from musdisc.io.osim import read_osim
 
+    bar = tqdm(
+        total=2, desc="gait", unit="step", disable=args.no_progress if hasattr(args, "no_progress") else True
+    )
     model = read_osim(args.model)
+    bar.set_postfix_str("ID, SO, JR")
     res = run_gait(
         args.model,
         args.ik,
@@ -276,7 +282,11 @@ def cmd_gait(args) -> int:
     # write everything into a fresh folder next to the output, then move the files in
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{out.name}.", dir=out.parent) as tmp:
-        summary = write_gait(res, tmp, model)
+        bar.update(1)
+        bar.set_postfix_str("writing")
+        summary = write_gait(res, tmp, model, on=args.jr_on, frame=args.jr_in)
+        bar.update(1)
+        bar.close()
         out.mkdir(parents=True, exist_ok=True)
         for f in sorted(Path(tmp).rglob("*")):
             if f.is_file():
@@ -464,6 +474,19 @@ def parser() -> argparse.ArgumentParser:
         choices=["off", "on"],
         default="off",
         help="off: ideal force generators F = a F0 (the thesis); on: not implemented yet",
+    )
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.add_argument(
+        "--jr-on",
+        choices=["child", "parent"],
+        default="child",
+        help="report each joint's reaction on its child (default) or parent body",
+    )
+    s.add_argument(
+        "--jr-in",
+        choices=["ground", "child", "parent"],
+        default="ground",
+        help="frame the reactions are expressed in (default ground)",
     )
     s.add_argument("--out", required=True, help="output folder")
 

@@ -53,6 +53,31 @@ class GaitResult:
     timing_s: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     n_muscles: int = 0
+    parent_names: list[str] = field(default_factory=list)
+    body_rotations: np.ndarray | None = None  # (p, bodies, 3, 3) in ground
+    parent_points: np.ndarray | None = None  # (p, joints, 3): the joint frame's origin in the parent
+    joint_bodies: list[tuple[int, int]] = field(default_factory=list)  # (child, parent) indices
+
+    def reaction(
+        self, k: int, on: str = "child", frame: str = "ground"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(force, moment, point) (p, 3) of joint k on the ``child`` (at the joint frame's origin in
+        the child) or the ``parent`` (equal and opposite, at the origin in the parent), expressed in
+        ``ground``, ``child`` or ``parent``."""
+        f, m, pc = self.reactions[:, k, :3], self.reactions[:, k, 3:], self.reaction_points[:, k]
+        if on == "parent":
+            pp = self.parent_points[:, k]
+            m = -(m + np.cross(pc - pp, f))
+            f, pc = -f, pp
+        elif on != "child":
+            raise ParameterError(f"reaction on must be 'child' or 'parent', got {on!r}")
+        if frame != "ground":
+            if frame not in ("child", "parent"):
+                raise ParameterError(f"reaction frame must be 'ground', 'child' or 'parent', got {frame!r}")
+            b = self.joint_bodies[k][0 if frame == "child" else 1]
+            rt = np.transpose(self.body_rotations[:, b], (0, 2, 1))
+            f, m = np.einsum("pij,pj->pi", rt, f), np.einsum("pij,pj->pi", rt, m)
+        return f, m, pc
 
 
 #: the lower activation bound OpenSim gives a muscle class that has a minimum activation
@@ -155,6 +180,8 @@ def run_gait(
     model = model if model is not None else read_osim(model_path)
     km = KinematicModel(model, source=str(model_path))
     motion = read_motion(ik_path)
+    known = {c["name"] for c in model["coordinates"]}
+    extra = [c for c in motion.columns if c not in known]
     t0 = float(motion.time[0]) if t0 is None else float(t0)
     t1 = float(motion.time[-1]) if t1 is None else float(t1)
     loads = read_external_loads(loads_xml, model)
@@ -213,8 +240,21 @@ def run_gait(
         reaction_points=points,
         body_weight_n=float(mass * g),
         timing_s=timing,
-        notes=list(loads.notes),
+        notes=list(loads.notes)
+        + ([f"{ik_path}: columns not in the model, ignored: {', '.join(extra)}"] if extra else []),
         n_muscles=nm,
+        parent_names=[km.body_names[model["joints"][j]["parent"]] for j in sel],
+        body_rotations=x[:, :, :3, :3],
+        parent_points=np.stack(
+            [
+                (x[:, model["joints"][j]["parent"]] @ offset_transform(model["joints"][j]["parent_offset"]))[
+                    :, :3, 3
+                ]
+                for j in sel
+            ],
+            axis=1,
+        ),
+        joint_bodies=[(model["joints"][j]["child"], model["joints"][j]["parent"]) for j in sel],
     )
 
 
@@ -224,8 +264,17 @@ def _sto(path: Path, times, columns, data, name: str) -> None:
     write_sto(path, times, columns, np.asarray(data), name=name, in_degrees=False)
 
 
-def write_gait(result: GaitResult, out_dir: str | Path, model: dict, *, progress: bool = False) -> dict:
-    """Writes the STO files, summary.json and the contact-force figure; returns the summary."""
+def write_gait(
+    result: GaitResult,
+    out_dir: str | Path,
+    model: dict,
+    *,
+    progress: bool = False,
+    on: str = "child",
+    frame: str = "ground",
+) -> dict:
+    """Writes the STO files, summary.json and the contact-force figure; returns the summary. The
+    joint reactions are reported on the joints' ``on`` bodies, expressed in ``frame``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # OpenSim labels a coordinate's generalised force "_force" when it drives only translations
@@ -240,13 +289,25 @@ def write_gait(result: GaitResult, out_dir: str | Path, model: dict, *, progress
     ]
     r = result
     jr_cols, jr_data = [], []
-    for k, (j, child) in enumerate(zip(r.joint_names, r.child_names, strict=True)):
-        for comp, idx in (("fx", 0), ("fy", 1), ("fz", 2), ("mx", 3), ("my", 4), ("mz", 5)):
-            jr_cols.append(f"{j}_on_{child}_in_ground_{comp}")
-            jr_data.append(r.reactions[:, k, idx])
-        for comp, idx in (("px", 0), ("py", 1), ("pz", 2)):
-            jr_cols.append(f"{j}_on_{child}_in_ground_{comp}")
-            jr_data.append(r.reaction_points[:, k, idx])
+    for k, j in enumerate(r.joint_names):
+        body = r.child_names[k] if on == "child" else r.parent_names[k]
+        in_name = (
+            "ground" if frame == "ground" else (r.child_names[k] if frame == "child" else r.parent_names[k])
+        )
+        f, m, pt = r.reaction(k, on, frame)
+        for comp, v in (
+            ("fx", f[:, 0]),
+            ("fy", f[:, 1]),
+            ("fz", f[:, 2]),
+            ("mx", m[:, 0]),
+            ("my", m[:, 1]),
+            ("mz", m[:, 2]),
+            ("px", pt[:, 0]),
+            ("py", pt[:, 1]),
+            ("pz", pt[:, 2]),
+        ):
+            jr_cols.append(f"{j}_on_{body}_in_{in_name}_{comp}")
+            jr_data.append(v)
     resultant = np.linalg.norm(r.reactions[:, :, :3], axis=2)
     joints = {}
     for k, j in enumerate(r.joint_names):
