@@ -66,8 +66,10 @@ def generalised_force(
         default: the last point on the insertion body, all others on the origin body.
     refs : (k, 3) extra moment points (reference pose), fixed to ``ref_bodies`` (k,) (0/1,
         default 0). Columns 12 + 6r .. 15 + 6r and 15 + 6r .. 18 + 6r are the moments about
-        point r of the forces on the origin bone and on the insertion bone, computed directly
-        as sum_k (p_k - r) x f_k.
+        point r of the net loads on the origin bone and on the insertion bone, computed directly
+        as sum_k (p_k - r) x f_k: the tension along each line's segment that crosses from the
+        last origin-body point to the first insertion-body point (via points on a bone pass it
+        on within the bone), applied at that segment's ends.
     """
     lines = np.asarray(lines, dtype=float)
     if lines.ndim != 3 or lines.shape[2] != 3 or lines.shape[1] < 2 or lines.shape[0] < 1:
@@ -101,10 +103,13 @@ def generalised_force(
         rb = np.zeros(len(refs), dtype=int) if ref_bodies is None else np.asarray(ref_bodies)
         if rb.shape != (len(refs),):
             raise ValueError(f"ref_bodies: expected {len(refs)} entries, got {rb.shape}")
+        kc = max(j for j in range(path_len - 1) if not on_ins[j] and on_ins[j + 1])
+        a_c, b_c = moved[:, :, kc], moved[:, :, kc + 1]
+        e_c = _unit(b_c - a_c)
         for r, body in zip(refs, rb, strict=True):
             x = _move(rot, t, r) if body == 1 else np.broadcast_to(r, (n_poses, 3))
-            cols.append(u * np.cross(p_o - x[:, None], e_o).sum(axis=1))
-            cols.append(u * np.cross(p_i - x[:, None], e_i).sum(axis=1))
+            cols.append(u * np.cross(a_c - x[:, None], e_c).sum(axis=1))
+            cols.append(u * np.cross(b_c - x[:, None], -e_c).sum(axis=1))
     return np.concatenate(cols, axis=1)
 
 

@@ -321,11 +321,15 @@ def test_moment_about_any_point_is_centroid_moment_plus_shift(o_shape, i_shape, 
             rot, t = poses[:, :3, :3], poses[:, :3, 3]
             x = rot @ r + t if ref_body == "insertion" else np.broadcast_to(r, (len(poses), 3))
             c_i = rot @ m.insertion_centroid + t
-            shifted_o = y[:, 3:6] + np.cross(c_o - x, y[:, 0:3])
-            shifted_i = y[:, 9:12] + np.cross(c_i - x, y[:, 6:9])
             tol = 1e-10 * FORCE * max(natural_length(m), 1.0)  # |r - c| < 1 m
-            np.testing.assert_array_less(np.abs(y[:, 12:15] - shifted_o), tol)
-            np.testing.assert_array_less(np.abs(y[:, 15:18] - shifted_i), tol)
+            if via is None:  # without vias the attachment loads are the net bone loads
+                shifted_o = y[:, 3:6] + np.cross(c_o - x, y[:, 0:3])
+                shifted_i = y[:, 9:12] + np.cross(c_i - x, y[:, 6:9])
+                np.testing.assert_array_less(np.abs(y[:, 12:15] - shifted_o), tol)
+                np.testing.assert_array_less(np.abs(y[:, 15:18] - shifted_i), tol)
+            # the net loads on the two bones are equal and opposite along the crossing segment,
+            # so their moments about one point cancel
+            np.testing.assert_array_less(np.abs(y[:, 12:15] + y[:, 15:18]), tol)
             # and directly from the lines: sum_k (p_k - r) x f_k
             direct = generalised_force(
                 m.lines(n, "equal-area"),

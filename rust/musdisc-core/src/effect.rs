@@ -8,9 +8,12 @@
 //!
 //! `Y = [F_o, M_o, F_i, M_i, (M_o(r), M_i(r)) for each extra reference point r]`
 //!
-//! with M_o the moment about the origin centroid of the forces on the origin bone, M_i about
-//! the insertion centroid of the forces on the insertion bone, and M(r) the same forces' moments
-//! about r. Newtons and newton-metres.
+//! with F_o, M_o the force at the origin attachment and its moment about the origin centroid,
+//! F_i, M_i the same at the insertion (the loads on the attachment areas, as the chapter); and
+//! M_o(r), M_i(r) the moments about r of the net load of the muscle on the origin and the
+//! insertion bone: the tension along the segment that crosses from the last origin-body path
+//! point to the first insertion-body one (via points fixed to a bone pass the tension on within
+//! that bone; without via points it is the whole line). Newtons and newton-metres.
 use crate::error::EffectError;
 use crate::fit::P3;
 use crate::lines::{Body, Lines};
@@ -105,11 +108,26 @@ pub fn generalised_force_into(
     for (d, v) in [fo, mo, fi, mi].iter().enumerate() {
         out[3 * d..3 * d + 3].copy_from_slice(v.as_slice());
     }
+    if refs.is_empty() {
+        return;
+    }
+    // the net load on each bone: the segment crossing from the last origin-body point to the
+    // first insertion-body point (via points on a bone pass the tension on within that bone)
+    let kc = lines.crossing();
+    let (mut fc, mut mco, mut mci) = (P3::zeros(), P3::zeros(), P3::zeros());
+    for k in 0..lines.n {
+        let p = &pts[k * l..(k + 1) * l];
+        let e = (p[kc + 1] - p[kc]).normalize() * lines.shares[k];
+        fc += e;
+        mco += (p[kc] - c_o).cross(&e);
+        mci += (p[kc + 1] - c_i).cross(&(-e));
+    }
+    let (fc, mco, mci) = (fc * u, mco * u, mci * u);
     for (r, rp) in refs.iter().enumerate() {
         let x = pose.apply(rp.body, &rp.point);
         // moment about x = moment about the centroid + (centroid - x) x F
-        let mox = mo + (c_o - x).cross(&fo);
-        let mix = mi + (c_i - x).cross(&fi);
+        let mox = mco + (c_o - x).cross(&fc);
+        let mix = mci + (c_i - x).cross(&(-fc));
         out[12 + 6 * r..15 + 6 * r].copy_from_slice(mox.as_slice());
         out[15 + 6 * r..18 + 6 * r].copy_from_slice(mix.as_slice());
     }

@@ -496,6 +496,16 @@ pub struct Lines {
 }
 
 impl Lines {
+    /// Index j of the segment (j, j + 1) that crosses from the origin body to the insertion body
+    /// (the last origin-body path point).
+    pub fn crossing(&self) -> usize {
+        let l = self.bodies.len();
+        (0..l - 1)
+            .rev()
+            .find(|&j| self.bodies[j] == Body::Origin && self.bodies[j + 1] == Body::Insertion)
+            .unwrap_or(0)
+    }
+
     pub fn line(&self, k: usize) -> &[P3] {
         &self.points[k * self.path_len..(k + 1) * self.path_len]
     }
