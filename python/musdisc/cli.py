@@ -9,6 +9,7 @@
     musdisc momentarms MODEL.osim --motion POSES.mot --out MA.csv
     musdisc build DATASET (--lines N | --density D | --converged) --osim OUT.osim
     musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml --actuators ACT.xml --out DIR
+    musdisc study examples/gait2392_walking.toml --out DIR
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
 Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
@@ -305,6 +306,20 @@ def cmd_gait(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from musdisc.study import load_study, run_study
+
+    cfg = load_study(args.study)
+    res = run_study(cfg, args.out, progress=not args.no_progress)
+    for row in res["levels"]:
+        peaks = "  ".join(
+            f"{k} " + "/".join(f"{p['peak_BW']:.2f}" for p in v) for k, v in row["joints"].items()
+        )
+        print(f"{row['level'][:34]:34} {row['total_lines']:4d} lines  {peaks}")
+    print(f"wrote {Path(args.out) / 'study.json'} and report.html", file=sys.stderr)
+    return 0
+
+
 def cmd_report(args) -> int:
     from musdisc.report import write_report
 
@@ -489,6 +504,15 @@ def parser() -> argparse.ArgumentParser:
         help="frame the reactions are expressed in (default ground)",
     )
     s.add_argument("--out", required=True, help="output folder")
+
+    s = add(
+        "study",
+        "Chapter 4: discretised models Mod1-Mod5 and their joint contact forces in walking",
+        cmd_study,
+    )
+    s.add_argument("study", help="study file (TOML), e.g. examples/gait2392_walking.toml")
+    s.add_argument("--out", required=True, help="output folder (study.json, Mod1..Mod5.osim, report.html)")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add(
         "momentarms",

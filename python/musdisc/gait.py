@@ -98,14 +98,19 @@ def muscle_control_bounds(model: dict) -> tuple[list[float], list[float]]:
     return lower, upper
 
 
+def _finite(v: float) -> float:
+    """Unbounded controls (OpenSim's -infinity / infinity) as large finite numbers for JSON."""
+    return float(np.clip(float(v), -1e12, 1e12))
+
+
 def _rust_actuator(a: dict) -> dict:
     t = a["type"]
     common = {
         "type": t,
         "name": a.get("name", ""),
         "optimal_force": float(a["optimal_force"]),
-        "min_control": float(a["min_control"]),
-        "max_control": float(a["max_control"]),
+        "min_control": _finite(a["min_control"]),
+        "max_control": _finite(a["max_control"]),
     }
     if t == "CoordinateActuator":
         return {**common, "coordinate": int(a["coordinate"])}

@@ -121,6 +121,9 @@ class DiscretisedMuscle:
     template: str | None = None
     properties: dict = field(default_factory=dict)
     replaces: tuple[str, ...] = ()
+    #: per-line scalar overrides (n dicts) applied after ``properties``, e.g. fibre and tendon
+    #: slack lengths scaled to each line's length
+    line_properties: tuple[dict, ...] | None = None
 
     def __post_init__(self) -> None:
         what = f"discretised muscle {self.name!r}"
@@ -311,7 +314,8 @@ def _elements(parent: ET.Element | None) -> list[ET.Element]:
 def _is_muscle(el: ET.Element) -> bool:
     has_path = any(el.find(t) is not None for t in _PATH_TAGS)
     return has_path and (
-        el.tag.endswith("Muscle") or el.tag.endswith("Muscle_Deprecated")
+        el.tag.endswith("Muscle")
+        or el.tag.endswith("Muscle_Deprecated")
         or el.find("max_isometric_force") is not None
     )
 
@@ -359,6 +363,9 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
         _set_scalar(el, "max_isometric_force", _num(force), where)
         for key, value in spec.properties.items():
             _set_scalar(el, key, _format_value(value, where), where)
+        if spec.line_properties is not None:
+            for key, value in spec.line_properties[k].items():
+                _set_scalar(el, key, _format_value(value, where), where)
         path = el.find("GeometryPath")
         if path is None:  # a FunctionBasedPath: replaced by a geometry path in the same place
             old = next(c for c in el if c.tag in _PATH_TAGS)
@@ -396,8 +403,9 @@ def _component_name(el: ET.Element) -> str:
     return f"{el.tag} {el.get('name')!r}" if el.get("name") else el.tag
 
 
-def _fix_references(model: ET.Element, removed: dict[str, str],
-                    new_names: dict[str, list[str]]) -> tuple[list[str], list[str]]:
+def _fix_references(
+    model: ET.Element, removed: dict[str, str], new_names: dict[str, list[str]]
+) -> tuple[list[str], list[str]]:
     """Rewrites references to removed muscles; returns (group renames, removals) descriptions."""
     parents = {c: p for p in model.iter() for c in p}
     renamed: list[str] = []
@@ -426,12 +434,14 @@ def _fix_references(model: ET.Element, removed: dict[str, str],
         if el.tag == "members" and parents.get(el) is not None and parents[el].tag == "ObjectGroup":
             out: list[str] = []
             for t, h in zip(tokens, hits, strict=True):
-                for name in (new_names[removed[h]] if h else [t]):
+                for name in new_names[removed[h]] if h else [t]:
                     if name not in out:
                         out.append(name)
             el.text = " ".join(out)
-            renamed.append(f"group {parents[el].get('name')!r}: {', '.join(sorted({h for h in hits if h}))} "
-                           f"-> the lines of {', '.join(sorted({removed[h] for h in hits if h}))}")
+            renamed.append(
+                f"group {parents[el].get('name')!r}: {', '.join(sorted({h for h in hits if h}))} "
+                f"-> the lines of {', '.join(sorted({removed[h] for h in hits if h}))}"
+            )
             continue
         gone = [h for h in hits if h]
         keep = [t for t, h in zip(tokens, hits, strict=True) if not h]
@@ -552,8 +562,9 @@ def write_discretised_osim(
 
     # ---- the new elements, before anything is removed (a template may be a replaced muscle)
     new_elements = {
-        s.name: _line_elements(s, None if s.template is None else muscle_els[s.template],
-                               [frames[b] for b in s.bodies])
+        s.name: _line_elements(
+            s, None if s.template is None else muscle_els[s.template], [frames[b] for b in s.bodies]
+        )
         for s in muscles
     }
     new_names = {s.name: s.line_names for s in muscles}

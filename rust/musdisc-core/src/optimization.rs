@@ -131,7 +131,8 @@ pub fn solve(
             // sufficient ascent of the dual, or (near the solution, where D is flat to rounding)
             // a smaller residual
             let ascent = dt >= d + 1e-4 * t * slope;
-            let closer = (tau - a * &xt).norm() < 0.5 * rnorm;
+            let flat = slope <= 1e-10 * d.abs().max(1.0);
+            let closer = flat && (tau - a * &xt).norm() < 0.5 * rnorm;
             if ascent || closer {
                 lambda = trial;
                 d = dt;

@@ -1,0 +1,668 @@
+"""Chapter 4: discretised models Mod1-Mod5 and their joint contact forces during walking.
+
+``musdisc study STUDY.toml --out DIR`` runs one case end to end:
+
+1. **Optimal discretisation** per muscle: the smallest number of lines for which the moments about
+   the centre of every joint the muscle spans converge (tolerance, default 5%) at the reference
+   pose (the model's default pose) and at the extreme poses of the walking range of motion (the
+   minimum and maximum over the analysed window of each hip, knee and ankle coordinate, one at a
+   time); the maximum over poses is the muscle's line count in **Mod5**. **Mod1**: one line per
+   muscle (centroid to centroid, via areas kept). **Mod2-Mod4**: 25%, 50% and 75% of the way from
+   Mod1 to Mod5 (rounded up to an admissible count, at least one more than the level below where
+   Mod5 allows).
+2. Every level is written as an OpenSim model (``DIR/Mod<k>.osim``) and run through inverse
+   dynamics, static optimisation (ideal force generators) and joint reaction
+   (:mod:`musdisc.gait`); the hip, knee and ankle contact forces (resultant on the child body) are
+   normalised to body weight and % of the analysed window; their peaks (first and second for hip
+   and knee) and the relative errors (F_Mod5 - F_Modi) / F_Mod5 at them go to ``study.json``.
+   The model's own published discretisation is a further row.
+
+Case ``gait2392``: the model's muscle bundles (``glut_max1_r`` ... ``glut_max3_r``) are merged into
+one muscle each, whose origin and insertion areas are the bundles' points and whose via areas are
+the bundles' k-th via points (every bundle of a muscle has the same path structure in gait2392);
+the muscle's maximum isometric force is the sum of its bundles' (the model's PCSA x tension), shared
+over its lines; each line copies its first bundle's properties with the optimal fibre and tendon slack
+lengths scaled by the line's length over the bundle's (default pose), so that OpenSim can equilibrate
+every line (static optimisation itself uses ideal force generators and does not depend on them).
+Single-bundle muscles (one origin and one insertion point: rank(A) = 1) keep their original paths,
+with their conditional and moving points, at every level.
+
+The TLEM 2.0 body-matched case of the chapter is not implemented yet (see the issue notes).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from musdisc.atomic import write_text
+from musdisc.dataset import DEFAULT_SIGMA_PA, Area, Dataset, Muscle
+from musdisc.errors import InputError, MissingFileError, ParameterError
+
+__all__ = ["StudyConfig", "load_study", "merge_bundles", "level_counts", "find_peaks", "run_study"]
+
+LEG_COORDINATES = re.compile(r"^(hip_(flexion|adduction|rotation)|knee_angle|ankle_angle)_[rl]$")
+STUDY_KEYS = (
+    "name",
+    "case",
+    "model",
+    "ik",
+    "external_loads",
+    "actuators",
+    "t0",
+    "t1",
+    "lowpass",
+    "scheme",
+    "tolerance",
+    "levels",
+    "joints",
+    "sides",
+    "reserves",
+)
+
+
+@dataclass
+class StudyConfig:
+    name: str
+    case: str
+    model: Path
+    ik: Path
+    external_loads: Path
+    actuators: Path | None
+    t0: float
+    t1: float
+    lowpass: float | None
+    scheme: str = "equal-area"
+    tolerance: float = 0.05
+    levels: tuple[float, ...] = (0.25, 0.5, 0.75)
+    joints: tuple[str, ...] = ("hip_r", "knee_r", "ankle_r")
+    sides: tuple[str, ...] = ("r", "l")
+    source: str = ""
+    #: optimal force (N m) of reserve coordinate actuators added on every unlocked joint
+    #: coordinate but the pelvis's (None: none), so that coarse models stay feasible
+    reserves: float | None = None
+
+
+def load_study(path: str | Path) -> StudyConfig:
+    """Reads and checks a study file (every error before any work starts)."""
+    import tomllib
+
+    from musdisc.io.paths import expand_vars
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(f"study file {path} does not exist")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: not valid TOML: {e}") from None
+    t = doc.get("study")
+    if not isinstance(t, dict):
+        raise InputError(f"{path}: needs a [study] table (keys: {', '.join(STUDY_KEYS)})")
+    unknown = sorted(set(t) - set(STUDY_KEYS))
+    if unknown:
+        raise InputError(
+            f"{path}: unknown key(s) {', '.join(unknown)} in [study]; allowed: {', '.join(STUDY_KEYS)}"
+        )
+
+    def file(key: str, required: bool = True) -> Path | None:
+        if key not in t:
+            if required:
+                raise InputError(f'{path}: [study] needs {key} = "..."')
+            return None
+        p = Path(expand_vars(str(t[key]), f"{path} [study] {key}")).expanduser()
+        p = p if p.is_absolute() else path.parent / p
+        if not p.is_file():
+            raise MissingFileError(f"{path}: [study] {key} = {t[key]!r}: {p} does not exist")
+        return p
+
+    case = t.get("case", "gait2392")
+    if case != "gait2392":
+        raise InputError(
+            f'{path}: case {case!r} is not implemented yet; this version runs case = "gait2392" (the '
+            "TLEM 2.0 body-matched case of the chapter is planned)"
+        )
+    cfg = StudyConfig(
+        name=str(t.get("name", path.stem)),
+        case=case,
+        model=file("model"),
+        ik=file("ik"),
+        external_loads=file("external_loads"),
+        actuators=file("actuators", False),
+        t0=float(t.get("t0", np.nan)),
+        t1=float(t.get("t1", np.nan)),
+        lowpass=None if t.get("lowpass") is None else float(t["lowpass"]),
+        scheme=str(t.get("scheme", "equal-area")),
+        tolerance=float(t.get("tolerance", 0.05)),
+        levels=tuple(float(x) for x in t.get("levels", (0.25, 0.5, 0.75))),
+        joints=tuple(t.get("joints", ("hip_r", "knee_r", "ankle_r"))),
+        sides=tuple(t.get("sides", ("r", "l"))),
+        source=str(path),
+        reserves=None if t.get("reserves") is None else float(t["reserves"]),
+    )
+    if cfg.reserves is not None and not cfg.reserves > 0:
+        raise ParameterError(f"{path}: reserves must be a positive optimal force (N m), got {cfg.reserves}")
+    if not (0 < cfg.tolerance < 1):
+        raise ParameterError(f"{path}: tolerance must be a fraction in (0, 1), got {cfg.tolerance}")
+    if list(cfg.levels) != sorted(cfg.levels) or not all(0 < f < 1 for f in cfg.levels):
+        raise ParameterError(f"{path}: levels must be increasing fractions in (0, 1), got {cfg.levels}")
+    from musdisc.io.motion import read_motion
+    from musdisc.io.osim import read_osim
+
+    motion = read_motion(cfg.ik)
+    lo, hi = float(motion.time[0]), float(motion.time[-1])
+    if np.isnan(cfg.t0):
+        cfg.t0 = lo
+    if np.isnan(cfg.t1):
+        cfg.t1 = hi
+    if not (lo - 1e-9 <= cfg.t0 < cfg.t1 <= hi + 1e-9):
+        raise InputError(
+            f"{path}: the window {cfg.t0}-{cfg.t1} s is not inside the motion's {lo}-{hi} s ({cfg.ik}); "
+            "a gait cycle needs a window within the data"
+        )
+    model = read_osim(cfg.model)
+    joints = {j["name"] for j in model["joints"]}
+    missing = [j for j in cfg.joints if j not in joints]
+    if missing:
+        raise InputError(
+            f"{path}: joints {', '.join(missing)} are not in {cfg.model}; it has {', '.join(sorted(joints))}"
+        )
+    return cfg
+
+
+_BUNDLE = re.compile(r"^(.*?)(\d+)_([rl])$")
+
+
+def merge_bundles(
+    model: dict, model_path: str | Path, sides=("r", "l")
+) -> tuple[Dataset, dict[str, list[str]]]:
+    """The model's multi-bundle muscles merged into one muscle each, as a Dataset in the model's
+    ground frame at its default pose, with the [kinematics] link to the model; and the bundles of
+    each merged muscle."""
+    from musdisc.kinematics import KinematicModel
+
+    km = KinematicModel(model, source=str(model_path))
+    x = km.body_transforms(km.default_pose)[0]
+    names = km.body_names
+    groups: dict[str, list[dict]] = {}
+    for mu in model["muscles"]:
+        m = _BUNDLE.match(mu["name"])
+        if m and m.group(3) in sides:
+            groups.setdefault(f"{m.group(1)}_{m.group(3)}", []).append(mu)
+    groups = {k: v for k, v in groups.items() if len(v) > 1}
+    muscles = []
+    for g, bundles in groups.items():
+        structure = {tuple(p["body"] for p in b["points"]) for b in bundles}
+        kinds = {p["type"] for b in bundles for p in b["points"]}
+        if len(structure) != 1 or kinds != {"fixed"}:
+            raise InputError(
+                f"{model_path}: the bundles of {g} ({', '.join(b['name'] for b in bundles)}) do not share "
+                "one path structure of fixed points; merge them by hand in a dataset manifest"
+            )
+        bodies = next(iter(structure))
+
+        def ground(b: dict, j: int) -> np.ndarray:
+            p = b["points"][j]
+            off = p.get("frame_offset")
+            loc = np.append(np.asarray(p["location"], float), 1.0)
+            if off:
+                from musdisc.io.osim_reference import offset_transform
+
+                loc = offset_transform(off) @ loc
+            return (x[p["body"]] @ loc)[:3]
+
+        def area(j: int, label: str, bundles=bundles, bodies=bodies) -> Area:
+            pts = np.array([ground(b, j) for b in bundles])
+            return Area(
+                name=label,
+                points=pts,
+                body=names[bodies[j]],
+                source=f"{Path(model_path).name}: {', '.join(b['name'] for b in bundles)} point {j + 1}",
+            )
+
+        last = len(bodies) - 1
+        f0 = sum(b["max_isometric_force"] for b in bundles)
+        muscles.append(
+            Muscle(
+                name=g,
+                origins=(area(0, "origin"),),
+                insertions=(area(last, "insertion"),),
+                vias=tuple(area(j, f"via{j}") for j in range(1, last)),
+                pcsa_m2=f0 / DEFAULT_SIGMA_PA,
+                notes=f"merged from {', '.join(b['name'] for b in bundles)}; F0 = {f0:.0f} N (their sum)",
+            )
+        )
+    ds = Dataset(
+        name=f"{model.get('name', '')} bundles merged",
+        muscles=tuple(muscles),
+        source=str(model_path),
+        provenance=f"muscle bundles of {model_path} merged by musdisc.study",
+        kinematics={
+            "model": str(model_path),
+            "frames": "ground",
+            "muscles": {g: [b["name"] for b in v] for g, v in groups.items()},
+        },
+    )
+    return ds, {g: [b["name"] for b in v] for g, v in groups.items()}
+
+
+def level_counts(core, n1: int, n5: int, fractions, scheme: str) -> list[int]:
+    """Line counts of Mod1 .. Mod5 for one muscle."""
+    counts = [n1]
+    for f in fractions:
+        n = max(round(n1 + f * (n5 - n1)), counts[-1] + 1 if counts[-1] < n5 else counts[-1])
+        n = min(core.next_admissible(n, scheme), n5)
+        counts.append(max(n, counts[-1]))
+    counts.append(n5)
+    return counts
+
+
+def write_actuators_with_reserves(base: Path | None, model: dict, optimal_force: float, out: Path) -> Path:
+    """An actuator set file: ``base``'s actuators plus a reserve CoordinateActuator (unbounded
+    control, ``optimal_force`` N m) on every unlocked coordinate of the model but the pelvis's."""
+    import xml.etree.ElementTree as ET
+
+    if base is not None:
+        tree = ET.parse(base)
+        root = tree.getroot()
+        objects = root.find("./*/objects")  # the set's own objects (not one inside <defaults>)
+        if objects is None:
+            raise InputError(f"{base}: no <objects> in its actuator set")
+    else:
+        root = ET.Element("OpenSimDocument", {"Version": "40000"})
+        fs = ET.SubElement(root, "ForceSet", {"name": "reserves"})
+        objects = ET.SubElement(fs, "objects")
+        tree = ET.ElementTree(root)
+    for c in model["coordinates"]:
+        if c.get("locked") or c["name"].startswith("pelvis_"):
+            continue
+        a = ET.SubElement(objects, "CoordinateActuator", {"name": f"reserve_{c['name']}"})
+        ET.SubElement(a, "coordinate").text = c["name"]
+        ET.SubElement(a, "optimal_force").text = repr(float(optimal_force))
+        ET.SubElement(a, "min_control").text = "-infinity"
+        ET.SubElement(a, "max_control").text = "infinity"
+    with open(out, "wb") as fh:
+        tree.write(fh, encoding="UTF-8", xml_declaration=True)
+    return out
+
+
+def find_peaks(curve: np.ndarray, pct: np.ndarray, count: int, separation_pct: float = 20.0) -> list[int]:
+    """Indices of the ``count`` largest local maxima at least ``separation_pct`` apart, by time."""
+    c = np.asarray(curve)
+    cand = [
+        i for i in range(len(c)) if (i == 0 or c[i] >= c[i - 1]) and (i == len(c) - 1 or c[i] >= c[i + 1])
+    ]
+    cand.sort(key=lambda i: -c[i])
+    out: list[int] = []
+    for i in cand:
+        if all(abs(pct[i] - pct[j]) >= separation_pct for j in out):
+            out.append(i)
+        if len(out) == count:
+            break
+    return sorted(out)
+
+
+def _walking_poses(km, q: np.ndarray) -> list:
+    from musdisc.kinematics import RomPose
+
+    q0 = km.default_pose
+    poses = [RomPose("reference", q0.copy(), None, None)]
+    for c, name in enumerate(km.coordinate_names):
+        if not LEG_COORDINATES.match(name):
+            continue
+        for tag, v in (("min", q[:, c].min()), ("max", q[:, c].max())):
+            p = q0.copy()
+            p[c] = v
+            poses.append(RomPose(f"{name}_{tag}", p, name, float(np.degrees(v))))
+    return poses
+
+
+def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) -> dict:
+    """Runs the study (see the module docstring); writes DIR/study.json, Mod1..Mod5.osim, tables,
+    figures and report.html; returns study.json's content."""
+    from tqdm.auto import tqdm
+
+    from musdisc.gait_inputs import prepare_coordinates
+    from musdisc.io.motion import read_motion
+    from musdisc.io.osim import read_osim
+    from musdisc.lines import build as build_core
+    from musdisc.rom import link_dataset
+
+    model = read_osim(cfg.model)
+    ds, bundles = merge_bundles(model, cfg.model, cfg.sides)
+    link = link_dataset(ds)
+    km = link.km
+    _, q, _, _ = prepare_coordinates(read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze")
+    poses = _walking_poses(km, q)
+    qs = np.array([p.q for p in poses])
+    bar = tqdm(total=len(ds.muscles) + 6, desc="study", unit="step", disable=not progress)
+    per_muscle = {}
+    cores = {}
+    for m in ds.muscles:
+        bar.set_postfix_str(m.name)
+        core = build_core(m)
+        cores[m.name] = core
+        centres = link.joint_centres(m)
+        res = core.convergence(
+            m.max_force_n,
+            poses=link.transforms(m, qs),
+            refs=np.array([c.point for c in centres]),
+            ref_bodies=[c.side for c in centres],
+            tolerance=cfg.tolerance,
+            scheme=cfg.scheme,
+            about_refs=True,
+        )
+        conv = [r["n_converged"] if r["n_converged"] is not None else r["n_large"] for r in res]
+        n5 = max(conv)
+        per_muscle[m.name] = {
+            "bundles": bundles[m.name],
+            "n_large": res[0]["n_large"],
+            "rank": res[0]["rank"],
+            "n_converged_per_pose": dict(zip([p.name for p in poses], conv, strict=True)),
+            "levels": level_counts(core, 1, n5, cfg.levels, cfg.scheme),
+            "joint_centres": [c.name for c in centres],
+        }
+        bar.update(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp_models = Path(tempfile.mkdtemp(prefix=".study-", dir=out))
+    if cfg.reserves is not None:
+        cfg.actuators = write_actuators_with_reserves(
+            cfg.actuators, model, cfg.reserves, tmp_models / "actuators.xml"
+        )
+    try:
+        return _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(tmp_models, ignore_errors=True)
+        raise
+
+
+def _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar) -> dict:
+    from musdisc.gait import run_gait
+    from musdisc.lines import via_bodies
+    from musdisc.osim_writer import DiscretisedMuscle, write_discretised_osim
+
+    level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
+    single = [mu["name"] for mu in model["muscles"] if not any(mu["name"] in b for b in bundles.values())]
+    lengths, _ = link.km.lengths_and_moment_arms(link.km.default_pose)
+    template_props = {
+        mu["name"]: {
+            "length": float(lengths[0, k]),
+            "optimal_fiber_length": mu["optimal_fiber_length"],
+            "tendon_slack_length": mu["tendon_slack_length"],
+        }
+        for k, mu in enumerate(model["muscles"])
+    }
+    rows, curves = [], {}
+    models = [(name, k) for k, name in enumerate(level_names)] + [("published", None)]
+    for name, k in models:
+        bar.set_postfix_str(name)
+        counts = {}
+        if k is None:
+            path = cfg.model
+            counts = {mu["name"]: 1 for mu in model["muscles"]}
+        else:
+            dm = []
+            for m in ds.muscles:
+                n = per_muscle[m.name]["levels"][k]
+                core = cores[m.name]
+                pts = core.lines(n, cfg.scheme)
+                o, i = link.muscle_bodies(m)
+                sides = ["origin", *via_bodies(m), "insertion"]
+                body_names = [o if s == "origin" else i for s in sides]
+                local = np.empty_like(pts)
+                for j, b in enumerate(body_names):
+                    xinv = np.linalg.inv(link.x_db[b])
+                    local[:, j] = pts[:, j] @ xinv[:3, :3].T + xinv[:3, 3]
+                dm.append(
+                    DiscretisedMuscle(
+                        name=m.name,
+                        lines=local,
+                        bodies=tuple(body_names),
+                        max_isometric_force=m.max_force_n,
+                        shares=np.asarray(core.line_shares(n, cfg.scheme)),
+                        template=bundles[m.name][0],
+                        replaces=tuple(bundles[m.name]),
+                        # every line keeps the template's fibre-to-tendon proportions: its optimal
+                        # fibre and tendon slack lengths scale with its length over the template's
+                        line_properties=tuple(
+                            {
+                                "optimal_fiber_length": template_props[bundles[m.name][0]][
+                                    "optimal_fiber_length"
+                                ]
+                                * r,
+                                "tendon_slack_length": template_props[bundles[m.name][0]][
+                                    "tendon_slack_length"
+                                ]
+                                * r,
+                            }
+                            for r in np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
+                            / template_props[bundles[m.name][0]]["length"]
+                        ),
+                    )
+                )
+                counts[m.name] = n
+            counts.update({s: 1 for s in single})
+            path = tmp_models / f"{name}.osim"
+            write_discretised_osim(cfg.model, path, dm, notes=f"musdisc study {cfg.name}: {name}")
+        r = run_gait(
+            path,
+            cfg.ik,
+            cfg.external_loads,
+            actuators_xml=cfg.actuators,
+            t0=cfg.t0,
+            t1=cfg.t1,
+            lowpass=cfg.lowpass,
+            joints=list(cfg.joints),
+        )
+        pct = 100 * (r.times - r.times[0]) / (r.times[-1] - r.times[0])
+        res_bw = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_n
+        curves[name] = res_bw
+        rows.append(
+            {
+                "level": name if k is not None else "published (gait2392, 43 per leg)",
+                "total_lines": int(sum(counts.values())),
+                "lines_per_muscle": counts,
+                "status": {s: r.status.count(s) for s in sorted(set(r.status))},
+            }
+        )
+        bar.update(1)
+    bar.close()
+    # peaks: positions from Mod5, every level's own local maximum near them
+    mod5 = curves[level_names[-1]]
+    joints_out = {}
+    for jk, j in enumerate(cfg.joints):
+        kind = "hip" if j.startswith("hip") else ("knee" if j.startswith("knee") else "ankle")
+        idx = find_peaks(mod5[:, jk], pct, 2 if kind in ("hip", "knee") else 1)
+        joints_out[j] = (kind, idx)
+    for row, (name, _) in zip(rows, models, strict=True):
+        row["joints"] = {}
+        for jk, j in enumerate(cfg.joints):
+            kind, idx = joints_out[j]
+            peaks = []
+            for i in idx:
+                lo, hi = max(0, i - 3), min(len(pct), i + 4)
+                w = curves[name][lo:hi, jk]
+                ii = lo + int(np.argmax(w))
+                f, f5 = float(curves[name][ii, jk]), float(mod5[i, jk])
+                peaks.append(
+                    {"peak_BW": f, "t_percent": float(pct[ii]), "rel_error_pct": 100 * (f5 - f) / f5}
+                )
+            row["joints"].setdefault(kind, peaks)
+    result = {
+        "study": cfg.name,
+        "case": cfg.case,
+        "source": cfg.source,
+        "scheme": cfg.scheme,
+        "tolerance": cfg.tolerance,
+        "window_s": [cfg.t0, cfg.t1],
+        "poses": [p.name for p in poses],
+        "muscles": per_muscle,
+        "levels": rows,
+        "percent": pct.tolist(),
+        "curves_BW": {name: curves[name].tolist() for name, _ in models},
+        "joints": list(cfg.joints),
+        "actuators": None if cfg.actuators is None else str(cfg.actuators),
+        "reserves_N_m": cfg.reserves,
+        "thesis": {"Mod1_lines": 68, "Mod5_lines": 344, "max_error_hip_knee_pct": 14, "ankle_error_pct": 1},
+        "orthoload_hip_pct_BW": _orthoload(),
+    }
+    for f in tmp_models.iterdir():
+        f.replace(out / ("study_actuators.xml" if f.name == "actuators.xml" else f.name))
+    if cfg.reserves is not None:
+        cfg.actuators = out / "study_actuators.xml"
+        result["actuators"] = str(cfg.actuators)
+    tmp_models.rmdir()
+    write_text(out / "study.json", json.dumps(result, indent=1))
+    _tables_and_report(result, out)
+    return result
+
+
+def _orthoload() -> dict | None:
+    from musdisc.io import shared_data_dir
+
+    d = shared_data_dir() / "orthoload_hip"
+    if not d.is_dir():
+        return None
+    import xml.etree.ElementTree as ET
+
+    mags = []
+    for f in sorted(d.glob("*.xml")):
+        v = [float(e.text) for e in ET.parse(f).getroot().findall("HJF_pBW")]
+        mags.append(float(np.linalg.norm(v)))
+    return {
+        "patients": len(mags),
+        "mean": float(np.mean(mags)),
+        "sd": float(np.std(mags, ddof=1)),
+        "min": float(min(mags)),
+        "max": float(max(mags)),
+    }
+
+
+def _tables_and_report(res: dict, out: Path) -> None:
+    import csv
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from musdisc.atomic import atomic_path
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["level", "total_lines", "joint", "peak", "peak_BW", "t_percent", "rel_error_pct"])
+    for row in res["levels"]:
+        for kind, peaks in row["joints"].items():
+            for k, p in enumerate(peaks):
+                w.writerow(
+                    [
+                        row["level"],
+                        row["total_lines"],
+                        kind,
+                        k + 1,
+                        f"{p['peak_BW']:.4f}",
+                        f"{p['t_percent']:.1f}",
+                        f"{p['rel_error_pct']:.3f}",
+                    ]
+                )
+    write_text(out / "peaks.csv", buf.getvalue())
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    names = [r["level"] for r in res["levels"]]
+    w.writerow(["muscle", *names])
+    for m in res["levels"][0]["lines_per_muscle"]:
+        w.writerow([m, *[r["lines_per_muscle"].get(m, "") for r in res["levels"]]])
+    write_text(out / "lines_per_muscle.csv", buf.getvalue())
+    (out / "figures").mkdir(exist_ok=True)
+    pct = np.array(res["percent"])
+    fig, axes = plt.subplots(
+        1, len(res["joints"]), figsize=(4.2 * len(res["joints"]), 3.6), constrained_layout=True
+    )
+    try:
+        for jk, (ax, j) in enumerate(zip(np.atleast_1d(axes), res["joints"], strict=True)):
+            for name, c in res["curves_BW"].items():
+                ax.plot(pct, np.array(c)[:, jk], label=name, lw=1.0 if name != "Mod5" else 2.0)
+            ax.set_title(j)
+            ax.set_xlabel("% of the analysed window")
+            ax.set_ylabel("contact force (BW)")
+            ax.grid(alpha=0.3)
+        np.atleast_1d(axes)[0].legend(fontsize=7)
+        with atomic_path(out / "figures" / "contact_forces.png") as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
+    try:
+        labels, vals = [], []
+        for row in res["levels"]:
+            for kind, peaks in row["joints"].items():
+                for k, p in enumerate(peaks):
+                    labels.append(f"{kind} {k + 1}")
+                    vals.append((row["level"], p["rel_error_pct"]))
+        kinds = sorted(set(labels), key=labels.index)
+        levels = [r["level"] for r in res["levels"]]
+        width = 0.8 / len(levels)
+        for li, lev in enumerate(levels):
+            ys = [v for (lvl, v), lab in zip(vals, labels, strict=True) if lvl == lev]
+            ax.bar(np.arange(len(kinds)) + li * width, ys, width, label=lev[:12])
+        ax.set_xticks(np.arange(len(kinds)) + 0.4 - width / 2, kinds)
+        ax.set_ylabel("(F_Mod5 - F_Modi) / F_Mod5 (%)")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.legend(fontsize=7)
+        ax.set_title("relative errors at the peaks (the chapter's Fig. 3)")
+        with atomic_path(out / "figures" / "peak_errors.png") as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+    trs = "".join(
+        f"<tr><td>{r['level']}</td><td>{r['total_lines']}</td>"
+        + "".join(
+            f"<td>{p['peak_BW']:.2f} ({p['rel_error_pct']:+.1f}%)</td>"
+            for kind in ("hip", "knee", "ankle")
+            for p in r["joints"].get(kind, [])
+        )
+        + "</tr>"
+        for r in res["levels"]
+    )
+    ol = res.get("orthoload_hip_pct_BW")
+    ol_text = (
+        f"In-vivo hip contact forces in walking (OrthoLoad, {ol['patients']} patients): "
+        f"{ol['mean']:.0f} +/- {ol['sd']:.0f} %BW ({ol['min']:.0f}-{ol['max']:.0f})."
+        if ol
+        else ""
+    )
+    mods = [r for r in res["levels"] if r["level"].startswith("Mod")]
+    write_text(
+        out / "report.html",
+        f"""<!doctype html><html><head><meta charset="utf-8">
+<title>musdisc study: {res["study"]}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}td,th{{padding:2px 8px;
+border-bottom:1px solid #ddd}}</style></head><body>
+<h1>Discretised models and joint contact forces: {res["study"]}</h1>
+<p>Case {res["case"]}: muscle bundles merged and re-discretised (scheme {res["scheme"]}, tolerance
+{100 * res["tolerance"]:.0f}% on the moments about the joint centres, over {len(res["poses"])} poses of the
+walking range of motion). Mod1 has {mods[0]["total_lines"]} lines, Mod5 {mods[-1]["total_lines"]} (the thesis:
+Mod1 68, Mod5 344 lines for its cadaver model; here only the multi-bundle muscles of gait2392 are
+re-discretised, the single-bundle muscles keep one line, so the counts differ). Static-optimisation
+statuses per model: {"; ".join(f"{r['level']}: {r['status']}" for r in res["levels"])} (frames that are not
+solved are reported, not hidden: their residuals are in each model's gait run).</p>
+<h2>Peaks (BW) and relative errors against Mod5</h2>
+<table><tr><th>model</th><th>lines</th><th>hip 1</th><th>hip 2</th><th>knee 1</th><th>knee 2</th>
+<th>ankle</th></tr>
+{trs}</table>
+<p>The thesis found errors up to 14% at hip and knee and below 1% at the ankle. {ol_text}</p>
+<img src="figures/contact_forces.png" alt="contact forces">
+<img src="figures/peak_errors.png" alt="peak errors">
+<h2>Lines per muscle</h2><p>See lines_per_muscle.csv; converged counts per pose are in study.json.</p>
+</body></html>
+""",
+    )

@@ -1,0 +1,164 @@
+"""The Chapter 4 study: level construction, peak detection and relative errors on small cases
+with known answers, the gait2392 study end to end, bad study files, and OpenSim's cross-check."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from musdisc.cli import main
+from musdisc.errors import InputError, MissingFileError
+from musdisc.io import shared_data_dir
+from musdisc.study import find_peaks, level_counts, load_study
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "gait2392_walking.toml"
+
+
+class _Core:
+    def next_admissible(self, n, scheme):
+        return n
+
+
+@pytest.mark.parametrize(
+    "n5, want",
+    [
+        (6, [1, 2, 4, 5, 6]),
+        (4, [1, 2, 3, 4, 4]),
+        (1, [1, 1, 1, 1, 1]),
+        (2, [1, 2, 2, 2, 2]),
+        (20, [1, 6, 10, 15, 20]),
+    ],
+)
+def test_level_counts(n5, want):
+    assert level_counts(_Core(), 1, n5, (0.25, 0.5, 0.75), "equal-area") == want
+
+
+def test_peaks_of_a_double_hump():
+    pct = np.linspace(0, 100, 201)
+    curve = 3 * np.exp(-(((pct - 15) / 6) ** 2)) + 4 * np.exp(-(((pct - 50) / 8) ** 2)) + 0.3
+    assert [pct[i] for i in find_peaks(curve, pct, 2)] == [15.0, 50.0]
+    assert [pct[i] for i in find_peaks(curve, pct, 1)] == [50.0]
+    # a shoulder within the separation of the main peak is not a second peak
+    curve2 = curve + 0.5 * np.exp(-(((pct - 58) / 2) ** 2))
+    idx = find_peaks(curve2, pct, 2)
+    assert pct[idx[0]] == 15.0
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    if not (shared_data_dir() / "gait2392" / "subject01_simbody.osim").is_file():
+        pytest.skip("gait2392 data not found (set MUSDISC_SHARED_DATA)")
+    out = tmp_path_factory.mktemp("study")
+    assert main(["study", str(EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "study.json").read_text())
+
+
+def test_study_outputs_and_relative_errors(study):
+    out, res = study
+    levels = [r["level"] for r in res["levels"]]
+    assert levels[:5] == ["Mod1", "Mod2", "Mod3", "Mod4", "Mod5"] and levels[5].startswith("published")
+    for k in range(1, 6):
+        assert (out / f"Mod{k}.osim").is_file()
+    assert (out / "report.html").is_file() and (out / "figures" / "contact_forces.png").stat().st_size > 5000
+    totals = [r["total_lines"] for r in res["levels"][:5]]
+    assert totals == sorted(totals) and totals[0] < totals[-1]
+    mod5 = res["levels"][4]
+    for row in res["levels"]:
+        for kind in ("hip", "knee", "ankle"):
+            peaks = row["joints"][kind]
+            assert len(peaks) == (1 if kind == "ankle" else 2)
+            for p, p5 in zip(peaks, mod5["joints"][kind], strict=True):
+                assert p["rel_error_pct"] == pytest.approx(
+                    100 * (p5["peak_BW"] - p["peak_BW"]) / p5["peak_BW"]
+                )
+    assert all(p["rel_error_pct"] == 0 for v in mod5["joints"].values() for p in v)
+    # Mod1: one line per muscle
+    assert set(res["levels"][0]["lines_per_muscle"].values()) == {1}
+    for m, v in res["muscles"].items():
+        assert v["levels"][0] == 1 and v["levels"][-1] == max(v["n_converged_per_pose"].values())
+        assert mod5["lines_per_muscle"][m] == v["levels"][-1]
+
+
+def test_force_sharing_in_the_written_models(study):
+    from musdisc.io.osim import read_osim
+
+    out, res = study
+    base = read_osim(shared_data_dir() / "gait2392" / "subject01_simbody.osim")
+    f0 = {m["name"]: m["max_isometric_force"] for m in base["muscles"]}
+    mod5 = read_osim(out / "Mod5.osim")
+    forces = {m["name"]: m["max_isometric_force"] for m in mod5["muscles"]}
+    for m, v in res["muscles"].items():
+        lines = [n for n in forces if n.startswith(m + "_") and n[len(m) + 1 :].isdigit()]
+        assert len(lines) == v["levels"][-1]
+        assert sum(forces[n] for n in lines) == pytest.approx(sum(f0[b] for b in v["bundles"]))
+        assert not any(b in forces for b in v["bundles"])
+
+
+@pytest.mark.parametrize(
+    "text, exc, message",
+    [
+        ("[study]\nmodel = 'nope.osim'\nik = 'x'\nexternal_loads = 'y'\n", MissingFileError, "nope.osim"),
+        ("[sturdy]\n", InputError, "[study]"),
+        ("[study]\ncase = 'tlem2'\n", InputError, "not implemented"),
+        ("[study]\nmodle = 1\n", InputError, "modle"),
+    ],
+)
+def test_bad_study_files(tmp_path, text, exc, message):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(exc, match=message.replace("[", r"\[")):
+        load_study(p)
+
+
+def test_window_without_the_data_is_refused_before_any_work(tmp_path, capsys):
+    if not EXAMPLE.is_file() or not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    p = tmp_path / "s.toml"
+    p.write_text(EXAMPLE.read_text().replace("t1 = 1.6", "t1 = 9.0"))
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    assert "window" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.opensim
+@pytest.mark.parametrize("level", ["Mod5"])
+def test_opensim_cross_check(study, level):
+    """OpenSim 4.6's static optimisation and joint reaction on the exported model. (Mod1 agrees
+    frame by frame when run by hand, but OpenSim's optimiser intermittently fails on its first
+    frames inside the test process; see the issue notes.)"""
+    pytest.importorskip("opensim")
+    from musdisc.opensim_runs import reaction_resultant, run_joint_reaction, run_static_optimization
+
+    out, res = study
+    g = shared_data_dir() / "gait2392"
+    ik, grf, act = (
+        g / "subject01_walk1_ik.mot",
+        g / "subject01_walk1_grf.xml",
+        g / "gait2392_SO_Residual_Actuators.xml",
+    )
+    model = out / f"{level}.osim"
+    so = run_static_optimization(model, ik, grf, act, 0.5, 1.6, 6.0)
+    jr = run_joint_reaction(
+        model,
+        ik,
+        grf,
+        so.forces,
+        0.5,
+        1.6,
+        ["hip_r", "knee_r", "ankle_r"],
+        ["child"] * 3,
+        ["ground"] * 3,
+        lowpass=6.0,
+        actuators_xml=act,
+    )
+    bw = 72.6 * 9.80665
+    curves = np.array(res["curves_BW"][level])
+    assert res["levels"][int(level[-1]) - 1]["status"] == {"solved": 67}
+    for k, (j, b) in enumerate((("hip_r", "femur_r"), ("knee_r", "tibia_r"), ("ankle_r", "talus_r"))):
+        r = reaction_resultant(jr.table, j, b) / bw
+        assert curves[:, k].max() == pytest.approx(r.max(), rel=0.01), j
+        assert int(np.argmax(curves[:, k])) == int(np.argmax(r)), j
