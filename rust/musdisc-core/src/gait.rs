@@ -69,6 +69,82 @@ impl ActuatorSpec {
     }
 }
 
+/// The unit load of an actuator in the current pose: a point force (body, point in ground,
+/// direction in ground) or a torque pair (body A, body B, axis in ground); None for a coordinate
+/// actuator (a mobility force).
+enum UnitLoad {
+    Point {
+        body: usize,
+        point: P3,
+        direction: P3,
+    },
+    Torque {
+        body_a: usize,
+        body_b: usize,
+        axis: P3,
+    },
+}
+
+fn unit_load(ws: &Workspace, act: &ActuatorSpec) -> Option<UnitLoad> {
+    match act {
+        ActuatorSpec::CoordinateActuator { .. } => None,
+        ActuatorSpec::PointActuator {
+            body,
+            point,
+            point_is_global,
+            direction,
+            force_is_global,
+            ..
+        } => {
+            let x = ws.xg[*body];
+            let p = Vector3::from(*point);
+            let point = if *point_is_global {
+                p
+            } else {
+                (x * p.push(1.0)).xyz()
+            };
+            let d = Vector3::from(*direction);
+            let direction = if *force_is_global {
+                d
+            } else {
+                x.fixed_view::<3, 3>(0, 0) * d
+            };
+            Some(UnitLoad::Point {
+                body: *body,
+                point,
+                direction,
+            })
+        }
+        ActuatorSpec::TorqueActuator {
+            body_a,
+            body_b,
+            axis,
+            torque_is_global,
+            ..
+        } => {
+            let a = Vector3::from(*axis);
+            let axis = if *torque_is_global {
+                a
+            } else {
+                ws.xg[*body_a].fixed_view::<3, 3>(0, 0) * a
+            };
+            Some(UnitLoad::Torque {
+                body_a: *body_a,
+                body_b: *body_b,
+                axis,
+            })
+        }
+    }
+}
+
+fn optimal_force(act: &ActuatorSpec) -> f64 {
+    match act {
+        ActuatorSpec::CoordinateActuator { optimal_force, .. }
+        | ActuatorSpec::PointActuator { optimal_force, .. }
+        | ActuatorSpec::TorqueActuator { optimal_force, .. } => *optimal_force,
+    }
+}
+
 fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
     let rt = m.fixed_view::<3, 3>(0, 0).transpose();
     let p = -(rt * m.fixed_view::<3, 1>(0, 3));
@@ -93,58 +169,35 @@ fn angular_jacobian(model: &Model, ws: &Workspace, b: usize, j: usize) -> P3 {
 fn actuator_column(model: &Model, ws: &Workspace, act: &ActuatorSpec, col: &mut [f64]) {
     let nc = model.n_coordinates();
     col.iter_mut().for_each(|v| *v = 0.0);
-    match act {
-        ActuatorSpec::CoordinateActuator {
-            coordinate,
-            optimal_force,
-            ..
-        } => col[*coordinate] = *optimal_force,
-        ActuatorSpec::PointActuator {
+    let of = optimal_force(act);
+    match unit_load(ws, act) {
+        None => {
+            if let ActuatorSpec::CoordinateActuator { coordinate, .. } = act {
+                col[*coordinate] = of;
+            }
+        }
+        Some(UnitLoad::Point {
             body,
             point,
-            point_is_global,
             direction,
-            force_is_global,
-            optimal_force,
-            ..
-        } => {
-            let x = ws.xg[*body];
-            let local = if *point_is_global {
-                rigid_inverse(&x) * Vector3::from(*point).push(1.0)
-            } else {
-                Vector3::from(*point).push(1.0)
-            };
-            let d = Vector3::from(*direction);
-            let d = if *force_is_global {
-                d
-            } else {
-                x.fixed_view::<3, 3>(0, 0) * d
-            };
-            let f = d * *optimal_force;
-            for &j in model.body_dependencies(*body) {
+        }) => {
+            let local = rigid_inverse(&ws.xg[body]) * point.push(1.0);
+            let f = direction * of;
+            for &j in model.body_dependencies(body) {
                 col[j] += f.dot(&(ws.dxg[body * nc + j] * local).xyz());
             }
         }
-        ActuatorSpec::TorqueActuator {
+        Some(UnitLoad::Torque {
             body_a,
             body_b,
             axis,
-            torque_is_global,
-            optimal_force,
-            ..
-        } => {
-            let ax = Vector3::from(*axis);
-            let ax = if *torque_is_global {
-                ax
-            } else {
-                ws.xg[*body_a].fixed_view::<3, 3>(0, 0) * ax
-            };
-            let t = ax * *optimal_force;
-            for &j in model.body_dependencies(*body_a) {
-                col[j] += t.dot(&angular_jacobian(model, ws, *body_a, j));
+        }) => {
+            let t = axis * of;
+            for &j in model.body_dependencies(body_a) {
+                col[j] += t.dot(&angular_jacobian(model, ws, body_a, j));
             }
-            for &j in model.body_dependencies(*body_b) {
-                col[j] -= t.dot(&angular_jacobian(model, ws, *body_b, j));
+            for &j in model.body_dependencies(body_b) {
+                col[j] -= t.dot(&angular_jacobian(model, ws, body_b, j));
             }
         }
     }
@@ -243,12 +296,7 @@ pub fn static_optimization(
                 }
                 let mut forces: Vec<f64> = (0..nm).map(|m| sol.a[m] * f0[m]).collect();
                 for (k, act) in actuators.iter().enumerate() {
-                    let of = match act {
-                        ActuatorSpec::CoordinateActuator { optimal_force, .. }
-                        | ActuatorSpec::PointActuator { optimal_force, .. }
-                        | ActuatorSpec::TorqueActuator { optimal_force, .. } => *optimal_force,
-                    };
-                    forces.push(sol.a[nm + k] * of);
+                    forces.push(sol.a[nm + k] * optimal_force(act));
                 }
                 frames.push(SoFrame {
                     controls: sol.a,
@@ -330,48 +378,22 @@ pub fn joint_reactions(
                 }
             }
             for (k, act) in actuators.iter().enumerate() {
+                // forces: control x optimal force; coordinate actuators act across their own joint
                 let c = actuator_forces[p * na + k];
-                match act {
-                    ActuatorSpec::CoordinateActuator { .. } => {} // mobility forces act across their own joint
-                    ActuatorSpec::PointActuator {
+                match unit_load(ws, act) {
+                    None => {}
+                    Some(UnitLoad::Point {
                         body,
                         point,
-                        point_is_global,
                         direction,
-                        force_is_global,
-                        optimal_force,
-                        ..
-                    } => {
-                        let x = ws.xg[*body];
-                        let pg = if *point_is_global {
-                            Vector3::from(*point)
-                        } else {
-                            (x * Vector3::from(*point).push(1.0)).xyz()
-                        };
-                        let d = Vector3::from(*direction);
-                        let d = if *force_is_global {
-                            d
-                        } else {
-                            x.fixed_view::<3, 3>(0, 0) * d
-                        };
-                        let _ = optimal_force;
-                        forces.push((*body, pg, d * c));
-                    }
-                    ActuatorSpec::TorqueActuator {
+                    }) => forces.push((body, point, direction * c)),
+                    Some(UnitLoad::Torque {
                         body_a,
                         body_b,
                         axis,
-                        torque_is_global,
-                        ..
-                    } => {
-                        let ax = Vector3::from(*axis);
-                        let ax = if *torque_is_global {
-                            ax
-                        } else {
-                            ws.xg[*body_a].fixed_view::<3, 3>(0, 0) * ax
-                        };
-                        torques.push((*body_a, ax * c));
-                        torques.push((*body_b, -ax * c));
+                    }) => {
+                        torques.push((body_a, axis * c));
+                        torques.push((body_b, -axis * c));
                     }
                 }
             }
