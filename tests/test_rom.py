@@ -173,3 +173,13 @@ def test_tlem_rom_poses_and_joint_centres(tlem):
         centres = [c.name for c in link.joint_centres(rf)]
         assert "hip_r" in centres
     assert any("sphere" in n for n in link.notes)
+
+
+def test_a_body_the_model_lacks_is_named(tmp_path, lhdl_manifest, capsys):
+    p = tmp_path / "bad_bodies.toml"  # paths in the manifest are relative to its root (shared data)
+    p.write_text(lhdl_manifest.read_text().replace('femur = "femur_r"', 'femur = "thigh_r"'))
+    out = tmp_path / "o"
+    assert main(["convergence", str(p), "--out", str(out), "--poses", "rom", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "thigh_r" in err and "femur_r" in err
+    assert not out.exists()
