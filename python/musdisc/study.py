@@ -340,6 +340,9 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
     _, q, _, _ = prepare_coordinates(read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze")
     poses = _walking_poses(km, q)
     qs = np.array([p.q for p in poses])
+    import time
+
+    t_start = time.perf_counter()
     bar = tqdm(total=len(ds.muscles) + 6, desc="study", unit="step", disable=not progress)
     per_muscle = {}
     cores = {}
@@ -368,6 +371,7 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
             "joint_centres": [c.name for c in centres],
         }
         bar.update(1)
+    t_disc = time.perf_counter() - t_start
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tmp_models = Path(tempfile.mkdtemp(prefix=".study-", dir=out))
@@ -376,7 +380,11 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
             cfg.actuators, model, cfg.reserves, tmp_models / "actuators.xml"
         )
     try:
-        return _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar)
+        t = time.perf_counter()
+        res = _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar)
+        res["timing_s"] = {"discretisation": t_disc, "models_and_gait_runs": time.perf_counter() - t}
+        write_text(out / "study.json", json.dumps(res, indent=1))
+        return res
     except BaseException:
         import shutil
 
