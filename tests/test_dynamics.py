@@ -9,7 +9,7 @@ import pytest
 from musdisc.io import shared_data_dir
 from musdisc.kinematics import KinematicModel
 
-pytestmark = pytest.mark.opensim
+OPENSIM = pytest.mark.opensim
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +45,7 @@ def set_state(model, state, km, q, qd):
         cs.get(n).setSpeedValue(state, float(qd[i]))
 
 
+@OPENSIM
 def test_inverse_dynamics_equals_opensims_solver(setup):
     osim, model, state, km = setup
     cs = model.getCoordinateSet()
@@ -67,6 +68,7 @@ def test_inverse_dynamics_equals_opensims_solver(setup):
     assert worst < 1e-6, worst
 
 
+@OPENSIM
 def test_external_load_is_minus_j_transpose_f(setup):
     """A force on the calcaneus: tau(with) - tau(without) = -J_P^T F (finite differences of the
     point's position over each coordinate)."""
@@ -92,6 +94,7 @@ def test_external_load_is_minus_j_transpose_f(setup):
         assert d[j] == pytest.approx(-(f @ dp), abs=1e-5)
 
 
+@OPENSIM
 def test_joint_reactions_equal_simbodys(setup):
     """No applied forces but gravity: the state's accelerations from forward dynamics and the
     reactions OpenSim computes from them, against musdisc's subtree Newton-Euler."""
@@ -120,3 +123,19 @@ def test_joint_reactions_equal_simbodys(setup):
             f = np.array([sv.get(1).get(i) for i in range(3)])
             np.testing.assert_allclose(r[k, :3], f, atol=1e-8)
             np.testing.assert_allclose(r[k, 3:], m, atol=1e-8)
+
+
+def test_mismatched_frames_are_typed_errors():
+    from musdisc import errors
+
+    path = shared_data_dir() / "lhdl_hip" / "opensim" / "LHDL_hip_r_v4.osim"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    km = KinematicModel.from_osim(path)
+    q = np.zeros((3, len(km.coordinate_names)))
+    with pytest.raises(errors.ShapeMismatchError, match="qd and qdd"):
+        km.core.inverse_dynamics(q, q[:2], q)
+    with pytest.raises(errors.ShapeMismatchError, match="forces"):
+        km.core.joint_reactions(q, q, q, [1], np.zeros((2, len(km.muscle_names))), "[]", np.zeros((3, 0)))
+    with pytest.raises(errors.ShapeMismatchError):
+        km.core.inverse_dynamics(q[:, :4], q[:, :4], q[:, :4])

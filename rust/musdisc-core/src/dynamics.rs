@@ -158,6 +158,19 @@ pub fn inverse_dynamics_frame(
     tau
 }
 
+/// Number of frames of q, qd, qdd (p, nc) each; an error unless all three have the same shape.
+pub fn check_states(model: &Model, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<usize, Error> {
+    let np = check_poses(model, q)?;
+    if qd.len() != q.len() || qdd.len() != q.len() {
+        return Err(crate::error::KinematicsError::PoseShape {
+            expected: model.n_coordinates(),
+            got: qd.len().min(qdd.len()),
+        }
+        .into());
+    }
+    Ok(np)
+}
+
 /// Inverse dynamics of p frames: q, qd, qdd (p, nc) and loads (p, n_loads) -> (p, nc).
 pub fn inverse_dynamics(
     model: &Model,
@@ -166,9 +179,7 @@ pub fn inverse_dynamics(
     qdd: &[f64],
     loads: &[Vec<ExternalLoad>],
 ) -> Result<Vec<f64>, Error> {
-    let np = check_poses(model, q)?;
-    check_poses(model, qd)?;
-    check_poses(model, qdd)?;
+    let np = check_states(model, q, qd, qdd)?;
     let nc = model.n_coordinates();
     let rows: Vec<Vec<f64>> = (0..np)
         .into_par_iter()

@@ -4,7 +4,7 @@
 use crate::dynamics::{inverse_dynamics_frame, ExternalLoad};
 use crate::error::Error;
 use crate::fit::P3;
-use crate::kinematics::{check_poses, Model, Workspace};
+use crate::kinematics::{Model, Workspace};
 use crate::optimization::{solve, Status};
 use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
 use rayon::prelude::*;
@@ -229,7 +229,7 @@ pub fn static_optimization(
     muscle_bounds: (&[f64], &[f64]),
     rows: &[usize],
 ) -> Result<Vec<SoFrame>, Error> {
-    let np = check_poses(model, q)?;
+    let np = crate::dynamics::check_states(model, q, qd, qdd)?;
     let (nc, nm, na) = (model.n_coordinates(), model.n_muscles(), actuators.len());
     let n = nm + na;
     let f0: Vec<f64> = model
@@ -332,7 +332,7 @@ pub fn joint_reactions(
     joints: &[usize],
 ) -> Result<Vec<f64>, Error> {
     use crate::dynamics::{body_motion, inertial_wrench};
-    let np = check_poses(model, q)?;
+    let np = crate::dynamics::check_states(model, q, qd, qdd)?;
     let (nc, nm, na, nb) = (
         model.n_coordinates(),
         model.n_muscles(),
@@ -346,6 +346,13 @@ pub fn joint_reactions(
             (0..nb).map(|b| st.contains(&b)).collect()
         })
         .collect();
+    if muscle_forces.len() != np * nm || actuator_forces.len() != np * na {
+        return Err(crate::error::KinematicsError::PoseShape {
+            expected: nm + na,
+            got: muscle_forces.len() / np.max(1),
+        }
+        .into());
+    }
     let empty = Vec::new();
     let rows: Vec<Vec<f64>> = (0..np)
         .into_par_iter()

@@ -767,6 +767,28 @@ fn poses_array(q: &PyReadonlyArray2<'_, f64>, nc: usize) -> PyResult<(usize, Vec
     Ok((v.nrows(), v.iter().copied().collect()))
 }
 
+type States = (usize, Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// q, qd, qdd (p, nc) each, checked to have the same shape.
+fn states_of(
+    q: &PyReadonlyArray2<'_, f64>,
+    qd: &PyReadonlyArray2<'_, f64>,
+    qdd: &PyReadonlyArray2<'_, f64>,
+    nc: usize,
+) -> PyResult<States> {
+    let (np, q) = poses_array(q, nc)?;
+    let (np2, qd) = poses_array(qd, nc)?;
+    let (np3, qdd) = poses_array(qdd, nc)?;
+    if np2 != np || np3 != np {
+        return Err(shape_err(
+            "qd and qdd",
+            &format!("({np}, {nc}) like q"),
+            &[np2, np3],
+        ));
+    }
+    Ok((np, q, qd, qdd))
+}
+
 fn loads_of(
     loads: Option<PyReadonlyArray3<'_, f64>>,
     load_bodies: Option<Vec<usize>>,
@@ -885,16 +907,7 @@ impl Kinematics {
         load_bodies: Option<Vec<usize>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let nc = self.inner.n_coordinates();
-        let (np, q) = poses_array(&q, nc)?;
-        let (np2, qd) = poses_array(&qd, nc)?;
-        let (np3, qdd) = poses_array(&qdd, nc)?;
-        if np2 != np || np3 != np {
-            return Err(shape_err(
-                "qd and qdd",
-                &format!("({np}, {nc}) like q"),
-                &[np2, np3],
-            ));
-        }
+        let (np, q, qd, qdd) = states_of(&q, &qd, &qdd, nc)?;
         let per_frame = loads_of(loads, load_bodies, np, self.inner.n_bodies())?;
         let m = self.inner.clone();
         let out = run(py, move || {
@@ -933,9 +946,7 @@ impl Kinematics {
             ));
         }
         let nc = self.inner.n_coordinates();
-        let (np, q) = poses_array(&q, nc)?;
-        let (_, qd) = poses_array(&qd, nc)?;
-        let (_, qdd) = poses_array(&qdd, nc)?;
+        let (np, q, qd, qdd) = states_of(&q, &qd, &qdd, nc)?;
         if let Some(&r) = rows.iter().find(|&&r| r >= nc) {
             return Err(shape_err(
                 "rows (coordinate indices)",
@@ -1019,13 +1030,18 @@ impl Kinematics {
         load_bodies: Option<Vec<usize>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let nc = self.inner.n_coordinates();
-        let (np, q) = poses_array(&q, nc)?;
-        let (_, qd) = poses_array(&qd, nc)?;
-        let (_, qdd) = poses_array(&qdd, nc)?;
-        let (_, mf) = poses_array(&muscle_forces, self.inner.n_muscles())?;
+        let (np, q, qd, qdd) = states_of(&q, &qd, &qdd, nc)?;
+        let (npm, mf) = poses_array(&muscle_forces, self.inner.n_muscles())?;
         let acts: Vec<ActuatorSpec> = serde_json::from_str(&actuators_json)
             .map_err(|e| errors::ModelError::new_err(format!("actuators: {e}")))?;
-        let (_, af) = poses_array(&actuator_forces, acts.len())?;
+        let (npa, af) = poses_array(&actuator_forces, acts.len())?;
+        if npm != np || npa != np {
+            return Err(shape_err(
+                "muscle and actuator forces",
+                &format!("{np} frames like q"),
+                &[npm, npa],
+            ));
+        }
         if let Some(&j) = joints.iter().find(|&&j| j >= self.inner.spec.joints.len()) {
             return Err(shape_err(
                 "joint index",
