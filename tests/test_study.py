@@ -63,7 +63,13 @@ def test_study_outputs_and_relative_errors(study):
     assert levels[:5] == ["Mod1", "Mod2", "Mod3", "Mod4", "Mod5"] and levels[5].startswith("published")
     for k in range(1, 6):
         assert (out / f"Mod{k}.osim").is_file()
-    assert (out / "report.html").is_file() and (out / "figures" / "contact_forces.png").stat().st_size > 5000
+    assert (out / "report.html").is_file()
+    for fig in ("contact_forces", "peak_errors", "lines_per_muscle", "hip_plausibility"):
+        png = out / "figures" / f"{fig}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000, fig
+        assert f"figures/{fig}.png" in (out / "report.html").read_text()
+    ol = res["orthoload_hip_pct_BW"]
+    assert ol["patients"] == 10 and 216 <= ol["min"] <= ol["mean"] <= ol["max"] <= 283  # published: 217-282
     totals = [r["total_lines"] for r in res["levels"][:5]]
     assert totals == sorted(totals) and totals[0] < totals[-1]
     mod5 = res["levels"][4]

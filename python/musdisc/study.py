@@ -631,6 +631,51 @@ def _tables_and_report(res: dict, out: Path) -> None:
             fig.savefig(tmp, dpi=100, format="png")
     finally:
         plt.close(fig)
+    # lines of action per merged muscle and level (the chapter's Fig. 2 in numbers)
+    muscles = list(res["muscles"])
+    fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(muscles)), 3.6), constrained_layout=True)
+    try:
+        mods = [r for r in res["levels"] if r["level"].startswith("Mod")]
+        width = 0.8 / max(len(mods), 1)
+        for li, r in enumerate(mods):
+            ax.bar(
+                np.arange(len(muscles)) + li * width,
+                [r["lines_per_muscle"][m] for m in muscles],
+                width,
+                label=r["level"],
+            )
+        ax.set_xticks(np.arange(len(muscles)) + 0.4 - width / 2, muscles, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel("lines of action")
+        ax.set_title("lines of action per merged muscle and model level")
+        ax.legend(fontsize=7, ncol=len(mods))
+        with atomic_path(out / "figures" / "lines_per_muscle.png") as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+    # hip peaks against in-vivo loads
+    ol = res.get("orthoload_hip_pct_BW")
+    hip = [j for j in res["joints"] if j.startswith("hip")]
+    if ol and hip:
+        fig, ax = plt.subplots(figsize=(6, 3.4), constrained_layout=True)
+        try:
+            lv = [r["level"][:12] for r in res["levels"]]
+            peaks = [100 * max(p["peak_BW"] for p in r["joints"]["hip"]) for r in res["levels"]]
+            ax.bar(lv, peaks, color="tab:blue", label="musdisc hip peak")
+            ax.axhspan(
+                ol["mean"] - ol["sd"],
+                ol["mean"] + ol["sd"],
+                color="tab:green",
+                alpha=0.25,
+                label=f"OrthoLoad walking {ol['mean']:.0f} +/- {ol['sd']:.0f} %BW",
+            )
+            ax.axhline(356, color="k", ls="--", lw=1, label="OpenSim gait2392 (356 %BW)")
+            ax.set_ylabel("hip contact force peak (%BW)")
+            ax.tick_params(axis="x", labelsize=7)
+            ax.legend(fontsize=7)
+            with atomic_path(out / "figures" / "hip_plausibility.png") as tmp:
+                fig.savefig(tmp, dpi=100, format="png")
+        finally:
+            plt.close(fig)
     trs = "".join(
         f"<tr><td>{r['level']}</td><td>{r['total_lines']}</td>"
         + "".join(
@@ -670,7 +715,10 @@ solved are reported, not hidden: their residuals are in each model's gait run).<
 <p>The thesis found errors up to 14% at hip and knee and below 1% at the ankle. {ol_text}</p>
 <img src="figures/contact_forces.png" alt="contact forces">
 <img src="figures/peak_errors.png" alt="peak errors">
-<h2>Lines per muscle</h2><p>See lines_per_muscle.csv; converged counts per pose are in study.json.</p>
+<h2>Lines per muscle</h2><img src="figures/lines_per_muscle.png" alt="lines per muscle">
+<p>Also in lines_per_muscle.csv; the converged counts per pose are in study.json.</p>
+<h2>Plausibility of the hip peaks</h2>
+<img src="figures/hip_plausibility.png" alt="hip peaks vs in-vivo loads">
 </body></html>
 """,
     )
