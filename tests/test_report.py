@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from musdisc import _core, report, thesis
+from musdisc.convergence import _sweep  # the sweep tables exactly as the pipeline writes them
 from musdisc.errors import MalformedFileError, MissingFileError
 from musdisc.thesis import table1_match, table1_row
 
@@ -26,7 +27,7 @@ SCHEMES = ("strips", "equal-area")
 DENSITIES = tuple(round(0.05 * k, 2) for k in range(1, 21))
 HJC = np.array([0.0, 0.0, -0.02])
 PROVENANCE = "Made by tests/test_report.py: analytic patches & lines <not anatomy>."
-LICENCE = "CC0 1.0 (public domain), \"generated\" data."
+LICENCE = 'CC0 1.0 (public domain), "generated" data.'
 
 
 # -- geometry shared by both fixtures --------------------------------------------------------
@@ -55,15 +56,14 @@ def muscle_geometry() -> dict[str, dict]:
     and a point-point (psoas major, no Table 1 row; no judged moment)."""
     return {
         "gluteus_maximus": {
-            "origin": [(_plane([-0.05, 0.06, 0.09], [0.08, 0.0, 0.01], [0.0, 0.02, 0.045],
-                               9, 5, 0.004), "plane")],
-            "insertion": [(_curve([0.015, 0.01, -0.07], [0.02, 0.015, -0.11],
-                                  [0.0, 0.03, 0.0]), "line3")],
+            "origin": [
+                (_plane([-0.05, 0.06, 0.09], [0.08, 0.0, 0.01], [0.0, 0.02, 0.045], 9, 5, 0.004), "plane")
+            ],
+            "insertion": [(_curve([0.015, 0.01, -0.07], [0.02, 0.015, -0.11], [0.0, 0.03, 0.0]), "line3")],
             "pcsa_cm2": 30.0,
         },
         "gluteus_medius": {
-            "origin": [(_plane([0.02, 0.0, 0.12], [0.06, 0.0, 0.0], [0.0, 0.035, 0.01],
-                               7, 5), "plane")],
+            "origin": [(_plane([0.02, 0.0, 0.12], [0.06, 0.0, 0.0], [0.0, 0.035, 0.01], 7, 5), "plane")],
             "insertion": [(_blob([0.04, 0.0, -0.03], 0.002), "point")],
             "pcsa_cm2": 25.0,
         },
@@ -130,23 +130,6 @@ def _vectors(y, n) -> dict:
     }
 
 
-def _sweep(pc: dict) -> dict:
-    y, yl = np.asarray(pc["y"]), np.asarray(pc["y_large"])
-    rel = np.asarray(pc["rel_err"], dtype=float)
-    rel_max = np.array([max([v for v in row if math.isfinite(v)], default=0.0) for row in rel])
-    return {
-        "density": pc["density"],
-        "n": pc["n"],
-        "moment_origin_norm_Nm": np.linalg.norm(y[:, 3:6], axis=1),
-        "moment_insertion_norm_Nm": np.linalg.norm(y[:, 9:12], axis=1),
-        "force_norm_N": np.linalg.norm(y[:, 0:3], axis=1),
-        "err_moment_origin_Nm": np.linalg.norm(y[:, 3:6] - yl[3:6], axis=1),
-        "err_moment_insertion_Nm": np.linalg.norm(y[:, 9:12] - yl[9:12], axis=1),
-        "err_force_N": np.linalg.norm(y[:, 0:3] - yl[0:3], axis=1),
-        "rel_err_max": rel_max,
-    }
-
-
 def fabricate(out_dir: Path, *, n_poses: int = 2, only: tuple[str, ...] | None = None) -> dict:
     """convergence.json and geometry.npz for muscle_geometry(), straight from the Rust core."""
     names, poses = _poses(n_poses)
@@ -161,8 +144,14 @@ def fabricate(out_dir: Path, *, n_poses: int = 2, only: tuple[str, ...] | None =
         )
         force = g["pcsa_cm2"] * 30.0
         res = {
-            s: core.convergence(force, poses=poses, refs=HJC[None, :], ref_bodies=["insertion"],
-                                densities=np.array(DENSITIES), scheme=s)
+            s: core.convergence(
+                force,
+                poses=poses,
+                refs=HJC[None, :],
+                ref_bodies=["insertion"],
+                densities=np.array(DENSITIES),
+                scheme=s,
+            )
             for s in SCHEMES
         }
         main = res["equal-area"]
@@ -199,15 +188,21 @@ def fabricate(out_dir: Path, *, n_poses: int = 2, only: tuple[str, ...] | None =
         fits = []
         for f in core.fits:
             pts = g[f["side"]][f["index"]][0]
-            fits.append({
-                "side": f["side"], "index": f["index"], "name": f"{f['side']}_{f['index']}",
-                "source": f"test fixture: {name} {f['side']}", "shape": f["shape"],
-                "n_points": len(pts), "rms_mm": 1e3 * f["rms"],
-                "max_residual_mm": 1e3 * f["max_residual"],
-                "extents_mm": [1e3 * v for v in f["extents"]],
-                "area_mm2": 1e6 * f["area"] if "area" in f else None,
-                "arc_length_mm": 1e3 * f["arc_length"] if "arc_length" in f else None,
-            })
+            fits.append(
+                {
+                    "side": f["side"],
+                    "index": f["index"],
+                    "name": f"{f['side']}_{f['index']}",
+                    "source": f"test fixture: {name} {f['side']}",
+                    "shape": f["shape"],
+                    "n_points": len(pts),
+                    "rms_mm": 1e3 * f["rms"],
+                    "max_residual_mm": 1e3 * f["max_residual"],
+                    "extents_mm": [1e3 * v for v in f["extents"]],
+                    "area_mm2": 1e6 * f["area"] if "area" in f else None,
+                    "arc_length_mm": 1e3 * f["arc_length"] if "arc_length" in f else None,
+                }
+            )
             base = f"muscle/{name}/fit/{f['side']}/{f['index']}"
             geo[f"muscle/{name}/points/{f['side']}/{f['index']}"] = pts
             geo[f"{base}/centroid"] = np.asarray(f["centroid"])
@@ -219,37 +214,51 @@ def fabricate(out_dir: Path, *, n_poses: int = 2, only: tuple[str, ...] | None =
         geo[f"muscle/{name}/lines_reduced"] = core.lines(ref0["n_reduced"], "equal-area")
         # gluteus medius: table1 left null, so the report must look it up in musdisc.thesis
         t1 = None if name == "gluteus_medius" else table1_row(name)
-        conv_muscles.append({
-            "name": name,
-            "origin_shapes": [f["shape"] for f in core.fits if f["side"] == "origin"],
-            "insertion_shapes": [f["shape"] for f in core.fits if f["side"] == "insertion"],
-            "via_shapes": [],
-            "min_lines": ref0["n_reduced"],
-            "rank": ref0["rank"],
-            "longest_mm": 1e3 * core.longest,
-            "pcsa_cm2": g["pcsa_cm2"],
-            "max_force_N": force,
-            "sigma_N_per_cm2": 30.0,
-            "bundles": [list(b) for b in core.bundles],
-            "fits": fits,
-            "table1": t1,
-            "rank_note": f"rank note of {name}: rank(A) = {ref0['rank']}.",
-            "poses": pose_entries,
-        })
+        conv_muscles.append(
+            {
+                "name": name,
+                "origin_shapes": [f["shape"] for f in core.fits if f["side"] == "origin"],
+                "insertion_shapes": [f["shape"] for f in core.fits if f["side"] == "insertion"],
+                "via_shapes": [],
+                "min_lines": ref0["n_reduced"],
+                "rank": ref0["rank"],
+                "longest_mm": 1e3 * core.longest,
+                "pcsa_cm2": g["pcsa_cm2"],
+                "max_force_N": force,
+                "sigma_N_per_cm2": 30.0,
+                "bundles": [list(b) for b in core.bundles],
+                "fits": fits,
+                "table1": t1,
+                "rank_note": f"rank note of {name}: rank(A) = {ref0['rank']}.",
+                "poses": pose_entries,
+            }
+        )
     for mname, (v, f) in meshes().items():
         geo[f"mesh/{mname}/vertices"] = v
         geo[f"mesh/{mname}/faces"] = f
-    conv = _clean({
-        "musdisc_version": "0.1.0",
-        "created": "2026-01-01T00:00:00+00:00",
-        "dataset": {"name": "report test fixture", "source": "tests/test_report.py",
-                    "provenance": PROVENANCE, "licence": LICENCE, "synthetic": True},
-        "settings": {"scheme": "equal-area", "schemes": list(SCHEMES), "tolerance": 0.05,
-                     "densities_per_mm": list(DENSITIES), "large_density_per_mm": 1.0,
-                     "rank_rtol": 1e-8},
-        "reference_points": {"HJC": {"body": "femur", "point_m": HJC}},
-        "muscles": conv_muscles,
-    })
+    conv = _clean(
+        {
+            "musdisc_version": "0.1.0",
+            "created": "2026-01-01T00:00:00+00:00",
+            "dataset": {
+                "name": "report test fixture",
+                "source": "tests/test_report.py",
+                "provenance": PROVENANCE,
+                "licence": LICENCE,
+                "synthetic": True,
+            },
+            "settings": {
+                "scheme": "equal-area",
+                "schemes": list(SCHEMES),
+                "tolerance": 0.05,
+                "densities_per_mm": list(DENSITIES),
+                "large_density_per_mm": 1.0,
+                "rank_rtol": 1e-8,
+            },
+            "reference_points": {"HJC": {"body": "femur", "point_m": HJC}},
+            "muscles": conv_muscles,
+        }
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "convergence.json").write_text(json.dumps(conv, indent=1), encoding="utf-8")
     np.savez_compressed(out_dir / "geometry.npz", **geo)
@@ -265,14 +274,20 @@ def run_pipeline(out_dir: Path) -> dict:
         pytest.skip(f"musdisc.convergence.run_dataset is not available: {exc}")
     muscles = []
     for name, g in muscle_geometry().items():
-        muscles.append(Muscle(
-            name=name,
-            origins=tuple(Area(f"Ori_{k + 1}", p, "pelvis", f"fixture {name}", s, s == "line3")
-                          for k, (p, s) in enumerate(g["origin"])),
-            insertions=tuple(Area(f"Ins_{k + 1}", p, "femur", f"fixture {name}", s, s == "line3")
-                             for k, (p, s) in enumerate(g["insertion"])),
-            pcsa_m2=g["pcsa_cm2"] * 1e-4,
-        ))
+        muscles.append(
+            Muscle(
+                name=name,
+                origins=tuple(
+                    Area(f"Ori_{k + 1}", p, "pelvis", f"fixture {name}", s, s == "line3")
+                    for k, (p, s) in enumerate(g["origin"])
+                ),
+                insertions=tuple(
+                    Area(f"Ins_{k + 1}", p, "femur", f"fixture {name}", s, s == "line3")
+                    for k, (p, s) in enumerate(g["insertion"])
+                ),
+                pcsa_m2=g["pcsa_cm2"] * 1e-4,
+            )
+        )
     ds = Dataset(
         name="report test fixture (pipeline)",
         muscles=tuple(muscles),
@@ -387,13 +402,16 @@ def test_table1_match(name, row):
 
 def test_table1_row_is_the_printed_row_and_a_copy():
     r = table1_row("gluteus_maximus")
-    assert r == {"muscle": "Gluteus Max", "origin": "Plane", "insertion": "Line (3)",
-                 "min_lines": 6}
+    assert r == {"muscle": "Gluteus Max", "origin": "Plane", "insertion": "Line (3)", "min_lines": 6}
     r["min_lines"] = 99
     assert table1_row("glut_max")["min_lines"] == 6
     assert table1_row("psoas_major") is None
-    assert table1_row("vas_med") == {"muscle": "Vastus Med", "origin": "Line (3)",
-                                     "insertion": "Point", "min_lines": 3}
+    assert table1_row("vas_med") == {
+        "muscle": "Vastus Med",
+        "origin": "Line (3)",
+        "insertion": "Point",
+        "min_lines": 3,
+    }
 
 
 def test_table1_as_printed():
@@ -405,8 +423,7 @@ def test_table1_as_printed():
     assert all(r["origin"] in shapes and r["insertion"] in shapes for r in thesis.TABLE1)
     assert max(r["min_lines"] for r in thesis.TABLE1) == 6
     # point-point muscles are single lines (chapter: "represented by a single line of action")
-    assert all(r["min_lines"] == 1 for r in thesis.TABLE1
-               if r["origin"] == r["insertion"] == "Point")
+    assert all(r["min_lines"] == 1 for r in thesis.TABLE1 if r["origin"] == r["insertion"] == "Point")
     assert thesis.TABLE1_SAMPLES["Gluteus Max"] == 2 and thesis.TABLE1_SAMPLES["Pyriform"] == 3
     assert thesis.TABLE1_SAMPLES["Gluteus Med"] == 4
     # every row is reachable by its own label
@@ -415,15 +432,20 @@ def test_table1_as_printed():
 
 def test_headline_numbers():
     h = thesis.HEADLINE
-    assert h["convergence_density_per_mm"] == {"mean": 0.35, "sd": 0.17, "max": 0.76,
-                                                "tolerance": 0.05}
+    assert h["convergence_density_per_mm"] == {"mean": 0.35, "sd": 0.17, "max": 0.76, "tolerance": 0.05}
     assert h["large_n_range"] == (41, 293)
     assert h["force_error_bound_pct"] == 1.0
     rp = thesis.REFERENCE_POSE
-    assert (rp["e_r_broad_pct"]["mean"], rp["e_r_broad_pct"]["min"],
-            rp["e_r_broad_pct"]["max"]) == (34.0, 14.0, 60.0)
-    assert (rp["e_r_overall_pct"]["mean"], rp["e_r_overall_pct"]["min"],
-            rp["e_r_overall_pct"]["max"]) == (40.0, 14.0, 75.0)
+    assert (rp["e_r_broad_pct"]["mean"], rp["e_r_broad_pct"]["min"], rp["e_r_broad_pct"]["max"]) == (
+        34.0,
+        14.0,
+        60.0,
+    )
+    assert (rp["e_r_overall_pct"]["mean"], rp["e_r_overall_pct"]["min"], rp["e_r_overall_pct"]["max"]) == (
+        40.0,
+        14.0,
+        75.0,
+    )
     assert (rp["e_a_broad_Nm"]["min"], rp["e_a_broad_Nm"]["max"]) == (0.4, 3.4)
     rom = {(r["joint"], r["dof"][:4]): (r["min_deg"], r["max_deg"]) for r in thesis.TABLE2}
     assert rom[("Hip", "Exte")] == (-12.0, 121.0)
@@ -463,8 +485,11 @@ def test_report_has_every_muscle_and_table_row(built):
     assert {r[1].split()[0] for r in schemes} == {"strips", "equal-area"}
 
     errs = table(page, "Errors per muscle and pose")
-    expected = [(m["name"], p["pose"], str(p["n_large"]), str(p["n_reduced"]))
-                for m in conv["muscles"] for p in m["poses"]]
+    expected = [
+        (m["name"], p["pose"], str(p["n_large"]), str(p["n_reduced"]))
+        for m in conv["muscles"]
+        for p in m["poses"]
+    ]
     assert [tuple(r[:4]) for r in errs] == expected
     for r, p in zip(errs, [p for m in conv["muscles"] for p in m["poses"]], strict=True):
         assert float(r[8]) == pytest.approx(p["e_r_force_pct"], rel=5e-3, abs=1e-12)

@@ -17,7 +17,6 @@ import numpy as np
 from musdisc.dataset import Dataset, Muscle
 from musdisc.errors import InputError
 from musdisc.lines import build as build_core
-from musdisc.lines import via_bodies
 
 __all__ = ["line_count", "build_osim"]
 
@@ -70,14 +69,7 @@ def build_osim(
     for m in selected:
         core = build_core(m)
         n = line_count(core, m, lines=lines, density=density, converged=converged, scheme=scheme)
-        pts = core.lines(n, scheme)
-        o, i = link.muscle_bodies(m)
-        sides = ["origin", *via_bodies(m), "insertion"]
-        bodies = [o if s == "origin" else i for s in sides]
-        local = np.empty_like(pts)
-        for j, b in enumerate(bodies):
-            x = np.linalg.inv(link.x_db[b])
-            local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
+        local, bodies = link.lines_in_body_frames(m, core.lines(n, scheme))
         replaces = tuple(mapping.get(m.name, ()))
         out_muscles.append(
             DiscretisedMuscle(

@@ -75,10 +75,8 @@ def _sweep(pc: dict) -> dict:
     y = np.asarray(pc["y"])
     yl = np.asarray(pc["y_large"])
     rel = np.asarray(pc["rel_err"], dtype=float)
-    with np.errstate(invalid="ignore"):
-        rel_max = np.where(
-            np.all(np.isnan(rel), axis=1), 0.0, np.nanmax(np.nan_to_num(rel, nan=-1.0), axis=1)
-        )
+    # the largest judged relative error per row (NaN: a reference moment that is not judged)
+    rel_max = np.array([max([v for v in row if math.isfinite(v)], default=0.0) for row in rel])
     return {
         "density": pc["density"],
         "n": pc["n"],

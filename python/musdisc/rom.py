@@ -61,7 +61,7 @@ class KinematicLink:
             raise UnknownNameError(
                 f"{self.source}: muscle {muscle!r} is on body {dataset_body!r}, which the kinematic model "
                 f"{self.km.source} does not have (as {b!r}); map it in [kinematics] bodies = {{ "
-                f"{dataset_body} = \"...\" }} to one of: {', '.join(self.km.body_names)}"
+                f'{dataset_body} = "..." }} to one of: {", ".join(self.km.body_names)}'
             )
         return b
 
@@ -76,6 +76,19 @@ class KinematicLink:
                 )
             sides.append(bodies.pop())
         return sides[0], sides[1]
+
+    def lines_in_body_frames(self, m: Muscle, lines: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Lines (n, L, 3) in the dataset frame as model-body coordinates: each path point in the
+        frame of the model body it is fixed to (origin, vias, insertion); and those bodies (L,)."""
+        from musdisc.lines import via_bodies
+
+        o, i = self.muscle_bodies(m)
+        bodies = [o if s == "origin" else i for s in ["origin", *via_bodies(m), "insertion"]]
+        local = np.empty_like(lines)
+        for j, b in enumerate(bodies):
+            x = np.linalg.inv(self.x_db[b])
+            local[:, j] = lines[:, j] @ x[:3, :3].T + x[:3, 3]
+        return local, bodies
 
     def poses(self) -> list[RomPose]:
         return rom_poses(self.km)
@@ -138,7 +151,7 @@ def link_dataset(dataset: Dataset) -> KinematicLink | None:
 
         km = tlem2_model(dataset)
     else:
-        raise InputError(f"{src}: [kinematics] needs model = \"file.osim\" (or build = \"tlem2\")")
+        raise InputError(f'{src}: [kinematics] needs model = "file.osim" (or build = "tlem2")')
     frames = k.get("frames", "body")
     body_map = dict(k.get("bodies", {}))
     if frames == "body":
@@ -152,7 +165,7 @@ def link_dataset(dataset: Dataset) -> KinematicLink | None:
         x = km.body_transforms(q)[0]
         x_db = {b: x[n] for n, b in enumerate(km.body_names)}
     else:
-        raise InputError(f"{src}: [kinematics] frames must be \"body\" or \"ground\", got {frames!r}")
+        raise InputError(f'{src}: [kinematics] frames must be "body" or "ground", got {frames!r}')
     link = KinematicLink(km, body_map, x_db, source=src, notes=list(km.model.get("notes", [])))
     for m in dataset.muscles:  # every body must exist in the model
         link.muscle_bodies(m)

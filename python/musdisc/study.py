@@ -380,11 +380,9 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
             cfg.actuators, model, cfg.reserves, tmp_models / "actuators.xml"
         )
     try:
-        t = time.perf_counter()
-        res = _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar)
-        res["timing_s"] = {"discretisation": t_disc, "models_and_gait_runs": time.perf_counter() - t}
-        write_text(out / "study.json", json.dumps(res, indent=1))
-        return res
+        return _run_levels(
+            cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar, t_disc
+        )
     except BaseException:
         import shutil
 
@@ -392,9 +390,13 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
         raise
 
 
-def _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar) -> dict:
+def _run_levels(
+    cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar, t_disc
+) -> dict:
+    import time
+
+    t_start = time.perf_counter()
     from musdisc.gait import run_gait
-    from musdisc.lines import via_bodies
     from musdisc.osim_writer import DiscretisedMuscle, write_discretised_osim
 
     level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
@@ -422,13 +424,9 @@ def _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscl
                 n = per_muscle[m.name]["levels"][k]
                 core = cores[m.name]
                 pts = core.lines(n, cfg.scheme)
-                o, i = link.muscle_bodies(m)
-                sides = ["origin", *via_bodies(m), "insertion"]
-                body_names = [o if s == "origin" else i for s in sides]
-                local = np.empty_like(pts)
-                for j, b in enumerate(body_names):
-                    xinv = np.linalg.inv(link.x_db[b])
-                    local[:, j] = pts[:, j] @ xinv[:3, :3].T + xinv[:3, 3]
+                local, body_names = link.lines_in_body_frames(m, pts)
+                tpl = template_props[bundles[m.name][0]]
+                ratios = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1) / tpl["length"]
                 dm.append(
                     DiscretisedMuscle(
                         name=m.name,
@@ -442,17 +440,10 @@ def _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscl
                         # fibre and tendon slack lengths scale with its length over the template's
                         line_properties=tuple(
                             {
-                                "optimal_fiber_length": template_props[bundles[m.name][0]][
-                                    "optimal_fiber_length"
-                                ]
-                                * r,
-                                "tendon_slack_length": template_props[bundles[m.name][0]][
-                                    "tendon_slack_length"
-                                ]
-                                * r,
+                                "optimal_fiber_length": tpl["optimal_fiber_length"] * r,
+                                "tendon_slack_length": tpl["tendon_slack_length"] * r,
                             }
-                            for r in np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
-                            / template_props[bundles[m.name][0]]["length"]
+                            for r in ratios
                         ),
                     )
                 )
@@ -528,6 +519,7 @@ def _run_levels(cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscl
         cfg.actuators = out / "study_actuators.xml"
         result["actuators"] = str(cfg.actuators)
     tmp_models.rmdir()
+    result["timing_s"] = {"discretisation": t_disc, "models_and_gait_runs": time.perf_counter() - t_start}
     write_text(out / "study.json", json.dumps(result, indent=1))
     _tables_and_report(result, out)
     return result
