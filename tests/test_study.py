@@ -131,21 +131,19 @@ def test_window_without_the_data_is_refused_before_any_work(tmp_path, capsys):
 
 
 @pytest.mark.opensim
-@pytest.mark.parametrize("level", ["Mod5"])
+@pytest.mark.parametrize("level", ["Mod1", "Mod5"])
 def test_opensim_cross_check(study, level):
-    """OpenSim 4.6's static optimisation and joint reaction on the exported model. (Mod1 agrees
-    frame by frame when run by hand, but OpenSim's optimiser intermittently fails on its first
-    frames inside the test process; see the issue notes.)"""
+    """OpenSim 4.6's static optimisation and joint reaction on the exported model with the study's
+    own actuator set (the trial's residual actuators plus the study's reserves, as musdisc ran it):
+    the joint-contact peaks within 1% and at the same frame."""
     pytest.importorskip("opensim")
     from musdisc.opensim_runs import reaction_resultant, run_joint_reaction, run_static_optimization
 
     out, res = study
     g = shared_data_dir() / "gait2392"
-    ik, grf, act = (
-        g / "subject01_walk1_ik.mot",
-        g / "subject01_walk1_grf.xml",
-        g / "gait2392_SO_Residual_Actuators.xml",
-    )
+    ik, grf = g / "subject01_walk1_ik.mot", g / "subject01_walk1_grf.xml"
+    act = out / "study_actuators.xml"
+    assert res["actuators"] == str(act)
     model = out / f"{level}.osim"
     so = run_static_optimization(model, ik, grf, act, 0.5, 1.6, 6.0)
     jr = run_joint_reaction(
