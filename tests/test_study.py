@@ -16,6 +16,7 @@ from musdisc.study import find_peaks, level_counts, load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "gait2392_walking.toml"
+TLEM_EXAMPLE = ROOT / "examples" / "tlem2_walking.toml"
 
 
 class _Core:
@@ -109,7 +110,9 @@ def test_force_sharing_in_the_written_models(study):
     [
         ("[study]\nmodel = 'nope.osim'\nik = 'x'\nexternal_loads = 'y'\n", MissingFileError, "nope.osim"),
         ("[sturdy]\n", InputError, "[study]"),
-        ("[study]\ncase = 'tlem2'\n", InputError, "not implemented"),
+        ("[study]\ncase = 'tlem3'\n", InputError, "not known"),
+        ("[study]\ncase = 'tlem2'\n", InputError, "tlem = "),
+        ("[study]\ncase = 'tlem2'\ntlem = 'nowhere'\n", MissingFileError, "not a TLEM 2.0 folder"),
         ("[study]\nmodle = 1\n", InputError, "modle"),
     ],
 )
@@ -166,3 +169,122 @@ def test_opensim_cross_check(study, level):
         r = reaction_resultant(jr.table, j, b) / bw
         assert curves[:, k].max() == pytest.approx(r.max(), rel=0.01), j
         assert int(np.argmax(curves[:, k])) == int(np.argmax(r)), j
+
+
+def _edited(tmp_path, example: Path, old: str, new: str) -> Path:
+    text = example.read_text()
+    assert old in text
+    p = tmp_path / "s.toml"
+    # the example's relative names stay valid: it names its files through MUSDISC_SHARED_DATA
+    p.write_text(text.replace(old, new))
+    return p
+
+
+@pytest.mark.parametrize(
+    "example, old, new, message",
+    [
+        (EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["glut_max_r", "vastus_r"]', "vastus_r"),
+        (EXAMPLE, "reserves = 1.0", "reserves = 1.0\ntension_N_per_mm2 = 1", "tlem2"),
+        (TLEM_EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["gluteus_maximus"]', "gluteus_maximus"),
+        (TLEM_EXAMPLE, "tension_N_per_mm2 = 1.0", "tension_N_per_mm2 = 100", "N/cm^2"),
+        (TLEM_EXAMPLE, 'joints = ["hip_r", "knee_r", "ankle_r"]', 'joints = ["hip_r", "subtalar_r"]', "hip, knee or ankle"),
+    ],
+)
+def test_bad_studies_are_refused_before_any_work(tmp_path, capsys, example, old, new, message):
+    if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
+        pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    p = _edited(tmp_path, example, old, new)
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and not out.exists(), err
+
+
+@pytest.fixture(scope="module")
+def tlem_study(tmp_path_factory):
+    for d in ("gait2392/subject01_simbody.osim", "tlem2/tables_csv"):
+        if not (shared_data_dir() / d).exists():
+            pytest.skip(f"{d} not found (set MUSDISC_SHARED_DATA)")
+    out = tmp_path_factory.mktemp("tlem_study")
+    assert main(["study", str(TLEM_EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "study.json").read_text())
+
+
+def test_tlem_study_levels_and_published_row(tlem_study):
+    from musdisc.io.tlem import muscle_name, read_tlem
+
+    out, res = tlem_study
+    tables = read_tlem(shared_data_dir() / "tlem2")
+    parts = {muscle_name(p.name): p.n_elements for p in tables.parts}
+    levels = [r["level"] for r in res["levels"]]
+    assert levels[:5] == ["Mod1", "Mod2", "Mod3", "Mod4", "Mod5"] and "166 elements" in levels[5]
+    assert res["levels"][0]["total_lines"] == len(parts) == 55
+    published = res["levels"][5]
+    assert published["total_lines"] == 166 and published["lines_per_muscle"] == parts
+    totals = [r["total_lines"] for r in res["levels"][:5]]
+    assert totals == sorted(totals) and totals[0] < totals[-1]
+    for m, v in res["muscles"].items():
+        assert v["levels"] == sorted(v["levels"]) and v["levels"][0] == 1
+        assert v["levels"][-1] == max(v["n_converged_per_pose"].values())
+        assert "patella_r" not in v["joint_centres"] and "subtalar_r" not in v["joint_centres"]
+        assert v["max_isometric_force_N"] == pytest.approx(1e6 * tables.pcsa_m2(
+            next(p.name for p in tables.parts if muscle_name(p.name) == m)))
+    # the poses: the reference and the extremes of the five coordinates over the walk
+    assert len(res["poses"]) == 11
+    for row in res["levels"]:
+        assert row["status"] == {"solved": 67}
+        for kind in ("hip", "knee", "ankle"):
+            assert len(row["joints"][kind]) == (1 if kind == "ankle" else 2)
+    bm = res["body_match"]
+    assert bm["moment_scale"] == pytest.approx(bm["mass_ratio"] * bm["length_ratio"])
+    assert (out / "tlem2_leg.osim").is_file()
+    html = (out / "report.html").read_text()
+    for word in ("mass ratio", "length ratio", "166 elements", "lines_3d.png"):
+        assert word in html, word
+
+
+def test_tlem_force_sharing_and_via_segments(tlem_study):
+    from musdisc.io.osim import read_osim
+
+    out, res = tlem_study
+    mod5 = read_osim(out / "Mod5.osim")
+    bodies = [b["name"] for b in mod5["bodies"]]
+    by_muscle: dict[str, list[dict]] = {}
+    for mu in mod5["muscles"]:
+        by_muscle.setdefault(mu["name"].rsplit("_", 1)[0], []).append(mu)
+    for m, v in res["muscles"].items():
+        lines = by_muscle[m]
+        assert len(lines) == v["levels"][-1]
+        assert sum(x["max_isometric_force"] for x in lines) == pytest.approx(v["max_isometric_force_N"])
+    # gastrocnemius: its Table A3 vias on the tibia stay on the tibia
+    for mu in by_muscle["gastrocnemius_medialis"]:
+        assert [bodies[p["body"]] for p in mu["points"]][0] == "femur"
+        assert "tibia" in [bodies[p["body"]] for p in mu["points"]]
+        assert [bodies[p["body"]] for p in mu["points"]][-1] == "foot"
+
+
+@pytest.mark.opensim
+def test_tlem_models_load_in_opensim_with_our_lengths(tlem_study):
+    """OpenSim 4.6 reads the written TLEM Mod1 and published models; its muscle lengths match
+    musdisc's at walking poses."""
+    osim = pytest.importorskip("opensim")
+    from musdisc.kinematics import KinematicModel
+    from musdisc.opensim_runs import pristine_opensim_defaults
+
+    out, res = tlem_study
+    rng = np.random.default_rng(3)
+    for name in ("Mod1.osim", "Mod5.osim"):
+        km = KinematicModel.from_osim(out / name)
+        qs = rng.uniform(km.ranges[:, 0] * 0.5, km.ranges[:, 1] * 0.5, (4, len(km.coordinate_names)))
+        ours, _ = km.lengths_and_moment_arms(qs)
+        with pristine_opensim_defaults(out / name):
+            model = osim.Model(str(out / name))
+            state = model.initSystem()
+            cs = model.getCoordinateSet()
+            muscles = model.getMuscles()
+            for p, q in enumerate(qs):
+                for c, v in zip(km.coordinate_names, q, strict=True):
+                    cs.get(c).setValue(state, float(v), False)
+                model.realizePosition(state)
+                theirs = [muscles.get(m).getLength(state) for m in km.muscle_names]
+                assert np.allclose(ours[p], theirs, rtol=1e-9, atol=1e-12), name

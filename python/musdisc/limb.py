@@ -8,6 +8,7 @@ pose, x anterior, y up, z to the right, as the TLEM segment frames); joints
   adduction (+x, floating), internal rotation (+y), body-fixed;
 * knee: hinge about the Table A6 knee axis (through the epicondyles), flexion negative;
 * ankle (talocrural): hinge about the Table A6 axis (through the malleoli), dorsiflexion positive;
+* inertia: Table A1 (masses, centres of mass, principal axes and moments);
 * patella welded to the tibia (the patellar ligament taken as inextensible and the patella's own
   rotation neglected) and the subtalar joint fixed: the 5 DOF of one leg of the thesis's
   7-segment, 10-DOF model (a left leg would mirror it; not built).
@@ -50,6 +51,19 @@ def hip_centre_from_mesh(vertices, guess, within: float = 0.025) -> tuple[np.nda
     return fit_sphere(sel)
 
 
+def _inertia(s) -> list[float]:
+    """[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (kg m^2, about the centre of mass, segment frame) from the
+    A1 principal axes and moments; a moment the table gives only as an upper bound ("< 10e-4",
+    patella and talus) is taken as 0 (a point mass: negligible for those 25-46 g bones)."""
+    if s is None:
+        return [0.0] * 6
+    i = sum(
+        (p or 0.0) * np.outer(a, a) / (a @ a)
+        for a, p in zip(np.asarray(s.principal_axes, float), s.principal_moments, strict=True)
+    )
+    return [float(i[0, 0]), float(i[1, 1]), float(i[2, 2]), float(i[0, 1]), float(i[0, 2]), float(i[1, 2])]
+
+
 def _lin(coord: int) -> dict:
     return {"type": "Linear", "slope": 1.0, "intercept": 0.0}
 
@@ -82,7 +96,12 @@ def tlem2_model(dataset: Dataset | None = None, folder=None) -> KinematicModel:
         s = inertia.get(n)
         com = s.centre_of_mass.tolist() if s is not None else [0.0, 0.0, 0.0]
         bodies.append(
-            {"name": n, "mass": float(s.mass_kg) if s is not None else 0.0, "com": com, "inertia": [0.0] * 6}
+            {
+                "name": n,
+                "mass": float(s.mass_kg) if s is not None else 0.0,
+                "com": com,
+                "inertia": _inertia(s),
+            }
         )
     b = {n: i for i, n in enumerate(names)}
     deg = np.radians

@@ -63,7 +63,11 @@ STUDY_KEYS = (
     "joints",
     "sides",
     "reserves",
+    "tlem",
+    "tension_N_per_mm2",
+    "muscles",
 )
+CASES = ("gait2392", "tlem2")
 
 
 @dataclass
@@ -86,6 +90,13 @@ class StudyConfig:
     #: optimal force (N m) of reserve coordinate actuators added on every unlocked joint
     #: coordinate but the pelvis's (None: none), so that coarse models stay feasible
     reserves: float | None = None
+    #: case tlem2: the TLEM 2.0 folder (``model`` is then the volunteer's model)
+    tlem: Path | None = None
+    #: case tlem2: maximum isometric stress, Pa (PCSA x tension = maximum isometric force)
+    tension_pa: float = 1e6
+    #: the muscles to re-discretise (None: all); the others keep one line (gait2392) or are
+    #: left out (tlem2)
+    muscles: tuple[str, ...] | None = None
 
 
 def load_study(path: str | Path) -> StudyConfig:
@@ -122,10 +133,29 @@ def load_study(path: str | Path) -> StudyConfig:
         return p
 
     case = t.get("case", "gait2392")
-    if case != "gait2392":
+    if case not in CASES:
         raise InputError(
-            f'{path}: case {case!r} is not implemented yet; this version runs case = "gait2392" (the '
-            "TLEM 2.0 body-matched case of the chapter is planned)"
+            f'{path}: case {case!r} is not known; use case = "gait2392" (the model re-discretised on its '
+            'own trial) or case = "tlem2" (TLEM 2.0 driven by the trial, body-matched)'
+        )
+    tlem = None
+    if case == "tlem2":
+        from musdisc.io.paths import expand_vars
+        from musdisc.io.tlem import is_tlem_folder
+
+        if "tlem" not in t:
+            raise InputError(f'{path}: case "tlem2" needs tlem = "path/to/tlem2" (the TLEM 2.0 folder)')
+        tlem = Path(expand_vars(str(t["tlem"]), f"{path} [study] tlem")).expanduser()
+        tlem = tlem if tlem.is_absolute() else path.parent / tlem
+        if not is_tlem_folder(tlem):
+            raise MissingFileError(
+                f"{path}: [study] tlem = {t['tlem']!r}: {tlem} is not a TLEM 2.0 folder (tables_csv/ with "
+                "Table_1_Muscle_list.csv ...)"
+            )
+    elif "tlem" in t or "tension_N_per_mm2" in t:
+        raise InputError(
+            f"{path}: tlem and tension_N_per_mm2 apply to case = \"tlem2\" only (gait2392's maximum isometric "
+            "forces are its own; a merged muscle's is the sum of its bundles')"
         )
     cfg = StudyConfig(
         name=str(t.get("name", path.stem)),
@@ -144,7 +174,15 @@ def load_study(path: str | Path) -> StudyConfig:
         sides=tuple(t.get("sides", ("r", "l"))),
         source=str(path),
         reserves=None if t.get("reserves") is None else float(t["reserves"]),
+        tlem=tlem,
+        tension_pa=1e6 * float(t.get("tension_N_per_mm2", 1.0)),
+        muscles=None if t.get("muscles") is None else tuple(str(m) for m in t["muscles"]),
     )
+    if not (0.05e6 <= cfg.tension_pa <= 5e6):
+        raise ParameterError(
+            f"{path}: tension_N_per_mm2 = {cfg.tension_pa / 1e6:g} is not a plausible maximum muscle stress "
+            "(0.05 to 5 N/mm^2; the chapter uses 1 N/mm^2, often quoted 0.3-0.6); is it in N/cm^2?"
+        )
     if cfg.reserves is not None and not cfg.reserves > 0:
         raise ParameterError(f"{path}: reserves must be a positive optimal force (N m), got {cfg.reserves}")
     if not (0 < cfg.tolerance < 1):
@@ -165,6 +203,12 @@ def load_study(path: str | Path) -> StudyConfig:
             f"{path}: the window {cfg.t0}-{cfg.t1} s is not inside the motion's {lo}-{hi} s ({cfg.ik}); "
             "a gait cycle needs a window within the data"
         )
+    kinds = [next((k for k in ("hip", "knee", "ankle") if j.startswith(k)), None) for j in cfg.joints]
+    if None in kinds or len(set(kinds)) != len(kinds) or not kinds:
+        raise InputError(
+            f"{path}: joints = {list(cfg.joints)}: give one hip, one knee and/or one ankle joint (names starting "
+            "with hip, knee or ankle, e.g. hip_r, knee_r, ankle_r), each at most once"
+        )
     model = read_osim(cfg.model)
     joints = {j["name"] for j in model["joints"]}
     missing = [j for j in cfg.joints if j not in joints]
@@ -172,7 +216,52 @@ def load_study(path: str | Path) -> StudyConfig:
         raise InputError(
             f"{path}: joints {', '.join(missing)} are not in {cfg.model}; it has {', '.join(sorted(joints))}"
         )
+    ds, _ = study_dataset(cfg, model)
+    if cfg.case == "tlem2":
+        from musdisc.limb import tlem2_model
+
+        tj = {j["name"] for j in tlem2_model(folder=cfg.tlem).model["joints"]}
+        missing = [j for j in cfg.joints if j not in tj]
+        if missing:
+            raise InputError(
+                f"{path}: joints {', '.join(missing)} are not in the TLEM 2.0 leg model; it has "
+                f"{', '.join(sorted(tj))}"
+            )
+    if cfg.muscles is not None:
+        names = [m.name for m in ds.muscles]
+        absent = [m for m in cfg.muscles if m not in names]
+        if absent:
+            what = "merged muscles of " + str(cfg.model) if cfg.case == "gait2392" else f"parts of {cfg.tlem}"
+            raise InputError(
+                f"{path}: muscles {', '.join(absent)} are not among the {len(names)} {what}: {', '.join(names)}"
+            )
+        if not cfg.muscles:
+            raise InputError(f"{path}: muscles = [] selects no muscle; leave it out to take all")
     return cfg
+
+
+def study_dataset(cfg: StudyConfig, model: dict | None = None) -> tuple[Dataset, dict[str, list[str]]]:
+    """The muscles the study discretises, as a Dataset linked to the study's kinematic model, and
+    for gait2392 the bundles of each merged muscle (tlem2: the part's elements count)."""
+    if cfg.case == "tlem2":
+        from dataclasses import replace
+
+        from musdisc.io.tlem import load_tlem_dataset
+
+        ds = load_tlem_dataset(cfg.tlem, meshes=False)
+        ds = replace(ds, kinematics={"build": "tlem2", "tlem": str(cfg.tlem), "frames": "ground"})
+        groups: dict[str, list[str]] = {}
+    else:
+        from musdisc.io.osim import read_osim
+
+        ds, groups = merge_bundles(model if model is not None else read_osim(cfg.model), cfg.model, cfg.sides)
+    if cfg.muscles is not None:
+        from dataclasses import replace
+
+        keep = set(cfg.muscles)
+        ds = replace(ds, muscles=tuple(m for m in ds.muscles if m.name in keep))
+        groups = {g: v for g, v in groups.items() if g in keep}
+    return ds, groups
 
 
 _BUNDLE = re.compile(r"^(.*?)(\d+)_([rl])$")
@@ -322,85 +411,175 @@ def _walking_poses(km, q: np.ndarray) -> list:
     return poses
 
 
-def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) -> dict:
-    """Runs the study (see the module docstring); writes DIR/study.json, Mod1..Mod5.osim, tables,
-    figures and report.html; returns study.json's content."""
-    from tqdm.auto import tqdm
-
-    from musdisc.gait_inputs import prepare_coordinates
-    from musdisc.io.motion import read_motion
-    from musdisc.io.osim import read_osim
+def _discretise(cfg: StudyConfig, ds: Dataset, link, poses, bar, groups: dict) -> tuple[dict, dict]:
+    """Per muscle: convergence of the moments about the centres of the (movable) joints it spans
+    at every pose; its level counts. Returns (per_muscle facts, cores)."""
     from musdisc.lines import build as build_core
-    from musdisc.rom import link_dataset
 
-    model = read_osim(cfg.model)
-    ds, bundles = merge_bundles(model, cfg.model, cfg.sides)
-    link = link_dataset(ds)
-    km = link.km
-    _, q, _, _ = prepare_coordinates(read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze")
-    poses = _walking_poses(km, q)
     qs = np.array([p.q for p in poses])
-    import time
-
-    t_start = time.perf_counter()
-    bar = tqdm(total=len(ds.muscles) + 6, desc="study", unit="step", disable=not progress)
-    per_muscle = {}
-    cores = {}
+    jtype = {j["name"]: j.get("type", "") for j in link.km.model["joints"]}
+    per_muscle, cores = {}, {}
     for m in ds.muscles:
         bar.set_postfix_str(m.name)
         core = build_core(m)
         cores[m.name] = core
-        centres = link.joint_centres(m)
+        # a weld (TLEM's patella on the tibia, the fixed subtalar joint) is not a joint a muscle moves
+        centres = [c for c in link.joint_centres(m) if not jtype.get(c.name, "").startswith("Weld")]
+        force = m.pcsa_m2 * cfg.tension_pa if cfg.case == "tlem2" else m.max_force_n
         res = core.convergence(
-            m.max_force_n,
+            force,
             poses=link.transforms(m, qs),
-            refs=np.array([c.point for c in centres]),
+            refs=np.array([c.point for c in centres]).reshape(-1, 3),
             ref_bodies=[c.side for c in centres],
             tolerance=cfg.tolerance,
             scheme=cfg.scheme,
-            about_refs=True,
+            about_refs=bool(centres),
         )
         conv = [r["n_converged"] if r["n_converged"] is not None else r["n_large"] for r in res]
         n5 = max(conv)
         per_muscle[m.name] = {
-            "bundles": bundles[m.name],
+            **({"bundles": groups[m.name]} if m.name in groups else {}),
+            "max_isometric_force_N": float(force),
             "n_large": res[0]["n_large"],
             "rank": res[0]["rank"],
             "n_converged_per_pose": dict(zip([p.name for p in poses], conv, strict=True)),
+            "not_converged": [p.name for p, r in zip(poses, res, strict=True) if r["n_converged"] is None],
             "levels": level_counts(core, 1, n5, cfg.levels, cfg.scheme),
             "joint_centres": [c.name for c in centres],
         }
         bar.update(1)
+    return per_muscle, cores
+
+
+def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) -> dict:
+    """Runs the study (see the module docstring); writes DIR/study.json, Mod1..Mod5.osim, tables,
+    figures and report.html; returns study.json's content."""
+    import time
+
+    from tqdm.auto import tqdm
+
+    from musdisc.io.osim import read_osim
+    from musdisc.rom import link_dataset
+
+    t_start = time.perf_counter()
+    model = read_osim(cfg.model)
+    ds, groups = study_dataset(cfg, model)
+    link = link_dataset(ds)
+    km = link.km
+    n_models = len(cfg.levels) + 3
+    if cfg.case == "tlem2":
+        from musdisc.body_match import match_gait
+
+        match = match_gait(
+            cfg.model,
+            cfg.ik,
+            cfg.external_loads,
+            km,
+            t0=cfg.t0,
+            t1=cfg.t1,
+            lowpass=cfg.lowpass,
+            joints=tuple(cfg.joints),
+        )
+        q = match.q
+    else:
+        from musdisc.gait_inputs import prepare_coordinates
+        from musdisc.io.motion import read_motion
+
+        match = None
+        _, q, _, _ = prepare_coordinates(read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze")
+    poses = _walking_poses(km, q)
+    bar = tqdm(total=len(ds.muscles) + n_models, desc="study", unit="step", disable=not progress)
+    per_muscle, cores = _discretise(cfg, ds, link, poses, bar, groups)
     t_disc = time.perf_counter() - t_start
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tmp_models = Path(tempfile.mkdtemp(prefix=".study-", dir=out))
-    if cfg.reserves is not None:
-        cfg.actuators = write_actuators_with_reserves(
-            cfg.actuators, model, cfg.reserves, tmp_models / "actuators.xml"
-        )
     try:
-        return _run_levels(
-            cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar, t_disc
-        )
+        if cfg.case == "tlem2":
+            rows, curves, models, pct, extra = _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar)
+        else:
+            if cfg.reserves is not None:
+                cfg.actuators = write_actuators_with_reserves(
+                    cfg.actuators, model, cfg.reserves, tmp_models / "actuators.xml"
+                )
+            rows, curves, models, pct, extra = _gait2392_levels(
+                cfg, tmp_models, model, ds, groups, link, cores, per_muscle, bar
+            )
+        bar.close()
+        result = _result(cfg, rows, curves, models, pct, poses, per_muscle)
+        result.update(extra)
+        for f in tmp_models.iterdir():
+            f.replace(out / ("study_actuators.xml" if f.name == "actuators.xml" else f.name))
+        tmp_models.rmdir()
     except BaseException:
         import shutil
 
         shutil.rmtree(tmp_models, ignore_errors=True)
         raise
+    if cfg.case == "gait2392" and cfg.reserves is not None:
+        cfg.actuators = out / "study_actuators.xml"
+        result["actuators"] = str(cfg.actuators)
+    result["timing_s"] = {
+        "discretisation": t_disc,
+        "models_and_gait_runs": time.perf_counter() - t_start - t_disc,
+        **extra.get("timing_parts_s", {}),
+    }
+    result.pop("timing_parts_s", None)
+    write_text(out / "study.json", json.dumps(result, indent=1))
+    _tables_and_report(result, out)
+    return result
 
 
-def _run_levels(
-    cfg, out, tmp_models, model, ds, bundles, link, cores, per_muscle, poses, bar, t_disc
-) -> dict:
-    import time
+def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
+    """One muscle of one level as a DiscretisedMuscle."""
+    from musdisc.osim_writer import DiscretisedMuscle
 
-    t_start = time.perf_counter()
+    pts = core.lines(n, cfg.scheme)
+    local, body_names = link.lines_in_body_frames(m, pts)
+    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
+    if facts is not None:
+        # TLEM: a via on a third segment (gastrocnemius' tibial vias) goes back on that segment
+        for k, seg in enumerate(facts.via_segments):
+            j = k + 1
+            if body_names[j] != seg:
+                x = np.linalg.inv(link.x_db[seg])
+                local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
+                body_names[j] = seg
+        ratios = length / facts.element_length_m
+        # ideal force generators from zero (the chapter's static optimisation): OpenSim's 1%
+        # minimum activation of a Thelen muscle would add 1% of PCSA x 1 N/mm^2 for every line
+        props = {"pennation_angle_at_optimal": facts.pennation_rad, "minimum_activation": 0.0}
+        base = (facts.fibre_length_m, facts.tendon_slack_length_m)
+        force = m.pcsa_m2 * cfg.tension_pa
+    else:
+        ratios = length / template["length"]
+        props = {}
+        base = (template["optimal_fiber_length"], template["tendon_slack_length"])
+        force = m.max_force_n
+    return DiscretisedMuscle(
+        name=m.name,
+        lines=local,
+        bodies=tuple(body_names),
+        max_isometric_force=force,
+        shares=np.asarray(core.line_shares(n, cfg.scheme)),
+        template=bundles[0] if bundles else None,
+        replaces=tuple(bundles),
+        properties=props,
+        # every line keeps the template's fibre-to-tendon proportions: its optimal fibre and
+        # tendon slack lengths scale with its length over the template's
+        line_properties=tuple(
+            {"optimal_fiber_length": base[0] * r, "tendon_slack_length": base[1] * r} for r in ratios
+        ),
+    )
+
+
+def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscle, bar):
     from musdisc.gait import run_gait
-    from musdisc.osim_writer import DiscretisedMuscle, write_discretised_osim
+    from musdisc.osim_writer import write_discretised_osim
 
     level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
-    single = [mu["name"] for mu in model["muscles"] if not any(mu["name"] in b for b in bundles.values())]
+    merged = {b for v in bundles.values() for b in v}
+    single = [mu["name"] for mu in model["muscles"] if mu["name"] not in merged]
     lengths, _ = link.km.lengths_and_moment_arms(link.km.default_pose)
     template_props = {
         mu["name"]: {
@@ -422,31 +601,8 @@ def _run_levels(
             dm = []
             for m in ds.muscles:
                 n = per_muscle[m.name]["levels"][k]
-                core = cores[m.name]
-                pts = core.lines(n, cfg.scheme)
-                local, body_names = link.lines_in_body_frames(m, pts)
                 tpl = template_props[bundles[m.name][0]]
-                ratios = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1) / tpl["length"]
-                dm.append(
-                    DiscretisedMuscle(
-                        name=m.name,
-                        lines=local,
-                        bodies=tuple(body_names),
-                        max_isometric_force=m.max_force_n,
-                        shares=np.asarray(core.line_shares(n, cfg.scheme)),
-                        template=bundles[m.name][0],
-                        replaces=tuple(bundles[m.name]),
-                        # every line keeps the template's fibre-to-tendon proportions: its optimal
-                        # fibre and tendon slack lengths scale with its length over the template's
-                        line_properties=tuple(
-                            {
-                                "optimal_fiber_length": tpl["optimal_fiber_length"] * r,
-                                "tendon_slack_length": tpl["tendon_slack_length"] * r,
-                            }
-                            for r in ratios
-                        ),
-                    )
-                )
+                dm.append(_level_muscle(cfg, m, cores[m.name], n, link, template=tpl, bundles=bundles[m.name]))
                 counts[m.name] = n
             counts.update({s: 1 for s in single})
             path = tmp_models / f"{name}.osim"
@@ -462,8 +618,7 @@ def _run_levels(
             joints=list(cfg.joints),
         )
         pct = 100 * (r.times - r.times[0]) / (r.times[-1] - r.times[0])
-        res_bw = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_n
-        curves[name] = res_bw
+        curves[name] = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_n
         rows.append(
             {
                 "level": name if k is not None else "published (gait2392, 43 per leg)",
@@ -473,8 +628,76 @@ def _run_levels(
             }
         )
         bar.update(1)
-    bar.close()
-    # peaks: positions from Mod5, every level's own local maximum near them
+    return rows, curves, models, pct, {}
+
+
+def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
+    """TLEM 2.0: every level written on the landmark-built leg (DIR/tlem2_leg.osim) and run with
+    the body-matched trial (:mod:`musdisc.body_match`); the published row is the 166 elements."""
+    import time
+
+    from musdisc.body_match import run_matched
+    from musdisc.io.tlem import read_tlem
+    from musdisc.osim_model import write_model_osim
+    from musdisc.osim_writer import write_discretised_osim
+    from musdisc.tlem_elements import element_lines, part_facts
+
+    tables = read_tlem(cfg.tlem)
+    facts = part_facts(tables)
+    base = write_model_osim(link.km.model, tmp_models / "tlem2_leg.osim", notes="musdisc study base model")
+    level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
+    models = [(name, k) for k, name in enumerate(level_names)] + [("published", None)]
+    rows, curves, gait_s = [], {}, {}
+    elements, element_notes = element_lines(tables, cfg.tension_pa)
+    selected = {m.name for m in ds.muscles}
+    for name, k in models:
+        bar.set_postfix_str(name)
+        if k is None:
+            dm = [e for e in elements if e.name.rsplit("_e", 1)[0] in selected]
+            counts = {m: sum(1 for e in dm if e.name.rsplit("_e", 1)[0] == m) for m in per_muscle}
+        else:
+            dm, counts = [], {}
+            for m in ds.muscles:
+                n = per_muscle[m.name]["levels"][k]
+                dm.append(_level_muscle(cfg, m, cores[m.name], n, link, facts=facts[m.name]))
+                counts[m.name] = n
+        path = tmp_models / f"{name}.osim"
+        write_discretised_osim(base, path, dm, notes=f"musdisc study {cfg.name}: {name}")
+        t = time.perf_counter()
+        r = run_matched(path, match, reserves=cfg.reserves)
+        gait_s[name] = time.perf_counter() - t
+        curves[name] = r.contact_bw
+        rows.append(
+            {
+                "level": name if k is not None else f"published (TLEM 2.0, {len(dm)} elements)",
+                "total_lines": int(sum(counts.values())),
+                "lines_per_muscle": counts,
+                "status": {s: r.status.count(s) for s in sorted(set(r.status))},
+                "max_residual_N_m": float(np.max(r.residual)),
+                "reserve_peak_N_m": float(np.abs(r.forces[:, len(r.muscle_names) :]).max())
+                if r.actuator_names
+                else 0.0,
+            }
+        )
+        bar.update(1)
+    pct = 100 * (match.times - match.times[0]) / (match.times[-1] - match.times[0])
+    extra = {
+        "body_match": {
+            **match.scale,
+            "volunteer_mass_kg": match.volunteer_mass_kg,
+            "cadaver_body_mass_kg": match.body_mass_kg,
+            "notes": match.notes + element_notes,
+        },
+        "timing_parts_s": {f"gait_{k}": v for k, v in gait_s.items()},
+        "tension_N_per_mm2": cfg.tension_pa / 1e6,
+    }
+    return rows, curves, models, pct, extra
+
+
+def _result(cfg, rows, curves, models, pct, poses, per_muscle) -> dict:
+    """study.json: the peaks of Mod5 (first and second for hip and knee), every level's own local
+    maximum near each, and the relative errors against Mod5."""
+    level_names = [n for n, k in models if k is not None]
     mod5 = curves[level_names[-1]]
     joints_out = {}
     for jk, j in enumerate(cfg.joints):
@@ -485,17 +708,8 @@ def _run_levels(
         row["joints"] = {}
         for jk, j in enumerate(cfg.joints):
             kind, idx = joints_out[j]
-            peaks = []
-            for i in idx:
-                lo, hi = max(0, i - 3), min(len(pct), i + 4)
-                w = curves[name][lo:hi, jk]
-                ii = lo + int(np.argmax(w))
-                f, f5 = float(curves[name][ii, jk]), float(mod5[i, jk])
-                peaks.append(
-                    {"peak_BW": f, "t_percent": float(pct[ii]), "rel_error_pct": 100 * (f5 - f) / f5}
-                )
-            row["joints"].setdefault(kind, peaks)
-    result = {
+            row["joints"].setdefault(kind, peak_errors(curves[name][:, jk], mod5[:, jk], idx, pct))
+    return {
         "study": cfg.name,
         "case": cfg.case,
         "source": cfg.source,
@@ -505,24 +719,26 @@ def _run_levels(
         "poses": [p.name for p in poses],
         "muscles": per_muscle,
         "levels": rows,
-        "percent": pct.tolist(),
-        "curves_BW": {name: curves[name].tolist() for name, _ in models},
+        "percent": np.asarray(pct).tolist(),
+        "curves_BW": {name: np.asarray(curves[name]).tolist() for name, _ in models},
         "joints": list(cfg.joints),
         "actuators": None if cfg.actuators is None else str(cfg.actuators),
         "reserves_N_m": cfg.reserves,
         "thesis": {"Mod1_lines": 68, "Mod5_lines": 344, "max_error_hip_knee_pct": 14, "ankle_error_pct": 1},
         "orthoload_hip_pct_BW": _orthoload(),
     }
-    for f in tmp_models.iterdir():
-        f.replace(out / ("study_actuators.xml" if f.name == "actuators.xml" else f.name))
-    if cfg.reserves is not None:
-        cfg.actuators = out / "study_actuators.xml"
-        result["actuators"] = str(cfg.actuators)
-    tmp_models.rmdir()
-    result["timing_s"] = {"discretisation": t_disc, "models_and_gait_runs": time.perf_counter() - t_start}
-    write_text(out / "study.json", json.dumps(result, indent=1))
-    _tables_and_report(result, out)
-    return result
+
+
+def peak_errors(curve, ref, idx, pct, window: int = 3) -> list[dict]:
+    """At each peak index of the reference curve ``ref`` (Mod5): the local maximum of ``curve``
+    within ``window`` frames, its time (% of the window) and (F_ref - F) / F_ref in %."""
+    out = []
+    for i in idx:
+        lo, hi = max(0, i - window), min(len(pct), i + window + 1)
+        ii = lo + int(np.argmax(curve[lo:hi]))
+        f, f5 = float(curve[ii]), float(ref[i])
+        out.append({"peak_BW": f, "t_percent": float(pct[ii]), "rel_error_pct": 100 * (f5 - f) / f5})
+    return out
 
 
 def _orthoload() -> dict | None:

@@ -217,7 +217,9 @@ pub struct SoFrame {
 }
 
 /// Static optimisation of p frames (q, qd, qdd (p, nc)); `rows`: the coordinates whose
-/// generalised force is matched (the unlocked ones).
+/// generalised force is matched (the unlocked ones). `tau` (p, nc), when given, is the
+/// generalised force to match instead of the model's own inverse dynamics (for a model driven
+/// by another body's net joint moments, as the body-matched study does).
 #[allow(clippy::too_many_arguments)]
 pub fn static_optimization(
     model: &Model,
@@ -228,9 +230,19 @@ pub fn static_optimization(
     actuators: &[ActuatorSpec],
     muscle_bounds: (&[f64], &[f64]),
     rows: &[usize],
+    tau: Option<&[f64]>,
 ) -> Result<Vec<SoFrame>, Error> {
     let np = crate::dynamics::check_states(model, q, qd, qdd)?;
     let (nc, nm, na) = (model.n_coordinates(), model.n_muscles(), actuators.len());
+    if let Some(t) = tau {
+        if t.len() != np * nc {
+            return Err(crate::error::KinematicsError::PoseShape {
+                expected: np * nc,
+                got: t.len(),
+            }
+            .into());
+        }
+    }
     let n = nm + na;
     let f0: Vec<f64> = model
         .spec
@@ -256,6 +268,7 @@ pub fn static_optimization(
     let chunk = (np / (2 * rayon::current_num_threads()).max(1)).max(1);
     let starts: Vec<usize> = (0..np).step_by(chunk).collect();
     let empty = Vec::new();
+    let tau_override = tau;
     let out: Vec<Vec<SoFrame>> = starts
         .par_iter()
         .map(|&s| {
@@ -267,7 +280,7 @@ pub fn static_optimization(
             for p in s..(s + chunk).min(np) {
                 let r = p * nc..(p + 1) * nc;
                 let l = loads.get(p).unwrap_or(&empty);
-                let tau = inverse_dynamics_frame(
+                let mut tau = inverse_dynamics_frame(
                     model,
                     &q[r.clone()],
                     &qd[r.clone()],
@@ -275,6 +288,9 @@ pub fn static_optimization(
                     l,
                     &mut ws,
                 );
+                if let Some(t) = tau_override {
+                    tau.copy_from_slice(&t[r.clone()]);
+                }
                 // workspace is at q: muscle moment arms and actuator columns
                 let mut a = DMatrix::zeros(rows.len(), n);
                 for m in 0..nm {

@@ -919,8 +919,9 @@ impl Kinematics {
     /// Static optimisation (min sum a^2, ideal force generators): dict with controls (p, m + k)
     /// (muscles then actuators), forces (p, m + k) (N or N m), tau (p, n_coordinates), status
     /// (p,) str, residual (p,), iterations (p,). actuators_json: list of actuator dicts; rows:
-    /// the coordinate indices whose generalised force is matched.
-    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_lower=None, muscle_upper=None))]
+    /// the coordinate indices whose generalised force is matched; tau (p, n_coordinates) N m or
+    /// N, when given, replaces the model's own inverse dynamics as the force to match.
+    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_lower=None, muscle_upper=None, tau=None))]
     #[allow(clippy::too_many_arguments)]
     fn static_optimization<'py>(
         &self,
@@ -934,6 +935,7 @@ impl Kinematics {
         load_bodies: Option<Vec<usize>>,
         muscle_lower: Option<Vec<f64>>,
         muscle_upper: Option<Vec<f64>>,
+        tau: Option<PyReadonlyArray2<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let nmus = self.inner.n_muscles();
         let lower = muscle_lower.unwrap_or_else(|| vec![0.0; nmus]);
@@ -957,6 +959,16 @@ impl Kinematics {
         let acts: Vec<ActuatorSpec> = serde_json::from_str(&actuators_json)
             .map_err(|e| errors::ModelError::new_err(format!("actuators: {e}")))?;
         let per_frame = loads_of(loads, load_bodies, np, self.inner.n_bodies())?;
+        let tau = match tau {
+            None => None,
+            Some(t) => {
+                let (nt, t) = poses_array(&t, nc)?;
+                if nt != np {
+                    return Err(shape_err("tau", &format!("({np}, {nc}) like q"), &[nt, nc]));
+                }
+                Some(t)
+            }
+        };
         let m = self.inner.clone();
         let frames = run(py, move || {
             gait::static_optimization(
@@ -968,6 +980,7 @@ impl Kinematics {
                 &acts,
                 (&lower, &upper),
                 &rows,
+                tau.as_deref(),
             )
         })?;
         let n = frames.first().map(|f| f.controls.len()).unwrap_or(0);
