@@ -37,7 +37,11 @@ def _match(target):
     from musdisc.body_match import match_gait
 
     return match_gait(
-        G / "subject01_simbody.osim", G / "subject01_walk1_ik.mot", G / "subject01_walk1_grf.xml", target, **WINDOW
+        G / "subject01_simbody.osim",
+        G / "subject01_walk1_ik.mot",
+        G / "subject01_walk1_grf.xml",
+        target,
+        **WINDOW,
     )
 
 
@@ -58,14 +62,22 @@ def test_volunteer_matched_onto_itself_gives_its_own_joint_reactions(volunteer, 
         if c.get("locked"):
             continue
         a = ET.SubElement(objects, "CoordinateActuator", {"name": f"reserve_{c['name']}"})
-        for tag, text in (("coordinate", c["name"]), ("optimal_force", "1.0"), ("min_control", "-infinity"),
-                          ("max_control", "infinity")):
+        for tag, text in (
+            ("coordinate", c["name"]),
+            ("optimal_force", "1.0"),
+            ("min_control", "-infinity"),
+            ("max_control", "infinity"),
+        ):
             ET.SubElement(a, tag).text = text
     act = tmp_path / "reserves.xml"
     ET.ElementTree(root).write(act)
     g = run_gait(
-        G / "subject01_simbody.osim", G / "subject01_walk1_ik.mot", G / "subject01_walk1_grf.xml",
-        actuators_xml=act, joints=list(m.joints), **WINDOW,
+        G / "subject01_simbody.osim",
+        G / "subject01_walk1_ik.mot",
+        G / "subject01_walk1_grf.xml",
+        actuators_xml=act,
+        joints=list(m.joints),
+        **WINDOW,
     )
     full = np.linalg.norm(g.reactions[:, :, :3], axis=2) / g.body_weight_n
     assert r.status == g.status
@@ -93,14 +105,18 @@ def test_tlem_scales_follow_the_tables(volunteer):
     knee, ankle = tables.joint("knee"), tables.joint("talocrural")
     thigh = np.linalg.norm(knee.centre_in_parent - tables.joint("hip").centre_in_child)
     shank = np.linalg.norm(ankle.centre_in_parent - knee.centre_in_child)
-    assert m.scale["cadaver_thigh_m"] == pytest.approx(thigh) and m.scale["cadaver_shank_m"] == pytest.approx(shank)
+    assert m.scale["cadaver_thigh_m"] == pytest.approx(thigh) and m.scale["cadaver_shank_m"] == pytest.approx(
+        shank
+    )
     assert np.allclose(m.tau, m.volunteer_tau * m.scale["mass_ratio"] * m.scale["length_ratio"])
     assert np.allclose(m.interseg, m.volunteer_interseg * m.scale["mass_ratio"])
     # in body weights the intersegmental force is the volunteer's
     bw_v = 72.6 * 9.80665
     assert np.allclose(m.interseg / m.body_weight_n, m.volunteer_interseg / bw_v)
     # joint angles: the volunteer's own, by name
-    _, q, _, _ = prepare_coordinates(read_motion(G / "subject01_walk1_ik.mot"), md, 0.5, 1.6, 6.0, tool="analyze")
+    _, q, _, _ = prepare_coordinates(
+        read_motion(G / "subject01_walk1_ik.mot"), md, 0.5, 1.6, 6.0, tool="analyze"
+    )
     for k, c in enumerate(tkm.coordinate_names):
         assert np.array_equal(m.q[:, k], q[:, vkm.coordinate_names.index(c)])
 
@@ -125,13 +141,14 @@ def test_static_optimisation_balances_the_scaled_moments(tmp_path):
     md = read_osim(tmp_path / "elements.osim")
     assert len(md["muscles"]) == 166
     m = _match(tkm)
-    r = run_matched(md, m, reserves=1.0)
+    r = run_matched(md, m, reserves=1.0, lower_activation=0.0)
     assert set(r.status) == {"solved"}
     km = KinematicModel(md)
     f0 = np.array([mu["max_isometric_force"] for mu in md["muscles"]])
     assert f0.sum() == pytest.approx(1e6 * sum(a.pcsa_m2 for a in read_tlem(T).architecture.values()))
     nm = len(f0)
     assert np.all(r.forces[:, :nm] >= -1e-9) and np.all(r.forces[:, :nm] <= f0 + 1e-6)
+    assert (r.forces[:, :nm] < 1e-9).any()  # ideal force generators: the zero bound is reached
     h = 1e-6
     for p in range(0, len(m.times), 11):
         arms = np.empty((5, nm))

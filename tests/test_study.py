@@ -127,7 +127,7 @@ def test_window_without_the_data_is_refused_before_any_work(tmp_path, capsys):
     if not EXAMPLE.is_file() or not (shared_data_dir() / "gait2392").is_dir():
         pytest.skip("gait2392 data not found")
     p = tmp_path / "s.toml"
-    p.write_text(EXAMPLE.read_text().replace("t1 = 1.6", "t1 = 9.0"))
+    p.write_text(EXAMPLE.read_text().replace("t1 = 2.0", "t1 = 9.0"))
     out = tmp_path / "o"
     assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
     assert "window" in capsys.readouterr().err and not out.exists()
@@ -148,14 +148,15 @@ def test_opensim_cross_check(study, level):
     act = out / "study_actuators.xml"
     assert res["actuators"] == str(act)
     model = out / f"{level}.osim"
-    so = run_static_optimization(model, ik, grf, act, 0.5, 1.6, 6.0)
+    t0, t1 = res["window_s"]
+    so = run_static_optimization(model, ik, grf, act, t0, t1, 6.0)
     jr = run_joint_reaction(
         model,
         ik,
         grf,
         so.forces,
-        0.5,
-        1.6,
+        t0,
+        t1,
         ["hip_r", "knee_r", "ankle_r"],
         ["child"] * 3,
         ["ground"] * 3,
@@ -164,7 +165,7 @@ def test_opensim_cross_check(study, level):
     )
     bw = 72.6 * 9.80665
     curves = np.array(res["curves_BW"][level])
-    assert res["levels"][int(level[-1]) - 1]["status"] == {"solved": 67}
+    assert res["levels"][int(level[-1]) - 1]["status"] == {"solved": len(res["percent"])}
     for k, (j, b) in enumerate((("hip_r", "femur_r"), ("knee_r", "tibia_r"), ("ankle_r", "talus_r"))):
         r = reaction_resultant(jr.table, j, b) / bw
         assert curves[:, k].max() == pytest.approx(r.max(), rel=0.01), j
@@ -187,7 +188,12 @@ def _edited(tmp_path, example: Path, old: str, new: str) -> Path:
         (EXAMPLE, "reserves = 1.0", "reserves = 1.0\ntension_N_per_mm2 = 1", "tlem2"),
         (TLEM_EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["gluteus_maximus"]', "gluteus_maximus"),
         (TLEM_EXAMPLE, "tension_N_per_mm2 = 1.0", "tension_N_per_mm2 = 100", "N/cm^2"),
-        (TLEM_EXAMPLE, 'joints = ["hip_r", "knee_r", "ankle_r"]', 'joints = ["hip_r", "subtalar_r"]', "hip, knee or ankle"),
+        (
+            TLEM_EXAMPLE,
+            'joints = ["hip_r", "knee_r", "ankle_r"]',
+            'joints = ["hip_r", "subtalar_r"]',
+            "hip, knee or ankle",
+        ),
     ],
 )
 def test_bad_studies_are_refused_before_any_work(tmp_path, capsys, example, old, new, message):
@@ -227,12 +233,13 @@ def test_tlem_study_levels_and_published_row(tlem_study):
         assert v["levels"] == sorted(v["levels"]) and v["levels"][0] == 1
         assert v["levels"][-1] == max(v["n_converged_per_pose"].values())
         assert "patella_r" not in v["joint_centres"] and "subtalar_r" not in v["joint_centres"]
-        assert v["max_isometric_force_N"] == pytest.approx(1e6 * tables.pcsa_m2(
-            next(p.name for p in tables.parts if muscle_name(p.name) == m)))
+        assert v["max_isometric_force_N"] == pytest.approx(
+            1e6 * tables.pcsa_m2(next(p.name for p in tables.parts if muscle_name(p.name) == m))
+        )
     # the poses: the reference and the extremes of the five coordinates over the walk
     assert len(res["poses"]) == 11
     for row in res["levels"]:
-        assert row["status"] == {"solved": 67}
+        assert row["status"] == {"solved": len(res["percent"])}
         for kind in ("hip", "knee", "ankle"):
             assert len(row["joints"][kind]) == (1 if kind == "ankle" else 2)
     bm = res["body_match"]
@@ -288,3 +295,96 @@ def test_tlem_models_load_in_opensim_with_our_lengths(tlem_study):
                 model.realizePosition(state)
                 theirs = [muscles.get(m).getLength(state) for m in km.muscle_names]
                 assert np.allclose(ours[p], theirs, rtol=1e-9, atol=1e-12), name
+
+
+def test_a_window_without_two_heel_strikes_is_refused(tmp_path, capsys):
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    p = _edited(tmp_path, EXAMPLE, "t1 = 2.0", "t1 = 1.5")
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "1 heel strike(s)" in err and "0.618" in err and not out.exists(), err
+
+
+class _Data:
+    def __init__(self, cols):
+        self.cols = cols
+
+    def column(self, c):
+        return self.cols[c]
+
+
+class _Force:
+    def __init__(self, name, body, cols, expressed=0):
+        self.name, self.applied_to_body, self.force_columns = name, body, cols
+        self.force_expressed_in_body = expressed
+
+
+class _Loads:
+    def __init__(self, t, fy, expressed=0):
+        z = np.zeros_like(t)
+        self.time, self.path = t, Path("loads.xml")
+        self.data = _Data({"fx": z, "fy": fy, "fz": z, "gx": z, "gy": 1000 + z, "gz": z})
+        self.forces = [
+            _Force("right", 2, ("fx", "fy", "fz"), expressed),
+            _Force("left", 3, ("gx", "gy", "gz")),
+        ]
+
+
+def test_foot_contacts_of_an_analytic_force():
+    """Vertical force 400 (1 - cos(2 pi t / 1.2)) - 100 N: it crosses 20 N upwards at
+    t = 1.2 / (2 pi) acos(1 - 120/400) + 1.2 k and downwards symmetrically."""
+    from musdisc.gait_inputs import foot_contacts
+
+    model = {
+        "gravity": [0, -9.81, 0],
+        "bodies": [{"name": n} for n in ("ground", "pelvis", "calcn_r", "calcn_l")],
+    }
+    t = np.linspace(0, 3, 3001)
+    fy = 400 * (1 - np.cos(2 * np.pi * t / 1.2)) - 100
+    on, off = foot_contacts(_Loads(t, fy), model, {"calcn_r"})
+    a = 1.2 / (2 * np.pi) * np.arccos(1 - 120 / 400)
+    assert on == pytest.approx([a, a + 1.2, a + 2.4], abs=1e-5)
+    assert off == pytest.approx([1.2 - a, 2.4 - a], abs=1e-5)
+    with pytest.raises(InputError, match="expressed in calcn_r"):
+        foot_contacts(_Loads(t, fy, expressed=2), model, {"calcn_r"})
+    with pytest.raises(InputError, match="no external force"):
+        foot_contacts(_Loads(t, fy), model, {"toes_r"})
+
+
+def test_peak_errors_follow_a_moved_peak():
+    from musdisc.study import peak_errors
+
+    pct = np.linspace(0, 100, 201)
+    ref = 3 * np.exp(-(((pct - 15) / 6) ** 2)) + 4 * np.exp(-(((pct - 50) / 8) ** 2))
+    # the coarse curve: first peak 10% lower and 5% of the cycle later, second peak 5% higher
+    coarse = 2.7 * np.exp(-(((pct - 20) / 6) ** 2)) + 4.2 * np.exp(-(((pct - 50) / 8) ** 2))
+    idx = find_peaks(ref, pct, 2)
+    got = peak_errors(coarse, ref, idx, pct)
+    f1, f2 = coarse[np.argmin(abs(pct - 20))], coarse[np.argmin(abs(pct - 50))]
+    assert [p["ref_t_percent"] for p in got] == [15.0, 50.0]
+    assert [p["t_percent"] for p in got] == pytest.approx([20.0, 50.0], abs=0.6)
+    assert got[0]["rel_error_pct"] == pytest.approx(100 * (ref[idx[0]] - got[0]["peak_BW"]) / ref[idx[0]])
+    assert got[0]["peak_BW"] == pytest.approx(f1, rel=1e-3) and got[1]["peak_BW"] == pytest.approx(
+        f2, rel=1e-3
+    )
+    assert got[0]["rel_error_pct"] == pytest.approx(10.0, abs=0.5) and got[1]["rel_error_pct"] < 0
+    assert all(p["rel_error_pct"] == 0 for p in peak_errors(ref, ref, idx, pct))
+
+
+def test_the_cycle_runs_from_heel_strike_to_heel_strike(study):
+    from musdisc.gait_inputs import foot_contacts
+    from musdisc.io.loads import read_external_loads
+    from musdisc.io.osim import read_osim
+
+    out, res = study
+    g = shared_data_dir() / "gait2392"
+    model = read_osim(g / "subject01_simbody.osim")
+    on, off = foot_contacts(
+        read_external_loads(g / "subject01_walk1_grf.xml", model), model, {"calcn_r", "toes_r"}
+    )
+    assert res["cycle_s"] == pytest.approx([on[0], on[1]]) and 0.5 < on[0] < on[1] < 2.0
+    assert 55 < res["toe_off_percent"] < 70  # stance is ~60% of a walking cycle
+    pct = np.array(res["percent"])
+    assert -2 < pct[0] <= 0.5 and 99 <= pct[-1] < 101

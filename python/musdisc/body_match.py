@@ -108,9 +108,7 @@ def _joint(model: dict, name: str, where: str) -> dict:
     for j in model["joints"]:
         if j["name"] == name:
             return j
-    raise InputError(
-        f"{where}: no joint {name!r}; it has {', '.join(j['name'] for j in model['joints'])}"
-    )
+    raise InputError(f"{where}: no joint {name!r}; it has {', '.join(j['name'] for j in model['joints'])}")
 
 
 def _centres(km: KinematicModel, names: list[str], where: str) -> np.ndarray:
@@ -157,7 +155,9 @@ def match_gait(
     loads = read_external_loads(loads_xml, vm)
     lg, lb = _loads_in_ground(vkm, loads, times, q)
     tau_v = np.asarray(vkm.core.inverse_dynamics(q, qd, qdd, lg, lb))
-    jidx = [[j["name"] for j in vm["joints"]].index(_joint(vm, n, str(volunteer_model))["name"]) for n in joints]
+    jidx = [
+        [j["name"] for j in vm["joints"]].index(_joint(vm, n, str(volunteer_model))["name"]) for n in joints
+    ]
     nm = len(vkm.muscle_names)
     p = len(times)
     reac = np.asarray(
@@ -200,9 +200,11 @@ def match_gait(
     }
     notes = [
         f"joint angles: {', '.join(target.coordinate_names)} taken from {Path(ik).name} by name",
-        f"mass ratio {mass_ratio:.3f} (cadaver leg {m_t:.2f} kg / volunteer right leg {m_v:.2f} kg): cadaver body "
+        f"mass ratio {mass_ratio:.3f} (cadaver leg {m_t:.2f} kg / volunteer right leg {m_v:.2f} kg): "
+        "cadaver body "
         f"mass {body_mass:.1f} kg from the volunteer's {vmass:.1f} kg",
-        f"length ratio {length_ratio:.3f} (leg hip-knee-ankle {thigh_t + shank_t:.3f} m / {thigh_v + shank_v:.3f} m; "
+        f"length ratio {length_ratio:.3f} (leg hip-knee-ankle {thigh_t + shank_t:.3f} m / "
+        f"{thigh_v + shank_v:.3f} m; "
         f"thigh {thigh_t / thigh_v:.3f}, shank {shank_t / shank_v:.3f})",
         f"net joint moments x {mass_ratio * length_ratio:.3f}, intersegmental forces x {mass_ratio:.3f} "
         "(in the child segment's frame)",
@@ -227,10 +229,16 @@ def match_gait(
 
 
 def run_matched(
-    model: str | Path | dict, match: BodyMatch, *, reserves: float | None = None
+    model: str | Path | dict,
+    match: BodyMatch,
+    *,
+    reserves: float | None = None,
+    lower_activation: float | None = None,
 ) -> MatchedGait:
     """Static optimisation and contact forces of the cadaver ``model`` (a .osim path or a read
-    model dict with the same coordinates as ``match``) over the matched trial."""
+    model dict with the same coordinates as ``match``) over the matched trial. Muscle activations
+    are bounded as OpenSim bounds them (:func:`musdisc.gait.muscle_control_bounds`: 0.01 for a
+    Thelen or Millard muscle), or from ``lower_activation`` (e.g. 0: ideal force generators) to 1."""
     import time
 
     from musdisc.gait import muscle_control_bounds
@@ -240,7 +248,8 @@ def run_matched(
     km = KinematicModel(md, source=str(model) if not isinstance(model, dict) else md.get("source", ""))
     if km.coordinate_names != match.coordinates:
         raise InputError(
-            f"{km.source}: coordinates {km.coordinate_names} differ from the matched trial's {match.coordinates}"
+            f"{km.source}: coordinates {km.coordinate_names} differ from the matched trial's "
+            f"{match.coordinates}"
         )
     acts = []
     if reserves is not None:
@@ -258,6 +267,8 @@ def run_matched(
         ]
     acts_json = json.dumps(acts)
     lower, upper = muscle_control_bounds(md)
+    if lower_activation is not None:
+        lower, upper = [float(lower_activation)] * len(lower), [1.0] * len(upper)
     rows = [i for i, c in enumerate(md["coordinates"]) if not c.get("locked", False)]
     t = time.perf_counter()
     so = km.core.static_optimization(

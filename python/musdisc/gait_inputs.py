@@ -101,7 +101,7 @@ def opensim_pad(a: np.ndarray, n_pad: int) -> np.ndarray:
     if n_pad < 0 or n_pad > n - 1:
         raise ValueError(f"pad size {n_pad} must be between 0 and {n - 1} (the number of rows - 1)")
     pre = 2.0 * a[0] - a[n_pad:0:-1]
-    post = 2.0 * a[-1] - a[n - 2:n - 2 - n_pad:-1] if n_pad < n - 1 else 2.0 * a[-1] - a[n - 2::-1]
+    post = 2.0 * a[-1] - a[n - 2 : n - 2 - n_pad : -1] if n_pad < n - 1 else 2.0 * a[-1] - a[n - 2 :: -1]
     return np.concatenate([pre, a, post])
 
 
@@ -110,8 +110,14 @@ def _butter3(T: float, fc: float) -> tuple[np.ndarray, np.ndarray]:
     wa2, wa3 = wa * wa, wa * wa * wa
     den = (wa + 1.0) * (wa * wa + wa + 1.0)
     b = np.array([wa3, 3 * wa3, 3 * wa3, wa3]) / den
-    a = np.array([1.0, (3 * wa3 + 2 * wa2 - 2 * wa - 3) / den, (3 * wa3 - 2 * wa2 - 2 * wa + 3) / den,
-                  (wa - 1) * (wa2 - wa + 1) / den])
+    a = np.array(
+        [
+            1.0,
+            (3 * wa3 + 2 * wa2 - 2 * wa - 3) / den,
+            (3 * wa3 - 2 * wa2 - 2 * wa + 3) / den,
+            (wa - 1) * (wa2 - wa + 1) / den,
+        ]
+    )
     return b, a
 
 
@@ -135,8 +141,12 @@ def lowpass_iir(signal: np.ndarray, dt: float, fc: float) -> np.ndarray:
         raise ValueError(f"{len(x)} samples: the IIR filter needs at least 4")
     fs = 1.0 / dt
     if fc >= 0.5 * fs:
-        warnings.warn(f"cut-off {fc} Hz is not below half the sampling rate ({0.5 * fs:.4g} Hz); "
-                      f"using {0.49 * fs:.4g} Hz as OpenSim does", FilterWarning, stacklevel=2)
+        warnings.warn(
+            f"cut-off {fc} Hz is not below half the sampling rate ({0.5 * fs:.4g} Hz); "
+            f"using {0.49 * fs:.4g} Hz as OpenSim does",
+            FilterWarning,
+            stacklevel=2,
+        )
         fc = 0.49 * fs
     b, a = _butter3(dt, fc)
     cols = x.reshape(len(x), -1)
@@ -262,3 +272,47 @@ def prepare_coordinates(
         qddot = natural_spline(times, u, 5)(times[sel], 1)
     return times[sel].copy(), q, qdot, qddot
 
+
+def heel_strikes(loads, model: dict, foot_bodies: set[str], threshold_n: float = 20.0) -> np.ndarray:
+    """Times (s) at which the vertical ground reaction on ``foot_bodies`` (names of the bodies the
+    foot's ExternalForces are applied to, e.g. {"calcn_r", "toes_r"}) rises through ``threshold_n``
+    newtons, linearly interpolated between samples. Vertical is minus the model's gravity; the
+    forces must be expressed in ground (an InputError says so otherwise)."""
+    return foot_contacts(loads, model, foot_bodies, threshold_n)[0]
+
+
+def foot_contacts(
+    loads, model: dict, foot_bodies: set[str], threshold_n: float = 20.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(heel strikes, toe-offs) s: the times the vertical ground reaction on ``foot_bodies`` rises
+    through and falls through ``threshold_n`` (see :func:`heel_strikes`)."""
+    from musdisc.errors import InputError
+
+    up = -np.asarray(model.get("gravity") or [0.0, -9.80665, 0.0], float)
+    up /= np.linalg.norm(up)
+    names = [b["name"] for b in model["bodies"]]
+    vertical = np.zeros(len(loads.time))
+    used = []
+    for f in loads.forces:
+        if names[f.applied_to_body] not in foot_bodies or f.force_columns is None:
+            continue
+        if f.force_expressed_in_body != 0:
+            raise InputError(
+                f"{loads.path}: {f.name} is expressed in {names[f.force_expressed_in_body]}; heel strikes "
+                "are "
+                'found from ground-expressed forces (give t0 and t1 of one cycle and cycle = "window")'
+            )
+        vertical += np.column_stack([loads.data.column(c) for c in f.force_columns]) @ up
+        used.append(f.name)
+    if not used:
+        raise InputError(
+            f"{loads.path}: no external force is applied to {', '.join(sorted(foot_bodies))}; heel strikes "
+            'cannot be found (give t0 and t1 of one cycle and cycle = "window")'
+        )
+    t = loads.time
+    on = vertical > threshold_n
+
+    def crossing(k: np.ndarray) -> np.ndarray:
+        return t[k] + (threshold_n - vertical[k]) / (vertical[k + 1] - vertical[k]) * (t[k + 1] - t[k])
+
+    return crossing(np.flatnonzero(~on[:-1] & on[1:])), crossing(np.flatnonzero(on[:-1] & ~on[1:]))

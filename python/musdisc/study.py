@@ -66,6 +66,7 @@ STUDY_KEYS = (
     "tlem",
     "tension_N_per_mm2",
     "muscles",
+    "cycle",
 )
 CASES = ("gait2392", "tlem2")
 
@@ -97,6 +98,13 @@ class StudyConfig:
     #: the muscles to re-discretise (None: all); the others keep one line (gait2392) or are
     #: left out (tlem2)
     muscles: tuple[str, ...] | None = None
+    #: "heel-strike": the analysed cycle runs from the first to the second heel strike of the
+    #: studied leg within t0-t1; "window": t0-t1 is taken as one cycle
+    cycle: str = "heel-strike"
+    #: (start, end) s of the gait cycle the curves are normalised to
+    cycle_s: tuple[float, float] | None = None
+    #: toe-off of the studied foot within the cycle, s (None: not found)
+    toe_off_s: float | None = None
 
 
 def load_study(path: str | Path) -> StudyConfig:
@@ -154,7 +162,7 @@ def load_study(path: str | Path) -> StudyConfig:
             )
     elif "tlem" in t or "tension_N_per_mm2" in t:
         raise InputError(
-            f"{path}: tlem and tension_N_per_mm2 apply to case = \"tlem2\" only (gait2392's maximum isometric "
+            f'{path}: tlem and tension_N_per_mm2 apply to case = "tlem2" only (gait2392\'s maximum isometric '
             "forces are its own; a merged muscle's is the sum of its bundles')"
         )
     cfg = StudyConfig(
@@ -177,7 +185,10 @@ def load_study(path: str | Path) -> StudyConfig:
         tlem=tlem,
         tension_pa=1e6 * float(t.get("tension_N_per_mm2", 1.0)),
         muscles=None if t.get("muscles") is None else tuple(str(m) for m in t["muscles"]),
+        cycle=str(t.get("cycle", "heel-strike")),
     )
+    if cfg.cycle not in ("heel-strike", "window"):
+        raise InputError(f'{path}: cycle must be "heel-strike" or "window", got {cfg.cycle!r}')
     if not (0.05e6 <= cfg.tension_pa <= 5e6):
         raise ParameterError(
             f"{path}: tension_N_per_mm2 = {cfg.tension_pa / 1e6:g} is not a plausible maximum muscle stress "
@@ -206,7 +217,8 @@ def load_study(path: str | Path) -> StudyConfig:
     kinds = [next((k for k in ("hip", "knee", "ankle") if j.startswith(k)), None) for j in cfg.joints]
     if None in kinds or len(set(kinds)) != len(kinds) or not kinds:
         raise InputError(
-            f"{path}: joints = {list(cfg.joints)}: give one hip, one knee and/or one ankle joint (names starting "
+            f"{path}: joints = {list(cfg.joints)}: give one hip, one knee and/or one ankle joint (names "
+            "starting "
             "with hip, knee or ankle, e.g. hip_r, knee_r, ankle_r), each at most once"
         )
     model = read_osim(cfg.model)
@@ -216,6 +228,36 @@ def load_study(path: str | Path) -> StudyConfig:
         raise InputError(
             f"{path}: joints {', '.join(missing)} are not in {cfg.model}; it has {', '.join(sorted(joints))}"
         )
+    sides = {j.rsplit("_", 1)[-1] for j in cfg.joints}
+    if len(sides) != 1 or not sides <= {"r", "l"}:
+        raise InputError(f"{path}: joints {list(cfg.joints)} must all be of one leg (_r or _l)")
+    side = sides.pop()
+    if cfg.cycle == "heel-strike":
+        from musdisc.gait_inputs import foot_contacts
+        from musdisc.io.loads import read_external_loads
+
+        loads = read_external_loads(cfg.external_loads, model)
+        ankle = next((j for j in model["joints"] if j["name"] == f"ankle_{side}"), None)
+        if ankle is None:
+            raise InputError(
+                f"{path}: {cfg.model} has no joint ankle_{side}, whose child bodies make the foot"
+            )
+        foot = _subtree(model, ankle["child"])
+        hs, offs = foot_contacts(loads, model, foot)
+        inside = [h for h in hs if cfg.t0 - 1e-9 <= h <= cfg.t1 + 1e-9]
+        if len(inside) < 2:
+            raise InputError(
+                f"{path}: the window {cfg.t0}-{cfg.t1} s holds {len(inside)} heel strike(s) of the {side} "
+                "foot; a gait "
+                f"cycle needs two (heel strikes in {cfg.external_loads.name}: "
+                f'{", ".join(f"{h:.3f}" for h in hs) or "none"} s); widen t0-t1 or set cycle = "window"'
+            )
+        cfg.cycle_s = (float(inside[0]), float(inside[1]))
+        cfg.t0, cfg.t1 = cfg.cycle_s
+        off = [o for o in offs if cfg.t0 < o < cfg.t1]
+        cfg.toe_off_s = float(off[0]) if off else None
+    else:
+        cfg.cycle_s = (cfg.t0, cfg.t1)
     ds, _ = study_dataset(cfg, model)
     if cfg.case == "tlem2":
         from musdisc.limb import tlem2_model
@@ -233,11 +275,24 @@ def load_study(path: str | Path) -> StudyConfig:
         if absent:
             what = "merged muscles of " + str(cfg.model) if cfg.case == "gait2392" else f"parts of {cfg.tlem}"
             raise InputError(
-                f"{path}: muscles {', '.join(absent)} are not among the {len(names)} {what}: {', '.join(names)}"
+                f"{path}: muscles {', '.join(absent)} are not among the {len(names)} {what}: "
+                f"{', '.join(names)}"
             )
         if not cfg.muscles:
             raise InputError(f"{path}: muscles = [] selects no muscle; leave it out to take all")
     return cfg
+
+
+def _subtree(model: dict, body: int) -> set[str]:
+    children: dict[int, list[int]] = {}
+    for j in model["joints"]:
+        children.setdefault(j["parent"], []).append(j["child"])
+    out, stack = set(), [body]
+    while stack:
+        b = stack.pop()
+        out.add(model["bodies"][b]["name"])
+        stack.extend(children.get(b, []))
+    return out
 
 
 def study_dataset(cfg: StudyConfig, model: dict | None = None) -> tuple[Dataset, dict[str, list[str]]]:
@@ -486,17 +541,22 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
         from musdisc.io.motion import read_motion
 
         match = None
-        _, q, _, _ = prepare_coordinates(read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze")
+        _, q, _, _ = prepare_coordinates(
+            read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze"
+        )
     poses = _walking_poses(km, q)
     bar = tqdm(total=len(ds.muscles) + n_models, desc="study", unit="step", disable=not progress)
     per_muscle, cores = _discretise(cfg, ds, link, poses, bar, groups)
     t_disc = time.perf_counter() - t_start
     out = Path(out_dir)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     tmp_models = Path(tempfile.mkdtemp(prefix=".study-", dir=out))
     try:
         if cfg.case == "tlem2":
-            rows, curves, models, pct, extra = _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar)
+            rows, curves, models, pct, extra = _tlem_levels(
+                cfg, tmp_models, ds, link, cores, per_muscle, match, bar
+            )
         else:
             if cfg.reserves is not None:
                 cfg.actuators = write_actuators_with_reserves(
@@ -508,26 +568,62 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
         bar.close()
         result = _result(cfg, rows, curves, models, pct, poses, per_muscle)
         result.update(extra)
-        for f in tmp_models.iterdir():
-            f.replace(out / ("study_actuators.xml" if f.name == "actuators.xml" else f.name))
+        result["figure_lines"] = _figure_lines(cfg, per_muscle, cores, link)
+        if cfg.case == "gait2392" and cfg.reserves is not None:
+            result["actuators"] = str(out / "study_actuators.xml")
+        result["timing_s"] = {
+            "discretisation": t_disc,
+            "models_and_gait_runs": time.perf_counter() - t_start - t_disc,
+            **result.pop("timing_parts_s", {}),
+        }
+        # everything is made in the temporary folder first: a failure leaves DIR as it was
+        write_text(tmp_models / "study.json", json.dumps(result, indent=1))
+        _tables_and_report(result, tmp_models)
+        import shutil
+
+        for f in sorted(tmp_models.iterdir()):
+            dest = out / ("study_actuators.xml" if f.name == "actuators.xml" else f.name)
+            if f.is_dir() and dest.is_dir():
+                shutil.rmtree(dest)
+            f.replace(dest)
         tmp_models.rmdir()
     except BaseException:
         import shutil
 
         shutil.rmtree(tmp_models, ignore_errors=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()
         raise
-    if cfg.case == "gait2392" and cfg.reserves is not None:
+    if result["actuators"] is not None and cfg.case == "gait2392" and cfg.reserves is not None:
         cfg.actuators = out / "study_actuators.xml"
-        result["actuators"] = str(cfg.actuators)
-    result["timing_s"] = {
-        "discretisation": t_disc,
-        "models_and_gait_runs": time.perf_counter() - t_start - t_disc,
-        **extra.get("timing_parts_s", {}),
-    }
-    result.pop("timing_parts_s", None)
-    write_text(out / "study.json", json.dumps(result, indent=1))
-    _tables_and_report(result, out)
     return result
+
+
+def _figure_lines(cfg, per_muscle, cores, link, count: int = 6) -> dict:
+    """For the report's 3-D figure: the Mod1 and Mod5 lines ((n, L, 3) m, reference pose, the
+    study's dataset frame) of the ``count`` muscles with the most Mod5 lines, and the centres of
+    the study's joints in that frame."""
+    from musdisc.io.osim_reference import offset_transform
+
+    major = sorted(
+        per_muscle, key=lambda m: (-per_muscle[m]["levels"][-1], -per_muscle[m]["max_isometric_force_N"])
+    )[:count]
+    km = link.km
+    x = km.body_transforms(km.default_pose)[0]
+    centres = {}
+    for j in km.model["joints"]:
+        if j["name"] in cfg.joints:
+            centres[j["name"]] = (x[j["child"]] @ offset_transform(j["child_offset"]))[:3, 3].tolist()
+    return {
+        "muscles": {
+            m: {
+                "Mod1": cores[m].lines(1, cfg.scheme).tolist(),
+                "Mod5": cores[m].lines(per_muscle[m]["levels"][-1], cfg.scheme).tolist(),
+            }
+            for m in major
+        },
+        "joint_centres": centres,
+    }
 
 
 def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
@@ -546,9 +642,7 @@ def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
                 local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
                 body_names[j] = seg
         ratios = length / facts.element_length_m
-        # ideal force generators from zero (the chapter's static optimisation): OpenSim's 1%
-        # minimum activation of a Thelen muscle would add 1% of PCSA x 1 N/mm^2 for every line
-        props = {"pennation_angle_at_optimal": facts.pennation_rad, "minimum_activation": 0.0}
+        props = {"pennation_angle_at_optimal": facts.pennation_rad}
         base = (facts.fibre_length_m, facts.tendon_slack_length_m)
         force = m.pcsa_m2 * cfg.tension_pa
     else:
@@ -602,7 +696,9 @@ def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscl
             for m in ds.muscles:
                 n = per_muscle[m.name]["levels"][k]
                 tpl = template_props[bundles[m.name][0]]
-                dm.append(_level_muscle(cfg, m, cores[m.name], n, link, template=tpl, bundles=bundles[m.name]))
+                dm.append(
+                    _level_muscle(cfg, m, cores[m.name], n, link, template=tpl, bundles=bundles[m.name])
+                )
                 counts[m.name] = n
             counts.update({s: 1 for s in single})
             path = tmp_models / f"{name}.osim"
@@ -617,7 +713,7 @@ def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscl
             lowpass=cfg.lowpass,
             joints=list(cfg.joints),
         )
-        pct = 100 * (r.times - r.times[0]) / (r.times[-1] - r.times[0])
+        pct = _percent(cfg, r.times)
         curves[name] = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_n
         rows.append(
             {
@@ -663,8 +759,13 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
                 counts[m.name] = n
         path = tmp_models / f"{name}.osim"
         write_discretised_osim(base, path, dm, notes=f"musdisc study {cfg.name}: {name}")
+        if k == 0:
+            flexor_arms = _hip_flexor_arms(path)
         t = time.perf_counter()
-        r = run_matched(path, match, reserves=cfg.reserves)
+        # ideal force generators from zero activation (the chapter's static optimisation): the
+        # 1% minimum activation OpenSim imposes on a Thelen muscle would add 1% of PCSA x 1 N/mm^2
+        # on every line (about 1.5 body weights of TLEM's 68 kN in all)
+        r = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0)
         gait_s[name] = time.perf_counter() - t
         curves[name] = r.contact_bw
         rows.append(
@@ -680,7 +781,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
             }
         )
         bar.update(1)
-    pct = 100 * (match.times - match.times[0]) / (match.times[-1] - match.times[0])
+    pct = _percent(cfg, match.times)
     extra = {
         "body_match": {
             **match.scale,
@@ -689,9 +790,34 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
             "notes": match.notes + element_notes,
         },
         "timing_parts_s": {f"gait_{k}": v for k, v in gait_s.items()},
+        "hip_flexor_moment_arms_mm": flexor_arms,
         "tension_N_per_mm2": cfg.tension_pa / 1e6,
     }
     return rows, curves, models, pct, extra
+
+
+def _percent(cfg, times) -> np.ndarray:
+    """% of the gait cycle (cfg.cycle_s) at ``times``."""
+    a, b = cfg.cycle_s if cfg.cycle_s is not None else (times[0], times[-1])
+    return 100 * (np.asarray(times) - a) / (b - a)
+
+
+def _hip_flexor_arms(path: Path) -> dict:
+    """Hip-flexion moment arms (mm) of the iliacus, psoas and rectus femoris lines of a written
+    TLEM model at the neutral pose and at 20 deg of hip extension (late stance): the report
+    discusses them (straight lines without TLEM's wrapping cylinders)."""
+    from musdisc.kinematics import KinematicModel
+
+    km = KinematicModel.from_osim(path)
+    c = km.coordinate_index("hip_flexion_r")
+    q = np.zeros((2, len(km.coordinate_names)))
+    q[1, c] = np.radians(-20.0)
+    _, arms = km.lengths_and_moment_arms(q)
+    return {
+        n: [float(1e3 * arms[0, k, c]), float(1e3 * arms[1, k, c])]
+        for k, n in enumerate(km.muscle_names)
+        if n.startswith(("iliacus", "psoas", "rectus_femoris"))
+    }
 
 
 def _result(cfg, rows, curves, models, pct, poses, per_muscle) -> dict:
@@ -716,6 +842,9 @@ def _result(cfg, rows, curves, models, pct, poses, per_muscle) -> dict:
         "scheme": cfg.scheme,
         "tolerance": cfg.tolerance,
         "window_s": [cfg.t0, cfg.t1],
+        "cycle": cfg.cycle,
+        "cycle_s": list(cfg.cycle_s) if cfg.cycle_s is not None else None,
+        "toe_off_percent": None if cfg.toe_off_s is None else float(_percent(cfg, [cfg.toe_off_s])[0]),
         "poses": [p.name for p in poses],
         "muscles": per_muscle,
         "levels": rows,
@@ -729,15 +858,29 @@ def _result(cfg, rows, curves, models, pct, poses, per_muscle) -> dict:
     }
 
 
-def peak_errors(curve, ref, idx, pct, window: int = 3) -> list[dict]:
-    """At each peak index of the reference curve ``ref`` (Mod5): the local maximum of ``curve``
-    within ``window`` frames, its time (% of the window) and (F_ref - F) / F_ref in %."""
+def peak_errors(curve, ref, idx, pct, separation_pct: float = 20.0) -> list[dict]:
+    """The peaks of ``curve`` paired with the peaks ``idx`` of the reference curve ``ref`` (Mod5),
+    with (F_ref - F) / F_ref in % at each. The curve's own peaks are found as the reference's
+    (:func:`find_peaks`, as many, by time), so a peak that moved shows its own time
+    (``t_percent``); ``ref_t_percent`` is the reference peak's. Where the curve has fewer peaks,
+    its maximum within ``separation_pct / 2`` of the reference peak stands for the missing one."""
+    own = find_peaks(curve, pct, len(idx), separation_pct)
+    if len(own) != len(idx):
+        own = []
+        for i in idx:
+            near = np.flatnonzero(np.abs(pct - pct[i]) <= separation_pct / 2)
+            own.append(int(near[np.argmax(curve[near])]))
     out = []
-    for i in idx:
-        lo, hi = max(0, i - window), min(len(pct), i + window + 1)
-        ii = lo + int(np.argmax(curve[lo:hi]))
+    for i, ii in zip(idx, own, strict=True):
         f, f5 = float(curve[ii]), float(ref[i])
-        out.append({"peak_BW": f, "t_percent": float(pct[ii]), "rel_error_pct": 100 * (f5 - f) / f5})
+        out.append(
+            {
+                "peak_BW": f,
+                "t_percent": float(pct[ii]),
+                "ref_t_percent": float(pct[i]),
+                "rel_error_pct": 100 * (f5 - f) / f5,
+            }
+        )
     return out
 
 
@@ -763,170 +906,6 @@ def _orthoload() -> dict | None:
 
 
 def _tables_and_report(res: dict, out: Path) -> None:
-    import csv
-    import io
+    from musdisc.study_report import write_study_report
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from musdisc.atomic import atomic_path
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["level", "total_lines", "joint", "peak", "peak_BW", "t_percent", "rel_error_pct"])
-    for row in res["levels"]:
-        for kind, peaks in row["joints"].items():
-            for k, p in enumerate(peaks):
-                w.writerow(
-                    [
-                        row["level"],
-                        row["total_lines"],
-                        kind,
-                        k + 1,
-                        f"{p['peak_BW']:.4f}",
-                        f"{p['t_percent']:.1f}",
-                        f"{p['rel_error_pct']:.3f}",
-                    ]
-                )
-    write_text(out / "peaks.csv", buf.getvalue())
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    names = [r["level"] for r in res["levels"]]
-    w.writerow(["muscle", *names])
-    for m in res["levels"][0]["lines_per_muscle"]:
-        w.writerow([m, *[r["lines_per_muscle"].get(m, "") for r in res["levels"]]])
-    write_text(out / "lines_per_muscle.csv", buf.getvalue())
-    (out / "figures").mkdir(exist_ok=True)
-    pct = np.array(res["percent"])
-    fig, axes = plt.subplots(
-        1, len(res["joints"]), figsize=(4.2 * len(res["joints"]), 3.6), constrained_layout=True
-    )
-    try:
-        for jk, (ax, j) in enumerate(zip(np.atleast_1d(axes), res["joints"], strict=True)):
-            for name, c in res["curves_BW"].items():
-                ax.plot(pct, np.array(c)[:, jk], label=name, lw=1.0 if name != "Mod5" else 2.0)
-            ax.set_title(j)
-            ax.set_xlabel("% of the analysed window")
-            ax.set_ylabel("contact force (BW)")
-            ax.grid(alpha=0.3)
-        np.atleast_1d(axes)[0].legend(fontsize=7)
-        with atomic_path(out / "figures" / "contact_forces.png") as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
-    finally:
-        plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
-    try:
-        labels, vals = [], []
-        for row in res["levels"]:
-            for kind, peaks in row["joints"].items():
-                for k, p in enumerate(peaks):
-                    labels.append(f"{kind} {k + 1}")
-                    vals.append((row["level"], p["rel_error_pct"]))
-        kinds = sorted(set(labels), key=labels.index)
-        levels = [r["level"] for r in res["levels"]]
-        width = 0.8 / len(levels)
-        for li, lev in enumerate(levels):
-            ys = [v for (lvl, v), lab in zip(vals, labels, strict=True) if lvl == lev]
-            ax.bar(np.arange(len(kinds)) + li * width, ys, width, label=lev[:12])
-        ax.set_xticks(np.arange(len(kinds)) + 0.4 - width / 2, kinds)
-        ax.set_ylabel("(F_Mod5 - F_Modi) / F_Mod5 (%)")
-        ax.axhline(0, color="k", lw=0.6)
-        ax.legend(fontsize=7)
-        ax.set_title("relative errors at the peaks (the chapter's Fig. 3)")
-        with atomic_path(out / "figures" / "peak_errors.png") as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
-    finally:
-        plt.close(fig)
-    # lines of action per merged muscle and level (the chapter's Fig. 2 in numbers)
-    muscles = list(res["muscles"])
-    fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(muscles)), 3.6), constrained_layout=True)
-    try:
-        mods = [r for r in res["levels"] if r["level"].startswith("Mod")]
-        width = 0.8 / max(len(mods), 1)
-        for li, r in enumerate(mods):
-            ax.bar(
-                np.arange(len(muscles)) + li * width,
-                [r["lines_per_muscle"][m] for m in muscles],
-                width,
-                label=r["level"],
-            )
-        ax.set_xticks(np.arange(len(muscles)) + 0.4 - width / 2, muscles, rotation=30, ha="right", fontsize=8)
-        ax.set_ylabel("lines of action")
-        ax.set_title("lines of action per merged muscle and model level")
-        ax.legend(fontsize=7, ncol=len(mods))
-        with atomic_path(out / "figures" / "lines_per_muscle.png") as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
-    finally:
-        plt.close(fig)
-    # hip peaks against in-vivo loads
-    ol = res.get("orthoload_hip_pct_BW")
-    hip = [j for j in res["joints"] if j.startswith("hip")]
-    if ol and hip:
-        fig, ax = plt.subplots(figsize=(6, 3.4), constrained_layout=True)
-        try:
-            lv = [r["level"][:12] for r in res["levels"]]
-            peaks = [100 * max(p["peak_BW"] for p in r["joints"]["hip"]) for r in res["levels"]]
-            ax.bar(lv, peaks, color="tab:blue", label="musdisc hip peak")
-            ax.axhspan(
-                ol["mean"] - ol["sd"],
-                ol["mean"] + ol["sd"],
-                color="tab:green",
-                alpha=0.25,
-                label=f"OrthoLoad walking {ol['mean']:.0f} +/- {ol['sd']:.0f} %BW",
-            )
-            ax.axhline(356, color="k", ls="--", lw=1, label="OpenSim gait2392 (356 %BW)")
-            ax.set_ylabel("hip contact force peak (%BW)")
-            ax.tick_params(axis="x", labelsize=7)
-            ax.legend(fontsize=7)
-            with atomic_path(out / "figures" / "hip_plausibility.png") as tmp:
-                fig.savefig(tmp, dpi=100, format="png")
-        finally:
-            plt.close(fig)
-    trs = "".join(
-        f"<tr><td>{r['level']}</td><td>{r['total_lines']}</td>"
-        + "".join(
-            f"<td>{p['peak_BW']:.2f} ({p['rel_error_pct']:+.1f}%)</td>"
-            for kind in ("hip", "knee", "ankle")
-            for p in r["joints"].get(kind, [])
-        )
-        + "</tr>"
-        for r in res["levels"]
-    )
-    ol = res.get("orthoload_hip_pct_BW")
-    ol_text = (
-        f"In-vivo hip contact forces in walking (OrthoLoad, {ol['patients']} patients): "
-        f"{ol['mean']:.0f} +/- {ol['sd']:.0f} %BW ({ol['min']:.0f}-{ol['max']:.0f})."
-        if ol
-        else ""
-    )
-    mods = [r for r in res["levels"] if r["level"].startswith("Mod")]
-    write_text(
-        out / "report.html",
-        f"""<!doctype html><html><head><meta charset="utf-8">
-<title>musdisc study: {res["study"]}</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}td,th{{padding:2px 8px;
-border-bottom:1px solid #ddd}}</style></head><body>
-<h1>Discretised models and joint contact forces: {res["study"]}</h1>
-<p>Case {res["case"]}: muscle bundles merged and re-discretised (scheme {res["scheme"]}, tolerance
-{100 * res["tolerance"]:.0f}% on the moments about the joint centres, over {len(res["poses"])} poses of the
-walking range of motion). Mod1 has {mods[0]["total_lines"]} lines, Mod5 {mods[-1]["total_lines"]} (the thesis:
-Mod1 68, Mod5 344 lines for its cadaver model; here only the multi-bundle muscles of gait2392 are
-re-discretised, the single-bundle muscles keep one line, so the counts differ). Static-optimisation
-statuses per model: {"; ".join(f"{r['level']}: {r['status']}" for r in res["levels"])} (frames that are not
-solved are reported, not hidden: their residuals are in each model's gait run).</p>
-<h2>Peaks (BW) and relative errors against Mod5</h2>
-<table><tr><th>model</th><th>lines</th><th>hip 1</th><th>hip 2</th><th>knee 1</th><th>knee 2</th>
-<th>ankle</th></tr>
-{trs}</table>
-<p>The thesis found errors up to 14% at hip and knee and below 1% at the ankle. {ol_text}</p>
-<img src="figures/contact_forces.png" alt="contact forces">
-<img src="figures/peak_errors.png" alt="peak errors">
-<h2>Lines per muscle</h2><img src="figures/lines_per_muscle.png" alt="lines per muscle">
-<p>Also in lines_per_muscle.csv; the converged counts per pose are in study.json.</p>
-<h2>Plausibility of the hip peaks</h2>
-<img src="figures/hip_plausibility.png" alt="hip peaks vs in-vivo loads">
-</body></html>
-""",
-    )
+    write_study_report(res, out)

@@ -41,7 +41,9 @@ class PartFacts:
 def _element_points(tables: TlemTables, e, notes: list[str]) -> list[tuple[str, np.ndarray]]:
     pts = [(p.segment, p.position) for p in e.points if p.position is not None and p.segment != "spine"]
     if e.origin is not None and (e.origin.position is None or e.origin.segment == "spine"):
-        notes.append(f"{e.name}: no origin coordinates (lumbar spine); the line starts at its first via point")
+        notes.append(
+            f"{e.name}: no origin coordinates (lumbar spine); the line starts at its first via point"
+        )
     if e.insertion is None:
         others = [x.insertion for x in tables.elements_of(e.part) if x.insertion is not None]
         seg = others[0].segment
@@ -108,7 +110,6 @@ def element_lines(tables: TlemTables, tension_pa: float) -> tuple[list, list[str
                     "optimal_fiber_length": a.fibre_length_m,
                     "tendon_slack_length": a.tendon_slack_length_m,
                     "pennation_angle_at_optimal": a.pennation_rad,
-                    "minimum_activation": 0.0,
                 },
             )
         )
