@@ -1,8 +1,12 @@
-"""Wall time of the Chapter 4 study (examples/gait2392_walking.toml) and its parts: the
-discretisation (fits, convergence over the walking poses) and the five gait runs; and the Mod5
-static optimisation per frame next to OpenSim's on the same exported Mod5 model. Prints JSON.
+"""Wall time of the Chapter 4 study and its parts: the discretisation (fits, convergence over
+the walking poses) and the five gait runs; and the Mod5 static optimisation per frame, for
+gait2392 next to OpenSim's on the same exported Mod5 model. Prints JSON.
 
-    python benchmarks/bench_study.py [--no-opensim]
+    python benchmarks/bench_study.py [--no-opensim] [--study examples/tlem2_walking.toml]
+
+For the TLEM 2.0 case (body-matched) the Mod5 static optimisation is timed on the matched trial;
+OpenSim cannot run that case as it stands (the TLEM leg has no ground reactions of its own: the
+moments come scaled from the volunteer), so no OpenSim figure is given for it.
 """
 
 from __future__ import annotations
@@ -21,6 +25,70 @@ sys.path.insert(0, str(ROOT / "python"))
 from musdisc.study import load_study, run_study  # noqa: E402
 
 
+def _mod5_gait2392(cfg, res, mod5: Path, opensim: bool) -> dict:
+    from musdisc.gait import run_gait
+
+    t = time.perf_counter()
+    r = run_gait(
+        mod5,
+        cfg.ik,
+        cfg.external_loads,
+        actuators_xml=res["actuators"],
+        t0=cfg.t0,
+        t1=cfg.t1,
+        lowpass=cfg.lowpass,
+    )
+    n = len(r.times)
+    out = {
+        "mod5_gait_run_s": time.perf_counter() - t,
+        "mod5_frames": n,
+        "mod5_static_optimization_ms_per_frame": 1e3 * r.timing_s["static_optimization_s"] / n,
+    }
+    if not opensim:
+        return out
+    try:
+        import opensim as _  # noqa: F401
+    except ImportError:
+        out["opensim"] = None
+        return out
+    from musdisc.opensim_runs import run_static_optimization
+
+    so = run_static_optimization(
+        mod5,
+        cfg.ik,
+        cfg.external_loads,
+        res["actuators"],
+        cfg.t0,
+        cfg.t1,
+        cfg.lowpass,
+        cache=False,
+        refresh=True,
+    )
+    out["opensim_mod5_static_optimization_ms_per_frame"] = 1e3 * so.seconds / n
+    out["ratio"] = (
+        out["opensim_mod5_static_optimization_ms_per_frame"] / out["mod5_static_optimization_ms_per_frame"]
+    )
+    return out
+
+
+def _mod5_tlem(cfg, mod5: Path) -> dict:
+    from musdisc.body_match import match_gait, run_matched
+    from musdisc.kinematics import KinematicModel
+
+    km = KinematicModel.from_osim(mod5)
+    match = match_gait(cfg.model, cfg.ik, cfg.external_loads, km, t0=cfg.t0, t1=cfg.t1, lowpass=cfg.lowpass)
+    t = time.perf_counter()
+    r = run_matched(mod5, match, reserves=cfg.reserves, lower_activation=0.0)
+    n = len(r.times)
+    return {
+        "mod5_gait_run_s": time.perf_counter() - t,
+        "mod5_frames": n,
+        "mod5_lines": len(r.muscle_names),
+        "mod5_static_optimization_ms_per_frame": 1e3 * r.timing_s["static_optimization_s"] / n,
+        "opensim": "not applicable (body-matched moments)",
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--no-opensim", action="store_true")
@@ -33,49 +101,17 @@ def main(argv=None) -> int:
         total = time.perf_counter() - t
         out = {
             "study": cfg.name,
+            "case": cfg.case,
             "wall_s": total,
             "parts_s": res.get("timing_s", {}),
             "levels": [{"level": r["level"], "total_lines": r["total_lines"]} for r in res["levels"]],
         }
-        from musdisc.gait import run_gait
-
-        t = time.perf_counter()
-        r = run_gait(
-            Path(tmp) / "Mod5.osim",
-            cfg.ik,
-            cfg.external_loads,
-            actuators_xml=res["actuators"],
-            t0=cfg.t0,
-            t1=cfg.t1,
-            lowpass=cfg.lowpass,
+        mod5 = Path(tmp) / "Mod5.osim"
+        out.update(
+            _mod5_tlem(cfg, mod5)
+            if cfg.case == "tlem2"
+            else _mod5_gait2392(cfg, res, mod5, not args.no_opensim)
         )
-        out["mod5_gait_run_s"] = time.perf_counter() - t
-        n = len(r.times)
-        out["mod5_static_optimization_ms_per_frame"] = 1e3 * r.timing_s["static_optimization_s"] / n
-        if not args.no_opensim:
-            try:
-                import opensim  # noqa: F401
-            except ImportError:
-                out["opensim"] = None
-            else:
-                from musdisc.opensim_runs import run_static_optimization
-
-                so = run_static_optimization(
-                    Path(tmp) / "Mod5.osim",
-                    cfg.ik,
-                    cfg.external_loads,
-                    res["actuators"],
-                    cfg.t0,
-                    cfg.t1,
-                    cfg.lowpass,
-                    cache=False,
-                    refresh=True,
-                )
-                out["opensim_mod5_static_optimization_ms_per_frame"] = 1e3 * so.seconds / n
-                out["ratio"] = (
-                    out["opensim_mod5_static_optimization_ms_per_frame"]
-                    / out["mod5_static_optimization_ms_per_frame"]
-                )
     out["threads"] = os.cpu_count()
     out["load_average"] = os.getloadavg()
     print(json.dumps(out, indent=1))
