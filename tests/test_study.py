@@ -388,3 +388,49 @@ def test_the_cycle_runs_from_heel_strike_to_heel_strike(study):
     assert 55 < res["toe_off_percent"] < 70  # stance is ~60% of a walking cycle
     pct = np.array(res["percent"])
     assert -2 < pct[0] <= 0.5 and 99 <= pct[-1] < 101
+
+
+@pytest.mark.parametrize(
+    "lines, message",
+    [
+        ("adductor_magnus_mid = [1, 2, 3, 4, 5]", "fewer than the muscle's minimum of 6"),
+        ("adductor_magnus_mid = [2, 6, 6, 7, 8]", "Mod1 is one line"),
+        ("adductor_magnus_mid = [1, 8, 6, 7, 8]", "must not decrease"),
+        ("adductor_magnus_mid = [1, 6, 8]", "give 5 whole line counts"),
+        ("gluteus_maximus = [1, 1, 1, 1, 1]", "no such muscle"),
+    ],
+)
+def test_explicit_line_counts_are_checked_before_any_work(tmp_path, capsys, lines, message):
+    if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
+        pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    p = _edited(tmp_path, TLEM_EXAMPLE, "reserves = 1.0", f"reserves = 1.0\n\n[study.lines]\n{lines}")
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and not out.exists(), err
+
+
+def test_explicit_line_counts_are_used(tmp_path):
+    from musdisc.io.osim import read_osim
+
+    if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
+        pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    counts = [1, 6, 7, 9, 12]
+    p = _edited(
+        tmp_path,
+        TLEM_EXAMPLE,
+        "reserves = 1.0",
+        'reserves = 1.0\nmuscles = ["adductor_magnus_mid", "gluteus_medius_anterior"]\n\n'
+        f"[study.lines]\nadductor_magnus_mid = {counts}",
+    )
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "study.json").read_text())
+    assert res["muscles"]["adductor_magnus_mid"]["levels"] == counts
+    assert res["muscles"]["adductor_magnus_mid"]["levels_from"] == "study file"
+    assert res["muscles"]["gluteus_medius_anterior"]["levels_from"] == "convergence"
+    assert [r["lines_per_muscle"]["adductor_magnus_mid"] for r in res["levels"][:5]] == counts
+    names = [m["name"] for m in read_osim(out / "Mod4.osim")["muscles"]]
+    assert sum(n.startswith("adductor_magnus_mid_") for n in names) == 9
+    # the published row keeps only the selected parts' elements
+    assert set(res["levels"][5]["lines_per_muscle"]) == {"adductor_magnus_mid", "gluteus_medius_anterior"}

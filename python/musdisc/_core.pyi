@@ -94,3 +94,62 @@ class Muscle:
     ) -> list[dict[str, Any]]:
         """One dict per pose: n_large, y_large, n_reduced, y_reduced, rank, singular_values,
         density, n, y (rows, 12+6k), rel_err, judged, density_converged, n_converged, errors."""
+
+class Kinematics:
+    """An immutable OpenSim-like model (from the JSON of musdisc.io.osim.read_osim). Poses q are
+    (p, n_coordinates) radians / metres; every batch call releases the GIL."""
+
+    def __init__(self, model_json: str) -> None: ...
+    @property
+    def coordinate_names(self) -> list[str]: ...
+    @property
+    def body_names(self) -> list[str]: ...
+    @property
+    def muscle_names(self) -> list[str]: ...
+    @property
+    def default_pose(self) -> Array:
+        """(n_coordinates,) the coordinates' default values."""
+    def spanned(self, muscle: int) -> list[int]:
+        """Coordinate indices whose value changes muscle ``muscle``'s length."""
+    def body_transforms(self, poses: Array) -> Array:
+        """(p, n_bodies, 4, 4) body frames in ground."""
+    def lengths_and_moment_arms(self, poses: Array) -> tuple[Array, Array]:
+        """(lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq)."""
+    def inverse_dynamics(
+        self, q: Array, qd: Array, qdd: Array, loads: Array | None = None, load_bodies: list[int] | None = None
+    ) -> Array:
+        """(p, n_coordinates) generalised forces, N m or N; loads (p, k, 9): force N, point m,
+        torque N m in ground on bodies load_bodies (k,)."""
+    def static_optimization(
+        self,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        actuators_json: str,
+        rows: list[int],
+        loads: Array | None = None,
+        load_bodies: list[int] | None = None,
+        muscle_lower: list[float] | None = None,
+        muscle_upper: list[float] | None = None,
+        tau: Array | None = None,
+    ) -> dict[str, Any]:
+        """min sum a^2 (ideal force generators) matching the generalised force of ``rows`` (the
+        model's inverse dynamics, or ``tau`` (p, n_coordinates) when given): controls (p, m + k),
+        forces (p, m + k) N or N m, tau, status (p,) str, residual (p,) N m, iterations (p,)."""
+    def joint_reactions(
+        self,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        joints: list[int],
+        muscle_forces: Array,
+        actuators_json: str,
+        actuator_forces: Array,
+        loads: Array | None = None,
+        load_bodies: list[int] | None = None,
+    ) -> Array:
+        """(p, len(joints), 6): force N and moment N m on each joint's child at the joint frame's
+        origin in the child, in ground."""
+
+def qp_min_norm(a: Array, tau: Array, lb: Array, ub: Array) -> tuple[Array, str, float, int]:
+    """min sum x^2 s.t. a x = tau, lb <= x <= ub; a (m, n): (x (n,), status, residual, iterations)."""

@@ -67,6 +67,7 @@ STUDY_KEYS = (
     "tension_N_per_mm2",
     "muscles",
     "cycle",
+    "lines",
 )
 CASES = ("gait2392", "tlem2")
 
@@ -105,6 +106,9 @@ class StudyConfig:
     cycle_s: tuple[float, float] | None = None
     #: toe-off of the studied foot within the cycle, s (None: not found)
     toe_off_s: float | None = None
+    #: explicit line counts per level (Mod1 .. Mod5) for some muscles, instead of the
+    #: convergence-derived ones ([study.lines] muscle = [1, 2, 4, 6, 8])
+    lines: dict[str, tuple[int, ...]] | None = None
 
 
 def load_study(path: str | Path) -> StudyConfig:
@@ -269,6 +273,7 @@ def load_study(path: str | Path) -> StudyConfig:
                 f"{path}: joints {', '.join(missing)} are not in the TLEM 2.0 leg model; it has "
                 f"{', '.join(sorted(tj))}"
             )
+    _check_lines(cfg, t.get("lines"), ds, path)
     if cfg.muscles is not None:
         names = [m.name for m in ds.muscles]
         absent = [m for m in cfg.muscles if m not in names]
@@ -281,6 +286,55 @@ def load_study(path: str | Path) -> StudyConfig:
         if not cfg.muscles:
             raise InputError(f"{path}: muscles = [] selects no muscle; leave it out to take all")
     return cfg
+
+
+def _check_lines(cfg: StudyConfig, table, ds: Dataset, path: Path) -> None:
+    """[study.lines]: muscle -> one count per level; Mod1 is one line (its definition), the other
+    levels at least the muscle's minimum (the smallest admissible n whose A reaches rank(A)),
+    admissible for the scheme and non-decreasing."""
+    if table is None:
+        return
+    from musdisc.lines import build as build_core
+
+    if not isinstance(table, dict):
+        raise InputError(f"{path}: [study] lines must be a table: muscle = [n_Mod1, ..., n_Mod5]")
+    names = {m.name: m for m in ds.muscles}
+    n_levels = len(cfg.levels) + 2
+    out = {}
+    for name, counts in table.items():
+        where = f"{path}: [study.lines] {name}"
+        if name not in names:
+            raise InputError(f"{where}: no such muscle; the study's muscles are {', '.join(names)}")
+        if (
+            not isinstance(counts, list)
+            or len(counts) != n_levels
+            or not all(isinstance(n, int) and not isinstance(n, bool) for n in counts)
+        ):
+            raise InputError(
+                f"{where}: give {n_levels} whole line counts (Mod1 .. Mod{n_levels}), got {counts!r}"
+            )
+        if counts[0] != 1:
+            raise ParameterError(
+                f"{where}: Mod1 is one line per muscle (centroid to centroid), got {counts[0]}"
+            )
+        if counts != sorted(counts):
+            raise ParameterError(f"{where}: the counts must not decrease from level to level, got {counts}")
+        core = build_core(names[name])
+        rank, minimum = core.min_lines(cfg.scheme)
+        for k, n in enumerate(counts[1:], start=2):
+            if n < minimum:
+                raise ParameterError(
+                    f"{where}: Mod{k} asks for {n} line(s), fewer than the muscle's minimum of {minimum} "
+                    f"(rank(A) = {rank}: fewer lines cannot reproduce its resultant force and moments); "
+                    f"use at least {minimum}"
+                )
+            if not core.admissible(n, cfg.scheme):
+                raise ParameterError(
+                    f"{where}: {n} lines are not admissible for this muscle with the {cfg.scheme} scheme; "
+                    f"the next admissible count is {core.next_admissible(n, cfg.scheme)}"
+                )
+        out[name] = tuple(counts)
+    cfg.lines = out
 
 
 def _subtree(model: dict, body: int) -> set[str]:
@@ -499,7 +553,10 @@ def _discretise(cfg: StudyConfig, ds: Dataset, link, poses, bar, groups: dict) -
             "rank": res[0]["rank"],
             "n_converged_per_pose": dict(zip([p.name for p in poses], conv, strict=True)),
             "not_converged": [p.name for p, r in zip(poses, res, strict=True) if r["n_converged"] is None],
-            "levels": level_counts(core, 1, n5, cfg.levels, cfg.scheme),
+            "levels": list(cfg.lines[m.name])
+            if cfg.lines and m.name in cfg.lines
+            else level_counts(core, 1, n5, cfg.levels, cfg.scheme),
+            "levels_from": "study file" if cfg.lines and m.name in cfg.lines else "convergence",
             "joint_centres": [c.name for c in centres],
         }
         bar.update(1)
