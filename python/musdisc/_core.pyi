@@ -116,7 +116,12 @@ class Kinematics:
     def lengths_and_moment_arms(self, poses: Array) -> tuple[Array, Array]:
         """(lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq)."""
     def inverse_dynamics(
-        self, q: Array, qd: Array, qdd: Array, loads: Array | None = None, load_bodies: list[int] | None = None
+        self,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        loads: Array | None = None,
+        load_bodies: list[int] | None = None,
     ) -> Array:
         """(p, n_coordinates) generalised forces, N m or N; loads (p, k, 9): force N, point m,
         torque N m in ground on bodies load_bodies (k,)."""
