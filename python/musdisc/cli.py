@@ -9,7 +9,7 @@
     musdisc momentarms MODEL.osim --motion POSES.mot --out MA.csv
     musdisc build DATASET (--lines N | --density D | --converged) --osim OUT.osim
     musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml --actuators ACT.xml --out DIR
-    musdisc study examples/gait2392_walking.toml --out DIR
+    musdisc study examples/gait2392_walking.toml --out DIR   (or examples/tlem2_walking.toml)
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
 Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
@@ -510,7 +510,9 @@ def parser() -> argparse.ArgumentParser:
         "Chapter 4: discretised models Mod1-Mod5 and their joint contact forces in walking",
         cmd_study,
     )
-    s.add_argument("study", help="study file (TOML), e.g. examples/gait2392_walking.toml")
+    s.add_argument(
+        "study", help="study file (TOML), e.g. examples/gait2392_walking.toml or examples/tlem2_walking.toml"
+    )
     s.add_argument("--out", required=True, help="output folder (study.json, Mod1..Mod5.osim, report.html)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -27,7 +27,26 @@ every line (static optimisation itself uses ideal force generators and does not 
 Single-bundle muscles (one origin and one insertion point: rank(A) = 1) keep their original paths,
 with their conditional and moving points, at every level.
 
-The TLEM 2.0 body-matched case of the chapter is not implemented yet (see the issue notes).
+Case ``tlem2``: the 55 muscle parts of TLEM 2.0 (:func:`musdisc.io.tlem.load_tlem_dataset`) on the
+landmark-built leg (:func:`musdisc.limb.tlem2_model`, written as ``DIR/tlem2_leg.osim`` by
+:mod:`musdisc.osim_model`), driven by the volunteer's trial through :mod:`musdisc.body_match`
+(joint angles by name; moments and intersegmental forces scaled by mass and leg length; contact
+force = scaled intersegmental force + the muscles' joint reaction). Each part's maximum isometric
+force is PCSA x ``tension_N_per_mm2`` (default 1), shared over its lines; static optimisation uses
+ideal force generators (activations 0 to 1). Lines keep TLEM's via points on their own segments
+(gastrocnemius' tibial vias on the tibia) and the part's mean Table A7 fibre and tendon slack
+lengths scaled to the line's length. The published row is TLEM's 166 elements
+(:mod:`musdisc.tlem_elements`).
+
+Study file (``[study]``): ``name``, ``case`` ("gait2392" | "tlem2"), ``model`` (the model, or for
+tlem2 the volunteer's), ``ik``, ``external_loads``, ``actuators`` (gait2392), ``tlem`` (tlem2),
+``t0``/``t1`` (s) and ``cycle`` ("heel-strike": the cycle from the first to the second heel strike
+of the studied foot within t0-t1, found from the ground reactions; "window": t0-t1 as given),
+``lowpass`` (Hz), ``scheme``, ``tolerance``, ``levels`` (fractions for Mod2-Mod4), ``joints``
+(one hip, knee and/or ankle joint of one leg), ``reserves`` (N m), ``tension_N_per_mm2`` (tlem2),
+``muscles`` (a subset), and a ``[study.lines]`` table of explicit per-level counts
+(``muscle = [1, n2, n3, n4, n5]``; Mod2-Mod5 at least the muscle's minimum, the smallest admissible
+n whose A reaches rank(A)). Every check runs before any work; nothing partial is written.
 """
 
 from __future__ import annotations
