@@ -247,9 +247,16 @@ def thesis_comparison(res: dict) -> list[tuple[str, str, str, str]]:
             + (
                 "; TLEM's attachment areas are 1 to 6 digitised points per part (coarse), against the dense "
                 "LHDL surfaces of the thesis, and a part is a portion of a muscle, so one muscle's lines are "
-                "spread over its parts."
+                "spread over its parts"
                 if tlem
-                else "; the thesis found the gluteals and vastus medialis needing most lines."
+                else ""
+            )
+            + (
+                "; as in the thesis (gluteals and vastus medialis need the most lines), a gluteal muscle "
+                + ("leads" if top and top[0].startswith("glut") else "is among the three with the most lines")
+                + "."
+                if any(m.startswith("glut") for m in top)
+                else "; the thesis found the gluteals and vastus medialis needing the most lines."
             ),
         )
     )
