@@ -263,6 +263,20 @@ def test_tlem_force_sharing_and_via_segments(tlem_study):
         lines = by_muscle[m]
         assert len(lines) == v["levels"][-1]
         assert sum(x["max_isometric_force"] for x in lines) == pytest.approx(v["max_isometric_force_N"])
+    # the parts Table 1 marks "WS" wrap over the Table A5 cylinder named for them, the others not
+    from musdisc.io.tlem import muscle_name, read_tlem
+    from musdisc.tlem_elements import WRAPS
+
+    ws = {muscle_name(p.name) for p in read_tlem(shared_data_dir() / "tlem2").parts if "WS" in p.line_type}
+    assert len(ws) == 16
+    for m, lines in by_muscle.items():
+        names = {tuple(w["name"] for w in x.get("wraps", [])) for x in lines}
+        want = next(((c,) for pre, c in WRAPS.items() if m.startswith(pre)), None) if m in ws else ()
+        assert names == {want}, m
+    # wrapping lengthens the iliacus' hip-flexion moment arm (the straight run is reported beside)
+    with_wrap = res["hip_flexor_moment_arms_mm"]["iliacus_mid_1"][0]
+    straight = res["without_wrapping"]["hip_flexor_moment_arms_mm"]["iliacus_mid_1"][0]
+    assert with_wrap > straight + 5
     # gastrocnemius: its Table A3 vias on the tibia stay on the tibia
     for mu in by_muscle["gastrocnemius_medialis"]:
         assert [bodies[p["body"]] for p in mu["points"]][0] == "femur"
@@ -272,16 +286,20 @@ def test_tlem_force_sharing_and_via_segments(tlem_study):
 
 @pytest.mark.opensim
 def test_tlem_models_load_in_opensim_with_our_lengths(tlem_study):
-    """OpenSim 4.6 reads the written TLEM Mod1 and published models; its muscle lengths match
-    musdisc's at walking poses."""
+    """OpenSim 4.6 reads the written TLEM models (with their wrapping cylinders); its muscle
+    lengths match musdisc's at poses across the range of motion."""
     osim = pytest.importorskip("opensim")
+    from musdisc.io.osim import read_osim
     from musdisc.kinematics import KinematicModel
     from musdisc.opensim_runs import pristine_opensim_defaults
 
     out, res = tlem_study
     rng = np.random.default_rng(3)
-    for name in ("Mod1.osim", "Mod5.osim"):
-        km = KinematicModel.from_osim(out / name)
+    for name in ("Mod1.osim", "Mod5.osim", "published.osim"):
+        md = read_osim(out / name)
+        wrapped = np.array(["wraps" in m for m in md["muscles"]])
+        assert wrapped.any()
+        km = KinematicModel(md, str(out / name))
         qs = rng.uniform(km.ranges[:, 0] * 0.5, km.ranges[:, 1] * 0.5, (4, len(km.coordinate_names)))
         ours, _ = km.lengths_and_moment_arms(qs)
         with pristine_opensim_defaults(out / name):
@@ -293,8 +311,12 @@ def test_tlem_models_load_in_opensim_with_our_lengths(tlem_study):
                 for c, v in zip(km.coordinate_names, q, strict=True):
                     cs.get(c).setValue(state, float(v), False)
                 model.realizePosition(state)
-                theirs = [muscles.get(m).getLength(state) for m in km.muscle_names]
-                assert np.allclose(ours[p], theirs, rtol=1e-9, atol=1e-12), name
+                theirs = np.array([muscles.get(m).getLength(state) for m in km.muscle_names])
+                # straight lines: the same; wrapped lines: musdisc's exact shortest path is at most
+                # 0.4% shorter than OpenSim's spiral, never longer
+                assert np.allclose(ours[p, ~wrapped], theirs[~wrapped], rtol=1e-9, atol=1e-12), name
+                assert np.all(ours[p, wrapped] <= theirs[wrapped] + 1e-12), name
+                assert np.allclose(ours[p, wrapped], theirs[wrapped], rtol=4e-3, atol=0), name
 
 
 def test_a_window_without_two_heel_strikes_is_refused(tmp_path, capsys):

@@ -9,6 +9,8 @@ pose, x anterior, y up, z to the right, as the TLEM segment frames); joints
 * knee: hinge about the Table A6 knee axis (through the epicondyles), flexion negative;
 * ankle (talocrural): hinge about the Table A6 axis (through the malleoli), dorsiflexion positive;
 * inertia: Table A1 (masses, centres of mass, principal axes and moments);
+* wrapping cylinders: Table A5 (``model["wrap_objects"]``, named ``Gluteus_Maximus``,
+  ``Iliopsoas``, ``Quadriceps_Femoris``, ``Gastrocnemius``; axis along the cylinder frame's z);
 * patella welded to the tibia (the patellar ligament taken as inextensible and the patella's own
   rotation neglected) and the subtalar joint fixed: the 5 DOF of one leg of the thesis's
   7-segment, 10-DOF model (a left leg would mirror it; not built).
@@ -195,6 +197,23 @@ def tlem2_model(dataset: Dataset | None = None, folder=None) -> KinematicModel:
                 f"hip centre: sphere fitted to the femoral head ({femur[0].name}): radius {1e3 * r:.1f} mm, "
                 f"RMS residual {1e3 * rms:.2f} mm, {1e3 * d:.1f} mm from the Table A6 hip centre (used)"
             )
+    wraps = []
+    for cyl in t.cylinders:
+        ax = np.asarray(cyl.axis, float) / np.linalg.norm(cyl.axis)
+        # body-fixed X-Y-Z angles (a, b, 0) whose rotation takes z onto the axis:
+        # Rx(a) Ry(b) e_z = (sin b, -sin a cos b, cos a cos b)
+        b_ = float(np.arcsin(np.clip(ax[0], -1.0, 1.0)))
+        a_ = float(np.arctan2(-ax[1], ax[2]))
+        wraps.append(
+            {
+                "name": cyl.name.replace(" ", "_"),
+                "body": b[cyl.segment],
+                "offset": {"translation": [float(x) for x in cyl.centre], "orientation": [a_, b_, 0.0]},
+                "radius": float(cyl.radius_m),
+                # TLEM gives no length: long enough to act as the infinite cylinder musdisc wraps over
+                "length": 0.5,
+            }
+        )
     model = {
         "name": "TLEM 2.0 right leg (landmark-built)",
         "source": str(folder),
@@ -203,6 +222,7 @@ def tlem2_model(dataset: Dataset | None = None, folder=None) -> KinematicModel:
         "coordinates": coordinates,
         "joints": joints,
         "muscles": [],
+        "wrap_objects": wraps,
         "notes": notes,
     }
     return KinematicModel(model, source=f"TLEM 2.0 landmark-built model ({folder})")

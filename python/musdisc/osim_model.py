@@ -14,6 +14,9 @@ discretised muscles to them and OpenSim can read them.
   ParameterError). Each joint frame is a ``PhysicalOffsetFrame`` of its parent and child body
   (translation, body-fixed X-Y-Z orientation).
 * Coordinates: default, range, clamped and locked as given (``motion_type`` follows from the axes).
+* Wrap objects (``model["wrap_objects"]``: ``{"name", "body", "offset": {"translation",
+  "orientation"}, "radius", "length"}``, the cylinder axis along the offset frame's z): a
+  ``<WrapCylinder>`` (quadrant all) in the body's ``<WrapObjectSet>``.
 * Muscles: not written (``write_discretised_osim`` adds them); the ``<ForceSet>`` is empty.
 
 Reading the file back with :func:`~musdisc.io.osim.read_osim` gives the same kinematics (tested),
@@ -78,6 +81,21 @@ def _offset_frame(parent: ET.Element, name: str, body_path: str, offset: dict) -
     ET.SubElement(fr, "orientation").text = _v(offset.get("orientation", [0, 0, 0]))
 
 
+def _wrap_set(body: ET.Element, wraps: list[dict]) -> None:
+    if not wraps:
+        return
+    wos = ET.SubElement(body, "WrapObjectSet", {"name": "wrapobjectset"})
+    objects = ET.SubElement(wos, "objects")
+    for w in wraps:
+        c = ET.SubElement(objects, "WrapCylinder", {"name": w["name"]})
+        ET.SubElement(c, "xyz_body_rotation").text = _v(w["offset"]["orientation"])
+        ET.SubElement(c, "translation").text = _v(w["offset"]["translation"])
+        ET.SubElement(c, "quadrant").text = "all"
+        ET.SubElement(c, "radius").text = repr(float(w["radius"]))
+        ET.SubElement(c, "length").text = repr(float(w.get("length", 1.0)))
+    ET.SubElement(wos, "groups")
+
+
 def write_model_osim(model: dict, out: str | Path, notes: str = "") -> Path:
     """Writes ``model`` (bodies, joints, coordinates; see the module docstring) to ``out``
     atomically; returns the path."""
@@ -90,14 +108,17 @@ def write_model_osim(model: dict, out: str | Path, notes: str = "") -> Path:
         f"written by musdisc from {model.get('source', '')}" + (f"; {notes}" if notes else "")
     )
     ET.SubElement(m, "gravity").text = _v(model.get("gravity", [0, -9.80665, 0]))
-    ET.SubElement(m, "Ground", {"name": "ground"})
+    ground = ET.SubElement(m, "Ground", {"name": "ground"})
+    wraps = model.get("wrap_objects", [])
+    _wrap_set(ground, [w for w in wraps if w["body"] == 0])
     bs = ET.SubElement(m, "BodySet", {"name": "bodyset"})
     objects = ET.SubElement(bs, "objects")
-    for b in bodies[1:]:
+    for k, b in enumerate(bodies[1:], start=1):
         el = ET.SubElement(objects, "Body", {"name": b["name"]})
         ET.SubElement(el, "mass").text = repr(float(b["mass"]))
         ET.SubElement(el, "mass_center").text = _v(b["com"])
         ET.SubElement(el, "inertia").text = _v(b.get("inertia", [0.0] * 6))
+        _wrap_set(el, [w for w in wraps if w["body"] == k])
     ET.SubElement(bs, "groups")
 
     def path(i: int) -> str:

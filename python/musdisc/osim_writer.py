@@ -27,7 +27,8 @@ How the file is made
       ``/bodyset/<body>`` (or ``/ground``), ``location`` the point in that body's frame (written
       with ``repr``, so the numbers round-trip exactly). The template's ``<PathWrapSet>``, its
       conditional and moving points are dropped (a FunctionBasedPath is replaced by a
-      GeometryPath).
+      GeometryPath); ``wraps`` gives the lines a ``<PathWrapSet>`` of PathWraps (method hybrid,
+      whole path) over wrap objects of the base model.
     * The lines take the place in the ``<ForceSet>`` of the first muscle they replace (else they
       are appended). The ``replaces`` muscles are removed, and so are references to them:
       in ``<ObjectGroup>`` members they are replaced by the new lines' names; from actuator
@@ -124,6 +125,9 @@ class DiscretisedMuscle:
     #: per-line scalar overrides (n dicts) applied after ``properties``, e.g. fibre and tendon
     #: slack lengths scaled to each line's length
     line_properties: tuple[dict, ...] | None = None
+    #: names of wrap objects of the base model every line wraps over (a ``<PathWrapSet>`` of
+    #: PathWraps over the whole path, in this order)
+    wraps: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         what = f"discretised muscle {self.name!r}"
@@ -195,6 +199,10 @@ class DiscretisedMuscle:
             raise DiscretisedMuscleError(
                 f"{what}: template must be a muscle name or None; got {self.template!r}"
             )
+        wraps = (self.wraps,) if isinstance(self.wraps, str) else tuple(self.wraps)
+        if not all(isinstance(w, str) and w for w in wraps):
+            raise DiscretisedMuscleError(f"{what}: wraps must be wrap-object names; got {wraps!r}")
+        object.__setattr__(self, "wraps", wraps)
         replaces = (self.replaces,) if isinstance(self.replaces, str) else tuple(self.replaces)
         if not all(isinstance(r, str) and r for r in replaces):
             raise DiscretisedMuscleError(f"{what}: replaces must be muscle names; got {replaces!r}")
@@ -382,6 +390,16 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
                 path.remove(c)
                 if c.tag == "PathWrapSet" and j > 0 and children[j - 1].tag is ET.Comment:
                     path.remove(children[j - 1])  # the wrap set's description
+        if spec.wraps:
+            pws = ET.Element("PathWrapSet")
+            wobjects = ET.SubElement(pws, "objects")
+            for w in spec.wraps:
+                pw = ET.SubElement(wobjects, "PathWrap", {"name": f"{line_name}-{w}"})
+                ET.SubElement(pw, "wrap_object").text = w
+                ET.SubElement(pw, "method").text = "hybrid"
+                ET.SubElement(pw, "range").text = "-1 -1"
+            ET.SubElement(pws, "groups")
+            path.insert(list(path).index(path.find("PathPointSet")) + 1, pws)
         out.append(el)
     return out
 
@@ -504,6 +522,11 @@ def write_discretised_osim(
     ground_name = ground.get("name", "ground") if ground is not None else "ground"
     body_names = [b.get("name", "") for b in _elements(model.find("BodySet/objects"))]
     frames = {ground_name: f"/{ground_name}"} | {b: f"/bodyset/{b}" for b in body_names}
+    wrap_names = {
+        w.get("name", "")
+        for w in model.iter()
+        if isinstance(w.tag, str) and w.tag.startswith("Wrap") and w.get("name")
+    }
 
     force_set = model.find("ForceSet")
     if force_set is None:
@@ -532,6 +555,12 @@ def write_discretised_osim(
                 raise UnknownNameError(
                     f"{where}: body {b!r} is not a body of {base}; it has: "
                     f"{_listing([ground_name, *body_names])}"
+                )
+        for w in s.wraps:
+            if w not in wrap_names:
+                raise UnknownNameError(
+                    f"{where}: the wrap object {w!r} is not on any body of {base}; it has: "
+                    f"{_listing(sorted(wrap_names)) if wrap_names else 'none'}"
                 )
         for r in s.replaces:
             if r not in muscle_els:

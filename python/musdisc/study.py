@@ -33,7 +33,10 @@ landmark-built leg (:func:`musdisc.limb.tlem2_model`, written as ``DIR/tlem2_leg
 (joint angles by name; moments and intersegmental forces scaled by mass and leg length; contact
 force = scaled intersegmental force + the muscles' joint reaction). Each part's maximum isometric
 force is PCSA x ``tension_N_per_mm2`` (default 1), shared over its lines; static optimisation uses
-ideal force generators (activations 0 to 1). Lines keep TLEM's via points on their own segments
+ideal force generators (activations 0 to 1). The lines of the parts Table 1 marks "WS" wrap over
+the Table A5 cylinder named for them (:data:`musdisc.tlem_elements.WRAPS`); Mod1 and Mod5 are also
+run with straight lines (``study.json`` ``without_wrapping``) so that the report can say what the
+wrapping does. Lines keep TLEM's via points on their own segments
 (gastrocnemius' tibial vias on the tibia) and the part's mean Table A7 fibre and tendon slack
 lengths scaled to the line's length. The published row is TLEM's 166 elements
 (:mod:`musdisc.tlem_elements`).
@@ -719,11 +722,13 @@ def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
                 body_names[j] = seg
         ratios = length / facts.element_length_m
         props = {"pennation_angle_at_optimal": facts.pennation_rad}
+        wraps = facts.wraps
         base = (facts.fibre_length_m, facts.tendon_slack_length_m)
         force = m.pcsa_m2 * cfg.tension_pa
     else:
         ratios = length / template["length"]
         props = {}
+        wraps = ()
         base = (template["optimal_fiber_length"], template["tendon_slack_length"])
         force = m.max_force_n
     return DiscretisedMuscle(
@@ -735,6 +740,7 @@ def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
         template=bundles[0] if bundles else None,
         replaces=tuple(bundles),
         properties=props,
+        wraps=wraps,
         # every line keeps the template's fibre-to-tendon proportions: its optimal fibre and
         # tendon slack lengths scale with its length over the template's
         line_properties=tuple(
@@ -858,6 +864,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
         )
         bar.update(1)
     pct = _percent(cfg, match.times)
+    no_wrap = _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, level_names)
     extra = {
         "body_match": {
             **match.scale,
@@ -867,9 +874,46 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
         },
         "timing_parts_s": {f"gait_{k}": v for k, v in gait_s.items()},
         "hip_flexor_moment_arms_mm": flexor_arms,
+        "without_wrapping": no_wrap,
         "tension_N_per_mm2": cfg.tension_pa / 1e6,
     }
     return rows, curves, models, pct, extra
+
+
+def _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, level_names) -> dict:
+    """Mod1 and Mod5 run again with straight lines (no Table A5 cylinders): their peaks, Mod1's
+    errors against that Mod5, and the Mod1 lines' hip-flexion moment arms, for the report to say
+    what the wrapping does."""
+    from dataclasses import replace
+
+    from musdisc.body_match import run_matched
+    from musdisc.osim_writer import write_discretised_osim
+
+    out, curves = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, k in ((level_names[0], 0), (level_names[-1], len(level_names) - 1)):
+            dm = [
+                replace(
+                    _level_muscle(
+                        cfg, m, cores[m.name], per_muscle[m.name]["levels"][k], link, facts=facts[m.name]
+                    ),
+                    wraps=(),
+                )
+                for m in ds.muscles
+            ]
+            path = Path(tmp) / f"{name}.osim"
+            write_discretised_osim(base, path, dm, notes="no wrapping")
+            curves[name] = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0).contact_bw
+            if k == 0:
+                out["hip_flexor_moment_arms_mm"] = _hip_flexor_arms(path)
+    ref = curves[level_names[-1]]
+    for name, c in curves.items():
+        out[name] = {}
+        for jk, j in enumerate(cfg.joints):
+            kind = "hip" if j.startswith("hip") else ("knee" if j.startswith("knee") else "ankle")
+            idx = find_peaks(ref[:, jk], pct, 2 if kind in ("hip", "knee") else 1)
+            out[name][kind] = peak_errors(c[:, jk], ref[:, jk], idx, pct)
+    return out
 
 
 def _percent(cfg, times) -> np.ndarray:

@@ -208,6 +208,28 @@ def _max_err(row: dict, kinds) -> float:
     return max((abs(p["rel_error_pct"]) for k in kinds for p in row["joints"].get(k, [])), default=0.0)
 
 
+def _no_wrap_text(res: dict) -> str:
+    nw = res.get("without_wrapping")
+    if not nw:
+        return ""
+    mods = [k for k in nw if k.startswith("Mod")]
+    m1, m5 = nw[mods[0]], nw[mods[-1]]
+    arms = nw.get("hip_flexor_moment_arms_mm", {})
+    il = [a[0] for m, a in arms.items() if m.startswith("iliacus")]
+    hip5 = max(p["peak_BW"] for p in m5.get("hip", [{"peak_BW": float("nan")}]))
+    err = max((abs(p["rel_error_pct"]) for k in ("hip", "knee") for p in m1.get(k, [])), default=0.0)
+    return (
+        "Run again with straight lines (no cylinders), "
+        + (f"the iliacus lines' arm is {il[0]:.0f} mm at neutral, " if il else "")
+        + f"Mod5's hip peak {hip5:.2f} BW and Mod1's largest hip/knee error {err:.0f}%: "
+        + (
+            "the wrapping changes the result more than the number of lines."
+            if err > 15
+            else "a smaller effect."
+        )
+    )
+
+
 def thesis_comparison(res: dict) -> list[tuple[str, str, str, str]]:
     """Rows (quantity, thesis, this study, discussion) setting the study beside the chapter."""
     th = res["thesis"]
@@ -284,18 +306,22 @@ def thesis_comparison(res: dict) -> list[tuple[str, str, str, str]]:
                 if abs(hk - th["max_error_hip_knee_pct"]) <= 3
                 else ("below" if hk < 14 else "above")
             )
-            + f" the thesis's {th['max_error_hip_knee_pct']}%, the largest at {worst_peak}. "
+            + f" the thesis's {th['max_error_hip_knee_pct']}%, the largest at {worst_peak}; "
             + (
-                "From mid stance to toe-off the hip flexors carry the hip's flexion moment; the straight "
-                "iliopsoas and rectus femoris lines of TLEM (no wrapping cylinders) have hip-flexion moment "
-                "arms of "
+                "the coarser models mostly underestimate, as in the thesis. "
+                if under > len(signs) / 2
+                else "the coarser models do not mostly underestimate (the thesis found they did). "
+            )
+            + (
+                "The lines of the parts Table 1 marks WS wrap over the Table A5 cylinder named for them "
+                "(gluteus maximus, iliopsoas, quadriceps, gastrocnemius); hip-flexion moment arms of the "
+                "Mod1 lines: "
                 + ", ".join(
                     f"{m.rsplit('_', 1)[0]} {a[0]:.0f}/{a[1]:.0f} mm"
                     for m, a in sorted(res.get("hip_flexor_moment_arms_mm", {}).items())
                 )
-                + " (neutral / 20 deg extension; in vivo some 30-50 mm), so the flexion moment there needs "
-                "large forces whose split between the parts, and hence the contact force, changes with the "
-                "line placement."
+                + " (neutral / 20 deg extension). "
+                + _no_wrap_text(res)
                 if tlem
                 else f"Only the {redisc} merged muscles change between levels here ("
                 + ", ".join(sorted(res["muscles"]))
@@ -324,7 +350,9 @@ def thesis_comparison(res: dict) -> list[tuple[str, str, str, str]]:
             )
             + (
                 " (TLEM's plantarflexor parts have several insertion and origin points), so the ankle "
-                "is not immune to the discretisation as in the thesis."
+                "force depends on the level "
+                + ("a little more than" if ank < 2 * th["ankle_error_pct"] else "clearly more than")
+                + " in the thesis, where every ankle muscle needed one line."
                 if ankle_lines and max(ankle_lines) > 1 and ank >= th["ankle_error_pct"]
                 else "; as in the thesis the ankle force hardly depends on the level."
             ),
@@ -450,8 +478,10 @@ def write_study_report(res: dict, out: Path) -> None:
             "in both models), normalised by the cadaver's body weight; the TLEM knee and ankle rotate about "
             "their "
             "own Table A6 axes</li>"
-            "<li>TLEM's wrapping cylinders (Table A5) are not used: lines are straight between their "
-            "points</li>"
+            "<li>lines of the parts Table 1 marks WS wrap over their Table A5 cylinder (frictionless: the "
+            "shortest path around the infinite cylinder, on the shorter side; OpenSim's WrapCylinder spiral, "
+            "on the same files, is up to 0.4% longer); the discretisation itself (moments about the joint "
+            "centres) uses the straight lines through the attachment and via points, as the chapter</li>"
             "<li>the Mod*.osim files write every line as a Thelen2003Muscle (the part's mean Table A7 fibre "
             "and "
             "tendon slack lengths scaled to the line's length, its pennation); OpenSim bounds such a "

@@ -3,8 +3,9 @@ of the landmark-built leg (:func:`musdisc.limb.tlem2_model`, whose body frames a
 segment frames), and the per-part facts the study needs when it re-discretises a part.
 
 Element k of a part is one line through its Table A3 points in order, each fixed to its own
-segment, with the element's Table A7 PCSA x tension as maximum isometric force and its fibre
-length, tendon slack length and pennation. Two elements lack points: the five psoas major elements
+segment, wrapping over its part's Table A5 cylinder where Table 1 says "WS" (:data:`WRAPS`),
+with the element's Table A7 PCSA x tension as maximum isometric force and its fibre length,
+tendon slack length and pennation. Two elements lack points: the five psoas major elements
 start on the lumbar spine, which TLEM 2.0 does not give (their line starts at the pelvic-brim via
 point, as :func:`musdisc.io.tlem.load_tlem_dataset` does), and tibialis posterior medialis 3 has
 no insertion row (it ends at the mean of its part's other insertions). Both choices are listed in
@@ -19,7 +20,33 @@ import numpy as np
 
 from musdisc.io.tlem import TlemTables, muscle_name, reference_pose
 
-__all__ = ["PartFacts", "element_lines", "part_facts"]
+__all__ = ["PartFacts", "WRAPS", "element_lines", "part_facts", "part_wraps"]
+
+#: The Table A5 cylinder each wrapping part (Table 1 line type "WS") goes over, by the start of its
+#: muscle name (the cylinders' own names say which muscles they are for).
+WRAPS = {
+    "gluteus_maximus": "Gluteus_Maximus",
+    "iliacus": "Iliopsoas",
+    "psoas": "Iliopsoas",
+    "rectus_femoris": "Quadriceps_Femoris",
+    "vastus": "Quadriceps_Femoris",
+    "gastrocnemius": "Gastrocnemius",
+    "plantaris": "Gastrocnemius",
+}
+
+
+def part_wraps(part) -> tuple[str, ...]:
+    """The wrap-object names (see :data:`WRAPS`) of a Table 1 part: one cylinder for a part whose
+    line type is "WS", none otherwise (an InputError names a WS part no cylinder is for)."""
+    from musdisc.errors import InputError
+
+    if "WS" not in str(part.line_type):
+        return ()
+    name = muscle_name(part.name)
+    for prefix, cyl in WRAPS.items():
+        if name.startswith(prefix):
+            return (cyl,)
+    raise InputError(f"TLEM part {part.name!r} wraps (line type WS) but no Table A5 cylinder is named for it")
 
 
 @dataclass(frozen=True)
@@ -27,7 +54,7 @@ class PartFacts:
     """For one part: the segment of each via area of the dataset muscle (its k-th via is on
     ``via_segments[k]``, which may differ from the body the two-body dataset assigns it to),
     mean fibre and tendon slack lengths (m) and pennation (rad) of its elements, and the mean
-    element length in the reference pose (m)."""
+    element length in the reference pose (m); the cylinders its lines wrap over."""
 
     name: str
     via_segments: tuple[str, ...]
@@ -36,6 +63,7 @@ class PartFacts:
     pennation_rad: float
     element_length_m: float
     n_elements: int
+    wraps: tuple[str, ...] = ()
 
 
 def _element_points(tables: TlemTables, e, notes: list[str]) -> list[tuple[str, np.ndarray]]:
@@ -86,6 +114,7 @@ def part_facts(tables: TlemTables) -> dict[str, PartFacts]:
                 np.mean([_length(_element_points(tables, e, scratch), origins) for e in els])
             ),
             n_elements=len(els),
+            wraps=part_wraps(part),
         )
     return out
 
@@ -97,6 +126,7 @@ def element_lines(tables: TlemTables, tension_pa: float) -> tuple[list, list[str
 
     notes: list[str] = []
     out = []
+    wraps = {p.name: part_wraps(p) for p in tables.parts}
     for e in tables.elements:
         pts = _element_points(tables, e, notes)
         a = tables.architecture[e.name]
@@ -106,6 +136,7 @@ def element_lines(tables: TlemTables, tension_pa: float) -> tuple[list, list[str
                 lines=np.array([[p for _, p in pts]]),
                 bodies=tuple(s for s, _ in pts),
                 max_isometric_force=a.pcsa_m2 * tension_pa,
+                wraps=wraps[e.part],
                 properties={
                     "optimal_fiber_length": a.fibre_length_m,
                     "tendon_slack_length": a.tendon_slack_length_m,

@@ -97,6 +97,12 @@ Muscles
     parses as one, else as its text (``"true"``). ``pennation_angle`` is
     ``pennation_angle_at_optimal``.
 
+    ``wraps`` (present when the path has any): the WrapCylinders of its ``<PathWrapSet>`` in
+    order, ``{"name", "body", "offset": {"translation", "orientation"} (the cylinder frame in the
+    body: ``translation`` and ``xyz_body_rotation``; the axis is its z), "radius", "length"}``.
+    musdisc wraps the first segment of the path that passes through the (infinite) cylinder over
+    the shorter side (:mod:`musdisc_core` ``wrap``); ``length`` is kept but not used.
+
     ``points``, in path order: ``{"name", "type": "fixed"|"conditional"|"moving", "body": base
     body index, "frame_offset": {"translation", "orientation"} when the point's
     ``socket_parent_frame`` is an offset frame (the frame in its base body) or null when it is a
@@ -113,9 +119,10 @@ Muscles
 Warnings
     Components that are not represented are listed in ``warnings`` and each emitted as an
     :class:`OpenSimWarning` (a ``UserWarning``; ``warnings.simplefilter("ignore",
-    OpenSimWarning)`` silences them): wrap objects and muscles' wrap sets (lengths here are
-    straight-line lengths), constraints (CoordinateCouplerConstraint, ...), forces other than
-    muscles, contact geometry, controllers, probes, other components, prescribed coordinates.
+    OpenSimWarning)`` silences them): wrap objects other than active WrapCylinders of quadrant
+    "all", wraps over part of a path (a ``range``), constraints (CoordinateCouplerConstraint,
+    ...), forces other than muscles, contact geometry, controllers, probes, other components,
+    prescribed coordinates.
     Markers and display geometry are ignored silently.
 
 Errors
@@ -459,6 +466,7 @@ class _Reader:
         ground = self.model.child("Ground")
         self.ground_name = ground.name if ground is not None and ground.name else "ground"
         self.bodies = [{"name": self.ground_name, "mass": 0.0, "com": [0.0] * 3, "inertia": [0.0] * 6}]
+        self.wraps: dict[str, dict] = {}
         nodes: list[_Node] = []
         body_set = self.model.child("BodySet")
         for b in body_set.objects() if body_set is not None else []:
@@ -472,22 +480,39 @@ class _Reader:
                 "inertia": self.prop_floats(b, "inertia", [0.0] * 6, 6),
             })
             nodes.append(b)
-            self.warn_wrap(b)
+            self.read_wraps(b, len(self.bodies) - 1)
         if ground is not None:
-            self.warn_wrap(ground)
+            self.read_wraps(ground, 0)
         names = [b["name"] for b in self.bodies]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise MalformedFileError(f"{self.path}: duplicate body names {sorted(dup)}")
         return nodes
 
-    def warn_wrap(self, body: _Node) -> None:
+    def read_wraps(self, body: _Node, index: int) -> None:
+        """WrapCylinders (quadrant "all", active) become wrap specs; other wrap objects are warned
+        about and left out."""
         ws = body.child("WrapObjectSet")
         for w in ws.objects() if ws is not None else []:
-            self.warn(
-                f"wrap object {w.tag} {w.name!r} on body {body.name!r} is not represented "
-                "(muscle paths are straight lines between their points)"
-            )
+            qn, an = w.child("quadrant"), w.child("active")
+            quadrant = (qn.text or "all").strip() if qn is not None else "all"
+            active = an is None or (an.text or "true").strip().lower() == "true"
+            if w.tag != "WrapCylinder" or quadrant.lower() not in ("all", "") or not active:
+                self.warn(
+                    f"wrap object {w.tag} {w.name!r} on body {body.name!r} is not represented (only active "
+                    "WrapCylinders with quadrant all are; paths are straight past it)"
+                )
+                continue
+            self.wraps[w.name] = {
+                "name": w.name,
+                "body": index,
+                "offset": {
+                    "translation": self.prop_floats(w, "translation", [0.0] * 3, 3),
+                    "orientation": self.prop_floats(w, "xyz_body_rotation", [0.0] * 3, 3),
+                },
+                "radius": self.prop_float(w, "radius", None),
+                "length": self.prop_float(w, "length", 1.0),
+            }
 
     def collect_frames(self) -> dict[str, _Frame]:
         frames: dict[str, _Frame] = {"/" + self.ground_name: _Frame(0, None, None)}
@@ -719,12 +744,23 @@ class _Reader:
                 props[c.tag] = c.text
         out["properties"] = props
         pws = gp.child("PathWrapSet")
+        wraps = []
         for w in pws.objects() if pws is not None else []:
             wrap = w.child("wrap_object")
-            self.warn(
-                f"muscle {f.name!r} wraps over {wrap.text if wrap is not None else w.name!r}: not "
-                "represented; its length here is the straight-line path through its points"
-            )
+            name = (wrap.text or "").strip() if wrap is not None else ""
+            rng = w.child("range")
+            whole = rng is None or [int(float(x)) for x in (rng.text or "-1 -1").split()] == [-1, -1]
+            spec = self.wraps.get(name)
+            if spec is None or not whole:
+                self.warn(
+                    f"muscle {f.name!r} wraps over {name or w.name!r}: not represented"
+                    + ("" if whole else " (a wrap over part of the path, range set)")
+                    + "; its length here is the straight-line path through its points"
+                )
+                continue
+            wraps.append(spec)
+        if wraps:
+            out["wraps"] = wraps
         pps = gp.child("PathPointSet")
         points = []
         for p in pps.objects() if pps is not None else []:

@@ -127,6 +127,20 @@ pub struct MuscleSpec {
     #[serde(default)]
     pub pennation_angle: f64,
     pub points: Vec<PointSpec>,
+    /// wrapping cylinders the path goes over, in order (see `crate::wrap`)
+    #[serde(default)]
+    pub wraps: Vec<WrapSpec>,
+}
+
+/// A wrapping cylinder fixed to `body`: its frame (`offset`: translation and body-fixed X-Y-Z
+/// rotation in the body frame) has the cylinder axis along z; radius in metres.
+#[derive(Debug, Clone, Deserialize)]
+pub struct WrapSpec {
+    #[serde(default)]
+    pub name: String,
+    pub body: usize,
+    pub offset: FrameSpec,
+    pub radius: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -212,8 +226,18 @@ struct Point {
 }
 
 #[derive(Debug, Clone)]
+struct Wrap {
+    body: usize,
+    /// the cylinder frame in the body frame, and its inverse
+    frame: Matrix4<f64>,
+    inverse: Matrix4<f64>,
+    radius: f64,
+}
+
+#[derive(Debug, Clone)]
 struct Path {
     points: Vec<Point>,
+    wraps: Vec<Wrap>,
     spanned: Vec<usize>,
 }
 
@@ -235,6 +259,10 @@ pub struct Workspace {
     pub(crate) dxg: Vec<Matrix4<f64>>,
     pts: Vec<P3>,
     dpts: Vec<P3>,
+    /// body of each active point (tangent points of wraps included)
+    bodies: Vec<usize>,
+    /// path length beyond the sum of the point-to-point distances (helical arcs minus chords)
+    extra: f64,
 }
 
 fn kerr(joint: &str, reason: String) -> KinematicsError {
@@ -430,10 +458,39 @@ impl Model {
                     kind,
                 });
             }
+            let mut wraps = Vec::with_capacity(m.wraps.len());
+            for w in &m.wraps {
+                idx(
+                    &format!("body of wrap {:?} of {}", w.name, m.name),
+                    w.body,
+                    nb,
+                )?;
+                if !(w.radius > 0.0 && w.radius.is_finite()) {
+                    return Err(kerr(
+                        &m.name,
+                        format!(
+                            "wrap {:?} has radius {} (must be positive)",
+                            w.name, w.radius
+                        ),
+                    ));
+                }
+                let frame = frame_matrix(&w.offset);
+                let inverse = frame.try_inverse().unwrap_or_else(Matrix4::identity);
+                wraps.push(Wrap {
+                    body: w.body,
+                    frame,
+                    inverse,
+                    radius: w.radius,
+                });
+            }
             // spanned: coordinates that some but not all path bodies depend on, and those of
             // conditional and moving points
             let mut spanned = own;
-            let bodies: Vec<usize> = points.iter().map(|p| p.body).collect();
+            let bodies: Vec<usize> = points
+                .iter()
+                .map(|p| p.body)
+                .chain(wraps.iter().map(|w| w.body))
+                .collect();
             for &b in &bodies {
                 for &c in &body_deps[b] {
                     if bodies.iter().any(|&o| !body_deps[o].contains(&c)) {
@@ -443,7 +500,11 @@ impl Model {
             }
             spanned.sort_unstable();
             spanned.dedup();
-            paths.push(Path { points, spanned });
+            paths.push(Path {
+                points,
+                wraps,
+                spanned,
+            });
         }
         Ok(Model {
             spec,
@@ -558,6 +619,8 @@ impl Model {
         let nc = self.n_coordinates();
         ws.pts.clear();
         ws.dpts.clear();
+        ws.bodies.clear();
+        ws.extra = 0.0;
         for p in &self.paths[m].points {
             let mut loc = p.location;
             let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
@@ -594,6 +657,7 @@ impl Model {
             let h = loc.push(1.0);
             let pg = (xb * h).xyz();
             ws.pts.push(pg);
+            ws.bodies.push(p.body);
             let base = ws.dpts.len();
             ws.dpts.resize(base + nc, P3::zeros());
             for &c in &self.body_deps[p.body] {
@@ -606,6 +670,44 @@ impl Model {
                 }
             }
         }
+        for w in &self.paths[m].wraps {
+            self.apply_wrap(w, ws);
+        }
+    }
+
+    /// Wraps the first segment of the current path that passes through the cylinder: its two
+    /// tangent points are inserted as points fixed to the cylinder's body (with their
+    /// derivatives as such: by the envelope theorem, the first derivative of the shortest path
+    /// is that of the path with its tangent points held fixed on the surface), and the helical
+    /// arc minus its chord goes to `ws.extra`.
+    fn apply_wrap(&self, w: &Wrap, ws: &mut Workspace) {
+        let nc = self.n_coordinates();
+        let to_cyl = w.inverse
+            * ws.xg[w.body]
+                .try_inverse()
+                .unwrap_or_else(Matrix4::identity);
+        let local = |p: &P3| (to_cyl * p.push(1.0)).xyz();
+        for k in 1..ws.pts.len() {
+            let Some(wr) =
+                crate::wrap::wrap_cylinder(&local(&ws.pts[k - 1]), &local(&ws.pts[k]), w.radius)
+            else {
+                continue;
+            };
+            let xc = ws.xg[w.body] * w.frame;
+            let (h1, h2) = (wr.t1.push(1.0), wr.t2.push(1.0));
+            let (g1, g2) = ((xc * h1).xyz(), (xc * h2).xyz());
+            let mut d = vec![P3::zeros(); 2 * nc];
+            for &c in &self.body_deps[w.body] {
+                let dx = ws.dxg[w.body * nc + c] * w.frame;
+                d[c] = (dx * h1).xyz();
+                d[nc + c] = (dx * h2).xyz();
+            }
+            ws.extra += wr.arc - (g2 - g1).norm();
+            ws.pts.splice(k..k, [g1, g2]);
+            ws.bodies.splice(k..k, [w.body, w.body]);
+            ws.dpts.splice(k * nc..k * nc, d);
+            return;
+        }
     }
 
     /// Active path points of muscle m in ground with their bodies (forward kinematics already in
@@ -617,19 +719,11 @@ impl Model {
         ws: &mut Workspace,
     ) -> Vec<(usize, P3)> {
         self.path_points(m, q, ws);
-        let bodies: Vec<usize> = self.paths[m]
-            .points
+        ws.bodies
             .iter()
-            .filter(|p| match &p.kind {
-                PointKind::Conditional { coord, range } => {
-                    let v = q[*coord];
-                    v >= range[0] - CONDITIONAL_TOL && v <= range[1] + CONDITIONAL_TOL
-                }
-                _ => true,
-            })
-            .map(|p| p.body)
-            .collect();
-        bodies.into_iter().zip(ws.pts.iter().copied()).collect()
+            .copied()
+            .zip(ws.pts.iter().copied())
+            .collect()
     }
 
     /// Bodies whose chain to ground passes through `body` (itself included).
@@ -666,7 +760,7 @@ impl Model {
         let nc = self.n_coordinates();
         self.path_points(m, q, ws);
         ma.iter_mut().for_each(|v| *v = 0.0);
-        let mut len = 0.0;
+        let mut len = ws.extra;
         for k in 1..ws.pts.len() {
             let seg = ws.pts[k] - ws.pts[k - 1];
             let l = seg.norm();

@@ -22,5 +22,6 @@ pub mod kinematics;
 pub mod lines;
 pub mod optimization;
 pub mod sampling;
+pub mod wrap;
 
 pub use error::{EffectError, Error, FitError, KinematicsError, LinesError};
