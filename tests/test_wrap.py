@@ -225,3 +225,33 @@ def test_opensim_reads_the_same_wrap(tmp_path, tilt):
     assert np.allclose(ours[:, 0], theirs, rtol=4e-3, atol=0)
     straight = np.linalg.norm(np.diff(line[0], axis=0))
     assert (ours[:, 0] > straight + 1e-4).any()  # some poses do wrap
+
+
+@pytest.mark.parametrize("cyl_on", ["ground", "link"])
+def test_joint_reaction_applies_the_wrapped_force_where_it_acts(cyl_on):
+    """Massless link, muscle tension T, no other load: the reaction moment about the pin axis is
+    -r T with r the moment arm (-dL/dq), whichever body carries the cylinder, so the tangent
+    points carry the force; the reaction force is what the muscle pulls the link with."""
+    md = _model(tilt=0.4)
+    md["bodies"][1]["mass"] = 0.0
+    md["bodies"][1]["inertia"] = [0.0] * 6
+    if cyl_on == "link":
+        for w in md["muscles"][0]["wraps"]:
+            w["body"] = 1
+            w["offset"]["translation"] = [0.0, -0.04, 0.0]
+    km = KinematicModel(md)
+    q = np.linspace(-1.2, 1.2, 25)[:, None]
+    lengths, arms = km.lengths_and_moment_arms(q)
+    zeros = np.zeros_like(q)
+    t = 100.0
+    reac = np.asarray(
+        km.core.joint_reactions(q, zeros, zeros, [0], np.full((len(q), 1), t), "[]", np.zeros((len(q), 0)))
+    )
+    assert np.allclose(reac[:, 0, 5], -arms[:, 0, 0] * t, atol=1e-9)
+    # the force on the link: the one pull of magnitude T when the cylinder is on the ground
+    if cyl_on == "ground":
+        assert np.allclose(np.linalg.norm(reac[:, 0, :3], axis=1), t)
+    # and the case wraps somewhere (against the same model without the cylinder)
+    md["muscles"][0]["wraps"] = []
+    straight, _ = KinematicModel(md).lengths_and_moment_arms(q)
+    assert (lengths[:, 0] > straight[:, 0] + 1e-6).any()
