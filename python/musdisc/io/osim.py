@@ -101,7 +101,9 @@ Muscles
     order, ``{"name", "body", "offset": {"translation", "orientation"} (the cylinder frame in the
     body: ``translation`` and ``xyz_body_rotation``; the axis is its z), "radius", "length"}``.
     musdisc wraps the first segment of the path that passes through the (infinite) cylinder over
-    the shorter side (:mod:`musdisc_core` ``wrap``); ``length`` is kept but not used.
+    the shorter side, along the exact shortest path (Rust ``musdisc_core::wrap``); ``length`` is
+    kept but not used. OpenSim 4.6's WrapCylinder spiral on the same file is slightly longer (up
+    to 0.4% of the length on TLEM's cylinders, tested), never shorter.
 
     ``points``, in path order: ``{"name", "type": "fixed"|"conditional"|"moving", "body": base
     body index, "frame_offset": {"translation", "orientation"} when the point's
