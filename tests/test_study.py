@@ -263,6 +263,10 @@ def test_tlem_force_sharing_and_via_segments(tlem_study):
         lines = by_muscle[m]
         assert len(lines) == v["levels"][-1]
         assert sum(x["max_isometric_force"] for x in lines) == pytest.approx(v["max_isometric_force_N"])
+        # one origin and one insertion area: shared evenly
+        assert [x["max_isometric_force"] for x in lines] == pytest.approx(
+            [v["max_isometric_force_N"] / len(lines)] * len(lines)
+        )
     # the parts Table 1 marks "WS" wrap over the Table A5 cylinder named for them, the others not
     from musdisc.io.tlem import muscle_name, read_tlem
     from musdisc.tlem_elements import WRAPS
