@@ -26,29 +26,20 @@ MODEL, IK, GRF, ACT = (
 WINDOW = (0.5, 1.6)
 
 
+def _gait_args(out, t0: float, t1: float, *extra: str) -> list[str]:
+    """``musdisc gait`` on the gait2392 trial from t0 to t1 with ``extra`` options."""
+    return [
+        "gait", str(MODEL), "--ik", str(IK), "--external-loads", str(GRF),
+        "--t0", str(t0), "--t1", str(t1), *extra, "--out", str(out),
+    ]  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
     if not MODEL.is_file():
         pytest.skip(f"{MODEL} not found (set MUSDISC_SHARED_DATA)")
     d = tmp_path_factory.mktemp("gait") / "walk"
-    args = [
-        "gait",
-        str(MODEL),
-        "--ik",
-        str(IK),
-        "--external-loads",
-        str(GRF),
-        "--actuators",
-        str(ACT),
-        "--t0",
-        "0.5",
-        "--t1",
-        "1.6",
-        "--lowpass",
-        "6",
-        "--out",
-        str(d),
-    ]
+    args = _gait_args(d, *WINDOW, "--actuators", str(ACT), "--lowpass", "6")
     assert main(args) == 0
     return d
 
@@ -134,22 +125,7 @@ def test_without_reserves_frames_are_infeasible_not_errors(tmp_path):
     if not MODEL.is_file():
         pytest.skip(f"{MODEL} not found")
     d = tmp_path / "noreserves"
-    args = [
-        "gait",
-        str(MODEL),
-        "--ik",
-        str(IK),
-        "--external-loads",
-        str(GRF),
-        "--t0",
-        "0.5",
-        "--t1",
-        "0.7",
-        "--lowpass",
-        "6",
-        "--out",
-        str(d),
-    ]
+    args = _gait_args(d, 0.5, 0.7, "--lowpass", "6")
     assert main(args) == 0
     s = json.loads((d / "summary.json").read_text())
     assert s["so_status"].get("infeasible", 0) > 0  # muscles cannot hold the pelvis residuals
@@ -172,20 +148,7 @@ def test_without_reserves_frames_are_infeasible_not_errors(tmp_path):
 def test_bad_input(tmp_path, change, message, capsys):
     if not MODEL.is_file():
         pytest.skip(f"{MODEL} not found")
-    args = [
-        "gait",
-        str(MODEL),
-        "--ik",
-        str(IK),
-        "--external-loads",
-        str(GRF),
-        "--t0",
-        "0.5",
-        "--t1",
-        "0.6",
-        "--out",
-        str(tmp_path / "o"),
-    ]
+    args = _gait_args(tmp_path / "o", 0.5, 0.6)
     for k in range(0, len(change), 2):
         if change[k] in args:
             args[args.index(change[k]) + 1] = change[k + 1]
