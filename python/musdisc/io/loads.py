@@ -67,7 +67,7 @@ from scipy.interpolate import CubicSpline
 
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
 from musdisc.io.motion import Motion, read_motion
-from musdisc.io.osim import _Node, _parse_xml
+from musdisc.io.osim import _Node, _parse_xml, xml_bool
 
 __all__ = [
     "ACTUATOR_TYPES",
@@ -114,18 +114,6 @@ def _text(node: _Node, tag: str, default: str = "") -> str:
 
 def _bad(path: Path, node: _Node, what: str) -> MalformedFileError:
     return MalformedFileError(f"{path} line {node.line}: {node.describe()}: {what}")
-
-
-def _bool(path: Path, node: _Node, tag: str, default: bool) -> bool:
-    c = node.child(tag)
-    if c is None or not c.text:
-        return default
-    t = c.text.lower()
-    if t in ("true", "1"):
-        return True
-    if t in ("false", "0"):
-        return False
-    raise _bad(path, c, f"expected true or false, found {c.text!r}")
 
 
 def _floats(path: Path, node: _Node, n: int) -> list[float]:
@@ -346,7 +334,7 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
         )
     for node in nodes:
         where = f"{path} line {node.line}: ExternalForce {node.name!r}"
-        disabled = _bool(path, node, "isDisabled", False) or not _bool(path, node, "appliesForce", True)
+        disabled = xml_bool(path, node, "isDisabled", False) or not xml_bool(path, node, "appliesForce", True)
         if disabled:
             notes.append(f"ExternalForce {node.name!r} is disabled and left out")
             continue
@@ -409,7 +397,7 @@ def _properties(path: Path, node: _Node, base: dict) -> dict:
         if key in _VECTORS:
             props[key] = _floats(path, c, 3)
         elif key in _BOOLS:
-            props[key] = _bool(path, node, key, props[key])
+            props[key] = xml_bool(path, node, key, props[key])
         elif key in _SCALARS:
             props[key] = _floats(path, c, 1)[0]
         else:
@@ -468,7 +456,7 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
     for node in nodes:
         where = f"{path} line {node.line}: {node.tag} {node.name!r}"
         p = _properties(path, node, defaults[node.tag])
-        enabled = not _bool(path, node, "isDisabled", False) and _bool(path, node, "appliesForce", True)
+        enabled = not xml_bool(path, node, "isDisabled", False) and xml_bool(path, node, "appliesForce", True)
         a = {"name": node.name, "type": node.tag, "enabled": enabled, "optimal_force": p["optimal_force"],
              "min_control": p["min_control"], "max_control": p["max_control"]}
         if a["min_control"] > a["max_control"]:

@@ -248,6 +248,22 @@ class _Node:
         return f"<{self.tag} name={self.name!r}>" if self.name else f"<{self.tag}>"
 
 
+def xml_bool(path: Path, node: _Node, tag: str, default: bool) -> bool:
+    """The boolean child ``tag`` of ``node`` (true/false/1/0, any case), ``default`` when absent
+    or empty; a MalformedFileError naming the file and line otherwise."""
+    c = node.child(tag)
+    if c is None or not c.text:
+        return default
+    t = c.text.lower()
+    if t in ("true", "1"):
+        return True
+    if t in ("false", "0"):
+        return False
+    raise MalformedFileError(
+        f"{path} line {c.line}: {c.describe()}: expected true or false, found {c.text!r}"
+    )
+
+
 def _parse_xml(data: bytes, path: Path) -> _Node:
     head = data[:200].decode("ascii", errors="replace")
     m = re.search(r"""encoding\s*=\s*["']([A-Za-z0-9_.-]+)["']""", head)
@@ -326,15 +342,7 @@ class _Reader:
         return self.prop_floats(node, tag, None if default is None else [default], 1)[0]
 
     def prop_bool(self, node: _Node, tag: str, default: bool) -> bool:
-        c = node.child(tag)
-        if c is None or not c.text:
-            return default
-        t = c.text.lower()
-        if t in ("true", "1"):
-            return True
-        if t in ("false", "0"):
-            return False
-        raise self.err(c, f"expected true or false, found {c.text!r}")
+        return xml_bool(self.path, node, tag, default)
 
     def warn(self, message: str) -> None:
         self.warnings.append(message)
