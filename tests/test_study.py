@@ -460,3 +460,13 @@ def test_explicit_line_counts_are_used(tmp_path):
     assert sum(n.startswith("adductor_magnus_mid_") for n in names) == 9
     # the published row keeps only the selected parts' elements
     assert set(res["levels"][5]["lines_per_muscle"]) == {"adductor_magnus_mid", "gluteus_medius_anterior"}
+
+
+def test_a_window_given_as_the_cycle_is_kept(tmp_path):
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    p = _edited(tmp_path, EXAMPLE, 'cycle = "heel-strike"', 'cycle = "window"')
+    cfg = load_study(p)
+    assert (cfg.t0, cfg.t1) == (0.5, 2.0) and cfg.cycle_s == (0.5, 2.0) and cfg.toe_off_s is None
+    with pytest.raises(InputError, match="cycle must be"):
+        load_study(_edited(tmp_path, EXAMPLE, 'cycle = "heel-strike"', 'cycle = "stride"'))
