@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.errors import InputError
-from musdisc.kinematics import KinematicModel
+from musdisc.kinematics import KinematicModel, subtree_bodies
 
 __all__ = ["BodyMatch", "MatchedGait", "match_gait", "run_matched"]
 
@@ -93,15 +93,7 @@ class MatchedGait:
 
 
 def _subtree_mass(model: dict, root_body: int) -> float:
-    children: dict[int, list[int]] = {}
-    for j in model["joints"]:
-        children.setdefault(j["parent"], []).append(j["child"])
-    stack, total = [root_body], 0.0
-    while stack:
-        b = stack.pop()
-        total += float(model["bodies"][b]["mass"])
-        stack.extend(children.get(b, []))
-    return total
+    return sum(float(model["bodies"][b]["mass"]) for b in subtree_bodies(model, root_body))
 
 
 def _joint(model: dict, name: str, where: str) -> dict:

@@ -273,19 +273,14 @@ def prepare_coordinates(
     return times[sel].copy(), q, qdot, qddot
 
 
-def heel_strikes(loads, model: dict, foot_bodies: set[str], threshold_n: float = 20.0) -> np.ndarray:
-    """Times (s) at which the vertical ground reaction on ``foot_bodies`` (names of the bodies the
-    foot's ExternalForces are applied to, e.g. {"calcn_r", "toes_r"}) rises through ``threshold_n``
-    newtons, linearly interpolated between samples. Vertical is minus the model's gravity; the
-    forces must be expressed in ground (an InputError says so otherwise)."""
-    return foot_contacts(loads, model, foot_bodies, threshold_n)[0]
-
-
 def foot_contacts(
     loads, model: dict, foot_bodies: set[str], threshold_n: float = 20.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(heel strikes, toe-offs) s: the times the vertical ground reaction on ``foot_bodies`` rises
-    through and falls through ``threshold_n`` (see :func:`heel_strikes`)."""
+    """(heel strikes, toe-offs) s: the times at which the vertical ground reaction on
+    ``foot_bodies`` (names of the bodies the foot's ExternalForces are applied to, e.g.
+    {"calcn_r", "toes_r"}) rises and falls through ``threshold_n`` newtons, linearly interpolated
+    between samples. Vertical is minus the model's gravity; the forces must be expressed in ground
+    (an InputError says so otherwise)."""
     from musdisc.errors import InputError
 
     up = -np.asarray(model.get("gravity") or [0.0, -9.80665, 0.0], float)

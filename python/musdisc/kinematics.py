@@ -21,7 +21,7 @@ import numpy as np
 
 from musdisc import _core
 
-__all__ = ["KinematicModel", "RomPose", "rom_poses", "ROM_COORDINATES"]
+__all__ = ["KinematicModel", "RomPose", "rom_poses", "subtree_bodies", "ROM_COORDINATES"]
 
 #: Table 2 of the chapter (degrees) keyed by a pattern of the coordinate names it applies to
 ROM_COORDINATES: tuple[tuple[str, float, float], ...] = (
@@ -130,6 +130,19 @@ class KinematicModel:
         """Path lengths (p, n_muscles) m and moment arms (p, n_muscles, n_coordinates) m."""
         lengths, ma = self.core.lengths_and_moment_arms(self._q(q))
         return np.asarray(lengths), np.asarray(ma)
+
+
+def subtree_bodies(model: dict, body: int) -> list[int]:
+    """Indices of ``body`` and every body below it in the joint tree of a model dict."""
+    children: dict[int, list[int]] = {}
+    for j in model["joints"]:
+        children.setdefault(j["parent"], []).append(j["child"])
+    out, stack = [], [body]
+    while stack:
+        b = stack.pop()
+        out.append(b)
+        stack.extend(children.get(b, []))
+    return out
 
 
 def rom_poses(model: KinematicModel, reference: np.ndarray | None = None) -> list[RomPose]:

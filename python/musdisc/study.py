@@ -65,6 +65,7 @@ import numpy as np
 from musdisc.atomic import write_text
 from musdisc.dataset import DEFAULT_SIGMA_PA, Area, Dataset, Muscle
 from musdisc.errors import InputError, MissingFileError, ParameterError
+from musdisc.study_report import write_study_report
 
 __all__ = ["StudyConfig", "load_study", "merge_bundles", "level_counts", "find_peaks", "run_study"]
 
@@ -240,7 +241,7 @@ def load_study(path: str | Path) -> StudyConfig:
             f"{path}: the window {cfg.t0}-{cfg.t1} s is not inside the motion's {lo}-{hi} s ({cfg.ik}); "
             "a gait cycle needs a window within the data"
         )
-    kinds = [next((k for k in ("hip", "knee", "ankle") if j.startswith(k)), None) for j in cfg.joints]
+    kinds = [_joint_kind(j) for j in cfg.joints]
     if None in kinds or len(set(kinds)) != len(kinds) or not kinds:
         raise InputError(
             f"{path}: joints = {list(cfg.joints)}: give one hip, one knee and/or one ankle joint (names "
@@ -268,7 +269,9 @@ def load_study(path: str | Path) -> StudyConfig:
             raise InputError(
                 f"{path}: {cfg.model} has no joint ankle_{side}, whose child bodies make the foot"
             )
-        foot = _subtree(model, ankle["child"])
+        from musdisc.kinematics import subtree_bodies
+
+        foot = {model["bodies"][b]["name"] for b in subtree_bodies(model, ankle["child"])}
         hs, offs = foot_contacts(loads, model, foot)
         inside = [h for h in hs if cfg.t0 - 1e-9 <= h <= cfg.t1 + 1e-9]
         if len(inside) < 2:
@@ -357,18 +360,6 @@ def _check_lines(cfg: StudyConfig, table, ds: Dataset, path: Path) -> None:
                 )
         out[name] = tuple(counts)
     cfg.lines = out
-
-
-def _subtree(model: dict, body: int) -> set[str]:
-    children: dict[int, list[int]] = {}
-    for j in model["joints"]:
-        children.setdefault(j["parent"], []).append(j["child"])
-    out, stack = set(), [body]
-    while stack:
-        b = stack.pop()
-        out.add(model["bodies"][b]["name"])
-        stack.extend(children.get(b, []))
-    return out
 
 
 def study_dataset(cfg: StudyConfig, model: dict | None = None) -> tuple[Dataset, dict[str, list[str]]]:
@@ -657,7 +648,7 @@ def run_study(cfg: StudyConfig, out_dir: str | Path, *, progress: bool = False) 
         }
         # everything is made in the temporary folder first: a failure leaves DIR as it was
         write_text(tmp_models / "study.json", json.dumps(result, indent=1))
-        _tables_and_report(result, tmp_models)
+        write_study_report(result, tmp_models)
         import shutil
 
         for f in sorted(tmp_models.iterdir()):
@@ -906,14 +897,27 @@ def _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, le
             curves[name] = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0).contact_bw
             if k == 0:
                 out["hip_flexor_moment_arms_mm"] = _hip_flexor_arms(path)
-    ref = curves[level_names[-1]]
-    for name, c in curves.items():
-        out[name] = {}
-        for jk, j in enumerate(cfg.joints):
-            kind = "hip" if j.startswith("hip") else ("knee" if j.startswith("knee") else "ankle")
-            idx = find_peaks(ref[:, jk], pct, 2 if kind in ("hip", "knee") else 1)
-            out[name][kind] = peak_errors(c[:, jk], ref[:, jk], idx, pct)
+    out.update(_joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct))
     return out
+
+
+def _joint_kind(joint: str) -> str | None:
+    """The kind of a joint named hip..., knee... or ankle... (hip_r ...): "hip", "knee", "ankle" or None."""
+    return next((k for k in ("hip", "knee", "ankle") if joint.startswith(k)), None)
+
+
+def _joint_peaks(joints, curves: dict, ref: np.ndarray, pct: np.ndarray) -> dict:
+    """For every curve (p, J) of ``curves``: per joint kind, its peaks paired with those of the
+    reference curves ``ref`` (two for hip and knee, one for the ankle) with the relative errors
+    (:func:`peak_errors`)."""
+    idx = {}
+    for jk, j in enumerate(joints):
+        kind = _joint_kind(j)
+        idx[jk] = (kind, find_peaks(ref[:, jk], pct, 2 if kind in ("hip", "knee") else 1))
+    return {
+        name: {kind: peak_errors(c[:, jk], ref[:, jk], i, pct) for jk, (kind, i) in idx.items()}
+        for name, c in curves.items()
+    }
 
 
 def _percent(cfg, times) -> np.ndarray:
@@ -925,7 +929,7 @@ def _percent(cfg, times) -> np.ndarray:
 def _hip_flexor_arms(path: Path) -> dict:
     """Hip-flexion moment arms (mm) of the iliacus, psoas and rectus femoris lines of a written
     TLEM model at the neutral pose and at 20 deg of hip extension (late stance): the report
-    discusses them (straight lines without TLEM's wrapping cylinders)."""
+    discusses them (with and without TLEM's wrapping cylinders)."""
     from musdisc.kinematics import KinematicModel
 
     km = KinematicModel.from_osim(path)
@@ -944,17 +948,9 @@ def _result(cfg, rows, curves, models, pct, poses, per_muscle) -> dict:
     """study.json: the peaks of Mod5 (first and second for hip and knee), every level's own local
     maximum near each, and the relative errors against Mod5."""
     level_names = [n for n, k in models if k is not None]
-    mod5 = curves[level_names[-1]]
-    joints_out = {}
-    for jk, j in enumerate(cfg.joints):
-        kind = "hip" if j.startswith("hip") else ("knee" if j.startswith("knee") else "ankle")
-        idx = find_peaks(mod5[:, jk], pct, 2 if kind in ("hip", "knee") else 1)
-        joints_out[j] = (kind, idx)
+    peaks = _joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct)
     for row, (name, _) in zip(rows, models, strict=True):
-        row["joints"] = {}
-        for jk, j in enumerate(cfg.joints):
-            kind, idx = joints_out[j]
-            row["joints"].setdefault(kind, peak_errors(curves[name][:, jk], mod5[:, jk], idx, pct))
+        row["joints"] = peaks[name]
     return {
         "study": cfg.name,
         "case": cfg.case,
@@ -1023,9 +1019,3 @@ def _orthoload() -> dict | None:
         "min": float(min(mags)),
         "max": float(max(mags)),
     }
-
-
-def _tables_and_report(res: dict, out: Path) -> None:
-    from musdisc.study_report import write_study_report
-
-    write_study_report(res, out)
