@@ -105,14 +105,8 @@ def _joint(model: dict, name: str, where: str) -> dict:
 
 def _centres(km: KinematicModel, names: list[str], where: str) -> np.ndarray:
     """(J, 3) joint centres (origin of the joint frame in the child) in ground, default pose."""
-    from musdisc.io.osim_reference import offset_transform
-
-    x = km.body_transforms(km.default_pose)[0]
-    out = []
-    for n in names:
-        j = _joint(km.model, n, where)
-        out.append((x[j["child"]] @ offset_transform(j["child_offset"]))[:3, 3])
-    return np.array(out)
+    joints = km.model["joints"]
+    return km.joint_origins(km.default_pose, [joints.index(_joint(km.model, n, where)) for n in names])[0]
 
 
 def match_gait(

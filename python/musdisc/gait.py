@@ -217,17 +217,7 @@ def run_gait(
     reac = km.core.joint_reactions(q2, qd2, qdd2, sel, forces[:, :nm], rust_acts, forces[:, nm:], lg2, lb)
     timing["joint_reaction_s"] = time.perf_counter() - t
     x = km.body_transforms(q2)
-    from musdisc.io.osim_reference import offset_transform
-
-    points = np.stack(
-        [
-            (x[:, model["joints"][j]["child"]] @ offset_transform(model["joints"][j]["child_offset"]))[
-                :, :3, 3
-            ]
-            for j in sel
-        ],
-        axis=1,
-    )
+    points = km.joint_origins(q2, sel, "child", transforms=x)
     mass = sum(b["mass"] for b in model["bodies"])
     g = np.linalg.norm(model.get("gravity") or [0, -9.80665, 0])
     return GaitResult(
@@ -250,15 +240,7 @@ def run_gait(
         n_muscles=nm,
         parent_names=[km.body_names[model["joints"][j]["parent"]] for j in sel],
         body_rotations=x[:, :, :3, :3],
-        parent_points=np.stack(
-            [
-                (x[:, model["joints"][j]["parent"]] @ offset_transform(model["joints"][j]["parent_offset"]))[
-                    :, :3, 3
-                ]
-                for j in sel
-            ],
-            axis=1,
-        ),
+        parent_points=km.joint_origins(q2, sel, "parent", transforms=x),
         joint_bodies=[(model["joints"][j]["child"], model["joints"][j]["parent"]) for j in sel],
     )
 

@@ -126,6 +126,18 @@ class KinematicModel:
         """(p, n_bodies, 4, 4) transforms of the bodies in ground."""
         return np.asarray(self.core.body_transforms(self._q(q)))
 
+    def joint_origins(self, q, joints, side: str = "child", transforms=None) -> np.ndarray:
+        """(p, len(joints), 3) m: the origin in ground of each joint's frame (``joints``: indices
+        into the model's joints) as fixed in its ``side`` ("child" or "parent") body; the body
+        transforms of ``q`` may be passed as ``transforms`` (p, n_bodies, 4, 4)."""
+        from musdisc.io.osim_reference import offset_transform
+
+        x = self.body_transforms(q) if transforms is None else transforms
+        js = [self.model["joints"][k] for k in joints]
+        return np.stack(
+            [(x[:, j[side]] @ offset_transform(j[f"{side}_offset"]))[:, :3, 3] for j in js], axis=1
+        )
+
     def lengths_and_moment_arms(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Path lengths (p, n_muscles) m and moment arms (p, n_muscles, n_coordinates) m."""
         lengths, ma = self.core.lengths_and_moment_arms(self._q(q))

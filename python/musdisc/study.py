@@ -673,17 +673,13 @@ def _figure_lines(cfg, per_muscle, cores, link, count: int = 6) -> dict:
     """For the report's 3-D figure: the Mod1 and Mod5 lines ((n, L, 3) m, reference pose, the
     study's dataset frame) of the ``count`` muscles with the most Mod5 lines, and the centres of
     the study's joints in that frame."""
-    from musdisc.io.osim_reference import offset_transform
-
     major = sorted(
         per_muscle, key=lambda m: (-per_muscle[m]["levels"][-1], -per_muscle[m]["max_isometric_force_N"])
     )[:count]
     km = link.km
-    x = km.body_transforms(km.default_pose)[0]
-    centres = {}
-    for j in km.model["joints"]:
-        if j["name"] in cfg.joints:
-            centres[j["name"]] = (x[j["child"]] @ offset_transform(j["child_offset"]))[:3, 3].tolist()
+    sel = [k for k, j in enumerate(km.model["joints"]) if j["name"] in cfg.joints]
+    origins = km.joint_origins(km.default_pose, sel)[0]
+    centres = {km.model["joints"][k]["name"]: o.tolist() for k, o in zip(sel, origins, strict=True)}
     return {
         "muscles": {
             m: {
