@@ -494,6 +494,14 @@ def _fig4(groups: list[dict], path: Path, page: str, *, about: str = "centroid",
         _save(fig, path)
 
 
+def _group_axis(ax: plt.Axes, groups: list[dict], ymax: float) -> None:
+    """y from 0 to ``ymax``; one labelled tick per muscle group."""
+    ax.set_ylim(0, ymax)
+    ax.set_xticks(np.arange(len(groups), dtype=float))
+    ax.set_xticklabels([g["label"] for g in groups], rotation=40, ha="right", fontsize=8)
+    ax.set_xlim(-0.7, len(groups) - 0.3)
+
+
 def _draw_fig4(ax: plt.Axes, groups: list[dict], page: str, *, about: str = "centroid",
                pose_text: str = "") -> None:
     k = len(groups)
@@ -514,10 +522,7 @@ def _draw_fig4(ax: plt.Axes, groups: list[dict], page: str, *, about: str = "cen
         hgt = max([v for v in g["large"] + g["reduced"] if math.isfinite(v)] or [0.0])
         txt = f"e_a {mean:.2g}" if cnt else "e_a n/a"
         ax.text(xi, hgt + 0.03 * top, txt, ha="center", va="bottom", fontsize=7)
-    ax.set_ylim(0, top * 1.25)
-    ax.set_xticks(x)
-    ax.set_xticklabels([g["label"] for g in groups], rotation=40, ha="right", fontsize=8)
-    ax.set_xlim(-0.7, k - 0.3)
+    _group_axis(ax, groups, top * 1.25)
     ax.set_ylabel("muscle moment (N m)")
     ax.set_title(
         "Muscle moments, large vs reduced representation" + (f", {pose_text}" if pose_text else "")
@@ -566,10 +571,7 @@ def _draw_fig5(ax: plt.Axes, groups: list[dict], page: str, *, about: str, other
         fin = np.concatenate([mean + hi, ref[np.isfinite(ref)]])
         top = max(top, float(np.max(fin)) if fin.size else 0.0)
     top = top if top > 0 else 1.0
-    ax.set_ylim(0, top * 1.12)
-    ax.set_xticks(x)
-    ax.set_xticklabels([g["label"] for g in groups], rotation=40, ha="right", fontsize=8)
-    ax.set_xlim(-0.7, k - 0.3)
+    _group_axis(ax, groups, top * 1.12)
     ax.set_ylabel("muscle moment (N m)")
     ax.set_title(
         f"Muscle moments in the {others} ({n_others} poses) vs the reference pose (cf. Fig. 5)"
@@ -600,10 +602,7 @@ def _draw_fig6(ax: plt.Axes, groups: list[dict], page: str, *, about: str, other
            yerr=np.vstack([lo, hi]), capsize=3, error_kw={"lw": 0.9, "ecolor": "0.15"})
     top = max(float(np.max(ref_h)), float(np.max(mean + hi)))
     top = top if top > 0 else 1.0
-    ax.set_ylim(0, top * 1.12)
-    ax.set_xticks(x)
-    ax.set_xticklabels([g["label"] for g in groups], rotation=40, ha="right", fontsize=8)
-    ax.set_xlim(-0.7, k - 0.3)
+    _group_axis(ax, groups, top * 1.12)
     ax.set_ylabel("absolute moment error e_a = ||M_large - M_reduced|| (N m)")
     ax.set_title(
         f"Absolute moment errors, reference pose vs {others} (cf. Fig. 6)"
