@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "python"))
+sys.path.insert(0, str(ROOT / "tests"))  # the test oracles; musdisc is the installed package
 
-from musdisc.gait import muscle_control_bounds, run_gait  # noqa: E402
+from musdisc.gait.pipeline import muscle_control_bounds, run_gait  # noqa: E402
 from musdisc.io import shared_data_dir  # noqa: E402
-from musdisc.io.osim import read_osim  # noqa: E402
-from musdisc.kinematics import KinematicModel  # noqa: E402
+from musdisc.io.osim.reader import read_osim  # noqa: E402
+from musdisc.multibody.kinematics import KinematicModel  # noqa: E402
 
 
 def split_muscles(model: dict, k: int) -> dict:
@@ -82,8 +82,8 @@ def main(argv=None) -> int:
     # static optimisation with ~1,000 lines of action
     big = split_muscles(model, args.lines_per_muscle)
     km = KinematicModel(big)
-    from musdisc.gait import _loads_in_ground, _rust_actuator
-    from musdisc.gait_inputs import prepare_coordinates
+    from musdisc.gait.inputs import prepare_coordinates
+    from musdisc.gait.pipeline import _loads_in_ground, _rust_actuator
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.io.motion import read_motion
 
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         except ImportError:
             out["opensim"] = None
         else:
-            from musdisc.opensim_runs import run_inverse_dynamics, run_joint_reaction, run_static_optimization
+            from oracles.opensim_runs import run_inverse_dynamics, run_joint_reaction, run_static_optimization
 
             idr = run_inverse_dynamics(model_path, ik, grf, 0.5, 1.6, 6.0, refresh=True, cache=False)
             so = run_static_optimization(model_path, ik, grf, act, 0.5, 1.6, 6.0, refresh=True, cache=False)

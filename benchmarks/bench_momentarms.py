@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "python"))
+sys.path.insert(0, str(ROOT / "tests"))  # the test oracles; musdisc is the installed package
 
 from musdisc.io import shared_data_dir  # noqa: E402
-from musdisc.kinematics import KinematicModel  # noqa: E402
+from musdisc.multibody.kinematics import KinematicModel  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -20,13 +20,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "python"))
+sys.path.insert(0, str(ROOT / "tests"))  # the test oracles; musdisc is the installed package
 
-from musdisc.study import load_study, run_study  # noqa: E402
+from musdisc.studies.chapter4 import load_study, run_study  # noqa: E402
 
 
 def _mod5_gait2392(cfg, res, mod5: Path, opensim: bool) -> dict:
-    from musdisc.gait import run_gait
+    from musdisc.gait.pipeline import run_gait
 
     t = time.perf_counter()
     r = run_gait(
@@ -51,7 +51,7 @@ def _mod5_gait2392(cfg, res, mod5: Path, opensim: bool) -> dict:
     except ImportError:
         out["opensim"] = None
         return out
-    from musdisc.opensim_runs import run_static_optimization
+    from oracles.opensim_runs import run_static_optimization
 
     so = run_static_optimization(
         mod5,
@@ -72,8 +72,8 @@ def _mod5_gait2392(cfg, res, mod5: Path, opensim: bool) -> dict:
 
 
 def _mod5_tlem(cfg, mod5: Path) -> dict:
-    from musdisc.body_match import match_gait, run_matched
-    from musdisc.kinematics import KinematicModel
+    from musdisc.gait.body_match import match_gait, run_matched
+    from musdisc.multibody.kinematics import KinematicModel
 
     km = KinematicModel.from_osim(mod5)
     match = match_gait(cfg.model, cfg.ik, cfg.external_loads, km, t0=cfg.t0, t1=cfg.t1, lowpass=cfg.lowpass)

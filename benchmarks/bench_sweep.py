@@ -23,10 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-if __package__ in (None, ""):  # run as a script: make `benchmarks` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# the numpy oracle lives with the tests (tests/oracles); musdisc is the installed package
+_TESTS = str(Path(__file__).resolve().parents[1] / "tests")
+if _TESTS not in sys.path:
+    sys.path.insert(0, _TESTS)
 
-from benchmarks.numpy_effect import sweep_segments  # noqa: E402
+from oracles.numpy_effect import sweep_segments  # noqa: E402
 
 HIP = np.zeros(3)
 TARGET_RATIO = 30.0

@@ -1,4 +1,4 @@
-"""Regenerates the embedded synthetic dataset in data/synthetic/ (see musdisc.synthetic).
+"""Regenerates the embedded synthetic dataset in data/synthetic/ (see musdisc.datasets.synthetic).
 
 python data/make_synthetic.py
 """
@@ -11,7 +11,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "python"))
 
-from musdisc.synthetic import write  # noqa: E402
+from musdisc.datasets.synthetic import write  # noqa: E402
 
 if __name__ == "__main__":
     print(write(HERE / "synthetic"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,10 @@ import pytest
 from musdisc.io import shared_data_dir
 
 ROOT = Path(__file__).resolve().parents[1]
+# the test oracles (tests/oracles) and the benchmarks' workloads are imported by name
+for _p in (ROOT / "tests", ROOT):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 EXAMPLES = ROOT / "examples"
 SYNTHETIC = ROOT / "data" / "synthetic" / "synthetic.toml"
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from musdisc import synthetic
-from musdisc.effect import effect
+from musdisc.datasets import synthetic
+from musdisc.discretise.effect import effect
+from musdisc.discretise.lines import build
 from musdisc.io import load_dataset
-from musdisc.lines import build
 
 SYNTHETIC = Path(__file__).resolve().parents[1] / "data" / "synthetic" / "synthetic.toml"
 

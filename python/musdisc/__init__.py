@@ -1,8 +1,116 @@
 """musdisc: discretise skeletal muscles into many lines of action and measure their effect.
 
-SI units inside (m, N, rad, Pa). See README.md for the method and the command line.
+SI units inside (m, N, N m, rad, s, Pa). The curated API (see README.md)::
+
+    import musdisc
+    ds = musdisc.load_dataset("examples/lhdl_hip.toml")
+    core = musdisc.build(ds.muscle("gluteus_medius"))   # immutable, thread-safe Rust model
+    y = musdisc.effect(ds.muscle("gluteus_medius"), 20)
+
+Names are imported on first use, so ``import musdisc`` stays cheap. The subpackages, from the
+bottom layer up: :mod:`musdisc.errors`, :mod:`musdisc.model`, :mod:`musdisc.signal`,
+:mod:`musdisc.io`, :mod:`musdisc.discretise`, :mod:`musdisc.multibody`, :mod:`musdisc.gait`,
+:mod:`musdisc.studies`, :mod:`musdisc.report`, :mod:`musdisc.cli`.
 """
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
+from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
+
+try:
+    __version__ = version("musdisc")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree without installing
+    __version__ = "0+unknown"
+
+#: public name -> the module that defines it
+_API = {
+    "Area": "musdisc.model",
+    "Dataset": "musdisc.model",
+    "Mesh": "musdisc.model",
+    "Muscle": "musdisc.model",
+    "load_dataset": "musdisc.io",
+    "read_osim": "musdisc.io.osim.reader",
+    "read_motion": "musdisc.io.motion",
+    "fit_area": "musdisc.discretise.fit",
+    "classify": "musdisc.discretise.fit",
+    "build": "musdisc.discretise.lines",
+    "generate": "musdisc.discretise.lines",
+    "effect": "musdisc.discretise.effect",
+    "split": "musdisc.discretise.effect",
+    "rank": "musdisc.discretise.effect",
+    "matrix_a": "musdisc.discretise.effect",
+    "KinematicModel": "musdisc.multibody.kinematics",
+    "link_dataset": "musdisc.multibody.rom",
+    "build_osim": "musdisc.multibody.export",
+    "run_gait": "musdisc.gait.pipeline",
+    "write_gait": "musdisc.gait.pipeline",
+    "run_dataset": "musdisc.studies.chapter3",
+    "load_study": "musdisc.studies.chapter4",
+    "run_study": "musdisc.studies.chapter4",
+    "write_report": "musdisc.report.convergence",
+    "write_study_report": "musdisc.report.study",
+    "write_gait_report": "musdisc.report.gait",
+}
+
+__all__ = [
+    "__version__",
+    "Area",
+    "Dataset",
+    "KinematicModel",
+    "Mesh",
+    "Muscle",
+    "build",
+    "build_osim",
+    "classify",
+    "effect",
+    "fit_area",
+    "generate",
+    "link_dataset",
+    "load_dataset",
+    "load_study",
+    "matrix_a",
+    "rank",
+    "read_motion",
+    "read_osim",
+    "run_dataset",
+    "run_gait",
+    "run_study",
+    "split",
+    "write_gait",
+    "write_gait_report",
+    "write_report",
+    "write_study_report",
+]
+
+if TYPE_CHECKING:
+    from musdisc.discretise.effect import effect, matrix_a, rank, split
+    from musdisc.discretise.fit import classify, fit_area
+    from musdisc.discretise.lines import build, generate
+    from musdisc.gait.pipeline import run_gait, write_gait
+    from musdisc.io import load_dataset
+    from musdisc.io.motion import read_motion
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.model import Area, Dataset, Mesh, Muscle
+    from musdisc.multibody.export import build_osim
+    from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.multibody.rom import link_dataset
+    from musdisc.report.convergence import write_report
+    from musdisc.report.gait import write_gait_report
+    from musdisc.report.study import write_study_report
+    from musdisc.studies.chapter3 import run_dataset
+    from musdisc.studies.chapter4 import load_study, run_study
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'musdisc' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))

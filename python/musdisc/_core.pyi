@@ -96,7 +96,7 @@ class Muscle:
         density, n, y (rows, 12+6k), rel_err, judged, density_converged, n_converged, errors."""
 
 class Kinematics:
-    """An immutable OpenSim-like model (from the JSON of musdisc.io.osim.read_osim). Poses q are
+    """An immutable OpenSim-like model (from the JSON of musdisc.io.osim.reader.read_osim). Poses q are
     (p, n_coordinates) radians / metres; every batch call releases the GIL."""
 
     def __init__(self, model_json: str) -> None: ...

@@ -66,7 +66,7 @@ def _muscles(ds, names):
 
 
 def cmd_fit(args) -> int:
-    from musdisc.lines import build
+    from musdisc.discretise.lines import build
 
     ds = _load(args.dataset)
     out = []
@@ -106,8 +106,8 @@ def cmd_fit(args) -> int:
 
 
 def cmd_lines(args) -> int:
-    from musdisc.atomic import write_text
-    from musdisc.lines import build
+    from musdisc.discretise.lines import build
+    from musdisc.io.atomic import write_text
 
     ds = _load(args.dataset)
     m = ds.muscle(args.muscle)
@@ -126,8 +126,8 @@ def cmd_lines(args) -> int:
 
 
 def cmd_effect(args) -> int:
-    from musdisc.effect import effect, split
-    from musdisc.lines import build
+    from musdisc.discretise.effect import effect, split
+    from musdisc.discretise.lines import build
 
     ds = _load(args.dataset)
     names = list(ds.reference_points)
@@ -175,7 +175,7 @@ def cmd_effect(args) -> int:
 
 
 def cmd_convergence(args) -> int:
-    from musdisc.convergence import run_dataset
+    from musdisc.studies.chapter3 import run_dataset
 
     ds = _load(args.dataset)
     res = run_dataset(
@@ -209,9 +209,10 @@ def cmd_convergence(args) -> int:
 def cmd_momentarms(args) -> int:
     import warnings
 
-    from musdisc.atomic import write_text
+    from musdisc.errors import PoseRangeWarning
+    from musdisc.io.atomic import write_text
     from musdisc.io.motion import read_motion
-    from musdisc.kinematics import KinematicModel, PoseRangeWarning
+    from musdisc.multibody.kinematics import KinematicModel
 
     km = KinematicModel.from_osim(args.model)
     motion = read_motion(args.motion)
@@ -237,7 +238,7 @@ def cmd_momentarms(args) -> int:
 
 
 def cmd_build(args) -> int:
-    from musdisc.build import build_osim
+    from musdisc.multibody.export import build_osim
 
     ds = _load(args.dataset)
     counts = build_osim(
@@ -260,8 +261,9 @@ def cmd_gait(args) -> int:
 
     from tqdm.auto import tqdm
 
-    from musdisc.gait import run_gait, write_gait
-    from musdisc.io.osim import read_osim
+    from musdisc.gait.pipeline import run_gait, write_gait
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.report.gait import write_gait_report
 
     bar = tqdm(
         total=2, desc="gait", unit="step", disable=args.no_progress if hasattr(args, "no_progress") else True
@@ -286,6 +288,7 @@ def cmd_gait(args) -> int:
         bar.update(1)
         bar.set_postfix_str("writing")
         summary = write_gait(res, tmp, model, on=args.jr_on, frame=args.jr_in)
+        write_gait_report(res, tmp)
         bar.update(1)
         bar.close()
         out.mkdir(parents=True, exist_ok=True)
@@ -307,10 +310,11 @@ def cmd_gait(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from musdisc.study import load_study, run_study
+    from musdisc.report.study import write_study_report
+    from musdisc.studies.chapter4 import load_study, run_study
 
     cfg = load_study(args.study)
-    res = run_study(cfg, args.out, progress=not args.no_progress)
+    res = run_study(cfg, args.out, progress=not args.no_progress, report=write_study_report)
     for row in res["levels"]:
         peaks = "  ".join(
             f"{k} " + "/".join(f"{p['peak_BW']:.2f}" for p in v) for k, v in row["joints"].items()
@@ -321,31 +325,20 @@ def cmd_study(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from musdisc.report import write_report
+    from musdisc.report.convergence import write_report
 
     path = write_report(Path(args.dir), progress=not args.no_progress)
     print(f"wrote {path}")
     return 0
 
 
-def demo_manifest() -> Path:
-    """The embedded synthetic dataset (regenerated into a cache folder if data/ is absent)."""
-    here = Path(__file__).resolve().parents[2] / "data" / "synthetic" / "synthetic.toml"
-    if here.exists():
-        return here
-    import tempfile
-
-    from musdisc.synthetic import write
-
-    return write(Path(tempfile.gettempdir()) / "musdisc-synthetic")
-
-
 def cmd_demo(args) -> int:
-    from musdisc.convergence import run_dataset
+    from musdisc.datasets import synthetic_manifest
     from musdisc.io import load_dataset
-    from musdisc.report import write_report
+    from musdisc.report.convergence import write_report
+    from musdisc.studies.chapter3 import run_dataset
 
-    manifest = demo_manifest()
+    manifest = synthetic_manifest()
     print(f"demo dataset (synthetic, analytic geometry): {manifest}", file=sys.stderr)
     ds = load_dataset(manifest)
     res = run_dataset(ds, args.out, scheme=args.scheme, progress=not args.no_progress)

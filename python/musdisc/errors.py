@@ -3,8 +3,12 @@
 Every error says what is wrong, where (file, line, muscle, attachment, point) and how to fix it.
 The numerical errors (:class:`FitError`, :class:`LinesError`, :class:`EffectError` and their
 subclasses) are raised by the Rust core, which maps each variant of its error enums to one of
-these classes; the input
-errors (:class:`InputError` and subclasses) are raised by the Python readers.
+these classes; the input errors (:class:`InputError` and subclasses) are raised by the Python
+readers. Errors raised from the core carry the fields of the Rust error as attributes (``side``,
+``index``, ``needed``, ``got``, ...), so that callers need not parse messages.
+
+Every warning musdisc issues is a :class:`MusdiscWarning`; the command line prints each on one
+line and groups many of one kind.
 """
 
 from __future__ import annotations
@@ -113,6 +117,30 @@ class AttachmentError(InputError):
     """A numerical error raised for one attachment, with the muscle, attachment and file named."""
 
 
+class TimeRangeError(InputError, ValueError):
+    """Times outside the data, or an empty time window."""
+
+
+class MusdiscWarning(UserWarning):
+    """Base of every warning musdisc issues."""
+
+
+class OpenSimWarning(MusdiscWarning):
+    """A component of an OpenSim model that :func:`musdisc.io.osim.reader.read_osim` does not represent."""
+
+
+class OsimWriterWarning(MusdiscWarning):
+    """References to a replaced muscle were removed from a controller, probe or other component."""
+
+
+class PoseRangeWarning(MusdiscWarning):
+    """A pose puts a coordinate outside its range in the model."""
+
+
+class FilterWarning(MusdiscWarning):
+    """A filter setting OpenSim changes (a cut-off above half the sampling rate)."""
+
+
 __all__ = [
     "AttachmentError",
     "BadOrderError",
@@ -122,6 +150,7 @@ __all__ = [
     "DuplicatePointsError",
     "EffectError",
     "EmptySweepError",
+    "FilterWarning",
     "FitError",
     "ImplausibleSizeError",
     "InadmissibleLineCountError",
@@ -131,10 +160,15 @@ __all__ = [
     "MissingFileError",
     "ModelError",
     "MusdiscError",
+    "MusdiscWarning",
     "NonFiniteError",
+    "OpenSimWarning",
+    "OsimWriterWarning",
     "ParameterError",
+    "PoseRangeWarning",
     "RankDeficientError",
     "ShapeMismatchError",
+    "TimeRangeError",
     "TooFewPointsError",
     "UnitsError",
     "UnknownNameError",

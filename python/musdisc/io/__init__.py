@@ -7,14 +7,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from musdisc.dataset import Dataset
 from musdisc.errors import InputError, MissingFileError
 from musdisc.io.manifest import load_manifest
-from musdisc.io.mesh import check_units, mesh_volume, read_mesh
+from musdisc.io.mesh.reader import check_units, mesh_volume, read_mesh
 from musdisc.io.nms import NmsFile, load_nms_dataset, read_nms
 from musdisc.io.paths import shared_data_dir
 from musdisc.io.points import read_points_csv
 from musdisc.io.tlem import TABLE_FILES, is_tlem_folder, load_tlem_dataset, read_tlem
+from musdisc.model import Dataset
 
 __all__ = [
     "NmsFile",

@@ -36,7 +36,7 @@ Filtering
     :attr:`ExternalLoads.notes`) and reports the two properties. ``read_external_loads(...,
     lowpass_hz=f)`` optionally filters every data column with OpenSim's coordinate filter (pad,
     resample when needed, 3rd-order Butterworth forward and backward, see
-    :mod:`musdisc.gait_inputs`) before interpolation: a musdisc option, not OpenSim behaviour.
+    :mod:`musdisc.gait.inputs`) before interpolation: a musdisc option, not OpenSim behaviour.
 
 Actuators
 ---------
@@ -65,16 +65,15 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
+from musdisc.errors import MalformedFileError, MissingFileError, TimeRangeError, UnknownNameError
+from musdisc.io._xml import Node, child_text, find, floats, load_xml, malformed, xml_bool
 from musdisc.io.motion import Motion, read_motion
-from musdisc.io.osim import _Node, _parse_xml, xml_bool
 
 __all__ = [
     "ACTUATOR_TYPES",
     "ExternalForceSpec",
     "ExternalLoads",
     "LoadSample",
-    "TimeRangeError",
     "read_actuators",
     "read_external_loads",
 ]
@@ -83,47 +82,7 @@ __all__ = [
 ACTUATOR_TYPES = ("CoordinateActuator", "PointActuator", "TorqueActuator")
 
 
-class TimeRangeError(InputError, ValueError):
-    """Times outside the data, or an empty time window."""
-
-
 # --------------------------------------------------------------------------- helpers
-
-
-def _load_xml(path: Path, what: str) -> _Node:
-    if not path.is_file():
-        raise MissingFileError(f"{what} file {path} does not exist; check the path")
-    root = _parse_xml(path.read_bytes(), path)
-    return root
-
-
-def _find(root: _Node, tag: str) -> _Node | None:
-    if root.tag == tag:
-        return root
-    for c in root.children:
-        found = _find(c, tag)
-        if found is not None:
-            return found
-    return None
-
-
-def _text(node: _Node, tag: str, default: str = "") -> str:
-    c = node.child(tag)
-    return default if c is None else c.text
-
-
-def _bad(path: Path, node: _Node, what: str) -> MalformedFileError:
-    return MalformedFileError(f"{path} line {node.line}: {node.describe()}: {what}")
-
-
-def _floats(path: Path, node: _Node, n: int) -> list[float]:
-    try:
-        values = [float(t) for t in node.text.split()]  # float() reads inf, -infinity, nan
-    except ValueError:
-        raise _bad(path, node, f"expected {n} number(s), found {node.text!r}") from None
-    if len(values) != n or any(math.isnan(v) for v in values):
-        raise _bad(path, node, f"expected {n} number(s), found {node.text!r}")
-    return values
 
 
 def _body_index(model: dict, name: str, where: str, role: str) -> int:
@@ -272,19 +231,19 @@ def _identifier_columns(loads_path: Path, data: Motion, force: str, kind: str,
 def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | None = None) -> ExternalLoads:
     """Read an OpenSim ExternalLoads .xml and its data file (module docstring).
 
-    ``model`` is a :func:`musdisc.io.osim.read_osim` dict (bodies are resolved to its indices).
+    ``model`` is a :func:`musdisc.io.osim.reader.read_osim` dict (bodies are resolved to its indices).
     ``lowpass_hz``: optionally filter every data column with OpenSim's coordinate filter (not
     something OpenSim does to loads). Errors: MissingFileError (xml or data file),
     MalformedFileError (no ExternalLoads, bad values, a force with neither force nor torque),
     UnknownNameError (a body the model lacks, an identifier without exactly 3 columns).
     """
     path = Path(xml_path)
-    root = _load_xml(path, "external loads")
-    el = _find(root, "ExternalLoads")
+    root = load_xml(path, "external loads")
+    el = find(root, "ExternalLoads")
     if el is None:
         raise MalformedFileError(
             f"{path}: no <ExternalLoads> element; is this an OpenSim external loads file?")
-    datafile_text = _text(el, "datafile")
+    datafile_text = child_text(el, "datafile")
     if not datafile_text:
         raise MalformedFileError(f"{path} line {el.line}: <ExternalLoads> has no <datafile>; name the "
                                  "ground reaction .mot/.sto file there")
@@ -297,7 +256,7 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
     data = read_motion(datafile)
     notes: list[str] = []
     if lowpass_hz is not None and lowpass_hz >= 0:
-        from musdisc.gait_inputs import filter_storage
+        from musdisc.signal import filter_storage
 
         ft, fd = filter_storage(data.time, data.data, lowpass_hz)
         # keep the grid from the last time <= the first sample to the first time >= the last one
@@ -308,14 +267,14 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
                       in_degrees=data.in_degrees, header=dict(data.header), path=data.path)
         notes.append(f"every column of {datafile.name} low-pass filtered at {lowpass_hz} Hz "
                      "(musdisc option; OpenSim does not filter ground reactions)")
-    kin = _text(el, "external_loads_model_kinematics_file") or None
-    kin_lp_text = _text(el, "lowpass_cutoff_frequency_for_load_kinematics")
+    kin = child_text(el, "external_loads_model_kinematics_file") or None
+    kin_lp_text = child_text(el, "lowpass_cutoff_frequency_for_load_kinematics")
     kin_lp = None
     if kin_lp_text:
         try:
             kin_lp = float(kin_lp_text)
         except ValueError:
-            raise _bad(path, el.child("lowpass_cutoff_frequency_for_load_kinematics"),
+            raise malformed(path, el.child("lowpass_cutoff_frequency_for_load_kinematics"),
                        f"not a number: {kin_lp_text!r}") from None
     if kin:
         notes.append(
@@ -338,19 +297,19 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
         if disabled:
             notes.append(f"ExternalForce {node.name!r} is disabled and left out")
             continue
-        applied = _text(node, "applied_to_body")
+        applied = child_text(node, "applied_to_body")
         if not applied:
-            raise _bad(path, node, "has no <applied_to_body>; name the body the force acts on")
-        fid, pid, tid = (_text(node, k + "_identifier") for k in ("force", "point", "torque"))
+            raise malformed(path, node, "has no <applied_to_body>; name the body the force acts on")
+        fid, pid, tid = (child_text(node, k + "_identifier") for k in ("force", "point", "torque"))
         has_f, has_p, has_t = _assigned(fid), _assigned(pid), _assigned(tid)
         if not has_f and not has_t:
-            raise _bad(path, node, "applies neither a force nor a torque (force_identifier and "
+            raise malformed(path, node, "applies neither a force nor a torque (force_identifier and "
                        "torque_identifier are empty)")
         if has_p and not has_f:
-            raise _bad(path, node, "specifies a point but no force")
+            raise malformed(path, node, "specifies a point but no force")
         applied_i = _body_index(model, applied, where, "applied_to_body")
-        f_in = _text(node, "force_expressed_in_body") or "ground"
-        p_in = _text(node, "point_expressed_in_body") or "ground"
+        f_in = child_text(node, "force_expressed_in_body") or "ground"
+        p_in = child_text(node, "point_expressed_in_body") or "ground"
         p_index = _body_index(model, p_in, where, "point_expressed_in_body") if has_p else None
         forces.append(ExternalForceSpec(
             name=node.name,
@@ -388,27 +347,27 @@ _SCALARS = {"optimal_force", "min_control", "max_control"}
 _STRINGS = {"coordinate", "body", "bodyA", "bodyB"}
 
 
-def _properties(path: Path, node: _Node, base: dict) -> dict:
+def _properties(path: Path, node: Node, base: dict) -> dict:
     props = dict(base)
     for key in props:
         c = node.child(key)
         if c is None or (not c.text and key not in _STRINGS):
             continue
         if key in _VECTORS:
-            props[key] = _floats(path, c, 3)
+            props[key] = floats(path, c, 3)
         elif key in _BOOLS:
             props[key] = xml_bool(path, node, key, props[key])
         elif key in _SCALARS:
-            props[key] = _floats(path, c, 1)[0]
+            props[key] = floats(path, c, 1)[0]
         else:
             props[key] = c.text
     return props
 
 
-def _unit(path: Path, node: _Node, v: list[float], what: str) -> list[float]:
+def _unit(path: Path, node: Node, v: list[float], what: str) -> list[float]:
     n = math.sqrt(sum(x * x for x in v))
     if n == 0 or not math.isfinite(n):
-        raise _bad(path, node, f"{what} {v} is not a direction (zero or not finite)")
+        raise malformed(path, node, f"{what} {v} is not a direction (zero or not finite)")
     return [x / n for x in v]
 
 
@@ -431,8 +390,8 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
     for a body or coordinate the model lacks.
     """
     path = Path(xml_path)
-    root = _load_xml(path, "actuator set")
-    fs = _find(root, "ForceSet")
+    root = load_xml(path, "actuator set")
+    fs = find(root, "ForceSet")
     if fs is None:
         raise MalformedFileError(
             f"{path}: no <ForceSet> element; is this an OpenSim actuator (force set) file?")
@@ -460,7 +419,7 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
         a = {"name": node.name, "type": node.tag, "enabled": enabled, "optimal_force": p["optimal_force"],
              "min_control": p["min_control"], "max_control": p["max_control"]}
         if a["min_control"] > a["max_control"]:
-            raise _bad(path, node, f"min_control {a['min_control']} > max_control {a['max_control']}")
+            raise malformed(path, node, f"min_control {a['min_control']} > max_control {a['max_control']}")
         if node.tag == "CoordinateActuator":
             name = p["coordinate"]
             if name not in coord_names:

@@ -149,7 +149,6 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from musdisc.dataset import DEFAULT_SIGMA_PA, SHAPES, Area, Dataset, Mesh, Muscle
 from musdisc.errors import (
     InputError,
     MalformedFileError,
@@ -157,11 +156,12 @@ from musdisc.errors import (
     UnitsError,
     UnknownNameError,
 )
-from musdisc.io.mesh import mesh_volume, read_mesh, sample_surface
+from musdisc.io.mesh.reader import mesh_volume, read_mesh, sample_surface
 from musdisc.io.nms import NmsFile, read_nms, reference_landmarks
 from musdisc.io.paths import SHARED_DATA_ENV, expand_vars
 from musdisc.io.points import read_index_csv, read_points_csv
 from musdisc.io.units import UNIT_SCALE, bbox_diagonal, units_scale
+from musdisc.model import DEFAULT_SIGMA_PA, SHAPES, Area, Dataset, Mesh, Muscle
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -174,7 +174,7 @@ MAX_AREA_EXTENT_M = 0.5
 MAX_MUSCLE_EXTENT_M = 3.0
 
 TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles", "kinematics")
-#: [kinematics]: the model that moves the dataset's bodies (see musdisc.rom)
+#: [kinematics]: the model that moves the dataset's bodies (see musdisc.multibody.rom)
 KINEMATICS_KEYS = ("model", "build", "tlem", "frames", "bodies", "pose", "muscles")
 DATASET_KEYS = (
     "name",
@@ -466,7 +466,7 @@ class _Loader:
         )
 
     def kinematics(self, doc: dict) -> dict:
-        """The [kinematics] table, with the model path resolved (musdisc.rom reads it)."""
+        """The [kinematics] table, with the model path resolved (musdisc.multibody.rom reads it)."""
         if "kinematics" not in doc:
             return {}
         with self.at("[kinematics]"):

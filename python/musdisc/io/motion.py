@@ -22,7 +22,7 @@ header, whose first line is ``name <motion name>`` followed by ``key value`` lin
 
 A header count that disagrees with the data (``nRows=51`` over 36 rows, as in the shared
 ``hip_flexion.mot``; OpenSim reads such files) gives an
-:class:`~musdisc.io.osim.OpenSimWarning` and the data is used as found. A row with a different
+:class:`~musdisc.io.osim.reader.OpenSimWarning` and the data is used as found. A row with a different
 number of values than labels, a non-number or a header without ``endheader`` is a
 :class:`~musdisc.errors.MalformedFileError` naming the file and line.
 """
@@ -39,9 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from musdisc.atomic import write_text
-from musdisc.errors import MalformedFileError, MissingFileError, UnknownNameError
-from musdisc.io.osim import OpenSimWarning
+from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning, UnknownNameError
+from musdisc.io.atomic import write_text
 
 __all__ = ["Motion", "read_motion", "write_sto"]
 
@@ -92,7 +91,7 @@ class Motion:
     def coordinates(self, model: dict, missing: str = "error") -> np.ndarray:
         """(n, ncoords) the model's coordinates in the model's order, radians and metres.
 
-        ``model`` is a :func:`musdisc.io.osim.read_osim` dict. A coordinate's column is the one
+        ``model`` is a :func:`musdisc.io.osim.reader.read_osim` dict. A coordinate's column is the one
         labelled with its name, or ``/jointset/<joint>/<name>/value`` (OpenSim states files).
         When the file is ``inDegrees=yes``, "rotational" coordinates are converted to radians
         (as OpenSim does, coupled coordinates are left as they are: gait2392's pelvis_tx is

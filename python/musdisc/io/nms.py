@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from musdisc.dataset import Area, Dataset, Mesh, Muscle
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
-from musdisc.io.mesh import mesh_volume, read_mesh, transform_mesh
+from musdisc.io.mesh.reader import mesh_volume, read_mesh, transform_mesh
 from musdisc.io.units import units_scale
+from musdisc.model import Area, Dataset, Mesh, Muscle
 
 #: ``LC_SET_Ori_<k>_<muscle id>`` / ``LC_SET_Ins_<k>_<muscle id>``: attachment sub-area clouds
 ATTACHMENT_CLOUD = re.compile(r"^LC_SET_(Ori|Ins)_(\d+)_(.+)$")

@@ -1,5 +1,5 @@
 """TLEM 2.0 (Carbone et al. 2015, J Biomech 48:734; TLEMsafe): the published tables of a whole
-right lower limb, and a :class:`~musdisc.dataset.Dataset` built from them.
+right lower limb, and a :class:`~musdisc.model.Dataset` built from them.
 
 :func:`read_tlem` parses the CSV copies of the tables in ``<tlem2>/tables_csv/`` into typed
 dataclasses (:class:`TlemTables`), SI units, every point with the segment it belongs to:
@@ -61,7 +61,7 @@ femoral head mesh's sphere centre is within 4 mm of the A6 hip centre; (3) the A
 points lie on (near) their bone meshes. The femur (hip to knee centre) is then 0.352 m long and
 the tibia (knee to talocrural centre) 0.382 m.
 
-Each Table 1 muscle part becomes one :class:`~musdisc.dataset.Muscle` (named in snake case,
+Each Table 1 muscle part becomes one :class:`~musdisc.model.Muscle` (named in snake case,
 ``gluteus_maximus_inferior``): its origin area is the set of its elements' origin points, its
 insertion area the set of their insertion points, and via area k the k-th via point of every
 element; identical points (TLEM often gives several elements the same insertion) are merged,
@@ -83,8 +83,8 @@ from pathlib import Path
 
 import numpy as np
 
-from musdisc.dataset import Area, Dataset, Mesh, Muscle
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
+from musdisc.model import Area, Dataset, Mesh, Muscle
 
 __all__ = [
     "LICENCE",
@@ -962,7 +962,7 @@ def _muscle(tables: TlemTables, part: MusclePart, origins: dict[str, np.ndarray]
 
 
 def _meshes(folder: Path, origins: dict[str, np.ndarray]) -> tuple[tuple[Mesh, ...], list[str]]:
-    from musdisc.io.mesh import read_mesh, transform_mesh
+    from musdisc.io.mesh.reader import read_mesh, transform_mesh
 
     stl = folder / "bones_stl"
     out, missing = [], []

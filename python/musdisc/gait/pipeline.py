@@ -1,0 +1,332 @@
+"""Inverse dynamics, static optimisation and joint reaction over a motion (the Rust core), as
+OpenSim's tools define them, with OpenSim's coordinate processing (:mod:`musdisc.gait.inputs`).
+
+    musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml [--actuators ACT.xml]
+                 [--t0 T --t1 T] [--lowpass HZ] --out DIR
+
+writes ``inverse_dynamics.sto`` (``<coordinate>_moment`` / ``_force``, N m or N),
+``so_activation.sto`` and ``so_force.sto`` (muscles, then the actuators), ``joint_reaction.sto``
+(``<joint>_on_<child>_in_ground_fx ... _mz`` and ``_px .. _pz``, the reaction on the joint's child
+body at the origin of the joint frame in the child, as OpenSim's JointReaction reports it) and
+``summary.json`` (per joint the peak resultant contact force in N and body weights and its time,
+the per-frame solver statuses, timing); :mod:`musdisc.report.gait` adds
+``figures/joint_contact.png`` and ``gait.html``.
+
+Static optimisation minimises sum a^2 over muscles (ideal force generators F = a F0, 0 <= a <= 1,
+OpenSim's ``use_muscle_physiology = false``) and the actuators (within their control limits),
+matching the inverse-dynamics generalised force of every unlocked coordinate; a frame the
+actuators cannot balance comes back with status "infeasible" and its residual (N m), not as an
+error. The physiological mode (force-length-velocity with a rigid tendon) is not implemented yet:
+``physiology=True`` raises a ParameterError.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from musdisc.errors import ParameterError
+from musdisc.io.atomic import write_text
+from musdisc.multibody.kinematics import KinematicModel
+
+__all__ = ["GaitResult", "run_gait", "write_gait"]
+
+
+@dataclass
+class GaitResult:
+    times: np.ndarray
+    coordinate_names: list[str]
+    tau: np.ndarray
+    actuator_names: list[str]
+    controls: np.ndarray
+    forces: np.ndarray
+    status: list[str]
+    residual: np.ndarray
+    joint_names: list[str]
+    child_names: list[str]
+    reactions: np.ndarray  # (p, joints, 6): force N, moment N m, in ground, on child
+    reaction_points: np.ndarray  # (p, joints, 3) m, ground
+    body_weight_n: float
+    timing_s: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    n_muscles: int = 0
+    parent_names: list[str] = field(default_factory=list)
+    body_rotations: np.ndarray | None = None  # (p, bodies, 3, 3) in ground
+    parent_points: np.ndarray | None = None  # (p, joints, 3): the joint frame's origin in the parent
+    joint_bodies: list[tuple[int, int]] = field(default_factory=list)  # (child, parent) indices
+
+    def reaction(
+        self, k: int, on: str = "child", frame: str = "ground"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(force, moment, point) (p, 3) of joint k on the ``child`` (at the joint frame's origin in
+        the child) or the ``parent`` (equal and opposite, at the origin in the parent), expressed in
+        ``ground``, ``child`` or ``parent``."""
+        f, m, pc = self.reactions[:, k, :3], self.reactions[:, k, 3:], self.reaction_points[:, k]
+        if on == "parent":
+            pp = self.parent_points[:, k]
+            m = -(m + np.cross(pc - pp, f))
+            f, pc = -f, pp
+        elif on != "child":
+            raise ParameterError(f"reaction on must be 'child' or 'parent', got {on!r}")
+        if frame != "ground":
+            if frame not in ("child", "parent"):
+                raise ParameterError(f"reaction frame must be 'ground', 'child' or 'parent', got {frame!r}")
+            b = self.joint_bodies[k][0 if frame == "child" else 1]
+            rt = np.transpose(self.body_rotations[:, b], (0, 2, 1))
+            f, m = np.einsum("pij,pj->pi", rt, f), np.einsum("pij,pj->pi", rt, m)
+        return f, m, pc
+
+
+#: the lower activation bound OpenSim gives a muscle class that has a minimum activation
+MINIMUM_ACTIVATION = {"Thelen2003Muscle": 0.01, "Millard2012EquilibriumMuscle": 0.01}
+
+
+def muscle_control_bounds(model: dict) -> tuple[list[float], list[float]]:
+    """Activation bounds of every muscle as OpenSim's static optimisation uses them: the muscle's
+    min_control / max_control, where a Thelen or Millard muscle's minimum activation (default
+    0.01) is the lower bound."""
+    lower, upper = [], []
+    for m in model["muscles"]:
+        props = m.get("properties", {})
+        lo = float(props.get("min_control", 0.0))
+        lo = max(lo, float(props.get("minimum_activation", MINIMUM_ACTIVATION.get(m.get("class", ""), 0.0))))
+        lower.append(lo)
+        upper.append(float(props.get("max_control", 1.0)))
+    return lower, upper
+
+
+def _finite(v: float) -> float:
+    """Unbounded controls (OpenSim's -infinity / infinity) as large finite numbers for JSON."""
+    return float(np.clip(float(v), -1e12, 1e12))
+
+
+def _rust_actuator(a: dict) -> dict:
+    t = a["type"]
+    common = {
+        "type": t,
+        "name": a.get("name", ""),
+        "optimal_force": float(a["optimal_force"]),
+        "min_control": _finite(a["min_control"]),
+        "max_control": _finite(a["max_control"]),
+    }
+    if t == "CoordinateActuator":
+        return {**common, "coordinate": int(a["coordinate"])}
+    if t == "PointActuator":
+        return {
+            **common,
+            "body": int(a["body"]),
+            "point": list(a["point"]),
+            "point_is_global": bool(a["point_is_global"]),
+            "direction": list(a["direction"]),
+            "force_is_global": bool(a["force_is_global"]),
+        }
+    if t == "TorqueActuator":
+        return {
+            **common,
+            "body_a": int(a["bodyA"]),
+            "body_b": int(a["bodyB"]),
+            "axis": list(a["axis"]),
+            "torque_is_global": bool(a["torque_is_global"]),
+        }
+    raise ParameterError(f"actuator {a.get('name')!r}: type {t!r} is not supported")
+
+
+def _loads_in_ground(
+    km: KinematicModel, loads, times: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, list[int]]:
+    """(p, k, 9) force, point, torque in ground for every external force."""
+    s = loads.at(times)
+    x = km.body_transforms(q)
+    out = np.zeros((len(times), len(loads.forces), 9))
+    for k, f in enumerate(loads.forces):
+        force, point, torque = s.force[k], s.point[k], s.torque[k]
+        rf = x[:, f.force_expressed_in_body, :3, :3]
+        force_g = np.einsum("pij,pj->pi", rf, force)
+        torque_g = np.einsum("pij,pj->pi", rf, torque)
+        if f.point_expressed_in_body is None:  # no point: the body's origin
+            point_g = x[:, f.applied_to_body, :3, 3]
+        else:
+            xp = x[:, f.point_expressed_in_body]
+            point_g = np.einsum("pij,pj->pi", xp[:, :3, :3], point) + xp[:, :3, 3]
+        out[:, k, 0:3], out[:, k, 3:6], out[:, k, 6:9] = force_g, point_g, torque_g
+    return out, [f.applied_to_body for f in loads.forces]
+
+
+def run_gait(
+    model_path: str | Path,
+    ik_path: str | Path,
+    loads_xml: str | Path,
+    *,
+    actuators_xml: str | Path | None = None,
+    t0: float | None = None,
+    t1: float | None = None,
+    lowpass: float | None = None,
+    physiology: bool = False,
+    joints: list[str] | None = None,
+    model: dict | None = None,
+) -> GaitResult:
+    """Runs inverse dynamics, static optimisation and joint reaction (see the module docstring).
+    ``model`` may give an already-read model dict for ``model_path``."""
+    from musdisc.gait.inputs import prepare_coordinates
+    from musdisc.io.loads import read_actuators, read_external_loads
+    from musdisc.io.motion import read_motion
+    from musdisc.io.osim.reader import read_osim
+
+    if physiology:
+        raise ParameterError(
+            "static optimisation with muscle physiology (force-length-velocity) is not implemented yet; "
+            "use --physiology off (ideal force generators, as the thesis)"
+        )
+    timing = {}
+    t = time.perf_counter()
+    model = model if model is not None else read_osim(model_path)
+    km = KinematicModel(model, source=str(model_path))
+    motion = read_motion(ik_path)
+    known = {c["name"] for c in model["coordinates"]}
+    extra = [c for c in motion.columns if c not in known]
+    t0 = float(motion.time[0]) if t0 is None else float(t0)
+    t1 = float(motion.time[-1]) if t1 is None else float(t1)
+    loads = read_external_loads(loads_xml, model)
+    acts = read_actuators(actuators_xml, model) if actuators_xml is not None else []
+    acts = [a for a in acts if a.get("enabled", True)]
+    rust_acts = json.dumps([_rust_actuator(a) for a in acts])
+    times, q, qd, qdd = prepare_coordinates(motion, model, t0, t1, lowpass, tool="inverse_dynamics")
+    times2, q2, qd2, qdd2 = prepare_coordinates(motion, model, t0, t1, lowpass, tool="analyze")
+    lg, lb = _loads_in_ground(km, loads, times, q)
+    lg2, _ = _loads_in_ground(km, loads, times2, q2)
+    timing["inputs_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    tau = km.core.inverse_dynamics(q, qd, qdd, lg, lb)
+    timing["inverse_dynamics_s"] = time.perf_counter() - t
+
+    rows = [i for i, c in enumerate(model["coordinates"]) if not c.get("locked", False)]
+    t = time.perf_counter()
+    lower, upper = muscle_control_bounds(model)
+    so = km.core.static_optimization(q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper)
+    timing["static_optimization_s"] = time.perf_counter() - t
+
+    jnames = [j["name"] for j in model["joints"]]
+    sel = list(range(len(jnames))) if joints is None else [jnames.index(j) for j in joints]
+    nm = len(km.muscle_names)
+    forces = np.asarray(so["forces"])
+    t = time.perf_counter()
+    reac = km.core.joint_reactions(q2, qd2, qdd2, sel, forces[:, :nm], rust_acts, forces[:, nm:], lg2, lb)
+    timing["joint_reaction_s"] = time.perf_counter() - t
+    x = km.body_transforms(q2)
+    points = km.joint_origins(q2, sel, "child", transforms=x)
+    mass = sum(b["mass"] for b in model["bodies"])
+    g = np.linalg.norm(model.get("gravity") or [0, -9.80665, 0])
+    return GaitResult(
+        times=times2,
+        coordinate_names=km.coordinate_names,
+        tau=np.asarray(tau),
+        actuator_names=km.muscle_names + [a["name"] for a in acts],
+        controls=np.asarray(so["controls"]),
+        forces=forces,
+        status=list(so["status"]),
+        residual=np.asarray(so["residual"]),
+        joint_names=[jnames[j] for j in sel],
+        child_names=[km.body_names[model["joints"][j]["child"]] for j in sel],
+        reactions=np.asarray(reac),
+        reaction_points=points,
+        body_weight_n=float(mass * g),
+        timing_s=timing,
+        notes=list(loads.notes)
+        + ([f"{ik_path}: columns not in the model, ignored: {', '.join(extra)}"] if extra else []),
+        n_muscles=nm,
+        parent_names=[km.body_names[model["joints"][j]["parent"]] for j in sel],
+        body_rotations=x[:, :, :3, :3],
+        parent_points=km.joint_origins(q2, sel, "parent", transforms=x),
+        joint_bodies=[(model["joints"][j]["child"], model["joints"][j]["parent"]) for j in sel],
+    )
+
+
+def _sto(path: Path, times, columns, data, name: str) -> None:
+    from musdisc.io.motion import write_sto
+
+    write_sto(path, times, columns, np.asarray(data), name=name, in_degrees=False)
+
+
+def write_gait(
+    result: GaitResult,
+    out_dir: str | Path,
+    model: dict,
+    *,
+    progress: bool = False,
+    on: str = "child",
+    frame: str = "ground",
+) -> dict:
+    """Writes the STO files and summary.json; returns the summary. The joint reactions are
+    reported on the joints' ``on`` bodies, expressed in ``frame``. The figure and ``gait.html``
+    are :func:`musdisc.report.gait.write_gait_report`'s."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    # OpenSim labels a coordinate's generalised force "_force" when it drives only translations
+    drives: dict[int, set[str]] = {}
+    for j in model["joints"]:
+        for ax in j["axes"]:
+            for c in ax["coordinates"]:
+                drives.setdefault(c, set()).add(ax["kind"])
+    id_cols = [
+        f"{n}_{'force' if drives.get(i) == {'translation'} else 'moment'}"
+        for i, n in enumerate(result.coordinate_names)
+    ]
+    r = result
+    jr_cols, jr_data = [], []
+    for k, j in enumerate(r.joint_names):
+        body = r.child_names[k] if on == "child" else r.parent_names[k]
+        in_name = (
+            "ground" if frame == "ground" else (r.child_names[k] if frame == "child" else r.parent_names[k])
+        )
+        f, m, pt = r.reaction(k, on, frame)
+        for comp, v in (
+            ("fx", f[:, 0]),
+            ("fy", f[:, 1]),
+            ("fz", f[:, 2]),
+            ("mx", m[:, 0]),
+            ("my", m[:, 1]),
+            ("mz", m[:, 2]),
+            ("px", pt[:, 0]),
+            ("py", pt[:, 1]),
+            ("pz", pt[:, 2]),
+        ):
+            jr_cols.append(f"{j}_on_{body}_in_{in_name}_{comp}")
+            jr_data.append(v)
+    resultant = np.linalg.norm(r.reactions[:, :, :3], axis=2)
+    joints = {}
+    for k, j in enumerate(r.joint_names):
+        i = int(np.argmax(resultant[:, k]))
+        joints[j] = {
+            "child": r.child_names[k],
+            "peak_N": float(resultant[i, k]),
+            "peak_BW": float(resultant[i, k] / r.body_weight_n),
+            "time_s": float(r.times[i]),
+            "frame": i,
+        }
+    n = len(r.times)
+    summary = {
+        "frames": n,
+        "t0": float(r.times[0]),
+        "t1": float(r.times[-1]),
+        "body_weight_N": r.body_weight_n,
+        "joints": joints,
+        "so_status": {s: r.status.count(s) for s in sorted(set(r.status))},
+        "so_status_per_frame": r.status,
+        "so_residual_per_frame": r.residual.tolist(),
+        "timing_s": r.timing_s,
+        "per_frame_ms": {
+            k.replace("_s", ""): 1e3 * v / max(n, 1) for k, v in r.timing_s.items() if k != "inputs_s"
+        },
+        "notes": r.notes,
+    }
+    _sto(out / "inverse_dynamics.sto", r.times, id_cols, r.tau, "Inverse Dynamics")
+    _sto(out / "so_activation.sto", r.times, r.actuator_names, r.controls, "Static Optimization activations")
+    _sto(out / "so_force.sto", r.times, r.actuator_names, r.forces, "Static Optimization forces")
+    _sto(out / "joint_reaction.sto", r.times, jr_cols, np.stack(jr_data, axis=1), "Joint Reaction")
+    write_text(out / "summary.json", json.dumps(summary, indent=1))
+    return summary

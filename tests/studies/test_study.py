@@ -1,0 +1,472 @@
+"""The Chapter 4 study: level construction, peak detection and relative errors on small cases
+with known answers, the gait2392 study end to end, bad study files, and OpenSim's cross-check."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from musdisc.cli import main
+from musdisc.errors import InputError, MissingFileError
+from musdisc.io import shared_data_dir
+from musdisc.studies.chapter4 import find_peaks, level_counts, load_study
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "examples" / "gait2392_walking.toml"
+TLEM_EXAMPLE = ROOT / "examples" / "tlem2_walking.toml"
+
+
+class _Core:
+    def next_admissible(self, n, scheme):
+        return n
+
+
+@pytest.mark.parametrize(
+    "n5, want",
+    [
+        (6, [1, 2, 4, 5, 6]),
+        (4, [1, 2, 3, 4, 4]),
+        (1, [1, 1, 1, 1, 1]),
+        (2, [1, 2, 2, 2, 2]),
+        (20, [1, 6, 10, 15, 20]),
+    ],
+)
+def test_level_counts(n5, want):
+    assert level_counts(_Core(), 1, n5, (0.25, 0.5, 0.75), "equal-area") == want
+
+
+def test_peaks_of_a_double_hump():
+    pct = np.linspace(0, 100, 201)
+    curve = 3 * np.exp(-(((pct - 15) / 6) ** 2)) + 4 * np.exp(-(((pct - 50) / 8) ** 2)) + 0.3
+    assert [pct[i] for i in find_peaks(curve, pct, 2)] == [15.0, 50.0]
+    assert [pct[i] for i in find_peaks(curve, pct, 1)] == [50.0]
+    # a shoulder within the separation of the main peak is not a second peak
+    curve2 = curve + 0.5 * np.exp(-(((pct - 58) / 2) ** 2))
+    idx = find_peaks(curve2, pct, 2)
+    assert pct[idx[0]] == 15.0
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    if not (shared_data_dir() / "gait2392" / "subject01_simbody.osim").is_file():
+        pytest.skip("gait2392 data not found (set MUSDISC_SHARED_DATA)")
+    out = tmp_path_factory.mktemp("study")
+    assert main(["study", str(EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "study.json").read_text())
+
+
+def test_study_outputs_and_relative_errors(study):
+    out, res = study
+    levels = [r["level"] for r in res["levels"]]
+    assert levels[:5] == ["Mod1", "Mod2", "Mod3", "Mod4", "Mod5"] and levels[5].startswith("published")
+    for k in range(1, 6):
+        assert (out / f"Mod{k}.osim").is_file()
+    assert (out / "report.html").is_file()
+    for fig in ("contact_forces", "peak_errors", "lines_per_muscle", "hip_plausibility"):
+        png = out / "figures" / f"{fig}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000, fig
+        assert f"figures/{fig}.png" in (out / "report.html").read_text()
+    ol = res["orthoload_hip_pct_BW"]
+    assert ol["patients"] == 10 and 216 <= ol["min"] <= ol["mean"] <= ol["max"] <= 283  # published: 217-282
+    totals = [r["total_lines"] for r in res["levels"][:5]]
+    assert totals == sorted(totals) and totals[0] < totals[-1]
+    mod5 = res["levels"][4]
+    for row in res["levels"]:
+        for kind in ("hip", "knee", "ankle"):
+            peaks = row["joints"][kind]
+            assert len(peaks) == (1 if kind == "ankle" else 2)
+            for p, p5 in zip(peaks, mod5["joints"][kind], strict=True):
+                assert p["rel_error_pct"] == pytest.approx(
+                    100 * (p5["peak_BW"] - p["peak_BW"]) / p5["peak_BW"]
+                )
+    assert all(p["rel_error_pct"] == 0 for v in mod5["joints"].values() for p in v)
+    # Mod1: one line per muscle
+    assert set(res["levels"][0]["lines_per_muscle"].values()) == {1}
+    for m, v in res["muscles"].items():
+        assert v["levels"][0] == 1 and v["levels"][-1] == max(v["n_converged_per_pose"].values())
+        assert mod5["lines_per_muscle"][m] == v["levels"][-1]
+
+
+def test_force_sharing_in_the_written_models(study):
+    from musdisc.io.osim.reader import read_osim
+
+    out, res = study
+    base = read_osim(shared_data_dir() / "gait2392" / "subject01_simbody.osim")
+    f0 = {m["name"]: m["max_isometric_force"] for m in base["muscles"]}
+    mod5 = read_osim(out / "Mod5.osim")
+    forces = {m["name"]: m["max_isometric_force"] for m in mod5["muscles"]}
+    for m, v in res["muscles"].items():
+        lines = [n for n in forces if n.startswith(m + "_") and n[len(m) + 1 :].isdigit()]
+        assert len(lines) == v["levels"][-1]
+        assert sum(forces[n] for n in lines) == pytest.approx(sum(f0[b] for b in v["bundles"]))
+        assert not any(b in forces for b in v["bundles"])
+
+
+@pytest.mark.parametrize(
+    "text, exc, message",
+    [
+        ("[study]\nmodel = 'nope.osim'\nik = 'x'\nexternal_loads = 'y'\n", MissingFileError, "nope.osim"),
+        ("[sturdy]\n", InputError, "[study]"),
+        ("[study]\ncase = 'tlem3'\n", InputError, "not known"),
+        ("[study]\ncase = 'tlem2'\n", InputError, "tlem = "),
+        ("[study]\ncase = 'tlem2'\ntlem = 'nowhere'\n", MissingFileError, "not a TLEM 2.0 folder"),
+        ("[study]\nmodle = 1\n", InputError, "modle"),
+    ],
+)
+def test_bad_study_files(tmp_path, text, exc, message):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(exc, match=message.replace("[", r"\[")):
+        load_study(p)
+
+
+def test_window_without_the_data_is_refused_before_any_work(tmp_path, capsys):
+    if not EXAMPLE.is_file() or not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    p = tmp_path / "s.toml"
+    p.write_text(EXAMPLE.read_text().replace("t1 = 2.0", "t1 = 9.0"))
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    assert "window" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.opensim
+@pytest.mark.parametrize("level", ["Mod1", "Mod5"])
+def test_opensim_cross_check(study, level):
+    """OpenSim 4.6's static optimisation and joint reaction on the exported model with the study's
+    own actuator set (the trial's residual actuators plus the study's reserves, as musdisc ran it):
+    the joint-contact peaks within 1% and at the same frame."""
+    pytest.importorskip("opensim")
+    from oracles.opensim_runs import reaction_resultant, run_joint_reaction, run_static_optimization
+
+    out, res = study
+    g = shared_data_dir() / "gait2392"
+    ik, grf = g / "subject01_walk1_ik.mot", g / "subject01_walk1_grf.xml"
+    act = out / "study_actuators.xml"
+    assert res["actuators"] == str(act)
+    model = out / f"{level}.osim"
+    t0, t1 = res["window_s"]
+    so = run_static_optimization(model, ik, grf, act, t0, t1, 6.0)
+    jr = run_joint_reaction(
+        model,
+        ik,
+        grf,
+        so.forces,
+        t0,
+        t1,
+        ["hip_r", "knee_r", "ankle_r"],
+        ["child"] * 3,
+        ["ground"] * 3,
+        lowpass=6.0,
+        actuators_xml=act,
+    )
+    bw = 72.6 * 9.80665
+    curves = np.array(res["curves_BW"][level])
+    assert res["levels"][int(level[-1]) - 1]["status"] == {"solved": len(res["percent"])}
+    for k, (j, b) in enumerate((("hip_r", "femur_r"), ("knee_r", "tibia_r"), ("ankle_r", "talus_r"))):
+        r = reaction_resultant(jr.table, j, b) / bw
+        assert curves[:, k].max() == pytest.approx(r.max(), rel=0.01), j
+        assert int(np.argmax(curves[:, k])) == int(np.argmax(r)), j
+
+
+def _edited(tmp_path, example: Path, old: str, new: str) -> Path:
+    text = example.read_text()
+    assert old in text
+    p = tmp_path / "s.toml"
+    # the example's relative names stay valid: it names its files through MUSDISC_SHARED_DATA
+    p.write_text(text.replace(old, new))
+    return p
+
+
+@pytest.mark.parametrize(
+    "example, old, new, message",
+    [
+        (EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["glut_max_r", "vastus_r"]', "vastus_r"),
+        (EXAMPLE, "reserves = 1.0", "reserves = 1.0\ntension_N_per_mm2 = 1", "tlem2"),
+        (TLEM_EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["gluteus_maximus"]', "gluteus_maximus"),
+        (TLEM_EXAMPLE, "tension_N_per_mm2 = 1.0", "tension_N_per_mm2 = 100", "N/cm^2"),
+        (
+            TLEM_EXAMPLE,
+            'joints = ["hip_r", "knee_r", "ankle_r"]',
+            'joints = ["hip_r", "subtalar_r"]',
+            "hip, knee or ankle",
+        ),
+    ],
+)
+def test_bad_studies_are_refused_before_any_work(tmp_path, capsys, example, old, new, message):
+    if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
+        pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    p = _edited(tmp_path, example, old, new)
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and not out.exists(), err
+
+
+@pytest.fixture(scope="module")
+def tlem_study(tmp_path_factory):
+    for d in ("gait2392/subject01_simbody.osim", "tlem2/tables_csv"):
+        if not (shared_data_dir() / d).exists():
+            pytest.skip(f"{d} not found (set MUSDISC_SHARED_DATA)")
+    out = tmp_path_factory.mktemp("tlem_study")
+    assert main(["study", str(TLEM_EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "study.json").read_text())
+
+
+def test_tlem_study_levels_and_published_row(tlem_study):
+    from musdisc.io.tlem import muscle_name, read_tlem
+
+    out, res = tlem_study
+    tables = read_tlem(shared_data_dir() / "tlem2")
+    parts = {muscle_name(p.name): p.n_elements for p in tables.parts}
+    levels = [r["level"] for r in res["levels"]]
+    assert levels[:5] == ["Mod1", "Mod2", "Mod3", "Mod4", "Mod5"] and "166 elements" in levels[5]
+    assert res["levels"][0]["total_lines"] == len(parts) == 55
+    published = res["levels"][5]
+    assert published["total_lines"] == 166 and published["lines_per_muscle"] == parts
+    totals = [r["total_lines"] for r in res["levels"][:5]]
+    assert totals == sorted(totals) and totals[0] < totals[-1]
+    for m, v in res["muscles"].items():
+        assert v["levels"] == sorted(v["levels"]) and v["levels"][0] == 1
+        assert v["levels"][-1] == max(v["n_converged_per_pose"].values())
+        assert "patella_r" not in v["joint_centres"] and "subtalar_r" not in v["joint_centres"]
+        assert v["max_isometric_force_N"] == pytest.approx(
+            1e6 * tables.pcsa_m2(next(p.name for p in tables.parts if muscle_name(p.name) == m))
+        )
+    # the poses: the reference and the extremes of the five coordinates over the walk
+    assert len(res["poses"]) == 11
+    for row in res["levels"]:
+        assert row["status"] == {"solved": len(res["percent"])}
+        for kind in ("hip", "knee", "ankle"):
+            assert len(row["joints"][kind]) == (1 if kind == "ankle" else 2)
+    bm = res["body_match"]
+    assert bm["moment_scale"] == pytest.approx(bm["mass_ratio"] * bm["length_ratio"])
+    assert (out / "tlem2_leg.osim").is_file()
+    html = (out / "report.html").read_text()
+    for word in ("mass ratio", "length ratio", "166 elements", "lines_3d.png"):
+        assert word in html, word
+
+
+def test_tlem_force_sharing_and_via_segments(tlem_study):
+    from musdisc.io.osim.reader import read_osim
+
+    out, res = tlem_study
+    mod5 = read_osim(out / "Mod5.osim")
+    bodies = [b["name"] for b in mod5["bodies"]]
+    by_muscle: dict[str, list[dict]] = {}
+    for mu in mod5["muscles"]:
+        by_muscle.setdefault(mu["name"].rsplit("_", 1)[0], []).append(mu)
+    for m, v in res["muscles"].items():
+        lines = by_muscle[m]
+        assert len(lines) == v["levels"][-1]
+        assert sum(x["max_isometric_force"] for x in lines) == pytest.approx(v["max_isometric_force_N"])
+        # one origin and one insertion area: shared evenly
+        assert [x["max_isometric_force"] for x in lines] == pytest.approx(
+            [v["max_isometric_force_N"] / len(lines)] * len(lines)
+        )
+    # the parts Table 1 marks "WS" wrap over the Table A5 cylinder named for them, the others not
+    from musdisc.io.tlem import muscle_name, read_tlem
+    from musdisc.studies.tlem_elements import WRAPS
+
+    ws = {muscle_name(p.name) for p in read_tlem(shared_data_dir() / "tlem2").parts if "WS" in p.line_type}
+    assert len(ws) == 16
+    for m, lines in by_muscle.items():
+        names = {tuple(w["name"] for w in x.get("wraps", [])) for x in lines}
+        want = next(((c,) for pre, c in WRAPS.items() if m.startswith(pre)), None) if m in ws else ()
+        assert names == {want}, m
+    # wrapping lengthens the iliacus' hip-flexion moment arm (the straight run is reported beside)
+    with_wrap = res["hip_flexor_moment_arms_mm"]["iliacus_mid_1"][0]
+    straight = res["without_wrapping"]["hip_flexor_moment_arms_mm"]["iliacus_mid_1"][0]
+    assert with_wrap > straight + 5
+    # gastrocnemius: its Table A3 vias on the tibia stay on the tibia
+    for mu in by_muscle["gastrocnemius_medialis"]:
+        assert [bodies[p["body"]] for p in mu["points"]][0] == "femur"
+        assert "tibia" in [bodies[p["body"]] for p in mu["points"]]
+        assert [bodies[p["body"]] for p in mu["points"]][-1] == "foot"
+
+
+@pytest.mark.opensim
+def test_tlem_models_load_in_opensim_with_our_lengths(tlem_study):
+    """OpenSim 4.6 reads the written TLEM models (with their wrapping cylinders); its muscle
+    lengths match musdisc's at poses across the range of motion."""
+    osim = pytest.importorskip("opensim")
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.multibody.kinematics import KinematicModel
+    from oracles.opensim_runs import pristine_opensim_defaults
+
+    out, res = tlem_study
+    rng = np.random.default_rng(3)
+    for name in ("Mod1.osim", "Mod5.osim", "published.osim"):
+        md = read_osim(out / name)
+        wrapped = np.array(["wraps" in m for m in md["muscles"]])
+        assert wrapped.any()
+        km = KinematicModel(md, str(out / name))
+        qs = rng.uniform(km.ranges[:, 0] * 0.5, km.ranges[:, 1] * 0.5, (4, len(km.coordinate_names)))
+        ours, _ = km.lengths_and_moment_arms(qs)
+        with pristine_opensim_defaults(out / name):
+            model = osim.Model(str(out / name))
+            state = model.initSystem()
+            cs = model.getCoordinateSet()
+            muscles = model.getMuscles()
+            for p, q in enumerate(qs):
+                for c, v in zip(km.coordinate_names, q, strict=True):
+                    cs.get(c).setValue(state, float(v), False)
+                model.realizePosition(state)
+                theirs = np.array([muscles.get(m).getLength(state) for m in km.muscle_names])
+                # straight lines: the same; wrapped lines: musdisc's exact shortest path is at most
+                # 0.4% shorter than OpenSim's spiral, never longer
+                assert np.allclose(ours[p, ~wrapped], theirs[~wrapped], rtol=1e-9, atol=1e-12), name
+                assert np.all(ours[p, wrapped] <= theirs[wrapped] + 1e-12), name
+                assert np.allclose(ours[p, wrapped], theirs[wrapped], rtol=4e-3, atol=0), name
+
+
+def test_a_window_without_two_heel_strikes_is_refused(tmp_path, capsys):
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    p = _edited(tmp_path, EXAMPLE, "t1 = 2.0", "t1 = 1.5")
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "1 heel strike(s)" in err and "0.618" in err and not out.exists(), err
+
+
+class _Data:
+    def __init__(self, cols):
+        self.cols = cols
+
+    def column(self, c):
+        return self.cols[c]
+
+
+class _Force:
+    def __init__(self, name, body, cols, expressed=0):
+        self.name, self.applied_to_body, self.force_columns = name, body, cols
+        self.force_expressed_in_body = expressed
+
+
+class _Loads:
+    def __init__(self, t, fy, expressed=0):
+        z = np.zeros_like(t)
+        self.time, self.path = t, Path("loads.xml")
+        self.data = _Data({"fx": z, "fy": fy, "fz": z, "gx": z, "gy": 1000 + z, "gz": z})
+        self.forces = [
+            _Force("right", 2, ("fx", "fy", "fz"), expressed),
+            _Force("left", 3, ("gx", "gy", "gz")),
+        ]
+
+
+def test_foot_contacts_of_an_analytic_force():
+    """Vertical force 400 (1 - cos(2 pi t / 1.2)) - 100 N: it crosses 20 N upwards at
+    t = 1.2 / (2 pi) acos(1 - 120/400) + 1.2 k and downwards symmetrically."""
+    from musdisc.gait.inputs import foot_contacts
+
+    model = {
+        "gravity": [0, -9.81, 0],
+        "bodies": [{"name": n} for n in ("ground", "pelvis", "calcn_r", "calcn_l")],
+    }
+    t = np.linspace(0, 3, 3001)
+    fy = 400 * (1 - np.cos(2 * np.pi * t / 1.2)) - 100
+    on, off = foot_contacts(_Loads(t, fy), model, {"calcn_r"})
+    a = 1.2 / (2 * np.pi) * np.arccos(1 - 120 / 400)
+    assert on == pytest.approx([a, a + 1.2, a + 2.4], abs=1e-5)
+    assert off == pytest.approx([1.2 - a, 2.4 - a], abs=1e-5)
+    with pytest.raises(InputError, match="expressed in calcn_r"):
+        foot_contacts(_Loads(t, fy, expressed=2), model, {"calcn_r"})
+    with pytest.raises(InputError, match="no external force"):
+        foot_contacts(_Loads(t, fy), model, {"toes_r"})
+
+
+def test_peak_errors_follow_a_moved_peak():
+    from musdisc.studies.chapter4 import peak_errors
+
+    pct = np.linspace(0, 100, 201)
+    ref = 3 * np.exp(-(((pct - 15) / 6) ** 2)) + 4 * np.exp(-(((pct - 50) / 8) ** 2))
+    # the coarse curve: first peak 10% lower and 5% of the cycle later, second peak 5% higher
+    coarse = 2.7 * np.exp(-(((pct - 20) / 6) ** 2)) + 4.2 * np.exp(-(((pct - 50) / 8) ** 2))
+    idx = find_peaks(ref, pct, 2)
+    got = peak_errors(coarse, ref, idx, pct)
+    f1, f2 = coarse[np.argmin(abs(pct - 20))], coarse[np.argmin(abs(pct - 50))]
+    assert [p["ref_t_percent"] for p in got] == [15.0, 50.0]
+    assert [p["t_percent"] for p in got] == pytest.approx([20.0, 50.0], abs=0.6)
+    assert got[0]["rel_error_pct"] == pytest.approx(100 * (ref[idx[0]] - got[0]["peak_BW"]) / ref[idx[0]])
+    assert got[0]["peak_BW"] == pytest.approx(f1, rel=1e-3) and got[1]["peak_BW"] == pytest.approx(
+        f2, rel=1e-3
+    )
+    assert got[0]["rel_error_pct"] == pytest.approx(10.0, abs=0.5) and got[1]["rel_error_pct"] < 0
+    assert all(p["rel_error_pct"] == 0 for p in peak_errors(ref, ref, idx, pct))
+
+
+def test_the_cycle_runs_from_heel_strike_to_heel_strike(study):
+    from musdisc.gait.inputs import foot_contacts
+    from musdisc.io.loads import read_external_loads
+    from musdisc.io.osim.reader import read_osim
+
+    out, res = study
+    g = shared_data_dir() / "gait2392"
+    model = read_osim(g / "subject01_simbody.osim")
+    on, off = foot_contacts(
+        read_external_loads(g / "subject01_walk1_grf.xml", model), model, {"calcn_r", "toes_r"}
+    )
+    assert res["cycle_s"] == pytest.approx([on[0], on[1]]) and 0.5 < on[0] < on[1] < 2.0
+    assert 55 < res["toe_off_percent"] < 70  # stance is ~60% of a walking cycle
+    pct = np.array(res["percent"])
+    assert -2 < pct[0] <= 0.5 and 99 <= pct[-1] < 101
+
+
+@pytest.mark.parametrize(
+    "lines, message",
+    [
+        ("adductor_magnus_mid = [1, 2, 3, 4, 5]", "fewer than the muscle's minimum of 6"),
+        ("adductor_magnus_mid = [2, 6, 6, 7, 8]", "Mod1 is one line"),
+        ("adductor_magnus_mid = [1, 8, 6, 7, 8]", "must not decrease"),
+        ("adductor_magnus_mid = [1, 6, 8]", "give 5 whole line counts"),
+        ("gluteus_maximus = [1, 1, 1, 1, 1]", "no such muscle"),
+    ],
+)
+def test_explicit_line_counts_are_checked_before_any_work(tmp_path, capsys, lines, message):
+    if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
+        pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    p = _edited(tmp_path, TLEM_EXAMPLE, "reserves = 1.0", f"reserves = 1.0\n\n[study.lines]\n{lines}")
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and not out.exists(), err
+
+
+def test_explicit_line_counts_are_used(tmp_path):
+    from musdisc.io.osim.reader import read_osim
+
+    if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
+        pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    counts = [1, 6, 7, 9, 12]
+    p = _edited(
+        tmp_path,
+        TLEM_EXAMPLE,
+        "reserves = 1.0",
+        'reserves = 1.0\nmuscles = ["adductor_magnus_mid", "gluteus_medius_anterior"]\n\n'
+        f"[study.lines]\nadductor_magnus_mid = {counts}",
+    )
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "study.json").read_text())
+    assert res["muscles"]["adductor_magnus_mid"]["levels"] == counts
+    assert res["muscles"]["adductor_magnus_mid"]["levels_from"] == "study file"
+    assert res["muscles"]["gluteus_medius_anterior"]["levels_from"] == "convergence"
+    assert [r["lines_per_muscle"]["adductor_magnus_mid"] for r in res["levels"][:5]] == counts
+    names = [m["name"] for m in read_osim(out / "Mod4.osim")["muscles"]]
+    assert sum(n.startswith("adductor_magnus_mid_") for n in names) == 9
+    # the published row keeps only the selected parts' elements
+    assert set(res["levels"][5]["lines_per_muscle"]) == {"adductor_magnus_mid", "gluteus_medius_anterior"}
+
+
+def test_a_window_given_as_the_cycle_is_kept(tmp_path):
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    p = _edited(tmp_path, EXAMPLE, 'cycle = "heel-strike"', 'cycle = "window"')
+    cfg = load_study(p)
+    assert (cfg.t0, cfg.t1) == (0.5, 2.0) and cfg.cycle_s == (0.5, 2.0) and cfg.toe_off_s is None
+    with pytest.raises(InputError, match="cycle must be"):
+        load_study(_edited(tmp_path, EXAMPLE, 'cycle = "heel-strike"', 'cycle = "stride"'))
