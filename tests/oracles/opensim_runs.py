@@ -143,10 +143,10 @@ def _sha(path: Path) -> str:
 
 
 def _loads_datafile(xml: Path) -> Path | None:
-    from musdisc.io.loads import _find, _load_xml, _text
+    from musdisc.io._xml import child_text, find, load_xml
 
-    el = _find(_load_xml(xml, "external loads"), "ExternalLoads")
-    text = _text(el, "datafile") if el is not None else ""
+    el = find(load_xml(xml, "external loads"), "ExternalLoads")
+    text = child_text(el, "datafile") if el is not None else ""
     if not text:
         return None
     p = Path(text)
@@ -209,10 +209,10 @@ def _store(folder: Path | None, key: str, meta: dict, tables: dict[str, Table], 
 
 def _default_types(path: Path) -> set[str]:
     """Tags of the objects in every ``<defaults>`` element of an OpenSim XML file."""
-    from musdisc.io.osim.reader import _parse_xml
+    from musdisc.io._xml import parse_xml
 
     try:
-        root = _parse_xml(path.read_bytes(), path)
+        root = parse_xml(path.read_bytes(), path)
     except (OSError, InputError):
         return set()
     tags: set[str] = set()
