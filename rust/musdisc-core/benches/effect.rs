@@ -1,8 +1,9 @@
 use criterion::{criterion_group, criterion_main, Criterion};
-use musdisc_core::effect::{generalised_force, Pose};
-use musdisc_core::fit::{ClassifyOptions, FitOptions, Shape, P3};
-use musdisc_core::lines::{AreaInput, Body, MuscleGeometry};
-use musdisc_core::sampling::Scheme;
+use musdisc_core::discretise::effect::{generalised_force, Pose};
+use musdisc_core::discretise::fit::{ClassifyOptions, FitOptions, Shape};
+use musdisc_core::discretise::lines::{AreaInput, Body, MuscleGeometry};
+use musdisc_core::discretise::sampling::Scheme;
+use musdisc_core::geom::P3;
 
 fn bench(c: &mut Criterion) {
     let mut pts = Vec::new();

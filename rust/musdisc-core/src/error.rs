@@ -1,7 +1,7 @@
 //! One error enum per domain. Every message says what is wrong, with sizes, and how to fix it.
 use thiserror::Error;
 
-/// Errors from fitting an attachment area (`fit` module).
+/// Errors from fitting an attachment area ([`crate::discretise::fit`]).
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum FitError {
     #[error("a {shape} fit needs at least {needed} distinct points, got {got}; digitise more points or fit a simpler shape")]
@@ -38,7 +38,7 @@ pub enum FitError {
     },
 }
 
-/// Errors from generating lines of action (`lines` module).
+/// Errors from generating lines of action ([`crate::discretise::lines`]).
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum LinesError {
     #[error("{n} lines are not admissible: {reason}")]
@@ -58,7 +58,8 @@ pub enum LinesError {
     BadWeight { bundle: usize, weight: f64 },
 }
 
-/// Errors from computing generalised force vectors, ranks and convergence (`effect`, `convergence`).
+/// Errors from computing generalised force vectors, ranks and convergence
+/// ([`crate::discretise::effect`], [`crate::discretise::convergence`]).
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum EffectError {
     #[error("{what}: expected {expected}, got {got}")]
@@ -95,7 +96,7 @@ pub enum Error {
     Kinematics(#[from] KinematicsError),
 }
 
-/// Errors from building or evaluating a kinematic model (`kinematics`).
+/// Errors from building or evaluating a kinematic model ([`crate::multibody`]).
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum KinematicsError {
     #[error("the model description is not valid: {message}")]

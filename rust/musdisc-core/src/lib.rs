@@ -1,27 +1,24 @@
-//! musdisc-core: the numerics of muscle discretisation (Valente, Chapter 3).
+//! musdisc-core: the numerics of muscle discretisation (Valente, Chapter 3) and of the
+//! musculoskeletal models it is applied to.
 //!
-//! * [`fit`]: attachment areas as a point, a polynomial line (order 1-3) or a plane;
-//! * [`sampling`]: m points on an area by the `strips` or `equal-area` scheme;
-//! * [`lines`]: n lines of action by a bundle map, through via areas;
-//! * [`effect`]: the generalised force vector Y_n = A_n U_n and rank(A);
-//! * [`convergence`]: density sweeps, the converged density, large-vs-reduced errors;
-//! * [`batch`]: many muscles x poses x line counts in parallel;
-//! * [`functions`], [`kinematics`]: OpenSim models: forward kinematics, path lengths and moment
-//!   arms from the analytic path Jacobian, batched over poses.
+//! * [`discretise`]: attachment fits, sampling, lines of action by a bundle map, the generalised
+//!   force vector Y_n = A_n U_n and rank(A), convergence sweeps and batches;
+//! * [`multibody`]: OpenSim models: the model description, forward kinematics, path lengths and
+//!   moment arms from the analytic path Jacobian, wrapping cylinders, inverse dynamics;
+//! * [`solvers`]: the bound-constrained minimum-norm QP of static optimisation;
+//! * [`gait`]: static optimisation over a motion and joint reactions (uses the three above);
+//! * [`geom`]: the point type and rigid-transform helpers shared by all of them;
+//! * [`error`]: one error enum per domain, and [`Error`], the union the bindings map.
 //!
 //! SI units throughout (m, N, N m). No Python here: the bindings live in `musdisc-py`.
-pub mod batch;
-pub mod convergence;
-pub mod dynamics;
-pub mod effect;
+pub mod discretise;
 pub mod error;
-pub mod fit;
-pub mod functions;
 pub mod gait;
-pub mod kinematics;
-pub mod lines;
-pub mod optimization;
-pub mod sampling;
-pub mod wrap;
+pub mod geom;
+pub mod multibody;
+pub mod solvers;
 
+pub use discretise::lines::MuscleGeometry;
 pub use error::{EffectError, Error, FitError, KinematicsError, LinesError};
+pub use geom::P3;
+pub use multibody::model::Model;

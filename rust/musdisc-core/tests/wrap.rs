@@ -1,7 +1,7 @@
 //! A muscle over a wrapping cylinder through the public model API: the path is never shorter
 //! than the straight line, wraps for some poses and not others, and its moment arm is -dL/dq.
 
-use musdisc_core::kinematics::{lengths_and_moment_arms, Model};
+use musdisc_core::multibody::{kinematics::lengths_and_moment_arms, Model};
 
 const MODEL: &str = r#"{
   "name": "wrap", "gravity": [0, -9.81, 0],

@@ -3,19 +3,22 @@
 //! Every entry point checks array shapes, converts once, then runs the work with the GIL
 //! released through [`run`], which also maps the core's error enums to the typed exceptions of
 //! `musdisc.errors`.
-use musdisc_core::convergence::{
+use musdisc_core::discretise::batch;
+use musdisc_core::discretise::convergence::{
     convergence, length_scale, reduced_n, ConvergenceOptions, PoseConvergence,
 };
-use musdisc_core::dynamics::{self, ExternalLoad};
-use musdisc_core::effect::{generalised_force, matrix_a, rank, Pose, RefPoint, RANK_RTOL};
-use musdisc_core::fit::{self, ClassifyOptions, Fit, FitOptions, Shape, P3};
-use musdisc_core::gait::{self, ActuatorSpec};
-use musdisc_core::kinematics::{self, Model};
-use musdisc_core::lines::{AreaInput, Body, MuscleGeometry};
-use musdisc_core::sampling::Scheme;
-use musdisc_core::{
-    batch, EffectError as CoreEffectError, Error, FitError, KinematicsError, LinesError,
+use musdisc_core::discretise::effect::{
+    generalised_force, matrix_a, rank, Pose, RefPoint, RANK_RTOL,
 };
+use musdisc_core::discretise::fit::{self, ClassifyOptions, Fit, FitOptions, Shape};
+use musdisc_core::discretise::lines::{AreaInput, Body, MuscleGeometry};
+use musdisc_core::discretise::sampling::Scheme;
+use musdisc_core::gait::{self, ActuatorSpec};
+use musdisc_core::geom::P3;
+use musdisc_core::multibody::dynamics::{self, ExternalLoad};
+use musdisc_core::multibody::kinematics;
+use musdisc_core::multibody::model::Model;
+use musdisc_core::{EffectError as CoreEffectError, Error, FitError, KinematicsError, LinesError};
 use nalgebra::Matrix3;
 use numpy::ndarray::{Array, IxDyn};
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -375,7 +378,7 @@ impl Muscle {
         py: Python<'_>,
         n: usize,
         scheme: Scheme,
-    ) -> PyResult<musdisc_core::lines::Lines> {
+    ) -> PyResult<musdisc_core::discretise::lines::Lines> {
         let m = self.inner.clone();
         run(py, move || Ok(m.lines(n, scheme)?))
     }
@@ -1108,7 +1111,7 @@ fn qp_min_norm<'py>(
     }
     let am = nalgebra::DMatrix::from_fn(m, n, |i, j| av[[i, j]]);
     let tv = nalgebra::DVector::from_vec(t);
-    let sol = py.detach(|| musdisc_core::optimization::solve(&am, &tv, &l, &u, None, 1000));
+    let sol = py.detach(|| musdisc_core::solvers::qp::solve(&am, &tv, &l, &u, None, 1000));
     Ok((
         arr(py, &[n], sol.a),
         sol.status.name().to_string(),

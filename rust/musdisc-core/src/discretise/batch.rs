@@ -1,8 +1,8 @@
 //! Batches: many muscles x line counts x poses in parallel, one workspace per thread.
-use crate::effect::{generalised_force_into, y_len, Pose, Workspace};
+use super::effect::{generalised_force_into, y_len, Pose, Workspace};
+use super::lines::MuscleGeometry;
+use super::sampling::Scheme;
 use crate::error::Error;
-use crate::lines::MuscleGeometry;
-use crate::sampling::Scheme;
 use rayon::prelude::*;
 
 /// Y (12 entries: F_o, M_o, F_i, M_i) of every muscle, line count and pose, as one array of

@@ -10,10 +10,10 @@
 //! * the converged density is the smallest density of the sweep from which the largest of these
 //!   relative errors stays below the tolerance for every larger density of the sweep.
 //!   Forces and moments are never mixed in one norm.
-use crate::effect::{generalised_force_into, rank, y_len, Pose, RefPoint, Workspace, RANK_RTOL};
+use super::effect::{generalised_force_into, rank, y_len, Pose, RefPoint, Workspace, RANK_RTOL};
+use super::lines::MuscleGeometry;
+use super::sampling::Scheme;
 use crate::error::{EffectError, Error};
-use crate::lines::MuscleGeometry;
-use crate::sampling::Scheme;
 use rayon::prelude::*;
 
 #[derive(Debug, Clone)]

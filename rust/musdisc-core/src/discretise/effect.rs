@@ -14,9 +14,9 @@
 //! insertion bone: the tension along the segment that crosses from the last origin-body path
 //! point to the first insertion-body one (via points fixed to a bone pass the tension on within
 //! that bone; without via points it is the whole line). Newtons and newton-metres.
+use super::lines::{Body, Lines};
 use crate::error::EffectError;
-use crate::fit::P3;
-use crate::lines::{Body, Lines};
+use crate::geom::P3;
 use nalgebra::Matrix3;
 
 /// Rigid pose of the insertion body relative to its reference pose: x' = R x + t.

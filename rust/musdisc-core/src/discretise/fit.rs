@@ -3,10 +3,8 @@
 //! All coordinates are metres. Every fit returns its parameters together with quality
 //! measures (RMS and maximum residual), as trimesh's `fit_nsphere` does.
 use crate::error::FitError;
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-
-/// A 3-D point or vector, metres.
-pub type P3 = Vector3<f64>;
+use crate::geom::P3;
+use nalgebra::{DMatrix, DVector, Matrix3};
 
 /// Validation and unit-plausibility options shared by all fits.
 #[derive(Debug, Clone, Copy)]

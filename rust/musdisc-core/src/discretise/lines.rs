@@ -4,7 +4,7 @@
 //! A muscle is a set of bundles, each joining one origin sub-area to one insertion sub-area
 //! through the muscle's via areas (the path). n lines are shared among the bundles in proportion
 //! to their weights (largest remainder; each bundle gets at least its granularity). Along a
-//! bundle's path every area is sampled with the same number of points m ([`crate::sampling`]),
+//! bundle's path every area is sampled with the same number of points m ([`super::sampling`]),
 //! and the k-th sample of each area is joined to the k-th of the next:
 //! * point-anything: all lines end at the point;
 //! * line-line: matching arc-length fraction;
@@ -23,9 +23,10 @@
 //! bundle b carries exactly the share w_b / W of F, spread evenly over its m_b lines, so that
 //! the integer allocation of lines does not change the bundles' shares (u = F / n whenever
 //! m_b / n = w_b / W); see [`Lines::shares`].
+use super::fit::{classify, fit_shape, ClassifyOptions, Fit, FitOptions, Shape};
+use super::sampling::{sample, strip_count, Samples, Scheme};
 use crate::error::{Error, FitError, LinesError};
-use crate::fit::{classify, fit_shape, ClassifyOptions, Fit, FitOptions, Shape, P3};
-use crate::sampling::{sample, strip_count, Samples, Scheme};
+use crate::geom::P3;
 
 /// The body an area is fixed to. Poses move the insertion body relative to the origin body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -179,7 +180,7 @@ impl MuscleGeometry {
                 .collect()
         };
         let (po, pi) = (all(origins), all(insertions));
-        let (pro, pri) = (crate::fit::principal(&po), crate::fit::principal(&pi));
+        let (pro, pri) = (super::fit::principal(&po), super::fit::principal(&pi));
         // plane normals point at the other end of the muscle, which fixes the handedness of
         // each plane's frame by anatomy rather than by the order of the data
         let (mut of, mut inf, mut vf) = (of, inf, vf);

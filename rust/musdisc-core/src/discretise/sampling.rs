@@ -10,7 +10,8 @@
 //!   quadrature of the attachment and converges faster.
 //!
 //! m = 1 gives the centroid (mean of the measured points) for every shape and scheme.
-use crate::fit::{clip_axis, polygon_area_centroid, Fit, LineFit, PlaneFit, P3};
+use super::fit::{clip_axis, polygon_area_centroid, Fit, LineFit, PlaneFit};
+use crate::geom::P3;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scheme {
@@ -280,7 +281,7 @@ fn sample_plane_equal_area(p: &PlaneFit, m: usize, n_u: usize) -> Samples {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fit::{fit_plane, FitOptions};
+    use crate::discretise::fit::{fit_plane, FitOptions};
 
     fn rect() -> PlaneFit {
         let mut pts = Vec::new();

@@ -1,12 +1,15 @@
 //! Static optimisation over a motion (ideal force generators, F = a F0): the generalised forces
 //! from inverse dynamics are shared among the muscles (moment arms from the path Jacobian) and
 //! the reserve / residual actuators, frame by frame (warm-started, in parallel over chunks).
-use crate::dynamics::{inverse_dynamics_frame, ExternalLoad};
-use crate::error::Error;
-use crate::fit::P3;
-use crate::kinematics::{Model, Workspace};
-use crate::optimization::{solve, Status};
-use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
+use crate::error::{Error, KinematicsError};
+use crate::geom::{rigid_inverse, vee, P3};
+use crate::multibody::dynamics::{
+    body_motion, check_states, inertial_wrench, inverse_dynamics_frame, ExternalLoad,
+};
+use crate::multibody::kinematics::Workspace;
+use crate::multibody::model::{frame_matrix, Model};
+use crate::solvers::qp::{solve, Status};
+use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
 use serde::Deserialize;
 
@@ -145,24 +148,10 @@ fn optimal_force(act: &ActuatorSpec) -> f64 {
     }
 }
 
-fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
-    let rt = m.fixed_view::<3, 3>(0, 0).transpose();
-    let p = -(rt * m.fixed_view::<3, 1>(0, 3));
-    let mut x = Matrix4::identity();
-    x.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-    x.fixed_view_mut::<3, 1>(0, 3).copy_from(&p);
-    x
-}
-
 fn angular_jacobian(model: &Model, ws: &Workspace, b: usize, j: usize) -> P3 {
     let nc = model.n_coordinates();
     let rt = ws.xg[b].fixed_view::<3, 3>(0, 0).transpose();
-    let w = ws.dxg[b * nc + j].fixed_view::<3, 3>(0, 0) * rt;
-    Vector3::new(
-        0.5 * (w[(2, 1)] - w[(1, 2)]),
-        0.5 * (w[(0, 2)] - w[(2, 0)]),
-        0.5 * (w[(1, 0)] - w[(0, 1)]),
-    )
+    vee(&(ws.dxg[b * nc + j].fixed_view::<3, 3>(0, 0) * rt))
 }
 
 /// Column of generalised forces of actuator `act` at unit control (workspace at the frame's q).
@@ -232,11 +221,11 @@ pub fn static_optimization(
     rows: &[usize],
     tau: Option<&[f64]>,
 ) -> Result<Vec<SoFrame>, Error> {
-    let np = crate::dynamics::check_states(model, q, qd, qdd)?;
+    let np = check_states(model, q, qd, qdd)?;
     let (nc, nm, na) = (model.n_coordinates(), model.n_muscles(), actuators.len());
     if let Some(t) = tau {
         if t.len() != np * nc {
-            return Err(crate::error::KinematicsError::PoseShape {
+            return Err(KinematicsError::PoseShape {
                 expected: np * nc,
                 got: t.len(),
             }
@@ -251,7 +240,7 @@ pub fn static_optimization(
         .map(|m| m.max_isometric_force)
         .collect();
     if muscle_bounds.0.len() != nm || muscle_bounds.1.len() != nm {
-        return Err(crate::error::KinematicsError::PoseShape {
+        return Err(KinematicsError::PoseShape {
             expected: nm,
             got: muscle_bounds.0.len(),
         }
@@ -347,8 +336,7 @@ pub fn joint_reactions(
     actuator_forces: &[f64],
     joints: &[usize],
 ) -> Result<Vec<f64>, Error> {
-    use crate::dynamics::{body_motion, inertial_wrench};
-    let np = crate::dynamics::check_states(model, q, qd, qdd)?;
+    let np = check_states(model, q, qd, qdd)?;
     let (nc, nm, na, nb) = (
         model.n_coordinates(),
         model.n_muscles(),
@@ -363,7 +351,7 @@ pub fn joint_reactions(
         })
         .collect();
     if muscle_forces.len() != np * nm || actuator_forces.len() != np * na {
-        return Err(crate::error::KinematicsError::PoseShape {
+        return Err(KinematicsError::PoseShape {
             expected: nm + na,
             got: muscle_forces.len() / np.max(1),
         }
@@ -423,7 +411,7 @@ pub fn joint_reactions(
             let mut out = Vec::with_capacity(6 * joints.len());
             for (ji, &j) in joints.iter().enumerate() {
                 let spec = &model.spec.joints[j];
-                let xc = ws.xg[spec.child] * crate::kinematics::frame_matrix(&spec.child_offset);
+                let xc = ws.xg[spec.child] * frame_matrix(&spec.child_offset);
                 let pj: P3 = xc.fixed_view::<3, 1>(0, 3).into_owned();
                 let inside = &subtrees[ji];
                 let (mut f, mut m) = (P3::zeros(), P3::zeros());

@@ -6,9 +6,10 @@
 //! functions included, so coupled translations such as gait2392's knee are exact); the velocity
 //! products dJ/dt qdot are directional derivatives of the Jacobians along qdot, by a central
 //! difference of step 1e-5 / max(1, |qdot|_inf) (relative error ~1e-10).
-use crate::error::Error;
-use crate::fit::P3;
-use crate::kinematics::{check_poses, Model, Workspace};
+use super::kinematics::{check_poses, Workspace};
+use super::model::Model;
+use crate::error::{Error, KinematicsError};
+use crate::geom::{vee, P3};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
@@ -20,14 +21,6 @@ pub struct ExternalLoad {
     pub force: P3,
     pub point: P3,
     pub torque: P3,
-}
-
-fn vee(m: &Matrix3<f64>) -> P3 {
-    Vector3::new(
-        0.5 * (m[(2, 1)] - m[(1, 2)]),
-        0.5 * (m[(0, 2)] - m[(2, 0)]),
-        0.5 * (m[(1, 0)] - m[(0, 1)]),
-    )
 }
 
 /// Per body: linear (of the COM) and angular Jacobians (3 x nc, as Vec<P3> indexed b * nc + j).
@@ -162,7 +155,7 @@ pub fn inverse_dynamics_frame(
 pub fn check_states(model: &Model, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<usize, Error> {
     let np = check_poses(model, q)?;
     if qd.len() != q.len() || qdd.len() != q.len() {
-        return Err(crate::error::KinematicsError::PoseShape {
+        return Err(KinematicsError::PoseShape {
             expected: model.n_coordinates(),
             got: qd.len().min(qdd.len()),
         }

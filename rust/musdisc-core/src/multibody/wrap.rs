@@ -7,7 +7,7 @@
 //! wrapped path is one straight line, so its length is sqrt(L_xy^2 + dz^2) with L_xy the
 //! projected length (two tangents and the arc) and dz the axial rise, shared in proportion.
 
-use crate::fit::P3;
+use crate::geom::P3;
 
 /// A wrapped segment in the cylinder frame: the two tangent points and the length of the helical
 /// arc between them (m).

@@ -1,0 +1,16 @@
+//! Multibody models (OpenSim-style): a tree of bodies connected by joints, with muscle paths.
+//!
+//! * [`functions`]: OpenSim's scalar functions of one coordinate (splines, polynomials, ...);
+//! * [`model`]: the immutable model, built once from its JSON description;
+//! * [`kinematics`]: forward kinematics, path lengths and moment arms from the analytic path
+//!   Jacobian, batched over poses (with a per-thread [`kinematics::Workspace`]);
+//! * [`wrap`]: the shortest path of a segment over a wrapping cylinder;
+//! * [`dynamics`]: inverse dynamics under gravity and external loads.
+pub mod dynamics;
+pub mod functions;
+pub mod kinematics;
+pub mod model;
+pub mod wrap;
+
+pub use kinematics::Workspace;
+pub use model::Model;
