@@ -82,15 +82,15 @@ def main(argv=None) -> int:
     # static optimisation with ~1,000 lines of action
     big = split_muscles(model, args.lines_per_muscle)
     km = KinematicModel(big)
-    from musdisc.gait.inputs import prepare_coordinates
-    from musdisc.gait.pipeline import _loads_in_ground, _rust_actuator
+    from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
+    from musdisc.gait.pipeline import actuator_spec
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.io.motion import read_motion
 
     _, q, qd, qdd = prepare_coordinates(read_motion(ik), big, 0.5, 1.6, 6.0, tool="analyze")
     loads = read_external_loads(grf, big)
-    lg, lb = _loads_in_ground(km, loads, r.times, q)
-    acts = json.dumps([_rust_actuator(a) for a in read_actuators(act, big)])
+    lg, lb = loads_in_ground(km, loads, r.times, q)
+    acts = json.dumps([actuator_spec(a) for a in read_actuators(act, big)])
     rows = list(range(len(km.coordinate_names)))
     lo, hi = muscle_control_bounds(big)
     res = {}

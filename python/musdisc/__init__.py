@@ -7,17 +7,17 @@ SI units inside (m, N, N m, rad, s, Pa). The curated API (see README.md)::
     core = musdisc.build(ds.muscle("gluteus_medius"))   # immutable, thread-safe Rust model
     y = musdisc.effect(ds.muscle("gluteus_medius"), 20)
 
-Names are imported on first use, so ``import musdisc`` stays cheap. The subpackages, from the
-bottom layer up: :mod:`musdisc.errors`, :mod:`musdisc.model`, :mod:`musdisc.signal`,
-:mod:`musdisc.io`, :mod:`musdisc.discretise`, :mod:`musdisc.multibody`, :mod:`musdisc.gait`,
-:mod:`musdisc.studies`, :mod:`musdisc.report`, :mod:`musdisc.cli`.
+Names are imported on first use, so ``import musdisc`` stays cheap (``__init__.pyi`` types
+them). The subpackages, from the bottom layer up: :mod:`musdisc.errors`, :mod:`musdisc.model`,
+:mod:`musdisc.signal`, :mod:`musdisc.io`, :mod:`musdisc.discretise`, :mod:`musdisc.multibody`,
+:mod:`musdisc.gait`, :mod:`musdisc.studies`, :mod:`musdisc.report`, :mod:`musdisc.cli`.
 """
 
 from __future__ import annotations
 
 import importlib
 from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 try:
     __version__ = version("musdisc")
@@ -83,25 +83,6 @@ __all__ = [
     "write_report",
     "write_study_report",
 ]
-
-if TYPE_CHECKING:
-    from musdisc.discretise.effect import effect, matrix_a, rank, split
-    from musdisc.discretise.fit import classify, fit_area
-    from musdisc.discretise.lines import build, generate
-    from musdisc.gait.pipeline import run_gait, write_gait
-    from musdisc.io import load_dataset
-    from musdisc.io.motion import read_motion
-    from musdisc.io.osim.reader import read_osim
-    from musdisc.model import Area, Dataset, Mesh, Muscle
-    from musdisc.multibody.export import build_osim
-    from musdisc.multibody.kinematics import KinematicModel
-    from musdisc.multibody.rom import link_dataset
-    from musdisc.report.convergence import write_report
-    from musdisc.report.gait import write_gait_report
-    from musdisc.report.study import write_study_report
-    from musdisc.studies.chapter3 import run_dataset
-    from musdisc.studies.chapter4 import load_study, run_study
-
 
 def __getattr__(name: str) -> Any:
     module = _API.get(name)

@@ -182,14 +182,14 @@ def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, opensim_so, t
     # the reactions from OpenSim's own static-optimisation forces isolate the joint reaction
     import json as _json
 
-    from musdisc.gait.inputs import prepare_coordinates
-    from musdisc.gait.pipeline import _loads_in_ground, _rust_actuator
+    from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
+    from musdisc.gait.pipeline import actuator_spec
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.multibody.kinematics import KinematicModel
 
     km = KinematicModel(model)
     times, q, qd, qdd = prepare_coordinates(read_motion(IK), model, *WINDOW, 6.0, tool="analyze")
-    lg, lb = _loads_in_ground(km, read_external_loads(GRF, model), times, q)
+    lg, lb = loads_in_ground(km, read_external_loads(GRF, model), times, q)
     acts = read_actuators(ACT, model)
     f_os = np.stack([opensim_so.forces.column(n) for n in res.actuator_names], axis=1)
     nm = res.n_muscles
@@ -199,7 +199,7 @@ def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, opensim_so, t
         qdd,
         list(range(len(model["joints"]))),
         f_os[:, :nm],
-        _json.dumps([_rust_actuator(a) for a in acts]),
+        _json.dumps([actuator_spec(a) for a in acts]),
         f_os[:, nm:],
         lg,
         lb,

@@ -123,8 +123,7 @@ def match_gait(
 ) -> BodyMatch:
     """Maps the volunteer's trial onto ``target`` (see the module docstring). ``leg`` names the
     hip, knee and ankle joints (in both models) whose centres give the leg length."""
-    from musdisc.gait.inputs import prepare_coordinates
-    from musdisc.gait.pipeline import _loads_in_ground
+    from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
     from musdisc.io.loads import read_external_loads
     from musdisc.io.motion import read_motion
     from musdisc.io.osim.reader import read_osim
@@ -139,7 +138,7 @@ def match_gait(
         )
     times, q, qd, qdd = prepare_coordinates(read_motion(ik), vm, t0, t1, lowpass, tool="analyze")
     loads = read_external_loads(loads_xml, vm)
-    lg, lb = _loads_in_ground(vkm, loads, times, q)
+    lg, lb = loads_in_ground(vkm, loads, times, q)
     tau_v = np.asarray(vkm.core.inverse_dynamics(q, qd, qdd, lg, lb))
     jidx = [
         [j["name"] for j in vm["joints"]].index(_joint(vm, n, str(volunteer_model))["name"]) for n in joints

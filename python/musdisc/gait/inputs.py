@@ -63,9 +63,10 @@ import numpy as np
 
 from musdisc.errors import InputError, TimeRangeError
 from musdisc.io.motion import Motion
+from musdisc.multibody.kinematics import KinematicModel
 from musdisc.signal import filter_storage, natural_spline
 
-__all__ = ["TOOLS", "foot_contacts", "prepare_coordinates"]
+__all__ = ["TOOLS", "foot_contacts", "loads_in_ground", "prepare_coordinates"]
 
 #: which OpenSim tool's processing :func:`prepare_coordinates` reproduces
 TOOLS = ("inverse_dynamics", "analyze")
@@ -168,3 +169,26 @@ def foot_contacts(
         return t[k] + (threshold_n - vertical[k]) / (vertical[k + 1] - vertical[k]) * (t[k + 1] - t[k])
 
     return crossing(np.flatnonzero(~on[:-1] & on[1:])), crossing(np.flatnonzero(on[:-1] & ~on[1:]))
+
+
+def loads_in_ground(
+    km: KinematicModel, loads, times: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, list[int]]:
+    """External loads at ``times`` (p,) s and poses ``q`` (p, n_coordinates): (p, k, 9) force (N),
+    point (m) and torque (N m) in ground for each of the k forces, and the index of the body each
+    is applied to."""
+    s = loads.at(times)
+    x = km.body_transforms(q)
+    out = np.zeros((len(times), len(loads.forces), 9))
+    for k, f in enumerate(loads.forces):
+        force, point, torque = s.force[k], s.point[k], s.torque[k]
+        rf = x[:, f.force_expressed_in_body, :3, :3]
+        force_g = np.einsum("pij,pj->pi", rf, force)
+        torque_g = np.einsum("pij,pj->pi", rf, torque)
+        if f.point_expressed_in_body is None:  # no point: the body's origin
+            point_g = x[:, f.applied_to_body, :3, 3]
+        else:
+            xp = x[:, f.point_expressed_in_body]
+            point_g = np.einsum("pij,pj->pi", xp[:, :3, :3], point) + xp[:, :3, 3]
+        out[:, k, 0:3], out[:, k, 3:6], out[:, k, 6:9] = force_g, point_g, torque_g
+    return out, [f.applied_to_body for f in loads.forces]

@@ -33,7 +33,7 @@ from musdisc.errors import ParameterError
 from musdisc.io.atomic import write_text
 from musdisc.multibody.kinematics import KinematicModel
 
-__all__ = ["GaitResult", "run_gait", "write_gait"]
+__all__ = ["GaitResult", "actuator_spec", "muscle_control_bounds", "run_gait", "write_gait"]
 
 
 @dataclass
@@ -104,7 +104,9 @@ def _finite(v: float) -> float:
     return float(np.clip(float(v), -1e12, 1e12))
 
 
-def _rust_actuator(a: dict) -> dict:
+def actuator_spec(a: dict) -> dict:
+    """The Rust core's description of an actuator read by :func:`musdisc.io.loads.read_actuators`
+    (bodies and coordinates by index, unbounded controls as +-1e12)."""
     t = a["type"]
     common = {
         "type": t,
@@ -135,27 +137,6 @@ def _rust_actuator(a: dict) -> dict:
     raise ParameterError(f"actuator {a.get('name')!r}: type {t!r} is not supported")
 
 
-def _loads_in_ground(
-    km: KinematicModel, loads, times: np.ndarray, q: np.ndarray
-) -> tuple[np.ndarray, list[int]]:
-    """(p, k, 9) force, point, torque in ground for every external force."""
-    s = loads.at(times)
-    x = km.body_transforms(q)
-    out = np.zeros((len(times), len(loads.forces), 9))
-    for k, f in enumerate(loads.forces):
-        force, point, torque = s.force[k], s.point[k], s.torque[k]
-        rf = x[:, f.force_expressed_in_body, :3, :3]
-        force_g = np.einsum("pij,pj->pi", rf, force)
-        torque_g = np.einsum("pij,pj->pi", rf, torque)
-        if f.point_expressed_in_body is None:  # no point: the body's origin
-            point_g = x[:, f.applied_to_body, :3, 3]
-        else:
-            xp = x[:, f.point_expressed_in_body]
-            point_g = np.einsum("pij,pj->pi", xp[:, :3, :3], point) + xp[:, :3, 3]
-        out[:, k, 0:3], out[:, k, 3:6], out[:, k, 6:9] = force_g, point_g, torque_g
-    return out, [f.applied_to_body for f in loads.forces]
-
-
 def run_gait(
     model_path: str | Path,
     ik_path: str | Path,
@@ -171,7 +152,7 @@ def run_gait(
 ) -> GaitResult:
     """Runs inverse dynamics, static optimisation and joint reaction (see the module docstring).
     ``model`` may give an already-read model dict for ``model_path``."""
-    from musdisc.gait.inputs import prepare_coordinates
+    from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.io.motion import read_motion
     from musdisc.io.osim.reader import read_osim
@@ -193,11 +174,11 @@ def run_gait(
     loads = read_external_loads(loads_xml, model)
     acts = read_actuators(actuators_xml, model) if actuators_xml is not None else []
     acts = [a for a in acts if a.get("enabled", True)]
-    rust_acts = json.dumps([_rust_actuator(a) for a in acts])
+    rust_acts = json.dumps([actuator_spec(a) for a in acts])
     times, q, qd, qdd = prepare_coordinates(motion, model, t0, t1, lowpass, tool="inverse_dynamics")
     times2, q2, qd2, qdd2 = prepare_coordinates(motion, model, t0, t1, lowpass, tool="analyze")
-    lg, lb = _loads_in_ground(km, loads, times, q)
-    lg2, _ = _loads_in_ground(km, loads, times2, q2)
+    lg, lb = loads_in_ground(km, loads, times, q)
+    lg2, _ = loads_in_ground(km, loads, times2, q2)
     timing["inputs_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
