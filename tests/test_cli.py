@@ -213,3 +213,54 @@ def test_lhdl_convergence_and_report(tmp_path, lhdl_manifest):
     for n in names:
         assert n in html
     assert (out / "muscles.csv").read_text().count("\n") == 5
+
+
+def _caught(messages):
+    import warnings
+
+    from musdisc.errors import OpenSimWarning, PoseRangeWarning
+
+    kind = {True: OpenSimWarning, False: PoseRangeWarning}
+    return [warnings.WarningMessage(m, kind["wrap" in m], "f.py", 1) for m in messages]
+
+
+def test_warnings_are_one_line_each_and_grouped_by_kind():
+    from musdisc.cli import WARNINGS_SHOWN, warning_lines
+
+    wraps = [f"m.osim: wrap object 'w{k}' on body 'b' is not\n represented" for k in range(41)]
+    poses = ["walk.mot: 'hip_flexion_r' is outside its range", "walk.mot: 'knee_r' is outside its range"]
+    lines = warning_lines("gait", _caught(wraps + poses))
+    assert all("\n" not in line and line.startswith("musdisc gait: warning: ") for line in lines)
+    assert lines[0] == (
+        "musdisc gait: warning: 41 x m.osim: wrap object '...' on body '...' is not represented: "
+        "w0, w1, w2, w3, w4, ...; see --verbose"
+    )
+    assert lines[1:] == [f"musdisc gait: warning: {m}" for m in poses]  # few of a kind: each shown
+    verbose = warning_lines("gait", _caught(wraps), verbose=True)
+    assert len(verbose) == 41 > WARNINGS_SHOWN
+
+
+def test_cli_prints_no_python_warning_form(capsys, tmp_path):
+    """A warning raised inside a command reaches the terminal as one musdisc line, not as Python's
+    `file:line: Category: message` with the source line."""
+    import warnings
+
+    from musdisc import cli
+    from musdisc.errors import PoseRangeWarning
+
+    def command(args):
+        warnings.warn("walk.mot: 'hip' is outside its range", PoseRangeWarning, stacklevel=2)
+        return 0
+
+    p = cli.parser()
+    args = p.parse_args(["report", str(tmp_path)])
+    args.func = command
+    p.parse_args = lambda argv=None: args  # type: ignore[method-assign]
+    original = cli.parser
+    cli.parser = lambda: p
+    try:
+        assert cli.main([]) == 0
+    finally:
+        cli.parser = original
+    err = capsys.readouterr().err
+    assert err == "musdisc report: warning: walk.mot: 'hip' is outside its range\n"

@@ -21,7 +21,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -207,9 +209,6 @@ def cmd_convergence(args) -> int:
 
 
 def cmd_momentarms(args) -> int:
-    import warnings
-
-    from musdisc.errors import PoseRangeWarning
     from musdisc.io.atomic import write_text
     from musdisc.io.motion import read_motion
     from musdisc.multibody.kinematics import KinematicModel
@@ -217,11 +216,7 @@ def cmd_momentarms(args) -> int:
     km = KinematicModel.from_osim(args.model)
     motion = read_motion(args.motion)
     q = km.poses_from_motion(motion, missing=args.missing)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", PoseRangeWarning)
-        km.check_ranges(q, where=str(args.motion))
-    for w in caught:
-        print(f"musdisc momentarms: warning: {w.message}", file=sys.stderr)
+    km.check_ranges(q, where=str(args.motion))  # PoseRangeWarnings, printed by main()
     _, ma = km.lengths_and_moment_arms(q)
     spans = [km.spanned(m) for m in range(len(km.muscle_names))]
     rows = ["time,muscle,coordinate,moment_arm_m"]
@@ -374,6 +369,9 @@ def parser() -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         s.set_defaults(func=func)
+        s.add_argument(
+            "--verbose", action="store_true", help="print every warning (many of one kind are grouped)"
+        )
         return s
 
     def dataset(s):
@@ -540,18 +538,54 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+#: warnings of one kind printed one by one; more are grouped on one line
+WARNINGS_SHOWN = 3
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def warning_lines(command: str, caught: list[warnings.WarningMessage], verbose: bool = False) -> list[str]:
+    """The CLI's warning lines: one per warning, ``musdisc COMMAND: warning: ...``; more than
+    :data:`WARNINGS_SHOWN` of one kind (same class, same message apart from the quoted names) become
+    one line with their count and the first names (``verbose``: every warning on its own line)."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for w in caught:
+        msg = _one_line(w.message)
+        kind = re.sub(r"'[^']*'", "'...'", msg)
+        groups.setdefault((w.category.__name__, kind), []).append(msg)
+    lines = []
+    for (_, kind), msgs in groups.items():
+        if verbose or len(msgs) <= WARNINGS_SHOWN:
+            lines += [f"musdisc {command}: warning: {m}" for m in msgs]
+            continue
+        names = [n.group(1) for m in msgs if (n := re.search(r"'([^']*)'", m))]
+        shown = ", ".join(names[:5]) + (", ..." if len(names) > 5 else "")
+        lines.append(f"musdisc {command}: warning: {len(msgs)} x {kind}: {shown}; see --verbose")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     from musdisc.errors import MusdiscError
 
     args = parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except MusdiscError as e:
-        print(f"musdisc {args.command}: error: {e}", file=sys.stderr)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            code = args.func(args)
+        except MusdiscError as e:
+            error: str | None = str(e)
+        except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
+            error = str(e)
+        else:
+            error = None
+    for line in warning_lines(args.command, caught, getattr(args, "verbose", False)):
+        print(line, file=sys.stderr)
+    if error is not None:
+        print(f"musdisc {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
-        print(f"musdisc {args.command}: error: {e}", file=sys.stderr)
-        return 2
+    return code
 
 
 if __name__ == "__main__":
