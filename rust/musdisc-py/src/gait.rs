@@ -1,0 +1,160 @@
+//! Gait analyses on a [`Kinematics`](crate::multibody::Kinematics) model: static optimisation
+//! over a motion and the joint reactions it implies, with the non-muscle actuators given as
+//! JSON. These are the bodies of the two `Kinematics` methods (a pyclass has one `#[pymethods]`
+//! block), which only forward their arguments here.
+use crate::convert::{arr, loads_of, poses_array, states_of};
+use crate::errors::{run, shape_err, ModelError};
+use musdisc_core::gait::ActuatorSpec;
+use musdisc_core::multibody::model::Model;
+use numpy::{PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::sync::Arc;
+
+/// The actuators of `actuators_json` (a list of actuator dicts); a `ModelError` if malformed.
+fn actuators_of(actuators_json: &str) -> PyResult<Vec<ActuatorSpec>> {
+    serde_json::from_str(actuators_json).map_err(|e| ModelError::new_err(format!("actuators: {e}")))
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn static_optimization<'py>(
+    py: Python<'py>,
+    model: &Arc<Model>,
+    q: PyReadonlyArray2<'py, f64>,
+    qd: PyReadonlyArray2<'py, f64>,
+    qdd: PyReadonlyArray2<'py, f64>,
+    actuators_json: String,
+    rows: Vec<usize>,
+    loads: Option<PyReadonlyArray3<'py, f64>>,
+    load_bodies: Option<Vec<usize>>,
+    muscle_lower: Option<Vec<f64>>,
+    muscle_upper: Option<Vec<f64>>,
+    tau: Option<PyReadonlyArray2<'py, f64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let nmus = model.n_muscles();
+    let lower = muscle_lower.unwrap_or_else(|| vec![0.0; nmus]);
+    let upper = muscle_upper.unwrap_or_else(|| vec![1.0; nmus]);
+    if lower.len() != nmus || upper.len() != nmus {
+        return Err(shape_err(
+            "muscle bounds",
+            &format!("({nmus},)"),
+            &[lower.len(), upper.len()],
+        ));
+    }
+    let nc = model.n_coordinates();
+    let (np, q, qd, qdd) = states_of(&q, &qd, &qdd, nc)?;
+    if let Some(&r) = rows.iter().find(|&&r| r >= nc) {
+        return Err(shape_err(
+            "rows (coordinate indices)",
+            &format!("< {nc}"),
+            &[r],
+        ));
+    }
+    let acts = actuators_of(&actuators_json)?;
+    let per_frame = loads_of(loads, load_bodies, np, model.n_bodies())?;
+    let tau = match tau {
+        None => None,
+        Some(t) => {
+            let (nt, t) = poses_array(&t, nc)?;
+            if nt != np {
+                return Err(shape_err("tau", &format!("({np}, {nc}) like q"), &[nt, nc]));
+            }
+            Some(t)
+        }
+    };
+    let m = model.clone();
+    let frames = run(py, move || {
+        musdisc_core::gait::static_optimization(
+            &m,
+            &q,
+            &qd,
+            &qdd,
+            &per_frame,
+            &acts,
+            (&lower, &upper),
+            &rows,
+            tau.as_deref(),
+        )
+    })?;
+    let n = frames.first().map(|f| f.controls.len()).unwrap_or(0);
+    let d = PyDict::new(py);
+    d.set_item(
+        "controls",
+        arr(
+            py,
+            &[np, n],
+            frames.iter().flat_map(|f| f.controls.clone()).collect(),
+        ),
+    )?;
+    d.set_item(
+        "forces",
+        arr(
+            py,
+            &[np, n],
+            frames.iter().flat_map(|f| f.forces.clone()).collect(),
+        ),
+    )?;
+    d.set_item(
+        "tau",
+        arr(
+            py,
+            &[np, nc],
+            frames.iter().flat_map(|f| f.tau.clone()).collect(),
+        ),
+    )?;
+    d.set_item(
+        "status",
+        frames.iter().map(|f| f.status.name()).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "residual",
+        frames.iter().map(|f| f.residual).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "iterations",
+        frames.iter().map(|f| f.iterations).collect::<Vec<_>>(),
+    )?;
+    Ok(d)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn joint_reactions<'py>(
+    py: Python<'py>,
+    model: &Arc<Model>,
+    q: PyReadonlyArray2<'py, f64>,
+    qd: PyReadonlyArray2<'py, f64>,
+    qdd: PyReadonlyArray2<'py, f64>,
+    joints: Vec<usize>,
+    muscle_forces: PyReadonlyArray2<'py, f64>,
+    actuators_json: String,
+    actuator_forces: PyReadonlyArray2<'py, f64>,
+    loads: Option<PyReadonlyArray3<'py, f64>>,
+    load_bodies: Option<Vec<usize>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let nc = model.n_coordinates();
+    let (np, q, qd, qdd) = states_of(&q, &qd, &qdd, nc)?;
+    let (npm, mf) = poses_array(&muscle_forces, model.n_muscles())?;
+    let acts = actuators_of(&actuators_json)?;
+    let (npa, af) = poses_array(&actuator_forces, acts.len())?;
+    if npm != np || npa != np {
+        return Err(shape_err(
+            "muscle and actuator forces",
+            &format!("{np} frames like q"),
+            &[npm, npa],
+        ));
+    }
+    if let Some(&j) = joints.iter().find(|&&j| j >= model.spec.joints.len()) {
+        return Err(shape_err(
+            "joint index",
+            &format!("< {}", model.spec.joints.len()),
+            &[j],
+        ));
+    }
+    let per_frame = loads_of(loads, load_bodies, np, model.n_bodies())?;
+    let m = model.clone();
+    let nj = joints.len();
+    let out = run(py, move || {
+        musdisc_core::gait::joint_reactions(&m, &q, &qd, &qdd, &per_frame, &mf, &acts, &af, &joints)
+    })?;
+    Ok(arr(py, &[np, nj, 6], out))
+}
