@@ -322,10 +322,10 @@ impl Muscle {
 
     /// Lines per bundle for n lines (empty for n = 1: the centroid line).
     #[pyo3(signature = (n, scheme="equal-area"))]
-    fn allocation(&self, n: usize, scheme: &str) -> PyResult<Vec<usize>> {
+    fn allocation(&self, py: Python<'_>, n: usize, scheme: &str) -> PyResult<Vec<usize>> {
         self.inner
             .allocate(n, scheme_of(scheme)?)
-            .map_err(|e| to_py(e.into()))
+            .map_err(|e| to_py(py, e.into()))
     }
 
     /// n lines of action: (n, path_len, 3) float64, metres (origin, vias, insertion).
@@ -359,6 +359,7 @@ impl Muscle {
         let refs = refs_of(refs, ref_bodies)?;
         if !(force.is_finite() && force > 0.0) {
             return Err(to_py(
+                py,
                 CoreEffectError::BadParameter {
                     what: "force (N)".into(),
                     value: force,
