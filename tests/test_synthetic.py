@@ -60,7 +60,7 @@ def test_closed_forms_against_direct_quadrature():
 def test_large_representation_matches_the_closed_form(name):
     ds = load_dataset(SYNTHETIC)
     m = ds.muscle(name)
-    assert m.max_force_n == pytest.approx(synthetic.P)
+    assert m.max_force_N == pytest.approx(synthetic.P)
     core = build(m)
     y_ref = closed_form(name)
     scale_f = np.linalg.norm(y_ref[0:3])

@@ -143,7 +143,7 @@ def cmd_effect(args) -> int:
         y = effect(
             core,
             n,
-            force=m.max_force_n,
+            force=m.max_force_N,
             scheme=args.scheme,
             refs=np.array(refs) if refs else None,
             ref_bodies=bodies or None,
@@ -154,10 +154,10 @@ def cmd_effect(args) -> int:
                 "muscle": m.name,
                 "n": n,
                 "requested_n": args.n,
-                "force_N": e.force_n.tolist(),
-                "moment_origin_Nm": e.moment_origin_nm.tolist(),
-                "force_insertion_N": e.force_insertion_n.tolist(),
-                "moment_insertion_Nm": e.moment_insertion_nm.tolist(),
+                "force_N": e.force_origin_N.tolist(),
+                "moment_origin_Nm": e.moment_origin_Nm.tolist(),
+                "force_insertion_N": e.force_insertion_N.tolist(),
+                "moment_insertion_Nm": e.moment_insertion_Nm.tolist(),
                 "moments_about": {
                     k: {"origin_bone_Nm": a.tolist(), "insertion_bone_Nm": b.tolist()}
                     for k, (a, b) in e.moments_about.items()

@@ -47,7 +47,7 @@ class Muscle:
     pcsa_m2 : physiological cross-sectional area, m^2, if given directly.
     volume_m3, fibre_length_m, sarcomere_length_m : used for PCSA when pcsa_m2 is None:
         PCSA = volume / l_opt, l_opt = fibre length * 2.7 um / sarcomere length.
-    sigma_pa : muscle tension, Pa (default 30 N/cm^2).
+    sigma_Pa : muscle tension, Pa (default 30 N/cm^2).
     classify : per-muscle overrides of the classification thresholds (see musdisc.discretise.fit).
     """
 
@@ -60,7 +60,7 @@ class Muscle:
     volume_m3: float | None = None
     fibre_length_m: float | None = None
     sarcomere_length_m: float | None = None
-    sigma_pa: float = DEFAULT_SIGMA_PA
+    sigma_Pa: float = DEFAULT_SIGMA_PA
     classify: dict[str, float] = field(default_factory=dict)
     notes: str = ""
 
@@ -88,9 +88,9 @@ class Muscle:
         return float(self.volume_m3) / lopt
 
     @property
-    def max_force_n(self) -> float:
+    def max_force_N(self) -> float:
         """PCSA * sigma, newtons: the force shared evenly by the lines of action."""
-        return self.pcsa * self.sigma_pa
+        return self.pcsa * self.sigma_Pa
 
 
 @dataclass(frozen=True)

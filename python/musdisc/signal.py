@@ -9,6 +9,7 @@ The steps, and how close each is to OpenSim's own objects, are described in
 from __future__ import annotations
 
 import warnings
+from typing import cast
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
@@ -39,7 +40,9 @@ def opensim_pad(a: np.ndarray, n_pad: int) -> np.ndarray:
 def _butter3(dt: float, fc: float) -> tuple[np.ndarray, np.ndarray]:
     # OpenSim's 3rd-order Butterworth: bilinear transform with the cut-off pre-warped
     # (wa = tan(pi fc dt)), which is exactly scipy's digital design
-    b, a = butter(3, fc, btype="low", fs=1.0 / dt)
+    # scipy is unannotated, so pyright infers butter's result over every output mode; "ba" (the
+    # default) returns the (b, a) pair
+    b, a = cast("tuple[np.ndarray, np.ndarray]", butter(3, fc, btype="low", fs=1.0 / dt))
     return b, a
 
 
@@ -111,14 +114,14 @@ def _resample_grid(first: float, last: float, dt: float) -> np.ndarray:
 
 
 def filter_storage(
-    time: np.ndarray, data: np.ndarray, lowpass_hz: float | None
+    time: np.ndarray, data: np.ndarray, lowpass_Hz: float | None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """OpenSim's ``Storage.pad(n // 2)`` then ``Storage.lowpassIIR(lowpass_hz)`` (with its
+    """OpenSim's ``Storage.pad(n // 2)`` then ``Storage.lowpassIIR(lowpass_Hz)`` (with its
     resampling when the time steps are not uniform). Returns the new (times, data), data in the
-    same units as given. ``lowpass_hz`` None or negative: returned unchanged (copies)."""
+    same units as given. ``lowpass_Hz`` None or negative: returned unchanged (copies)."""
     t = np.asarray(time, dtype=np.float64)
     d = np.asarray(data, dtype=np.float64)
-    if lowpass_hz is None or lowpass_hz < 0:
+    if lowpass_Hz is None or lowpass_Hz < 0:
         return t.copy(), d.copy()
     n_pad = len(t) // 2
     t = opensim_pad(t, n_pad)
@@ -133,4 +136,4 @@ def filter_storage(
         grid = _resample_grid(t[0], t[-1], dtmin)
         d = natural_spline(t, d, 5)(grid)
         t = grid
-    return t, lowpass_iir(d, dtmin, float(lowpass_hz))
+    return t, lowpass_iir(d, dtmin, float(lowpass_Hz))

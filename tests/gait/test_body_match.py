@@ -79,12 +79,12 @@ def test_volunteer_matched_onto_itself_gives_its_own_joint_reactions(volunteer, 
         joints=list(m.joints),
         **WINDOW,
     )
-    full = np.linalg.norm(g.reactions[:, :, :3], axis=2) / g.body_weight_n
+    full = np.linalg.norm(g.reactions[:, :, :3], axis=2) / g.body_weight_N
     assert r.status == g.status
     assert np.allclose(r.forces, g.forces, rtol=1e-9, atol=1e-6)
-    assert np.allclose(r.contact_bw, full, rtol=1e-9, atol=1e-9)
+    assert np.allclose(r.contact_BW, full, rtol=1e-9, atol=1e-9)
     # and the intersegmental part alone is the reaction without muscles (a few tenths of BW)
-    assert 0.5 < np.linalg.norm(m.interseg, axis=2).max() / g.body_weight_n < 2.0
+    assert 0.5 < np.linalg.norm(m.interseg, axis=2).max() / g.body_weight_N < 2.0
 
 
 def test_tlem_scales_follow_the_tables(volunteer):
@@ -112,7 +112,7 @@ def test_tlem_scales_follow_the_tables(volunteer):
     assert np.allclose(m.interseg, m.volunteer_interseg * m.scale["mass_ratio"])
     # in body weights the intersegmental force is the volunteer's
     bw_v = 72.6 * 9.80665
-    assert np.allclose(m.interseg / m.body_weight_n, m.volunteer_interseg / bw_v)
+    assert np.allclose(m.interseg / m.body_weight_N, m.volunteer_interseg / bw_v)
     # joint angles: the volunteer's own, by name
     _, q, _, _ = prepare_coordinates(
         read_motion(G / "subject01_walk1_ik.mot"), md, 0.5, 1.6, 6.0, tool="analyze"

@@ -159,8 +159,8 @@ def test_external_loads_errors(tmp_path, model, loads):
 
 
 def test_external_loads_optional_filter(model):
-    f = read_external_loads(gait("subject01_walk1_grf.xml"), model, lowpass_hz=20.0)
-    assert f.lowpass_hz == 20.0 and "OpenSim does not filter" in f.notes[0]
+    f = read_external_loads(gait("subject01_walk1_grf.xml"), model, lowpass_Hz=20.0)
+    assert f.lowpass_Hz == 20.0 and "OpenSim does not filter" in f.notes[0]
     assert f.time[0] <= 0.0 and f.time[-1] >= 2.5
     raw = read_external_loads(gait("subject01_walk1_grf.xml"), model)
     t = np.linspace(0.2, 2.3, 50)

@@ -44,7 +44,7 @@ def test_lhdl_example():
     assert {a.body for a in gmax.insertions} == {"femur"}
     assert gmax.fibre_length_m == pytest.approx(0.1569)
     assert gmax.sarcomere_length_m == pytest.approx(2.71e-6)
-    assert gmax.sigma_pa == pytest.approx(30e4)
+    assert gmax.sigma_Pa == pytest.approx(30e4)
     assert "Ward" in gmax.notes
     for m in ds.muscles:
         assert m.volume_m3 is not None and 50e-6 < m.volume_m3 < 1500e-6
@@ -197,8 +197,8 @@ def test_synthetic_manifest(folder: Path):
     ds = load_dataset(manifest(folder))
     assert ds.name == "synthetic" and ds.synthetic
     a, b, c = ds.muscles
-    assert a.pcsa == pytest.approx(12.5e-4) and a.sigma_pa == pytest.approx(40e4)
-    assert a.max_force_n == pytest.approx(12.5 * 40)
+    assert a.pcsa == pytest.approx(12.5e-4) and a.sigma_Pa == pytest.approx(40e4)
+    assert a.max_force_N == pytest.approx(12.5 * 40)
     assert a.bundles == ((0, 0, 2.0), (1, 0, None))
     assert a.classify == pytest.approx(
         {"point_max_extent_m": 0.015, "line_max_aspect": 0.35, "line_rms_tol_m": 0.001, "line_gain": 1.5}
@@ -212,7 +212,7 @@ def test_synthetic_manifest(folder: Path):
     np.testing.assert_allclose(patch.points[:, 0], -0.02)
     assert patch.shape is None and not patch.ordered
     np.testing.assert_allclose(a.insertions[0].points[2], [0, 0.005, -0.301])
-    assert b.sigma_pa == pytest.approx(25e4)
+    assert b.sigma_Pa == pytest.approx(25e4)
     assert b.pcsa == pytest.approx(100e-6 / 0.05)
     np.testing.assert_allclose(b.origins[0].points[1], [0.02, 0, 0])
     (via,) = b.vias

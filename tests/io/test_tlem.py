@@ -294,7 +294,7 @@ def test_load_dataset_folder_and_manifest(tlem_dir, tmp_path, monkeypatch):
     monkeypatch.setenv("MUSDISC_SHARED_DATA", str(tlem_dir.parent))
     ds = load_dataset(EXAMPLE)
     assert ds.name == "TLEM 2.0 right lower limb" and len(ds.muscles) == 55
-    assert ds.source == str(EXAMPLE) and ds.muscles[0].sigma_pa == pytest.approx(30e4)
+    assert ds.source == str(EXAMPLE) and ds.muscles[0].sigma_Pa == pytest.approx(30e4)
     bad = tmp_path / "bad.toml"
     bad.write_text(f'[dataset]\ntlem = "{tlem_dir}"\nunits = "mm"\n', encoding="utf-8")
     with pytest.raises(UnitsError, match="metres"):

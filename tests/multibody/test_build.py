@@ -28,7 +28,7 @@ def test_lines_forces_and_replaced_muscles(built):
         lines = [n for n in names if n.startswith(m.name + "_")]
         assert len(lines) == 6
         forces = [km.model["muscles"][names.index(n)]["max_isometric_force"] for n in lines]
-        assert sum(forces) == pytest.approx(m.max_force_n, rel=1e-9)
+        assert sum(forces) == pytest.approx(m.max_force_N, rel=1e-9)
     for old in ("glut_max1_r", "glut_med2_r", "iliacus_r", "psoas_r"):
         assert old not in names
 
@@ -52,7 +52,7 @@ def test_muscle_moment_equals_the_generalised_force(built):
         for p in link.poses():
             _, ma = km.lengths_and_moment_arms(p.q)
             t = link.transforms(m, p.q[None])
-            y = core.effect(6, m.max_force_n, "equal-area", t, centre.point[None], [centre.side])[0]
+            y = core.effect(6, m.max_force_N, "equal-area", t, centre.point[None], [centre.side])[0]
             assert f @ ma[0, idx, c] == pytest.approx(y[15:18] @ axis, rel=1e-6, abs=1e-6), (m.name, p.name)
 
 

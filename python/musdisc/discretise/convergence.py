@@ -145,8 +145,8 @@ def analyse_muscle(
     (default: the dataset's reference points); about_refs : judge them instead of the centroids.
     """
     core = build(muscle)
-    force = muscle.max_force_n
-    ref_names, refs, ref_bodies = refs if refs is not None else _reference_points(dataset, muscle)
+    force = muscle.max_force_N
+    ref_names, ref_points, ref_bodies = refs if refs is not None else _reference_points(dataset, muscle)
     pose_names = pose_names or ["reference"]
     if poses is not None:
         poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -155,8 +155,8 @@ def analyse_muscle(
         s: core.convergence(
             force,
             poses=poses,
-            refs=refs,
-            ref_bodies=ref_bodies if refs is not None else None,
+            refs=ref_points,
+            ref_bodies=ref_bodies if ref_points is not None else None,
             densities=dens,
             large_density=large_density,
             tolerance=tolerance,
@@ -217,7 +217,7 @@ def analyse_muscle(
         "longest_mm": 1e3 * core.longest,
         "pcsa_cm2": 1e4 * muscle.pcsa,
         "max_force_N": force,
-        "sigma_N_per_cm2": muscle.sigma_pa * 1e-4,
+        "sigma_N_per_cm2": muscle.sigma_Pa * 1e-4,
         "bundles": [list(b) for b in core.bundles],
         "fits": _fit_rows(muscle, core),
         "table1": table1,

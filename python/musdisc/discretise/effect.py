@@ -24,10 +24,10 @@ __all__ = ["Effect", "effect", "matrix_a", "rank", "split"]
 class Effect:
     """One generalised force vector, split. Vectors are (3,) float64."""
 
-    force_n: np.ndarray
-    moment_origin_nm: np.ndarray
-    force_insertion_n: np.ndarray
-    moment_insertion_nm: np.ndarray
+    force_origin_N: np.ndarray
+    moment_origin_Nm: np.ndarray
+    force_insertion_N: np.ndarray
+    moment_insertion_Nm: np.ndarray
     #: name -> (moment of the origin-bone forces, moment of the insertion-bone forces), N m
     moments_about: dict[str, tuple[np.ndarray, np.ndarray]]
 
@@ -63,7 +63,7 @@ def effect(
             from musdisc.errors import ParameterError
 
             raise ParameterError("give force= (N) when passing a core muscle model")
-        force = muscle.max_force_n
+        force = muscle.max_force_N
     p = None if poses is None else np.ascontiguousarray(poses, dtype=np.float64)
     r = None if refs is None else np.ascontiguousarray(refs, dtype=np.float64).reshape(-1, 3)
     return core.effect(int(n), float(force), scheme, p, r, ref_bodies)

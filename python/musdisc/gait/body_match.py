@@ -69,7 +69,7 @@ class BodyMatch:
     volunteer_interseg: np.ndarray
     volunteer_mass_kg: float
     body_mass_kg: float
-    body_weight_n: float
+    body_weight_N: float
     scale: dict
     notes: list[str] = field(default_factory=list)
 
@@ -79,7 +79,7 @@ class MatchedGait:
     """Static optimisation and contact forces of the cadaver model over the matched trial.
 
     forces (p, m + k) N (muscles, then the reserves, N m); status (p,) str; residual (p,) N m;
-    contact (p, J, 3) N in the child frames; contact_bw (p, J) resultant / body weight."""
+    contact (p, J, 3) N in the child frames; contact_BW (p, J) resultant / body weight."""
 
     times: np.ndarray
     muscle_names: list[str]
@@ -88,7 +88,7 @@ class MatchedGait:
     status: list[str]
     residual: np.ndarray
     contact: np.ndarray
-    contact_bw: np.ndarray
+    contact_BW: np.ndarray
     timing_s: dict = field(default_factory=dict)
 
 
@@ -207,7 +207,7 @@ def match_gait(
         volunteer_interseg=inter_v,
         volunteer_mass_kg=float(vmass),
         body_mass_kg=float(body_mass),
-        body_weight_n=float(body_mass * g),
+        body_weight_N=float(body_mass * g),
         scale=scale,
         notes=notes,
     )
@@ -294,6 +294,6 @@ def run_matched(
         status=list(so["status"]),
         residual=np.asarray(so["residual"]),
         contact=contact,
-        contact_bw=np.linalg.norm(contact, axis=2) / match.body_weight_n,
+        contact_BW=np.linalg.norm(contact, axis=2) / match.body_weight_N,
         timing_s={"static_optimization_s": t_so, "joint_reaction_s": t_jr},
     )

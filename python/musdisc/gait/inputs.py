@@ -82,7 +82,7 @@ def prepare_coordinates(
     model: dict,
     t0: float,
     t1: float,
-    lowpass_hz: float | None,
+    lowpass_Hz: float | None,
     *,
     tool: str = "inverse_dynamics",
     missing: str = "error",
@@ -91,7 +91,7 @@ def prepare_coordinates(
     docstring): ``tool="inverse_dynamics"`` (InverseDynamicsTool: q'' of the quintic spline) or
     ``"analyze"`` (AnalyzeTool, StaticOptimization, JointReaction: u = q' sampled, qddot = the
     derivative of a quintic spline through u). Radians, metres, seconds; ``model`` is a
-    :func:`musdisc.io.osim.reader.read_osim` dict; ``lowpass_hz`` None (or negative) for no filtering.
+    :func:`musdisc.io.osim.reader.read_osim` dict; ``lowpass_Hz`` None (or negative) for no filtering.
 
     The window [t0, t1] must lie within the motion's time range (OpenSim would silently compute
     in its padding); the first time is the last storage time <= t0, so it can precede t0 by less
@@ -114,7 +114,7 @@ def prepare_coordinates(
     # filtering and splines are linear, so filtering radians equals OpenSim's filtering of the
     # file's degrees followed by the conversion (to rounding)
     q_all = motion.coordinates(model, missing=missing)
-    times, filtered = filter_storage(motion.time, q_all, lowpass_hz)
+    times, filtered = filter_storage(motion.time, q_all, lowpass_Hz)
     # OpenSim's time selection on the processed storage
     i0 = _index_at_or_before(times, max(times[0], t0))
     i1 = _index_at_or_before(times, min(times[-1], t1))
@@ -132,11 +132,11 @@ def prepare_coordinates(
 
 
 def foot_contacts(
-    loads, model: dict, foot_bodies: set[str], threshold_n: float = 20.0
+    loads, model: dict, foot_bodies: set[str], threshold_N: float = 20.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """(heel strikes, toe-offs) s: the times at which the vertical ground reaction on
     ``foot_bodies`` (names of the bodies the foot's ExternalForces are applied to, e.g.
-    {"calcn_r", "toes_r"}) rises and falls through ``threshold_n`` newtons, linearly interpolated
+    {"calcn_r", "toes_r"}) rises and falls through ``threshold_N`` newtons, linearly interpolated
     between samples. Vertical is minus the model's gravity; the forces must be expressed in ground
     (an InputError says so otherwise)."""
     from musdisc.errors import InputError
@@ -163,10 +163,10 @@ def foot_contacts(
             'cannot be found (give t0 and t1 of one cycle and cycle = "window")'
         )
     t = loads.time
-    on = vertical > threshold_n
+    on = vertical > threshold_N
 
     def crossing(k: np.ndarray) -> np.ndarray:
-        return t[k] + (threshold_n - vertical[k]) / (vertical[k + 1] - vertical[k]) * (t[k + 1] - t[k])
+        return t[k] + (threshold_N - vertical[k]) / (vertical[k + 1] - vertical[k]) * (t[k + 1] - t[k])
 
     return crossing(np.flatnonzero(~on[:-1] & on[1:])), crossing(np.flatnonzero(on[:-1] & ~on[1:]))
 

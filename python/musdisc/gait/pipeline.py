@@ -50,7 +50,7 @@ class GaitResult:
     child_names: list[str]
     reactions: np.ndarray  # (p, joints, 6): force N, moment N m, in ground, on child
     reaction_points: np.ndarray  # (p, joints, 3) m, ground
-    body_weight_n: float
+    body_weight_N: float
     timing_s: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     n_muscles: int = 0
@@ -215,7 +215,7 @@ def run_gait(
         child_names=[km.body_names[model["joints"][j]["child"]] for j in sel],
         reactions=np.asarray(reac),
         reaction_points=points,
-        body_weight_n=float(mass * g),
+        body_weight_N=float(mass * g),
         timing_s=timing,
         notes=list(loads.notes)
         + ([f"{ik_path}: columns not in the model, ignored: {', '.join(extra)}"] if extra else []),
@@ -285,7 +285,7 @@ def write_gait(
         joints[j] = {
             "child": r.child_names[k],
             "peak_N": float(resultant[i, k]),
-            "peak_BW": float(resultant[i, k] / r.body_weight_n),
+            "peak_BW": float(resultant[i, k] / r.body_weight_N),
             "time_s": float(r.times[i]),
             "frame": i,
         }
@@ -294,7 +294,7 @@ def write_gait(
         "frames": n,
         "t0": float(r.times[0]),
         "t1": float(r.times[-1]),
-        "body_weight_N": r.body_weight_n,
+        "body_weight_N": r.body_weight_N,
         "joints": joints,
         "so_status": {s: r.status.count(s) for s in sorted(set(r.status))},
         "so_status_per_frame": r.status,

@@ -34,7 +34,7 @@ Filtering
     (``external_loads_model_kinematics_file``), which OpenSim uses only to re-express points given
     in ground in the applied bodies' frames; musdisc ignores that file (with a note in
     :attr:`ExternalLoads.notes`) and reports the two properties. ``read_external_loads(...,
-    lowpass_hz=f)`` optionally filters every data column with OpenSim's coordinate filter (pad,
+    lowpass_Hz=f)`` optionally filters every data column with OpenSim's coordinate filter (pad,
     resample when needed, 3rd-order Butterworth forward and backward, see
     :mod:`musdisc.gait.inputs`) before interpolation: a musdisc option, not OpenSim behaviour.
 
@@ -164,7 +164,7 @@ class ExternalLoads:
     forces: list[ExternalForceSpec]
     kinematics_file: str | None = None
     kinematics_lowpass_hz: float | None = None
-    lowpass_hz: float | None = None
+    lowpass_Hz: float | None = None
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -228,11 +228,11 @@ def _identifier_columns(loads_path: Path, data: Motion, force: str, kind: str,
     return (found[0], found[1], found[2])
 
 
-def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | None = None) -> ExternalLoads:
+def read_external_loads(xml_path: str | Path, model: dict, lowpass_Hz: float | None = None) -> ExternalLoads:
     """Read an OpenSim ExternalLoads .xml and its data file (module docstring).
 
     ``model`` is a :func:`musdisc.io.osim.reader.read_osim` dict (bodies are resolved to its indices).
-    ``lowpass_hz``: optionally filter every data column with OpenSim's coordinate filter (not
+    ``lowpass_Hz``: optionally filter every data column with OpenSim's coordinate filter (not
     something OpenSim does to loads). Errors: MissingFileError (xml or data file),
     MalformedFileError (no ExternalLoads, bad values, a force with neither force nor torque),
     UnknownNameError (a body the model lacks, an identifier without exactly 3 columns).
@@ -255,27 +255,26 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
                                "datafile is relative to the xml's folder")
     data = read_motion(datafile)
     notes: list[str] = []
-    if lowpass_hz is not None and lowpass_hz >= 0:
+    if lowpass_Hz is not None and lowpass_Hz >= 0:
         from musdisc.signal import filter_storage
 
-        ft, fd = filter_storage(data.time, data.data, lowpass_hz)
+        ft, fd = filter_storage(data.time, data.data, lowpass_Hz)
         # keep the grid from the last time <= the first sample to the first time >= the last one
         i0 = max(int(np.searchsorted(ft, data.time[0], side="right")) - 1, 0)
         i1 = min(int(np.searchsorted(ft, data.time[-1], side="left")), len(ft) - 1)
         keep = slice(i0, i1 + 1)
         data = Motion(name=data.name, time=ft[keep], columns=list(data.columns), data=fd[keep],
                       in_degrees=data.in_degrees, header=dict(data.header), path=data.path)
-        notes.append(f"every column of {datafile.name} low-pass filtered at {lowpass_hz} Hz "
+        notes.append(f"every column of {datafile.name} low-pass filtered at {lowpass_Hz} Hz "
                      "(musdisc option; OpenSim does not filter ground reactions)")
     kin = child_text(el, "external_loads_model_kinematics_file") or None
-    kin_lp_text = child_text(el, "lowpass_cutoff_frequency_for_load_kinematics")
+    kin_lp_el = el.child("lowpass_cutoff_frequency_for_load_kinematics")
     kin_lp = None
-    if kin_lp_text:
+    if kin_lp_el is not None and kin_lp_el.text:
         try:
-            kin_lp = float(kin_lp_text)
+            kin_lp = float(kin_lp_el.text)
         except ValueError:
-            raise malformed(path, el.child("lowpass_cutoff_frequency_for_load_kinematics"),
-                       f"not a number: {kin_lp_text!r}") from None
+            raise malformed(path, kin_lp_el, f"not a number: {kin_lp_el.text!r}") from None
     if kin:
         notes.append(
             f"external_loads_model_kinematics_file {kin!r} ignored: OpenSim uses it (filtered at "
@@ -328,7 +327,7 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_hz: float | N
         raise MalformedFileError(f"{path}: no enabled ExternalForce in <ExternalLoads>")
     return ExternalLoads(name=el.name, path=path, datafile=datafile, data=data, forces=forces,
                          kinematics_file=kin, kinematics_lowpass_hz=kin_lp,
-                         lowpass_hz=lowpass_hz if lowpass_hz is not None and lowpass_hz >= 0 else None,
+                         lowpass_Hz=lowpass_Hz if lowpass_Hz is not None and lowpass_Hz >= 0 else None,
                          notes=notes)
 
 

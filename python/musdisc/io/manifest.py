@@ -147,7 +147,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from musdisc.errors import (
     InputError,
@@ -166,7 +166,8 @@ from musdisc.model import DEFAULT_SIGMA_PA, SHAPES, Area, Dataset, Mesh, Muscle
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
-    import tomli as tomllib
+    # a dependency only below 3.11, so absent from a newer interpreter checking the 3.10 branch
+    import tomli as tomllib  # pyright: ignore[reportMissingImports]
 
 #: largest plausible extent of one attachment sub-area, metres
 MAX_AREA_EXTENT_M = 0.5
@@ -355,8 +356,11 @@ class _Loader:
         return name
 
     def points(self, x: object, scale: float, what: str) -> np.ndarray:
-        ok = isinstance(x, list) and len(x) > 0
-        ok = ok and all(isinstance(p, list) and len(p) == 3 and all(map(_is_number, p)) for p in x)
+        ok = (
+            isinstance(x, list)
+            and len(x) > 0
+            and all(isinstance(p, list) and len(p) == 3 and all(map(_is_number, p)) for p in x)
+        )
         if not ok:
             raise InputError(
                 f"{what} must be a non-empty list of [x, y, z] number triples, not {x!r:.80}"
@@ -408,7 +412,7 @@ class _Loader:
                         f"${{{SHARED_DATA_ENV}}}, set that variable to the shared data folder"
                     )
             sigma = self.number(ds, "sigma_N_per_cm2")
-            self.sigma_pa = sigma * 1e4 if sigma is not None else DEFAULT_SIGMA_PA
+            self.sigma_Pa = sigma * 1e4 if sigma is not None else DEFAULT_SIGMA_PA
             provenance = self.string(ds, "provenance") or ""
             licence = self.string(ds, "licence") or ""
             synthetic = self.boolean(ds, "synthetic", False)
@@ -492,7 +496,7 @@ class _Loader:
         folder = self.resolve(self.string(ds, "tlem", required=True) or "", "TLEM 2.0 folder (tlem)")
         data = load_tlem_dataset(folder)
         if "sigma_N_per_cm2" in ds:
-            data.muscles = tuple(dataclasses.replace(m, sigma_pa=self.sigma_pa) for m in data.muscles)
+            data.muscles = tuple(dataclasses.replace(m, sigma_Pa=self.sigma_Pa) for m in data.muscles)
         data.name = self.string(ds, "name") or data.name
         data.provenance = provenance or data.provenance
         data.licence = licence or data.licence
@@ -593,7 +597,7 @@ class _Loader:
             volume_m3=volume,
             fibre_length_m=fibre,
             sarcomere_length_m=sarc,
-            sigma_pa=sigma * 1e4 if sigma is not None else self.sigma_pa,
+            sigma_Pa=sigma * 1e4 if sigma is not None else self.sigma_Pa,
             classify=classify,
             notes=notes,
         )
@@ -694,7 +698,7 @@ class _Loader:
             around = self.points(t["around"], UNIT_SCALE[units], "around")
             v = mesh.vertices
             centroids = (v[mesh.faces[:, 0]] + v[mesh.faces[:, 1]] + v[mesh.faces[:, 2]]) / 3.0
-            d, _ = cKDTree(around).query(centroids)
+            d, _ = KDTree(around).query(centroids)
             ids = np.flatnonzero(d <= radius)
             if len(ids) == 0:
                 raise InputError(

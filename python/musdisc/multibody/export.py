@@ -38,7 +38,7 @@ def line_count(
     if density is not None:
         return core.next_admissible(max(1, round(density * 1e3 * core.longest)), scheme)
     if converged:
-        res = core.convergence(muscle.max_force_n, tolerance=tolerance, scheme=scheme)[0]
+        res = core.convergence(muscle.max_force_N, tolerance=tolerance, scheme=scheme)[0]
         return int(res["n_converged"] if res["n_converged"] is not None else res["n_large"])
     raise InputError("give one of --lines N, --density D (lines/mm) or --converged")
 
@@ -76,7 +76,7 @@ def build_osim(
                 name=m.name,
                 lines=local,
                 bodies=tuple(bodies),
-                max_isometric_force=m.max_force_n,
+                max_isometric_force=m.max_force_N,
                 shares=np.asarray(core.line_shares(n, scheme)),
                 template=replaces[0] if replaces else None,
                 replaces=replaces,

@@ -28,7 +28,7 @@ def write_gait_report(r: GaitResult, out_dir: str | Path) -> Path:
     try:
         for k, j in enumerate(r.joint_names):
             if any(s in j for s in ("hip", "knee", "ankle")):
-                ax.plot(pct, resultant[:, k] / r.body_weight_n, label=j)
+                ax.plot(pct, resultant[:, k] / r.body_weight_N, label=j)
         ax.set_xlabel("% of the analysed window (gait cycle)")
         ax.set_ylabel("joint contact force (body weights)")
         ax.set_title("joint reaction on the child body, resultant (musdisc)")
@@ -40,7 +40,7 @@ def write_gait_report(r: GaitResult, out_dir: str | Path) -> Path:
     finally:
         plt.close(fig)
     rows = "".join(
-        f"<tr><td>{j}</td><td>{np.max(resultant[:, k]) / r.body_weight_n:.2f}</td>"
+        f"<tr><td>{j}</td><td>{np.max(resultant[:, k]) / r.body_weight_N:.2f}</td>"
         f"<td>{r.times[int(np.argmax(resultant[:, k]))]:.3f}</td></tr>"
         for k, j in enumerate(r.joint_names)
         if any(s in j for s in ("hip", "knee", "ankle"))
@@ -51,7 +51,7 @@ def write_gait_report(r: GaitResult, out_dir: str | Path) -> Path:
 <style>body{{font-family:sans-serif;max-width:900px;margin:2em auto}}
 td,th{{padding:2px 8px}}</style></head><body>
 <h1>Joint contact forces</h1><p>Static optimisation (sum of squared activations, ideal force generators), then
-joint reaction on each joint's child body; resultant force in body weights ({r.body_weight_n:.1f} N).</p>
+joint reaction on each joint's child body; resultant force in body weights ({r.body_weight_N:.1f} N).</p>
 <img src="figures/joint_contact.png" alt="joint contact forces"><table><tr><th>joint</th><th>peak (BW)</th>
 <th>at t (s)</th></tr>{rows}</table></body></html>
 """,

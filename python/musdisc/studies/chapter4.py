@@ -118,7 +118,7 @@ class StudyConfig:
     #: case tlem2: the TLEM 2.0 folder (``model`` is then the volunteer's model)
     tlem: Path | None = None
     #: case tlem2: maximum isometric stress, Pa (PCSA x tension = maximum isometric force)
-    tension_pa: float = 1e6
+    tension_Pa: float = 1e6
     #: the muscles to re-discretise (None: all); the others keep one line (gait2392) or are
     #: left out (tlem2)
     muscles: tuple[str, ...] | None = None
@@ -210,15 +210,15 @@ def load_study(path: str | Path) -> StudyConfig:
         source=str(path),
         reserves=None if t.get("reserves") is None else float(t["reserves"]),
         tlem=tlem,
-        tension_pa=1e6 * float(t.get("tension_N_per_mm2", 1.0)),
+        tension_Pa=1e6 * float(t.get("tension_N_per_mm2", 1.0)),
         muscles=None if t.get("muscles") is None else tuple(str(m) for m in t["muscles"]),
         cycle=str(t.get("cycle", "heel-strike")),
     )
     if cfg.cycle not in ("heel-strike", "window"):
         raise InputError(f'{path}: cycle must be "heel-strike" or "window", got {cfg.cycle!r}')
-    if not (0.05e6 <= cfg.tension_pa <= 5e6):
+    if not (0.05e6 <= cfg.tension_Pa <= 5e6):
         raise ParameterError(
-            f"{path}: tension_N_per_mm2 = {cfg.tension_pa / 1e6:g} is not a plausible maximum muscle stress "
+            f"{path}: tension_N_per_mm2 = {cfg.tension_Pa / 1e6:g} is not a plausible maximum muscle stress "
             "(0.05 to 5 N/mm^2; the chapter uses 1 N/mm^2, often quoted 0.3-0.6); is it in N/cm^2?"
         )
     if cfg.reserves is not None and not cfg.reserves > 0:
@@ -547,7 +547,7 @@ def _discretise(cfg: StudyConfig, ds: Dataset, link, poses, bar, groups: dict) -
         cores[m.name] = core
         # a weld (TLEM's patella on the tibia, the fixed subtalar joint) is not a joint a muscle moves
         centres = [c for c in link.joint_centres(m) if not jtype.get(c.name, "").startswith("Weld")]
-        force = m.pcsa_m2 * cfg.tension_pa if cfg.case == "tlem2" else m.max_force_n
+        force = m.pcsa_m2 * cfg.tension_Pa if cfg.case == "tlem2" else m.max_force_N
         res = core.convergence(
             force,
             poses=link.transforms(m, qs),
@@ -720,13 +720,13 @@ def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
         props = {"pennation_angle_at_optimal": facts.pennation_rad}
         wraps = facts.wraps
         base = (facts.fibre_length_m, facts.tendon_slack_length_m)
-        force = m.pcsa_m2 * cfg.tension_pa
+        force = m.pcsa_m2 * cfg.tension_Pa
     else:
         ratios = length / template["length"]
         props = {}
         wraps = ()
         base = (template["optimal_fiber_length"], template["tendon_slack_length"])
-        force = m.max_force_n
+        force = m.max_force_N
     return DiscretisedMuscle(
         name=m.name,
         lines=local,
@@ -792,7 +792,7 @@ def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscl
             joints=list(cfg.joints),
         )
         pct = _percent(cfg, r.times)
-        curves[name] = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_n
+        curves[name] = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_N
         rows.append(
             {
                 "level": name if k is not None else "published (gait2392, 43 per leg)",
@@ -822,7 +822,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
     level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
     models = [(name, k) for k, name in enumerate(level_names)] + [("published", None)]
     rows, curves, gait_s = [], {}, {}
-    elements, element_notes = element_lines(tables, cfg.tension_pa)
+    elements, element_notes = element_lines(tables, cfg.tension_Pa)
     selected = {m.name for m in ds.muscles}
     for name, k in models:
         bar.set_postfix_str(name)
@@ -845,7 +845,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
         # on every line (about 1.5 body weights of TLEM's 68 kN in all)
         r = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0)
         gait_s[name] = time.perf_counter() - t
-        curves[name] = r.contact_bw
+        curves[name] = r.contact_BW
         rows.append(
             {
                 "level": name if k is not None else f"published (TLEM 2.0, {len(dm)} elements)",
@@ -871,7 +871,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
         "timing_parts_s": {f"gait_{k}": v for k, v in gait_s.items()},
         "hip_flexor_moment_arms_mm": flexor_arms,
         "without_wrapping": no_wrap,
-        "tension_N_per_mm2": cfg.tension_pa / 1e6,
+        "tension_N_per_mm2": cfg.tension_Pa / 1e6,
     }
     return rows, curves, models, pct, extra
 
@@ -899,7 +899,7 @@ def _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, le
             ]
             path = Path(tmp) / f"{name}.osim"
             write_discretised_osim(base, path, dm, notes="no wrapping")
-            curves[name] = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0).contact_bw
+            curves[name] = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0).contact_BW
             if k == 0:
                 out["hip_flexor_moment_arms_mm"] = _hip_flexor_arms(path)
     out.update(_joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct))

@@ -119,7 +119,7 @@ def part_facts(tables: TlemTables) -> dict[str, PartFacts]:
     return out
 
 
-def element_lines(tables: TlemTables, tension_pa: float) -> tuple[list, list[str]]:
+def element_lines(tables: TlemTables, tension_Pa: float) -> tuple[list, list[str]]:
     """The 166 elements as :class:`~musdisc.io.osim.writer.DiscretisedMuscle` of one line each (named
     ``<part>_e<k>``; path points in the segment frames), and the notes."""
     from musdisc.io.osim.writer import DiscretisedMuscle
@@ -135,7 +135,7 @@ def element_lines(tables: TlemTables, tension_pa: float) -> tuple[list, list[str
                 name=f"{muscle_name(e.part)}_e{e.index}",
                 lines=np.array([[p for _, p in pts]]),
                 bodies=tuple(s for s, _ in pts),
-                max_isometric_force=a.pcsa_m2 * tension_pa,
+                max_isometric_force=a.pcsa_m2 * tension_Pa,
                 wraps=wraps[e.part],
                 properties={
                     "optimal_fiber_length": a.fibre_length_m,
