@@ -20,7 +20,7 @@ pub fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
     homogeneous(&r, &p)
 }
 
-/// The skew matrix [a]x of a vector: [a]x b = a x b.
+/// The skew matrix `[a]x` of a vector: `[a]x b = a x b`.
 pub fn skew(a: &P3) -> Matrix3<f64> {
     Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
 }

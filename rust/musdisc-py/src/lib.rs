@@ -1,12 +1,12 @@
 //! Thin PyO3 bindings of musdisc-core: module `musdisc._core`.
 //!
-//! Every entry point checks array shapes, converts once ([`convert`]), then runs the work with
-//! the GIL released through [`errors::run`], which also maps the core's error enums to the typed
-//! exceptions of `musdisc.errors`, with the error's fields as attributes ([`errors`]).
+//! Every entry point checks array shapes, converts once (`convert`), then runs the work with
+//! the GIL released through `errors::run`, which also maps the core's error enums to the typed
+//! exceptions of `musdisc.errors`, with the error's fields as attributes (`errors`).
 //!
-//! One file per concept: [`discretise`] (fits, `Muscle`, `sweep`), [`multibody`]
-//! (`Kinematics`), [`gait`] (static optimisation and joint reactions, methods of `Kinematics`)
-//! and [`solvers`] (`qp_min_norm`). This file only registers them.
+//! One file per concept: `discretise` (fits, `Muscle`, `sweep`), `multibody` (`Kinematics`),
+//! `gait` (static optimisation and joint reactions, methods of `Kinematics`) and `solvers`
+//! (`qp_min_norm`). This file only registers them.
 use pyo3::prelude::*;
 
 mod convert;

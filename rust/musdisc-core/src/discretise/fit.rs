@@ -177,7 +177,7 @@ const ARC_TABLE: usize = 1025;
 #[derive(Debug, Clone)]
 pub struct LineFit {
     pub order: usize,
-    /// coeffs[k] = coefficient of t^k (metres), k = 0..=order.
+    /// `coeffs[k]` = coefficient of t^k (metres), k = 0..=order.
     pub coeffs: Vec<P3>,
     /// Arc length of the fitted curve between t = 0 and t = 1, metres.
     pub arc_length: f64,

@@ -23,7 +23,7 @@ pub struct ExternalLoad {
     pub torque: P3,
 }
 
-/// Per body: linear (of the COM) and angular Jacobians (3 x nc, as Vec<P3> indexed b * nc + j).
+/// Per body: linear (of the COM) and angular Jacobians (3 x nc, as `Vec<P3>` indexed b * nc + j).
 struct Jacobians {
     jv: Vec<P3>,
     jw: Vec<P3>,
