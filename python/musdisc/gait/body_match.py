@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.errors import InputError
+from musdisc.multibody.dynamics import SolverStatus, inverse_dynamics, joint_reactions, static_optimization
 from musdisc.multibody.kinematics import KinematicModel, subtree_bodies
 
 __all__ = ["BodyMatch", "MatchedGait", "match_gait", "run_matched"]
@@ -85,7 +86,7 @@ class MatchedGait:
     muscle_names: list[str]
     actuator_names: list[str]
     forces: np.ndarray
-    status: list[str]
+    status: list[SolverStatus]
     residual: np.ndarray
     contact: np.ndarray
     contact_BW: np.ndarray
@@ -139,15 +140,13 @@ def match_gait(
     times, q, qd, qdd = prepare_coordinates(read_motion(ik), vm, t0, t1, lowpass, tool="analyze")
     loads = read_external_loads(loads_xml, vm)
     lg, lb = loads_in_ground(vkm, loads, times, q)
-    tau_v = np.asarray(vkm.core.inverse_dynamics(q, qd, qdd, lg, lb))
+    tau_v = inverse_dynamics(vkm, q, qd, qdd, lg, lb)
     jidx = [
         [j["name"] for j in vm["joints"]].index(_joint(vm, n, str(volunteer_model))["name"]) for n in joints
     ]
     nm = len(vkm.muscle_names)
     p = len(times)
-    reac = np.asarray(
-        vkm.core.joint_reactions(q, qd, qdd, jidx, np.zeros((p, nm)), "[]", np.zeros((p, 0)), lg, lb)
-    )
+    reac = joint_reactions(vkm, q, qd, qdd, jidx, np.zeros((p, nm)), "[]", np.zeros((p, 0)), lg, lb)
     xv = vkm.body_transforms(q)
     inter_v = np.stack(
         [
@@ -256,11 +255,11 @@ def run_matched(
         lower, upper = [float(lower_activation)] * len(lower), [1.0] * len(upper)
     rows = [i for i, c in enumerate(md["coordinates"]) if not c.get("locked", False)]
     t = time.perf_counter()
-    so = km.core.static_optimization(
-        match.q, match.qd, match.qdd, acts_json, rows, None, None, lower, upper, match.tau
+    so = static_optimization(
+        km, match.q, match.qd, match.qdd, acts_json, rows, None, None, lower, upper, match.tau
     )
     t_so = time.perf_counter() - t
-    forces = np.asarray(so["forces"])
+    forces = so.forces
     nm = len(km.muscle_names)
     massless = copy.deepcopy(md)
     for b in massless["bodies"]:
@@ -273,9 +272,7 @@ def run_matched(
         raise InputError(f"{km.source}: no joint {', '.join(missing)}; it has {', '.join(jnames)}")
     sel = [jnames.index(j) for j in match.joints]
     t = time.perf_counter()
-    reac = np.asarray(
-        km0.core.joint_reactions(match.q, match.qd, match.qdd, sel, forces[:, :nm], acts_json, forces[:, nm:])
-    )
+    reac = joint_reactions(km0, match.q, match.qd, match.qdd, sel, forces[:, :nm], acts_json, forces[:, nm:])
     t_jr = time.perf_counter() - t
     x = km.body_transforms(match.q)
     muscle = np.stack(
@@ -291,8 +288,8 @@ def run_matched(
         muscle_names=list(km.muscle_names),
         actuator_names=[a["name"] for a in acts],
         forces=forces,
-        status=list(so["status"]),
-        residual=np.asarray(so["residual"]),
+        status=list(so.status),
+        residual=so.residual,
         contact=contact,
         contact_BW=np.linalg.norm(contact, axis=2) / match.body_weight_N,
         timing_s={"static_optimization_s": t_so, "joint_reaction_s": t_jr},

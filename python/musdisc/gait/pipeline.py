@@ -31,6 +31,7 @@ import numpy as np
 
 from musdisc.errors import ParameterError
 from musdisc.io.atomic import write_text
+from musdisc.multibody.dynamics import SolverStatus, inverse_dynamics, joint_reactions, static_optimization
 from musdisc.multibody.kinematics import KinematicModel
 
 __all__ = ["GaitResult", "actuator_spec", "muscle_control_bounds", "run_gait", "write_gait"]
@@ -44,7 +45,7 @@ class GaitResult:
     actuator_names: list[str]
     controls: np.ndarray
     forces: np.ndarray
-    status: list[str]
+    status: list[SolverStatus]
     residual: np.ndarray
     joint_names: list[str]
     child_names: list[str]
@@ -182,21 +183,21 @@ def run_gait(
     timing["inputs_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    tau = km.core.inverse_dynamics(q, qd, qdd, lg, lb)
+    tau = inverse_dynamics(km, q, qd, qdd, lg, lb)
     timing["inverse_dynamics_s"] = time.perf_counter() - t
 
     rows = [i for i, c in enumerate(model["coordinates"]) if not c.get("locked", False)]
     t = time.perf_counter()
     lower, upper = muscle_control_bounds(model)
-    so = km.core.static_optimization(q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper)
+    so = static_optimization(km, q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper)
     timing["static_optimization_s"] = time.perf_counter() - t
 
     jnames = [j["name"] for j in model["joints"]]
     sel = list(range(len(jnames))) if joints is None else [jnames.index(j) for j in joints]
     nm = len(km.muscle_names)
-    forces = np.asarray(so["forces"])
+    forces = so.forces
     t = time.perf_counter()
-    reac = km.core.joint_reactions(q2, qd2, qdd2, sel, forces[:, :nm], rust_acts, forces[:, nm:], lg2, lb)
+    reac = joint_reactions(km, q2, qd2, qdd2, sel, forces[:, :nm], rust_acts, forces[:, nm:], lg2, lb)
     timing["joint_reaction_s"] = time.perf_counter() - t
     x = km.body_transforms(q2)
     points = km.joint_origins(q2, sel, "child", transforms=x)
@@ -205,12 +206,12 @@ def run_gait(
     return GaitResult(
         times=times2,
         coordinate_names=km.coordinate_names,
-        tau=np.asarray(tau),
+        tau=tau,
         actuator_names=km.muscle_names + [a["name"] for a in acts],
-        controls=np.asarray(so["controls"]),
+        controls=so.controls,
         forces=forces,
-        status=list(so["status"]),
-        residual=np.asarray(so["residual"]),
+        status=list(so.status),
+        residual=so.residual,
         joint_names=[jnames[j] for j in sel],
         child_names=[km.body_names[model["joints"][j]["child"]] for j in sel],
         reactions=np.asarray(reac),
