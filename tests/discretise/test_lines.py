@@ -196,3 +196,23 @@ def test_plane_fit_polygon_bounds_the_samples():
     for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
         cross = (b[0] - a[0]) * (uv[:, 1] - a[1]) - (b[1] - a[1]) * (uv[:, 0] - a[0])
         assert cross.min() > -1e-12
+
+
+def test_area_errors_carry_their_fields():
+    """A fit error of one area names the muscle, the area and its file in the message and carries
+    the fields as attributes (no message parsing needed)."""
+    import numpy as np
+
+    from musdisc.discretise.lines import build
+    from musdisc.errors import TooFewPointsError
+    from musdisc.model import Area, Muscle
+
+    good = Area("ori", np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.05, 0.0]]), "pelvis")
+    bad = Area("ins", np.array([[0.0, 0.0, 0.3]]), "femur", source="ins.csv", shape="line1")
+    with pytest.raises(TooFewPointsError) as info:
+        build(Muscle("m", (good,), (bad,), pcsa_m2=1e-3))
+    e = info.value
+    assert str(e).startswith("muscle 'm', insertion area 'ins' from ins.csv: a line of order 1 fit needs")
+    assert (e.side, e.index, e.needed, e.got, e.muscle, e.area, e.source) == (
+        "insertion", 0, 2, 1, "m", "ins", "ins.csv"
+    )

@@ -10,8 +10,6 @@ n = 1 is the centroid-to-centroid line. Two sampling schemes: ``strips`` (the ch
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
 from musdisc import _core
@@ -21,9 +19,6 @@ from musdisc.model import Area, Muscle
 SCHEMES = ("strips", "equal-area")
 
 __all__ = ["SCHEMES", "build", "generate", "via_bodies"]
-
-_AREA_RE = re.compile(r"^(origin|insertion|via) area (\d+): (.*)$", re.S)
-
 
 def via_bodies(muscle: Muscle) -> list[str]:
     """'origin' or 'insertion' for each via area, from its body name."""
@@ -67,17 +62,21 @@ def build(muscle: Muscle) -> _core.Muscle:
             muscle.classify or None,
         )
     except (FitError, LinesError) as e:
+        # the core's error carries its fields: side and index of the area for an area's fit error
+        side, k = getattr(e, "side", None), getattr(e, "index", None)
         msg = str(e)
-        m = _AREA_RE.match(msg)
-        if m:
-            side, k, rest = m.group(1), int(m.group(2)), m.group(3)
-            group = {"origin": muscle.origins, "insertion": muscle.insertions, "via": muscle.vias}
-            area = group[side][k]
+        extra: dict[str, object] = {"muscle": muscle.name}
+        if side in ("origin", "insertion", "via") and isinstance(k, int):
+            area = {"origin": muscle.origins, "insertion": muscle.insertions, "via": muscle.vias}[side][k]
             where = f" from {area.source}" if area.source else ""
-            msg = f"muscle {muscle.name!r}, {side} area {area.name!r}{where}: {rest}"
+            inner = msg.removeprefix(f"{side} area {k}: ")
+            msg = f"muscle {muscle.name!r}, {side} area {area.name!r}{where}: {inner}"
+            extra |= {"area": area.name, "source": area.source}
         else:
             msg = f"muscle {muscle.name!r}: {msg}"
-        raise type(e)(msg) from e
+        err = type(e)(msg)
+        err.__dict__.update(vars(e) | extra)
+        raise err from e
 
 
 def generate(muscle: Muscle | _core.Muscle, n: int, scheme: str = "equal-area") -> np.ndarray:
