@@ -91,9 +91,12 @@ class Muscle:
         tolerance: float = 0.05,
         scheme: str = "equal-area",
         rank_rtol: float = 1e-8,
+        about_refs: bool = False,
     ) -> list[dict[str, Any]]:
         """One dict per pose: n_large, y_large, n_reduced, y_reduced, rank, singular_values,
-        density, n, y (rows, 12+6k), rel_err, judged, density_converged, n_converged, errors."""
+        density, n, y (rows, 12+6k), rel_err, judged, density_converged, n_converged, errors.
+        about_refs: judge on the moments about refs (joint centres) instead of the attachment
+        centroids; needs refs (ParameterError otherwise)."""
 
 class Kinematics:
     """An immutable OpenSim-like model (from the JSON of musdisc.io.osim.reader.read_osim). Poses q are

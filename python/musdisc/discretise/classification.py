@@ -186,7 +186,7 @@ def agreement_table(dataset: Dataset, labels) -> list[dict]:
             continue
         for side in ("origin", "insertion"):
             pts = _side_points(m, side)
-            c = classify(pts, **(m.classify or {}))
+            c = classify(pts, ordered=False, **(m.classify or {}))
             shape = c["shape"]
             label = lab[side]
             expected = expected_shape(label)

@@ -870,9 +870,12 @@ def _merge(points: list[np.ndarray]) -> np.ndarray:
 
 def _ranges(idx: list[int]) -> str:
     """[1, 2, 3, 5] -> '1-3, 5'."""
-    out, start, prev = [], None, None
+    out: list[str] = []
+    start: int | None = None
+    prev: int | None = None
     for i in [*idx, None]:
-        if start is not None and (i is None or i != prev + 1):
+        # prev is the last index of the open run (set whenever start is)
+        if start is not None and prev is not None and (i is None or i != prev + 1):
             out.append(f"{start}" if start == prev else f"{start}-{prev}")
             start = None
         if i is not None and start is None:

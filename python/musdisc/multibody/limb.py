@@ -60,8 +60,9 @@ def _inertia(s) -> list[float]:
     if s is None:
         return [0.0] * 6
     i = sum(
-        (p or 0.0) * np.outer(a, a) / (a @ a)
-        for a, p in zip(np.asarray(s.principal_axes, float), s.principal_moments, strict=True)
+        ((p or 0.0) * np.outer(a, a) / (a @ a)
+         for a, p in zip(np.asarray(s.principal_axes, float), s.principal_moments, strict=True)),
+        np.zeros((3, 3)),
     )
     return [float(i[0, 0]), float(i[1, 1]), float(i[2, 2]), float(i[0, 1]), float(i[0, 2]), float(i[1, 2])]
 

@@ -15,6 +15,7 @@ import json
 import math
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any, overload
 
 import numpy as np
 
@@ -30,7 +31,11 @@ __all__ = ["MAX_MESH_FACES", "run_dataset"]
 MAX_MESH_FACES = 4000
 
 
-def _clean(x):
+@overload
+def _clean(x: dict) -> dict[str, Any]: ...
+@overload
+def _clean(x: object) -> object: ...
+def _clean(x: object) -> object:
     """JSON-safe: numpy to lists, NaN/inf to None."""
     if isinstance(x, dict):
         return {str(k): _clean(v) for k, v in x.items()}
@@ -48,6 +53,18 @@ def _clean(x):
     return x
 
 
+def _cluster(v: np.ndarray, f: np.ndarray, lo: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """(cluster of each vertex in a grid of ``cell`` from ``lo``, the distinct faces between
+    three different clusters)."""
+    key = np.floor((v - lo) / cell).astype(np.int64)
+    _, cluster = np.unique(key, axis=0, return_inverse=True)
+    cluster = cluster.ravel()
+    g = cluster[f]
+    keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
+    g = np.unique(np.sort(g[keep], axis=1), axis=0) if keep.any() else g[:0]
+    return cluster, g
+
+
 def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MAX_MESH_FACES):
     """Vertex clustering: merge the vertices in each cell of a grid, drop collapsed faces; the
     grid is coarsened until at most ``max_faces`` remain. Keeps the surface closed-looking for
@@ -59,16 +76,12 @@ def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MAX_MESH
         return v[used], inv.reshape(f.shape)
     lo = v.min(axis=0)
     cell = np.linalg.norm(v.max(axis=0) - lo) / np.sqrt(max_faces)
-    for _ in range(30):
-        key = np.floor((v - lo) / cell).astype(np.int64)
-        _, cluster = np.unique(key, axis=0, return_inverse=True)
-        cluster = cluster.ravel()
-        g = cluster[f]
-        keep = (g[:, 0] != g[:, 1]) & (g[:, 1] != g[:, 2]) & (g[:, 0] != g[:, 2])
-        g = np.unique(np.sort(g[keep], axis=1), axis=0) if keep.any() else g[:0]
+    cluster, g = _cluster(v, f, lo, cell)
+    for _ in range(29):
         if len(g) <= max_faces:
             break
         cell *= 1.15
+        cluster, g = _cluster(v, f, lo, cell)
     counts = np.bincount(cluster, minlength=cluster.max() + 1).astype(np.float64)
     centres = np.zeros((len(counts), 3))
     np.add.at(centres, cluster, v)
@@ -160,12 +173,14 @@ def run_dataset(
         bar.set_postfix_str(m.name)
         kw: dict = {}
         if rom is not None:
+            assert link is not None  # rom comes from link
             kw["poses"] = link.transforms(m, np.array([p.q for p in rom]))
             kw["pose_names"] = [p.name for p in rom]
             kw["pose_info"] = [
                 {"coordinate": p.coordinate, "value_deg": p.value_deg, "note": p.note} for p in rom
             ]
         if about == "joint":
+            assert link is not None  # checked above: about == "joint" needs the link
             centres = link.joint_centres(m)
             if not centres:
                 raise InputError(

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -63,9 +64,15 @@ from pathlib import Path
 
 import numpy as np
 
-from musdisc.errors import InputError, MissingFileError, ParameterError
+from musdisc.errors import InputError, MalformedFileError, MissingFileError, ParameterError
 from musdisc.io.atomic import write_text
 from musdisc.model import DEFAULT_SIGMA_PA, Area, Dataset, Muscle
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    # a dependency only below 3.11, so absent from a newer interpreter checking the 3.10 branch
+    import tomli as tomllib  # pyright: ignore[reportMissingImports]
 
 __all__ = ["StudyConfig", "load_study", "merge_bundles", "level_counts", "find_peaks", "run_study"]
 
@@ -136,8 +143,6 @@ class StudyConfig:
 
 def load_study(path: str | Path) -> StudyConfig:
     """Reads and checks a study file (every error before any work starts)."""
-    import tomllib
-
     from musdisc.io.paths import expand_vars
 
     path = Path(path)
@@ -156,15 +161,19 @@ def load_study(path: str | Path) -> StudyConfig:
             f"{path}: unknown key(s) {', '.join(unknown)} in [study]; allowed: {', '.join(STUDY_KEYS)}"
         )
 
-    def file(key: str, required: bool = True) -> Path | None:
+    def optional_file(key: str) -> Path | None:
         if key not in t:
-            if required:
-                raise InputError(f'{path}: [study] needs {key} = "..."')
             return None
         p = Path(expand_vars(str(t[key]), f"{path} [study] {key}")).expanduser()
         p = p if p.is_absolute() else path.parent / p
         if not p.is_file():
             raise MissingFileError(f"{path}: [study] {key} = {t[key]!r}: {p} does not exist")
+        return p
+
+    def file(key: str) -> Path:
+        p = optional_file(key)
+        if p is None:
+            raise InputError(f'{path}: [study] needs {key} = "..."')
         return p
 
     case = t.get("case", "gait2392")
@@ -198,7 +207,7 @@ def load_study(path: str | Path) -> StudyConfig:
         model=file("model"),
         ik=file("ik"),
         external_loads=file("external_loads"),
-        actuators=file("actuators", False),
+        actuators=optional_file("actuators"),
         t0=float(t.get("t0", np.nan)),
         t1=float(t.get("t1", np.nan)),
         lowpass=None if t.get("lowpass") is None else float(t["lowpass"]),
@@ -370,6 +379,8 @@ def study_dataset(cfg: StudyConfig, model: dict | None = None) -> tuple[Dataset,
 
         from musdisc.io.tlem import load_tlem_dataset
 
+        if cfg.tlem is None:
+            raise ParameterError(f'study {cfg.name!r}: case "tlem2" needs cfg.tlem (the TLEM 2.0 folder)')
         ds = load_tlem_dataset(cfg.tlem, meshes=False)
         ds = replace(ds, kinematics={"build": "tlem2", "tlem": str(cfg.tlem), "frames": "ground"})
         groups: dict[str, list[str]] = {}
@@ -547,7 +558,7 @@ def _discretise(cfg: StudyConfig, ds: Dataset, link, poses, bar, groups: dict) -
         cores[m.name] = core
         # a weld (TLEM's patella on the tibia, the fixed subtalar joint) is not a joint a muscle moves
         centres = [c for c in link.joint_centres(m) if not jtype.get(c.name, "").startswith("Weld")]
-        force = m.pcsa_m2 * cfg.tension_Pa if cfg.case == "tlem2" else m.max_force_N
+        force = m.pcsa * cfg.tension_Pa if cfg.case == "tlem2" else m.max_force_N
         res = core.convergence(
             force,
             poses=link.transforms(m, qs),
@@ -598,6 +609,8 @@ def run_study(
     model = read_osim(cfg.model)
     ds, groups = study_dataset(cfg, model)
     link = link_dataset(ds)
+    if link is None:  # study_dataset links every dataset it returns
+        raise InputError(f"study {cfg.name!r}: the study's dataset has no kinematic model")
     km = link.km
     n_models = len(cfg.levels) + 3
     if cfg.case == "tlem2":
@@ -720,8 +733,10 @@ def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
         props = {"pennation_angle_at_optimal": facts.pennation_rad}
         wraps = facts.wraps
         base = (facts.fibre_length_m, facts.tendon_slack_length_m)
-        force = m.pcsa_m2 * cfg.tension_Pa
+        force = m.pcsa * cfg.tension_Pa
     else:
+        if template is None:
+            raise ParameterError(f"muscle {m.name!r}: a level muscle needs TLEM facts or a template muscle")
         ratios = length / template["length"]
         props = {}
         wraps = ()
@@ -763,6 +778,7 @@ def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscl
     }
     rows, curves = [], {}
     models = [(name, k) for k, name in enumerate(level_names)] + [("published", None)]
+    pct = None
     for name, k in models:
         bar.set_postfix_str(name)
         counts = {}
@@ -802,6 +818,7 @@ def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscl
             }
         )
         bar.update(1)
+    assert pct is not None  # models is never empty (the published row)
     return rows, curves, models, pct, {}
 
 
@@ -824,6 +841,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
     rows, curves, gait_s = [], {}, {}
     elements, element_notes = element_lines(tables, cfg.tension_Pa)
     selected = {m.name for m in ds.muscles}
+    flexor_arms = None
     for name, k in models:
         bar.set_postfix_str(name)
         if k is None:
@@ -859,6 +877,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
             }
         )
         bar.update(1)
+    assert flexor_arms is not None  # models starts with Mod1 (k == 0)
     pct = _percent(cfg, match.times)
     no_wrap = _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, level_names)
     extra = {
@@ -1015,7 +1034,11 @@ def _orthoload() -> dict | None:
 
     mags = []
     for f in sorted(d.glob("*.xml")):
-        v = [float(e.text) for e in ET.parse(f).getroot().findall("HJF_pBW")]
+        v = []
+        for e in ET.parse(f).getroot().findall("HJF_pBW"):
+            if e.text is None:
+                raise MalformedFileError(f"{f}: an empty <HJF_pBW> element; expected a number (body weights)")
+            v.append(float(e.text))
         mags.append(float(np.linalg.norm(v)))
     return {
         "patients": len(mags),

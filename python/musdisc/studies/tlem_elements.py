@@ -73,9 +73,13 @@ def _element_points(tables: TlemTables, e, notes: list[str]) -> list[tuple[str, 
             f"{e.name}: no origin coordinates (lumbar spine); the line starts at its first via point"
         )
     if e.insertion is None:
-        others = [x.insertion for x in tables.elements_of(e.part) if x.insertion is not None]
-        seg = others[0].segment
-        pts.append((seg, np.mean([o.position for o in others], axis=0)))
+        others = [
+            (x.insertion.segment, x.insertion.position)
+            for x in tables.elements_of(e.part)
+            if x.insertion is not None and x.insertion.position is not None
+        ]
+        seg = others[0][0]
+        pts.append((seg, np.mean([position for _, position in others], axis=0)))
         notes.append(
             f"{e.name}: no insertion in Table A3; its line ends at the mean of its part's other "
             f"{len(others)} insertions ({seg})"

@@ -360,7 +360,8 @@ class _Reader:
         self.model = model
         self.bodies_xml = self.collect_bodies()
         self.frames = self.collect_frames()
-        self.joints_xml = model.child("JointSet").objects() if model.child("JointSet") else []
+        joint_set = model.child("JointSet")
+        self.joints_xml = joint_set.objects() if joint_set is not None else []
         joints, coordinates = self.read_joints()
         muscles = self.read_muscles()
         self.check_other_components()
@@ -503,8 +504,9 @@ class _Reader:
                            if c.tag == "Coordinate"}
             coord_order = [c.name for c in (xml_coords.children if xml_coords is not None else [])
                            if c.tag == "Coordinate"]
-            if j.tag == "CustomJoint":
-                axes_xml = self.custom_axes(j)
+            spec = JOINT_TYPES[j.tag]  # None: a CustomJoint, its axes are in the file
+            axes_xml = self.custom_axes(j) if spec is None else []
+            if spec is None:
                 names: list[str] = []
                 for _, _, cn, _ in axes_xml:
                     for n in cn:
@@ -514,7 +516,6 @@ class _Reader:
                 if unused:
                     raise self.err(j, f"coordinates {unused} are not used by any TransformAxis")
             else:
-                spec = JOINT_TYPES[j.tag]
                 names = coord_order
                 if len(names) != len(spec):
                     raise self.err(
@@ -527,7 +528,7 @@ class _Reader:
                 local[n] = idx
                 coordinates.append(self.coordinate(n, ji, node))
                 self.coord_table[f"/{_SET_NAMES['JointSet']}/{j.name}/{n}"] = idx
-            if j.tag == "CustomJoint":
+            if spec is None:
                 axes = []
                 for kind, axis, cn, fn in axes_xml:
                     axes.append({"kind": kind, "axis": axis, "coordinates": [local[n] for n in cn],
@@ -536,7 +537,7 @@ class _Reader:
                     coordinates[local[n]]["motion_type"] = _custom_motion_type(n, axes_xml)
             else:
                 axes = []
-                for (kind, axis), n in zip(JOINT_TYPES[j.tag], names, strict=True):
+                for (kind, axis), n in zip(spec, names, strict=True):
                     axes.append({"kind": kind, "axis": list(axis), "coordinates": [local[n]],
                                  "function": {"type": "Linear", "slope": 1.0, "intercept": 0.0}})
                     coordinates[local[n]]["motion_type"] = "rotational" if kind == _R else "translational"
@@ -624,11 +625,11 @@ class _Reader:
         muscles = []
         for f in fs.objects() if fs is not None else []:
             gp = f.child("GeometryPath")
-            is_muscle = gp is not None and (
+            is_muscle = (
                 f.tag.endswith("Muscle") or f.tag.endswith("Muscle_Deprecated")
                 or f.child("max_isometric_force") is not None
             )
-            if not is_muscle:
+            if gp is None or not is_muscle:
                 what = "path force" if f.child("GeometryPath") or f.child("FunctionBasedPath") else "force"
                 self.warn(f"{what} {f.tag} {f.name!r} is not represented (only muscles with a GeometryPath)")
                 continue

@@ -382,7 +382,8 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
         children = list(path)
         old_points = path.find("PathPointSet")
         i = children.index(old_points) if old_points is not None else 0
-        path.insert(i, _path_points(line_name, spec.lines[k], frames))
+        points = _path_points(line_name, spec.lines[k], frames)
+        path.insert(i, points)
         for j, c in enumerate(children):
             if c.tag in ("PathWrapSet", "PathPointSet"):
                 path.remove(c)
@@ -397,7 +398,7 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
                 ET.SubElement(pw, "method").text = "hybrid"
                 ET.SubElement(pw, "range").text = "-1 -1"
             ET.SubElement(pws, "groups")
-            path.insert(list(path).index(path.find("PathPointSet")) + 1, pws)
+            path.insert(list(path).index(points) + 1, pws)
         out.append(el)
     return out
 
@@ -464,7 +465,7 @@ def _fix_references(
         if el.tag in _ACTUATOR_LISTS:
             functions = comp.find("FunctionSet[@name='ControlFunctions']/objects")
             fns = _elements(functions)
-            if len(fns) == len(tokens):
+            if functions is not None and len(fns) == len(tokens):
                 for fn, h in zip(fns, hits, strict=True):
                     if h:
                         functions.remove(fn)
