@@ -13,6 +13,8 @@ them). The subpackages, from the bottom layer up: :mod:`musdisc.errors`, :mod:`m
 :mod:`musdisc.gait`, :mod:`musdisc.studies`, :mod:`musdisc.report`, :mod:`musdisc.cli`.
 """
 
+# pyright: reportUnsupportedDunderAll=false
+# (the names in __all__ are imported lazily by __getattr__; __init__.pyi declares them)
 from __future__ import annotations
 
 import importlib

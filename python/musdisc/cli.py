@@ -542,7 +542,7 @@ def parser() -> argparse.ArgumentParser:
 WARNINGS_SHOWN = 3
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -572,14 +572,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        code, error = 2, None
         try:
             code = args.func(args)
         except MusdiscError as e:
-            error: str | None = str(e)
+            error = str(e)
         except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
             error = str(e)
-        else:
-            error = None
     for line in warning_lines(args.command, caught, getattr(args, "verbose", False)):
         print(line, file=sys.stderr)
     if error is not None:

@@ -52,7 +52,7 @@ def build(muscle: Muscle) -> _core.Muscle:
         (np.ascontiguousarray(a.points, dtype=np.float64), a.shape, a.ordered, b)
         for a, b in zip(muscle.vias, via_bodies(muscle), strict=False)
     ]
-    bundles = None if muscle.bundles is None else [tuple(b) for b in muscle.bundles]
+    bundles = None if muscle.bundles is None else [(o, i, w) for o, i, w in muscle.bundles]
     try:
         return _core.Muscle(
             _areas(muscle.origins),

@@ -68,6 +68,8 @@ class GaitResult:
         ``ground``, ``child`` or ``parent``."""
         f, m, pc = self.reactions[:, k, :3], self.reactions[:, k, 3:], self.reaction_points[:, k]
         if on == "parent":
+            if self.parent_points is None:
+                raise ParameterError("this result has no parent points; run it with run_gait")
             pp = self.parent_points[:, k]
             m = -(m + np.cross(pc - pp, f))
             f, pc = -f, pp
@@ -76,6 +78,8 @@ class GaitResult:
         if frame != "ground":
             if frame not in ("child", "parent"):
                 raise ParameterError(f"reaction frame must be 'ground', 'child' or 'parent', got {frame!r}")
+            if self.body_rotations is None:
+                raise ParameterError("this result has no body rotations; run it with run_gait")
             b = self.joint_bodies[k][0 if frame == "child" else 1]
             rt = np.transpose(self.body_rotations[:, b], (0, 2, 1))
             f, m = np.einsum("pij,pj->pi", rt, f), np.einsum("pij,pj->pi", rt, m)
