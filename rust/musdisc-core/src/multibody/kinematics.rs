@@ -189,9 +189,11 @@ impl Model {
                 .unwrap_or_else(Matrix4::identity);
         let local = |p: &P3| (to_cyl * p.push(1.0)).xyz();
         for k in 1..ws.pts.len() {
-            let Some(wr) =
-                super::wrap::wrap_cylinder(&local(&ws.pts[k - 1]), &local(&ws.pts[k]), w.radius)
-            else {
+            let Some(wr) = super::wrap::geodesic::wrap_cylinder(
+                &local(&ws.pts[k - 1]),
+                &local(&ws.pts[k]),
+                w.radius,
+            ) else {
                 continue;
             };
             let xc = ws.xg[w.body] * w.frame;

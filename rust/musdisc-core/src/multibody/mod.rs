@@ -4,7 +4,7 @@
 //! * [`model`]: the immutable model, built once from its JSON description;
 //! * [`kinematics`]: forward kinematics, path lengths and moment arms from the analytic path
 //!   Jacobian, batched over poses (with a per-thread [`kinematics::Workspace`]);
-//! * [`wrap`]: the shortest path of a segment over a wrapping cylinder;
+//! * [`wrap`]: wrapping surfaces (OpenSim's algorithms, and the exact geodesic over a cylinder);
 //! * [`dynamics`]: inverse dynamics under gravity and external loads.
 pub mod dynamics;
 pub mod functions;

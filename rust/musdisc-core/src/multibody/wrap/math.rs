@@ -1,0 +1,1 @@
+//! The helpers of OpenSim's WrapMath that the wrap objects share.

@@ -1,0 +1,174 @@
+//! Wrapping surfaces: where a muscle path goes around bone.
+//!
+//! * [`geodesic`]: musdisc's exact shortest path of a segment over an infinite cylinder
+//!   (`wrapping = "geodesic"`);
+//! * [`cylinder`], [`sphere`], [`ellipsoid`], [`torus`]: OpenSim 4.6's WrapCylinder, WrapSphere,
+//!   WrapEllipsoid and WrapTorus, each its `wrapLine` algorithm (the default, `"opensim"`), with
+//!   [`math`] the helpers of OpenSim's WrapMath.
+//!
+//! Every `wrap_line` works in the wrap object's own frame (OpenSim's `_pose`): the two path points
+//! `p1`, `p2` (m) in, an [`Action`] and a [`WrapResult`] (tangent points `r1`, `r2`, the surface
+//! points between them and the length along the surface) out.
+pub mod cylinder;
+pub mod ellipsoid;
+pub mod geodesic;
+pub(crate) mod math;
+pub mod sphere;
+pub mod torus;
+
+use crate::geom::P3;
+
+/// OpenSim's `WrapObject::WrapQuadrant`: the side of the object a path is constrained to
+/// (`quadrant` "all", "-x", "+x", "-y", "+y", "-z", "+z").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quadrant {
+    All,
+    NegX,
+    PosX,
+    NegY,
+    PosY,
+    NegZ,
+    PosZ,
+}
+
+impl Quadrant {
+    /// The wrap axis (0, 1, 2 for x, y, z) and sign (-1, 0 for all quadrants, +1), as OpenSim's
+    /// `WrapObject::setupQuadrant` sets `_wrapAxis` and `_wrapSign`.
+    pub fn axis_and_sign(self) -> (usize, i32) {
+        match self {
+            Quadrant::All => (0, 0),
+            Quadrant::NegX => (0, -1),
+            Quadrant::PosX => (0, 1),
+            Quadrant::NegY => (1, -1),
+            Quadrant::PosY => (1, 1),
+            Quadrant::NegZ => (2, -1),
+            Quadrant::PosZ => (2, 1),
+        }
+    }
+}
+
+/// OpenSim's `WrapObject::WrapAction`: the outcome of wrapping one path segment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// the segment does not touch the object
+    NoWrap,
+    /// one or both path points are inside the object
+    InsideRadius,
+    /// wrapped, but another segment may wrap with a smaller length change
+    Wrapped,
+    /// wrapped and must be used (the segment intersects the object)
+    MandatoryWrap,
+}
+
+/// The wrap method of a PathWrap over an ellipsoid (OpenSim's `PathWrap::WrapMethod`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    Hybrid,
+    Midpoint,
+    Axial,
+}
+
+/// The surface of a wrap object, in its own frame (dimensions in metres).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Surface {
+    /// axis along z, centred at the origin, `length` along z
+    Cylinder {
+        radius: f64,
+        length: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
+    /// semi-axes along x, y, z
+    Ellipsoid {
+        dimensions: [f64; 3],
+    },
+    /// about the z axis: `outer_radius` to the tube's centre line, `inner_radius` of the tube
+    Torus {
+        inner_radius: f64,
+        outer_radius: f64,
+    },
+}
+
+/// A wrap object: its surface and the quadrant the path is constrained to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WrapObject {
+    pub surface: Surface,
+    pub quadrant: Quadrant,
+}
+
+/// OpenSim's `WrapResult`, in the wrap object's frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WrapResult {
+    /// tangent point nearest to p1
+    pub r1: P3,
+    /// tangent point nearest to p2
+    pub r2: P3,
+    /// intermediate points some objects use
+    pub c1: P3,
+    pub sv: P3,
+    /// the scale factor some objects normalise by (NaN when unset, as OpenSim)
+    pub factor: f64,
+    /// points on the surface from r1 to r2
+    pub wrap_pts: Vec<P3>,
+    /// length along the surface from r1 to r2 (m)
+    pub wrap_path_length: f64,
+    /// the path has only this wrap object (OpenSim then skips some refinements)
+    pub single_wrap: bool,
+}
+
+impl WrapResult {
+    /// The state of a PathWrap that has not wrapped yet (OpenSim's `PathWrap::resetPreviousWrap`).
+    pub fn reset() -> Self {
+        let ninf = P3::repeat(f64::NEG_INFINITY);
+        WrapResult {
+            r1: ninf,
+            r2: ninf,
+            c1: ninf,
+            sv: ninf,
+            factor: f64::NAN,
+            wrap_pts: Vec::new(),
+            wrap_path_length: 0.0,
+            single_wrap: false,
+        }
+    }
+}
+
+/// OpenSim's `wrapLine` of `object` for the segment p1 -> p2 (both in the object's frame):
+/// the outcome, the result and OpenSim's `aFlag` (true when the result holds tangent points).
+/// `previous` is the PathWrap's previous result (use [`WrapResult::reset`] for none).
+pub fn wrap_line(
+    object: &WrapObject,
+    method: Method,
+    p1: &P3,
+    p2: &P3,
+    previous: &WrapResult,
+    single_wrap: bool,
+) -> (Action, WrapResult, bool) {
+    match object.surface {
+        Surface::Cylinder { radius, length } => cylinder::wrap_line(
+            radius,
+            length,
+            object.quadrant,
+            p1,
+            p2,
+            previous,
+            single_wrap,
+        ),
+        Surface::Sphere { radius } => sphere::wrap_line(radius, object.quadrant, p1, p2, previous),
+        Surface::Ellipsoid { dimensions } => {
+            ellipsoid::wrap_line(dimensions, object.quadrant, method, p1, p2, previous)
+        }
+        Surface::Torus {
+            inner_radius,
+            outer_radius,
+        } => torus::wrap_line(
+            inner_radius,
+            outer_radius,
+            object.quadrant,
+            p1,
+            p2,
+            previous,
+        ),
+    }
+}
