@@ -21,6 +21,7 @@ from musdisc import _core
 from musdisc.discretise.convergence import _sweep  # the sweep tables exactly as the pipeline writes them
 from musdisc.errors import MalformedFileError, MissingFileError
 from musdisc.report import convergence as report
+from musdisc.report import convergence_figures, geometry_figure
 from musdisc.studies import thesis
 from musdisc.studies.thesis import table1_match, table1_row
 
@@ -580,19 +581,19 @@ def test_fig4_pages(tmp_path, monkeypatch):
 def test_meshes_are_subsampled(tmp_path, monkeypatch):
     fabricate(tmp_path, n_poses=1, only=("gluteus_medius",))
     sizes = []
-    real = report.Poly3DCollection
+    real = geometry_figure.Poly3DCollection
 
     def spy(verts, *args, **kwargs):
         sizes.append(len(verts))
         return real(verts, *args, **kwargs)
 
-    monkeypatch.setattr(report, "Poly3DCollection", spy)
+    monkeypatch.setattr(geometry_figure, "Poly3DCollection", spy)
     report.write_report(tmp_path)
     assert max(meshes()["pelvis"][1].shape[0], 0) > report.MAX_MESH_FACES
     assert sizes and max(sizes) == report.MAX_MESH_FACES  # the pelvis is dense near the muscle
 
 
-@pytest.mark.parametrize("where", ["_fig2", "Line3DCollection"])
+@pytest.mark.parametrize("where", ["fig2", "Line3DCollection"])
 def test_failure_leaves_no_partial_output(tmp_path, monkeypatch, where):
     """Drawing fails for the second muscle (after the first muscle's figures were saved; for
     Line3DCollection, in the middle of a 3-D figure): no page, no figures, no temporaries."""
@@ -601,17 +602,17 @@ def test_failure_leaves_no_partial_output(tmp_path, monkeypatch, where):
     fabricate(tmp_path, n_poses=1)
     open_before = plt.get_fignums()
     calls = []
-    real = getattr(report, where)
+    real = getattr(geometry_figure, where)
 
     def boom(*args, **kwargs):
         calls.append(1)
         if len(calls) == 3:  # Line3DCollection: large and reduced lines of muscle 1, then this
             raise RuntimeError("drawing failed")
-        if where == "_fig2" and len(calls) == 2:
+        if where == "fig2" and len(calls) == 2:
             raise RuntimeError("drawing failed")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(report, where, boom)
+    monkeypatch.setattr(geometry_figure, where, boom)
     with pytest.raises(RuntimeError, match="drawing failed"):
         report.write_report(tmp_path)
     assert not (tmp_path / "report.html").exists()
@@ -629,7 +630,7 @@ def test_failure_keeps_the_previous_report(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise RuntimeError("fig4 failed")
 
-    monkeypatch.setattr(report, "_fig4", boom)
+    monkeypatch.setattr(convergence_figures, "fig4", boom)
     with pytest.raises(RuntimeError):
         report.write_report(tmp_path)
     assert (tmp_path / "report.html").read_bytes() == before

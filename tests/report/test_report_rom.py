@@ -19,6 +19,7 @@ import pytest
 from test_report import PNG_SIGNATURE, fabricate, meshes, muscle_geometry, parse, table
 
 from musdisc.report import convergence as report
+from musdisc.report import convergence_figures, geometry_figure
 from musdisc.studies import thesis
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -119,8 +120,8 @@ def _stub_figure(*args, **kwargs) -> None:
 @pytest.fixture
 def fast_figs(monkeypatch):
     """The 3-D (Fig. 2) and convergence (Fig. 3) figures stubbed, for tests of other parts."""
-    monkeypatch.setattr(report, "_fig2", _stub_figure)
-    monkeypatch.setattr(report, "_fig3", _stub_figure)
+    monkeypatch.setattr(geometry_figure, "fig2", _stub_figure)
+    monkeypatch.setattr(convergence_figures, "fig3", _stub_figure)
 
 
 @pytest.fixture(scope="module")
@@ -256,13 +257,13 @@ def test_fig5_fig6_groups_and_pages(tmp_path, monkeypatch, fast_figs):
     conv = make_rom(tmp_path)
     seen: dict[str, list] = {"fig5": [], "fig6": []}
     for name in seen:
-        real = getattr(report, f"_{name}")
+        real = getattr(convergence_figures, name)
 
         def spy(groups, *args, _real=real, _name=name, **kwargs):
             seen[_name] += groups
             return _real(groups, *args, **kwargs)
 
-        monkeypatch.setattr(report, f"_{name}", spy)
+        monkeypatch.setattr(convergence_figures, name, spy)
     monkeypatch.setattr(report, "ROM_GROUPS_PER_PAGE", 2)
     report.write_report(tmp_path)
     _, page = parse(tmp_path)
@@ -288,7 +289,7 @@ def test_fig5_fig6_groups_and_pages(tmp_path, monkeypatch, fast_figs):
     assert len(pngs(tmp_path, page, "fig5_")) == 2 and len(pngs(tmp_path, page, "fig6_")) == 2
 
 
-@pytest.mark.parametrize("where", ["_fig5", "_fig6"])
+@pytest.mark.parametrize("where", ["fig5", "fig6"])
 def test_rom_failure_leaves_no_partial_output(tmp_path, monkeypatch, fast_figs, where):
     make_rom(tmp_path)
     report.write_report(tmp_path)
@@ -298,7 +299,7 @@ def test_rom_failure_leaves_no_partial_output(tmp_path, monkeypatch, fast_figs, 
     def boom(*args, **kwargs):
         raise RuntimeError("drawing failed")
 
-    monkeypatch.setattr(report, where, boom)
+    monkeypatch.setattr(convergence_figures, where, boom)
     conv = json.loads((tmp_path / "convergence.json").read_text())
     conv["dataset"]["name"] = "changed"
     (tmp_path / "convergence.json").write_text(json.dumps(conv))
