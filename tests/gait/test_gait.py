@@ -1,6 +1,8 @@
 """`musdisc gait` on the gait2392 walking trial against OpenSim 4.6 run on the same inputs:
 inverse dynamics within 1% of each moment's peak at every frame, static-optimisation activations
-within 0.01, joint-contact peaks within 1% and at the same frame; outputs, statuses, bad input."""
+within 0.01, joint-contact peaks within 1% and at the same frame; outputs, statuses, bad input.
+OpenSim's results are the committed references (tests/reference, read by oracles.reference):
+these tests need no opensim; tests/reference/test_references_are_opensims.py reruns OpenSim."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import pytest
 from musdisc.cli import main
 from musdisc.io import shared_data_dir
 from musdisc.io.motion import read_motion
+from oracles import reference
 
 G = shared_data_dir() / "gait2392"
 MODEL, IK, GRF, ACT = (
@@ -59,12 +62,8 @@ def test_outputs(out):
     assert (out / "figures" / "joint_contact.png").stat().st_size > 5000
 
 
-@pytest.mark.opensim
 def test_inverse_dynamics_equals_opensim(out):
-    pytest.importorskip("opensim")
-    from oracles.opensim_runs import run_inverse_dynamics
-
-    ref = run_inverse_dynamics(MODEL, IK, GRF, *WINDOW, 6.0)
+    ref = reference.inverse_dynamics("gait2392_id_0.5-1.6")  # OpenSim's InverseDynamicsTool, WINDOW, 6 Hz
     mine = read_motion(out / "inverse_dynamics.sto")
     # the ID tool evaluates the same frames
     np.testing.assert_allclose(mine.time, ref.times, atol=1e-6)
@@ -77,40 +76,26 @@ def test_inverse_dynamics_equals_opensim(out):
         assert np.abs(m - r).max() < 0.01 * peak + 1e-3, c
 
 
-@pytest.fixture(scope="module")
 def opensim_so():
-    pytest.importorskip("opensim")
-    from oracles.opensim_runs import run_static_optimization
+    """OpenSim's StaticOptimization: MODEL, IK, GRF, ACT, WINDOW, 6 Hz, p = 2, physiology off
+    (read in the test, so that a missing or stale reference fails the test)."""
+    return reference.static_optimization("gait2392_so")
 
-    return run_static_optimization(MODEL, IK, GRF, ACT, *WINDOW, 6.0, p=2.0, use_muscle_physiology=False)
 
-
-@pytest.mark.opensim
-def test_activations_equal_opensim(out, opensim_so):
+def test_activations_equal_opensim(out):
     mine = read_motion(out / "so_activation.sto")
-    ref = opensim_so.activations
+    ref = opensim_so().activations
     for c in mine.columns:
         assert np.abs(mine.column(c) - ref.column(c)).max() < 0.01, c
 
 
-@pytest.mark.opensim
-def test_joint_contact_peaks_equal_opensim(out, opensim_so):
-    from oracles.opensim_runs import reaction_resultant, run_joint_reaction
+def test_joint_contact_peaks_equal_opensim(out):
+    from oracles.opensim_runs import reaction_resultant
 
     joints = ["hip_r", "knee_r", "ankle_r"]
     bodies = ["femur_r", "tibia_r", "talus_r"]
-    ref = run_joint_reaction(
-        MODEL,
-        IK,
-        GRF,
-        opensim_so.forces,
-        *WINDOW,
-        joints,
-        ["child"] * 3,
-        ["ground"] * 3,
-        lowpass=6.0,
-        actuators_xml=ACT,
-    )
+    # OpenSim's JointReaction from opensim_so()'s forces: joints, on the child, in ground
+    ref = reference.joint_reaction("gait2392_jr_child_in_ground")
     mine = read_motion(out / "joint_reaction.sto")
     s = json.loads((out / "summary.json").read_text())
     for j, b in zip(joints, bodies, strict=True):
@@ -170,12 +155,10 @@ def test_unknown_load_body(tmp_path, capsys):
     assert "calcaneus_right" in capsys.readouterr().err and not (tmp_path / "o").exists()
 
 
-@pytest.mark.opensim
-def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, opensim_so, tmp_path):
+def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, tmp_path):
     """--jr-on parent --jr-in child/parent against OpenSim's JointReaction with the same options."""
     from musdisc.gait.pipeline import run_gait, write_gait
     from musdisc.io.osim.reader import read_osim
-    from oracles.opensim_runs import run_joint_reaction
 
     model = read_osim(MODEL)
     res = run_gait(MODEL, IK, GRF, actuators_xml=ACT, t0=WINDOW[0], t1=WINDOW[1], lowpass=6.0, model=model)
@@ -191,7 +174,8 @@ def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, opensim_so, t
     times, q, qd, qdd = prepare_coordinates(read_motion(IK), model, *WINDOW, 6.0, tool="analyze")
     lg, lb = loads_in_ground(km, read_external_loads(GRF, model), times, q)
     acts = read_actuators(ACT, model)
-    f_os = np.stack([opensim_so.forces.column(n) for n in res.actuator_names], axis=1)
+    so_forces = opensim_so().forces
+    f_os = np.stack([so_forces.column(n) for n in res.actuator_names], axis=1)
     nm = res.n_muscles
     res.reactions = km.core.joint_reactions(
         q,
@@ -208,18 +192,8 @@ def test_reactions_on_parent_and_in_body_frames_equal_opensim(out, opensim_so, t
         d = tmp_path / f"{on}_{frame}"
         write_gait(res, d, model, on=on, frame=frame)
         mine = read_motion(d / "joint_reaction.sto")
-        ref = run_joint_reaction(
-            MODEL,
-            IK,
-            GRF,
-            opensim_so.forces,
-            *WINDOW,
-            ["hip_r", "knee_r"],
-            [on] * 2,
-            [frame] * 2,
-            lowpass=6.0,
-            actuators_xml=ACT,
-        ).table
+        # OpenSim's JointReaction from opensim_so()'s forces: hip_r and knee_r, on `on`, in `frame`
+        ref = reference.joint_reaction(f"gait2392_jr_{on}_in_{frame}").table
         for c in ref.columns:
             if c.startswith(("hip_r", "knee_r")) and c[-2] in "fm":
                 r = ref.column(c)

@@ -1,8 +1,10 @@
 """Inputs of inverse dynamics / static optimisation / joint reaction on the gait2392 walking trial:
 external loads (parsing, OpenSim's interpolation), actuator sets, the coordinates processed as
 OpenSim's tools process them (pad, IIR low-pass, quintic GCV splines), and the OpenSim reference
-runs (inverse dynamics, static optimisation, joint reaction peaks). OpenSim results are cached in
-out/opensim_cache, so only the first run pays for OpenSim (about 8 s)."""
+runs (inverse dynamics, static optimisation, joint reaction peaks). OpenSim's numbers for the
+shared inputs are the committed references (tests/reference, read by oracles.reference; no opensim
+needed); the tests marked opensim run it live (results cached in out/opensim_cache): those that
+feed it musdisc's numbers or test-written files, and the oracle's own behaviour."""
 
 from __future__ import annotations
 
@@ -21,13 +23,8 @@ from musdisc.io.loads import read_actuators, read_external_loads
 from musdisc.io.motion import Motion, read_motion
 from musdisc.io.osim.reader import read_osim
 from musdisc.signal import filter_storage, lowpass_iir, natural_spline, opensim_pad
-from oracles.opensim_runs import (
-    pristine_opensim_defaults,
-    reaction_resultant,
-    run_inverse_dynamics,
-    run_joint_reaction,
-    run_static_optimization,
-)
+from oracles import reference
+from oracles.opensim_runs import pristine_opensim_defaults, reaction_resultant, run_inverse_dynamics
 
 T0, T1, LOWPASS = 0.5, 1.6, 6.0
 BODY_WEIGHT = 72.6 * 9.80665
@@ -57,14 +54,6 @@ def loads(model):
 
 def opensim_or_skip():
     return pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
-
-
-def osim_column(storage, name):
-    import opensim
-
-    a = opensim.ArrayDouble()
-    storage.getDataColumn(storage.getStateIndex(name), a)  # by index: by name starts at t = 0
-    return np.array([a.get(i) for i in range(a.getSize())])
 
 
 def loads_copy(tmp_path, replace: dict[str, str]):
@@ -114,24 +103,17 @@ def test_external_loads_at_samples_and_between(loads):
     assert np.abs(spline.torque - linear.torque).max() < 0.5  # N m
 
 
-@pytest.mark.opensim
-def test_external_loads_equal_opensims_external_force(loads, tmp_path, monkeypatch):
-    osim = opensim_or_skip()
-    monkeypatch.chdir(tmp_path)  # opensim.log
-    grf = gait("subject01_walk1_grf.xml")
-    with pristine_opensim_defaults(grf):  # the xml's <defaults> would leak into later tests
-        m = osim.Model(str(gait("subject01_simbody.osim")))
-        el = osim.ExternalLoads(str(grf), True)
-    m.addModelComponent(el)
-    m.initSystem()
+def test_external_loads_equal_opensims_external_force(loads):
+    # OpenSim's ExternalForce getForceAtTime / getPointAtTime / getTorqueAtTime at these times
+    ref = reference.values("gait2392_external_forces")
     times = np.array([0.0, 0.0123, 0.5, 0.71234, 1.0, 1.3333, 1.6, 2.2, 2.5])
+    np.testing.assert_array_equal(ref["times"], times)  # the times OpenSim was asked for
     ours = loads.at(times)
-    for k in range(el.getSize()):
-        ef = osim.ExternalForce.safeDownCast(el.get(k))
-        assert ef.getName() == loads.forces[k].name
-        for arr, get in ((ours.force, ef.getForceAtTime), (ours.point, ef.getPointAtTime),
-                         (ours.torque, ef.getTorqueAtTime)):
-            theirs = np.array([[get(float(t)).get(i) for i in range(3)] for t in times])
+    assert len(ref["forces"]) == len(loads.forces)
+    for k, ef in enumerate(ref["forces"]):
+        assert ef["name"] == loads.forces[k].name
+        for arr, key in ((ours.force, "force"), (ours.point, "point"), (ours.torque, "torque")):
+            theirs = np.array(ef[key])
             np.testing.assert_allclose(arr[k], theirs, rtol=1e-12, atol=1e-9)
 
 
@@ -329,48 +311,32 @@ def test_prepare_coordinates_bad_input(ik, model):
         prepare_coordinates(short, model, 0.5, 0.55, LOWPASS)
 
 
-@pytest.mark.opensim
-def test_filter_equals_opensims_storage(ik, model, tmp_path, monkeypatch):
-    osim = opensim_or_skip()
-    monkeypatch.chdir(tmp_path)
-    st = osim.Storage(str(gait("subject01_walk1_ik.mot")))
-    st.pad(st.getSize() // 2)
-    st.lowpassIIR(LOWPASS)
+def test_filter_equals_opensims_storage(ik, model):
+    st = reference.table("gait2392_ik_filtered")  # opensim.Storage(ik): pad(getSize() // 2), lowpassIIR(6)
     times, data = filter_storage(ik.time, ik.data, LOWPASS)
-    tt = osim.ArrayDouble()
-    st.getTimeColumn(tt)
-    np.testing.assert_array_equal(times, [tt.get(i) for i in range(tt.getSize())])
+    np.testing.assert_array_equal(times, st.times)
     for j, name in enumerate(ik.columns):
-        np.testing.assert_allclose(data[:, j], osim_column(st, name), rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(data[:, j], st.column(name), rtol=0, atol=1e-12, err_msg=name)
 
 
-@pytest.mark.opensim
-def test_derivatives_equal_opensims_gcv_splines(ik, model, tmp_path, monkeypatch):
+def test_derivatives_equal_opensims_gcv_splines(ik, model):
     """q, qdot, qddot against opensim.GCVSplineSet on OpenSim's own padded, filtered storage: the
     inverse dynamics tool's q'' and the AnalyzeTool's spline of the sampled speeds."""
-    osim = opensim_or_skip()
-    monkeypatch.chdir(tmp_path)
-    om = osim.Model(str(gait("subject01_simbody.osim")))
-    om.initSystem()
-    st = osim.Storage(str(gait("subject01_walk1_ik.mot")))
-    st.pad(st.getSize() // 2)
-    st.lowpassIIR(LOWPASS)
-    om.getSimbodyEngine().convertDegreesToRadians(st)
-    q_spl = osim.GCVSplineSet(5, st)
-    u_spl = osim.GCVSplineSet(5, q_spl.constructStorage(1))
+    # q_spl = GCVSplineSet(5, the padded, filtered storage in radians), u_spl = GCVSplineSet(5,
+    # q_spl.constructStorage(1)): "inverse_dynamics" q, q', q'' of q_spl; "analyze" q, then u, u'
+    # of u_spl; at every 6th frame of prepare_coordinates
+    ref = reference.values("gait2392_gcv_splines")
     names = [c["name"] for c in model["coordinates"]]
-    first, second = osim.StdVectorInt([0]), osim.StdVectorInt([0, 0])
     for tool in ("inverse_dynamics", "analyze"):
         times, q, qdot, qddot = prepare_coordinates(ik, model, T0, T1, LOWPASS, tool=tool)
-        for k in range(0, len(times), 6):
-            x = osim.Vector(1, float(times[k]))
-            theirs_q = [q_spl.get(n).calcValue(x) for n in names]
-            if tool == "inverse_dynamics":
-                theirs_u = [q_spl.get(n).calcDerivative(first, x) for n in names]
-                theirs_a = [q_spl.get(n).calcDerivative(second, x) for n in names]
-            else:
-                theirs_u = [u_spl.get(n).calcValue(x) for n in names]
-                theirs_a = [u_spl.get(n).calcDerivative(first, x) for n in names]
+        at = ref[tool]
+        # the frames OpenSim's splines were evaluated at (if prepare_coordinates' frames moved,
+        # regenerate the references: python tests/reference/make_reference.py)
+        np.testing.assert_array_equal(times[::6], at["times"])
+        for i, k in enumerate(range(0, len(times), 6)):
+            theirs_q = [at["q"][n][i] for n in names]
+            theirs_u = [at["u"][n][i] for n in names]
+            theirs_a = [at["a"][n][i] for n in names]
             np.testing.assert_allclose(q[k], theirs_q, rtol=0, atol=1e-12)
             np.testing.assert_allclose(qdot[k], theirs_u, rtol=0, atol=1e-11)
             np.testing.assert_allclose(qddot[k], theirs_a, rtol=0, atol=1e-9)  # rad/s^2, of ~100
@@ -418,15 +384,12 @@ def test_inverse_dynamics_from_our_kinematics_equals_opensims_tool(ik, model, tm
         np.testing.assert_allclose([tau.get(i) for i in range(tau.size())], data[k], rtol=0, atol=1e-6)
 
 
-@pytest.mark.opensim
 def test_inverse_dynamics_against_the_shipped_reference():
     """The shipped reference/InverseDynamicsOutput.sto (window 0.4-1.6 s) was not made with this
     model file's inertias: pelvis forces agree to 1e-4 N, but moments differ by up to 1.5 N m
     (pelvis, hips, lumbar: replacing the pelvis, femur and torso inertias by the generic gait2392
     values brings that to 0.27 N m)."""
-    opensim_or_skip()
-    model_path, ik_path, grf = inputs()
-    ours = run_inverse_dynamics(model_path, ik_path, grf, 0.4, 1.6, LOWPASS)
+    ours = reference.inverse_dynamics("gait2392_id_0.4-1.6")  # OpenSim's tool on inputs(), 0.4-1.6 s, 6 Hz
     ref = read_motion(gait("reference/InverseDynamicsOutput.sto"))
     np.testing.assert_allclose(ours.times, ref.time, atol=1e-12)
     assert sorted(ours.columns) == sorted(ref.columns)
@@ -441,23 +404,18 @@ def test_inverse_dynamics_against_the_shipped_reference():
     assert worst > 1.0  # the documented disagreement; if this fails the reference was remade
 
 
-@pytest.mark.opensim
 def test_static_optimization_and_joint_reaction_peaks():
     """SO (residual actuators, p = 2, physiology off, 0.5-1.6 s, 6 Hz) then joint reactions: peak
     resultant contact forces 3.56 (hip), 4.29 (knee), 5.69 (ankle) body weights, the same on the
     child and on the parent body."""
-    opensim_or_skip()
-    model_path, ik_path, grf = inputs()
-    acts = gait("gait2392_SO_Residual_Actuators.xml")
-    so = run_static_optimization(model_path, ik_path, grf, acts, T0, T1, LOWPASS, p=2,
-                                 use_muscle_physiology=False)
+    # OpenSim's StaticOptimization on inputs() with gait2392_SO_Residual_Actuators.xml, T0-T1, LOWPASS
+    so = reference.static_optimization("gait2392_so")
     assert so.activations.data.shape == (67, 98) and so.activations.columns[-6:] == ["FX", "FY", "FZ", "MX",
                                                                                       "MY", "MZ"]
     muscles = so.activations.data[:, :92]
     assert muscles.min() >= -1e-6 and muscles.max() <= 1.0 + 1e-6
-    joints = ["hip_r", "knee_r", "ankle_r"]
-    jr = run_joint_reaction(model_path, ik_path, grf, so.forces, T0, T1, joints * 2,
-                            ["child"] * 3 + ["parent"] * 3, ["ground"], lowpass=LOWPASS, actuators_xml=acts)
+    # OpenSim's JointReaction from so.forces: joints * 2, on ["child"] * 3 + ["parent"] * 3, in ground
+    jr = reference.joint_reaction("gait2392_jr_child_parent_in_ground")
     assert jr.seconds > 0 and len(jr.table.times) == 67
     expected = {"hip_r": ("femur_r", "pelvis", 3.56), "knee_r": ("tibia_r", "femur_r", 4.29),
                 "ankle_r": ("talus_r", "tibia_r", 5.69)}

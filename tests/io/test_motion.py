@@ -1,7 +1,8 @@
 """OpenSim motion / storage files (musdisc.io.motion): the shared LHDL kinematics and moment-arm
 files and the gait2392 trial, header variants, the model's coordinates out of a motion (degrees to
-radians as OpenSim converts them), write_sto round trips (read back by musdisc and by OpenSim),
-and bad input (missing coordinates, ragged rows, missing files)."""
+radians as OpenSim converts them: its conversion of the gait2392 IK file is a committed reference,
+tests/reference), write_sto round trips (read back by musdisc and by OpenSim), and bad input
+(missing coordinates, ragged rows, missing files)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning,
 from musdisc.io import shared_data_dir
 from musdisc.io.motion import Motion, read_motion, write_sto
 from musdisc.io.osim.reader import read_osim
+from oracles import reference
 
 HIP_COLUMNS = ["xRotation", "yRotation", "zRotation", "xTranslation", "yTranslation", "zTranslation",
                "hip_flexion_r", "hip_adduction_r", "hip_rotation_r"]
@@ -126,22 +128,15 @@ def test_gait2392_grf_and_inverse_dynamics():
     assert ido.columns[0] == "pelvis_tilt_moment" and ido.column("pelvis_tilt_moment")[0] == 19.87038755
 
 
-@pytest.mark.opensim
-def test_coordinates_convert_degrees_as_opensim_does(tmp_path, monkeypatch):
-    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+def test_coordinates_convert_degrees_as_opensim_does():
     model_path = shared_file("gait2392", "subject01_simbody.osim")
     motion_path = shared_file("gait2392", "subject01_walk1_ik.mot")
-    monkeypatch.chdir(tmp_path)  # opensim.log
-    model = osim.Model(str(model_path))
-    model.initSystem()
-    storage = osim.Storage(str(motion_path))
-    model.getSimbodyEngine().convertDegreesToRadians(storage)
+    # opensim.Storage(motion) after model.getSimbodyEngine().convertDegreesToRadians
+    storage = reference.table("gait2392_ik_radians")
     ours = read_motion(motion_path).coordinates(read_osim(model_path))
     names = [c["name"] for c in read_osim(model_path)["coordinates"]]
     for i, name in enumerate(names):
-        col = osim.ArrayDouble()
-        storage.getDataColumn(name, col)
-        theirs = np.array([col.get(k) for k in range(col.getSize())])
+        theirs = storage.column(name)
         np.testing.assert_allclose(ours[:, i], theirs, rtol=1e-15, atol=1e-15, err_msg=name)
 
 

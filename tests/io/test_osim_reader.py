@@ -3,10 +3,15 @@
 parameters as OpenSim reads them; forward kinematics of every body and every muscle's path length
 at the default and random poses (1e-9 m / rad) for gait2392, the LHDL hip and a hand-made model
 with every supported joint and function type; every function type against OpenSim's class; and
-bad input (OpenSim 3 file, unknown joint or function type, missing file)."""
+bad input (OpenSim 3 file, unknown joint or function type, missing file).
+
+What OpenSim reads and computes for gait2392 and the LHDL hip is committed (tests/reference/
+*_model.json, made by oracles.opensim_values.model_facts), so those need no opensim; the hand-made
+model (written by the test) and the function classes are run in OpenSim live (marked opensim)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import warnings
 
@@ -17,8 +22,10 @@ from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning
 from musdisc.io import shared_data_dir
 from musdisc.io.osim.reader import read_osim
 from oracles import osim_reference as ref
+from oracles import reference
+from oracles.opensim_values import model_facts
 
-pytestmark = pytest.mark.opensim
+OPENSIM = pytest.mark.opensim
 
 TOL = 1e-9  # m and rad
 MODELS = {
@@ -466,25 +473,69 @@ class Loaded:
         np.testing.assert_array_equal(back, q)
 
 
-@pytest.fixture(scope="module", params=["gait2392", "lhdl", "hand"])
-def loaded(request, osim, tmp_path_factory, hand_path):
+class Facts:
+    """The model dict and what OpenSim reads and computes for the model (the dict of
+    oracles.opensim_values.model_facts: a committed reference, read when a test first asks so that
+    a missing or stale one fails that test, or for the hand-made model a live run), with look-ups
+    by name."""
+
+    POSE_SETS = {"kinematics": (5, 2392), "paths": (2, 7)}  # the default pose and n random (seed)
+
+    def __init__(self, dict_model, load):
+        self.md = dict_model
+        self._load = load
+
+    @functools.cached_property
+    def facts(self) -> dict:
+        return self._load()
+
+    @functools.cached_property
+    def coordinates(self) -> dict:
+        return {c["name"]: c for c in self.facts["coordinates"]}
+
+    @functools.cached_property
+    def bodies(self) -> dict:
+        return {b["name"]: b for b in self.facts["bodies"]}
+
+    @functools.cached_property
+    def joints(self) -> dict:
+        return {j["name"]: j for j in self.facts["joints"]}
+
+    @functools.cached_property
+    def muscles(self) -> dict:
+        return {m["name"]: m for m in self.facts["muscles"]}
+
+    @functools.cached_property
+    def body_index(self) -> dict:
+        return {b["name"]: i for i, b in enumerate(self.facts["bodies"])}
+
+    @functools.cached_property
+    def muscle_index(self) -> dict:
+        return {m["name"]: i for i, m in enumerate(self.facts["muscles"])}
+
+    def poses(self, pose_set: str) -> list[tuple[np.ndarray, dict]]:
+        """(q in the dict's coordinate order, the pose's values) for each pose of the set."""
+        index = {c["name"]: i for i, c in enumerate(self.facts["coordinates"])}
+        out = []
+        for pose in self.facts["pose_sets"][pose_set]:
+            order = [index[c["name"]] for c in self.md["coordinates"]]
+            q = np.array([pose["q"][i] for i in order])
+            # what OpenSim holds (a locked coordinate keeps its value) must be what we compute with
+            back = np.array([pose["q_opensim"][i] for i in order])
+            np.testing.assert_array_equal(back, q)
+            out.append((q, pose))
+        return out
+
+
+@pytest.fixture(scope="module", params=["gait2392", "lhdl", pytest.param("hand", marks=OPENSIM)])
+def loaded(request, hand_path):
     if request.param == "hand":
-        path = hand_path
-        md = read_hand(path)
-    else:
-        path = model_path(request.param)
-        md = read_osim(path)
-    return Loaded(osim, path, tmp_path_factory.mktemp("opensim_cwd"), md)
-
-
-def poses(md: dict, n: int = 5, seed: int = 2392) -> list[np.ndarray]:
-    """The default pose and n random poses within the ranges (locked coordinates at default)."""
-    rng = np.random.default_rng(seed)
-    out = [ref.default_q(md)]
-    for _ in range(n):
-        out.append(np.array([c["default"] if c["locked"] else rng.uniform(*c["range"])
-                             for c in md["coordinates"]]))
-    return out
+        pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+        md = read_hand(hand_path)
+        facts = model_facts(hand_path, Facts.POSE_SETS)
+        return Facts(md, lambda: facts)
+    md = read_osim(model_path(request.param))
+    return Facts(md, lambda: reference.values(f"{request.param}_model"))
 
 
 def transform(x) -> np.ndarray:
@@ -495,10 +546,6 @@ def transform(x) -> np.ndarray:
             out[i, j] = r.get(i, j)
         out[i, 3] = p.get(i)
     return out
-
-
-def vec(v, n: int) -> list[float]:
-    return [v.get(i) for i in range(n)]
 
 
 # --------------------------------------------------------------------------- the dict itself
@@ -576,74 +623,65 @@ MOTION = {1: "rotational", 2: "translational", 3: "coupled"}
 
 
 def test_coordinates_equal_opensims(loaded):
-    md, model, s = loaded.md, loaded.model, loaded.state
-    cs = model.getCoordinateSet()
-    assert [cs.get(i).getName() for i in range(cs.getSize())] == [c["name"] for c in md["coordinates"]]
+    md, facts = loaded.md, loaded.facts
+    assert [c["name"] for c in facts["coordinates"]] == [c["name"] for c in md["coordinates"]]
     for c in md["coordinates"]:
-        oc = cs.get(c["name"])
-        assert c["range"] == [oc.getRangeMin(), oc.getRangeMax()]
-        assert c["default"] == oc.getDefaultValue()
-        assert c["locked"] == oc.getDefaultLocked() == oc.getLocked(s)
-        assert c["clamped"] == oc.getDefaultClamped()
-        assert c["motion_type"] == MOTION[int(oc.getMotionType())], c["name"]
-        assert md["joints"][c["joint"]]["name"] == oc.getJoint().getName()
+        oc = loaded.coordinates[c["name"]]
+        assert c["range"] == oc["range"]  # [getRangeMin(), getRangeMax()]
+        assert c["default"] == oc["default_value"]
+        assert c["locked"] == oc["default_locked"] == oc["locked"]  # getLocked(initial state)
+        assert c["clamped"] == oc["default_clamped"]
+        assert c["motion_type"] == MOTION[oc["motion_type"]], c["name"]
+        assert md["joints"][c["joint"]]["name"] == oc["joint"]
 
 
 def test_bodies_and_joint_topology_equal_opensims(loaded):
-    md, model = loaded.md, loaded.model
-    bs = model.getBodySet()
-    assert [b["name"] for b in md["bodies"][1:]] == [bs.get(i).getName() for i in range(bs.getSize())]
+    md, facts = loaded.md, loaded.facts
+    assert [b["name"] for b in md["bodies"][1:]] == [b["name"] for b in facts["bodies"]]
     for b in md["bodies"][1:]:
-        ob = bs.get(b["name"])
-        assert b["mass"] == ob.getMass()
-        assert b["com"] == vec(ob.getMassCenter(), 3)
-        inertia = ob.getInertia()  # about the mass centre, body frame
-        assert b["inertia"] == vec(inertia.getMoments(), 3) + vec(inertia.getProducts(), 3)
-    js = model.getJointSet()
-    assert [j["name"] for j in md["joints"]] == [js.get(i).getName() for i in range(js.getSize())]
+        ob = loaded.bodies[b["name"]]
+        assert b["mass"] == ob["mass"]
+        assert b["com"] == ob["mass_center"]
+        assert b["inertia"] == ob["inertia"]  # moments then products, about the mass centre, body frame
+    assert [j["name"] for j in md["joints"]] == [j["name"] for j in facts["joints"]]
     for j in md["joints"]:
-        oj = js.get(j["name"])
-        assert j["type"] == oj.getConcreteClassName()
-        assert md["bodies"][j["parent"]]["name"] == oj.getParentFrame().findBaseFrame().getName()
-        assert md["bodies"][j["child"]]["name"] == oj.getChildFrame().findBaseFrame().getName()
-    assert md["gravity"] == vec(model.getGravity(), 3)
+        oj = loaded.joints[j["name"]]
+        assert j["type"] == oj["class"]
+        assert md["bodies"][j["parent"]]["name"] == oj["parent_body"]  # the parent frame's base frame
+        assert md["bodies"][j["child"]]["name"] == oj["child_body"]
+    assert md["gravity"] == facts["gravity"]
 
 
 def test_muscle_parameters_equal_opensims(loaded):
-    md, model = loaded.md, loaded.model
-    ms = model.getMuscles()
-    assert [m["name"] for m in md["muscles"]] == [ms.get(i).getName() for i in range(ms.getSize())]
+    md, facts = loaded.md, loaded.facts
+    assert [m["name"] for m in md["muscles"]] == [m["name"] for m in facts["muscles"]]
     for m in md["muscles"]:
-        om = ms.get(m["name"])
-        assert m["class"] == om.getConcreteClassName()
-        assert m["max_isometric_force"] == om.getMaxIsometricForce()
-        assert m["optimal_fiber_length"] == om.getOptimalFiberLength()
-        assert m["tendon_slack_length"] == om.getTendonSlackLength()
-        assert m["pennation_angle"] == om.getPennationAngleAtOptimalFiberLength()
-        assert m["max_contraction_velocity"] == om.getMaxContractionVelocity()
-        assert len(m["points"]) == om.getGeometryPath().getPathPointSet().getSize()
+        om = loaded.muscles[m["name"]]
+        assert m["class"] == om["class"]
+        assert m["max_isometric_force"] == om["max_isometric_force"]
+        assert m["optimal_fiber_length"] == om["optimal_fiber_length"]
+        assert m["tendon_slack_length"] == om["tendon_slack_length"]
+        assert m["pennation_angle"] == om["pennation_angle"]
+        assert m["max_contraction_velocity"] == om["max_contraction_velocity"]
+        assert len(m["points"]) == om["path_points"]
 
 
 def test_forward_kinematics_equals_opensim(loaded):
-    md, model = loaded.md, loaded.model
-    bs = model.getBodySet()
-    for q in poses(md):
-        loaded.set_pose(q)
+    md = loaded.md
+    for q, pose in loaded.poses("kinematics"):
         x = ref.body_transforms(md, q)
         np.testing.assert_array_equal(x[0], np.eye(4))
         for i, b in enumerate(md["bodies"][1:], start=1):
-            expected = transform(bs.get(b["name"]).getTransformInGround(loaded.state))
+            expected = np.array(pose["transforms"][loaded.body_index[b["name"]]])  # getTransformInGround
             np.testing.assert_allclose(x[i], expected, rtol=0, atol=TOL, err_msg=b["name"])
 
 
 def test_muscle_lengths_equal_opensim(loaded):
-    md, model = loaded.md, loaded.model
-    ms = model.getMuscles()
+    md = loaded.md
     conditional_states = {}
-    for q in poses(md):
-        loaded.set_pose(q)
+    for q, pose in loaded.poses("kinematics"):
         for m in md["muscles"]:
-            expected = ms.get(m["name"]).getLength(loaded.state)
+            expected = pose["lengths"][loaded.muscle_index[m["name"]]]  # getLength
             assert abs(ref.muscle_length(md, m, q) - expected) < TOL, m["name"]
             for k, p in enumerate(m["points"]):
                 if p["type"] == "conditional":
@@ -654,18 +692,15 @@ def test_muscle_lengths_equal_opensim(loaded):
 
 
 def test_path_points_in_ground_equal_opensim(loaded):
-    md, model = loaded.md, loaded.model
-    ms = model.getMuscles()
-    for q in poses(md, n=2, seed=7):
-        loaded.set_pose(q)
+    md = loaded.md
+    for q, pose in loaded.poses("paths"):
         for m in md["muscles"]:
             ours = ref.muscle_path(md, m, q)
-            path = ms.get(m["name"]).getGeometryPath().getCurrentPath(loaded.state)
-            theirs = np.array([vec(path.get(i).getLocationInGround(loaded.state), 3)
-                               for i in range(path.getSize())])
+            theirs = np.array(pose["paths"][loaded.muscle_index[m["name"]]])  # getCurrentPath in ground
             np.testing.assert_allclose(ours, theirs, rtol=0, atol=TOL, err_msg=m["name"])
 
 
+@OPENSIM
 def test_hand_model_outside_the_ranges(osim, hand_path, tmp_path):
     """Spline extrapolation and the clamping of MovingPathPoint coordinates, beyond the ranges."""
     md = read_hand(hand_path)
@@ -720,6 +755,7 @@ def test_relative_body_paths_resolve_like_absolute_ones(hand_path, tmp_path):
     assert a == b
 
 
+@OPENSIM
 def test_locked_coordinates_keep_their_value_in_opensim(osim, hand_path, tmp_path):
     """What the reference documents: OpenSim refuses to move a locked coordinate (setValue)."""
     md = read_hand(hand_path)
@@ -780,6 +816,7 @@ def assert_same(osim, theirs, ours: dict, xs):
         assert abs(got - expected) <= 1e-12 * max(1.0, abs(expected)), (ours["type"], v, got, expected)
 
 
+@OPENSIM
 @pytest.mark.parametrize("knots", list(KNOTS))
 @pytest.mark.parametrize("kind", ["SimmSpline", "NaturalCubicSpline", "PiecewiseLinear"])
 def test_xy_functions_equal_opensims(osim, kind, knots):
@@ -790,12 +827,14 @@ def test_xy_functions_equal_opensims(osim, kind, knots):
     assert_same(osim, xy_function(osim, cls, x, y, keep), {"type": kind, "x": x, "y": y}, sample_points(x))
 
 
+@OPENSIM
 def test_natural_cubic_spline_is_read_as_a_simm_spline(osim):
     """OpenSim 4.6 has no NaturalCubicSpline class: the name makes a SimmSpline."""
     o = osim.OpenSimObject.getDefaultInstanceOfType("NaturalCubicSpline")
     assert o.getConcreteClassName() == "SimmSpline"
 
 
+@OPENSIM
 def test_simple_functions_equal_opensims(osim):
     xs = np.linspace(-5, 5, 41)
     assert_same(osim, osim.Constant(-0.75), {"type": "Constant", "value": -0.75}, xs)

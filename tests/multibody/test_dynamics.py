@@ -1,5 +1,6 @@
 """Inverse dynamics and joint reactions of the Rust core against OpenSim 4.6 on gait2392, at
-random states: OpenSim's InverseDynamicsSolver and Simbody's mobilizer reaction forces."""
+random states: OpenSim's InverseDynamicsSolver and Simbody's mobilizer reaction forces (committed
+references, tests/reference/gait2392_dynamics.json, with the states they were computed at)."""
 
 from __future__ import annotations
 
@@ -8,29 +9,22 @@ import pytest
 
 from musdisc.io import shared_data_dir
 from musdisc.multibody.kinematics import KinematicModel
-
-OPENSIM = pytest.mark.opensim
+from oracles import reference
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    osim = pytest.importorskip("opensim")
+def km():
     path = shared_data_dir() / "gait2392" / "subject01_simbody.osim"
     if not path.is_file():
         pytest.skip(f"{path} not found (set MUSDISC_SHARED_DATA)")
-    import os
+    return KinematicModel.from_osim(path)
 
-    cwd = os.getcwd()
-    os.chdir(tmp_path_factory.mktemp("osim"))  # opensim.log
-    try:
-        model = osim.Model(str(path))
-        forces = model.updForceSet()
-        for i in range(forces.getSize()):  # inverse dynamics without muscles, as OpenSim's tool
-            forces.get(i).set_appliesForce(False)
-        state = model.initSystem()
-    finally:
-        os.chdir(cwd)
-    return osim, model, state, KinematicModel.from_osim(path)
+
+def dynamics():
+    """OpenSim with every force of the model disabled (inverse dynamics without muscles, as
+    OpenSim's tool): "inverse_dynamics", 4 random states {q, qd, qdd, tau}; "joint_reactions",
+    3 random states {q, qd, qdd (forward dynamics), reactions on the child in ground}."""
+    return reference.values("gait2392_dynamics")
 
 
 def random_state(km, rng):
@@ -38,41 +32,24 @@ def random_state(km, rng):
     return lo + (hi - lo) * rng.uniform(0.2, 0.8, len(lo)), rng.normal(size=len(lo)), rng.normal(size=len(lo))
 
 
-def set_state(model, state, km, q, qd):
-    cs = model.getCoordinateSet()
-    for i, n in enumerate(km.coordinate_names):
-        cs.get(n).setValue(state, float(q[i]), False)
-        cs.get(n).setSpeedValue(state, float(qd[i]))
+def as_array(km, values: dict) -> np.ndarray:
+    return np.array([values[n] for n in km.coordinate_names])
 
 
-@OPENSIM
-def test_inverse_dynamics_equals_opensims_solver(setup):
-    osim, model, state, km = setup
-    cs = model.getCoordinateSet()
-    order = sorted(
-        km.coordinate_names, key=lambda n: (cs.get(n).getBodyIndex(), cs.get(n).getMobilizerQIndex())
-    )
-    rng = np.random.default_rng(1)
+def test_inverse_dynamics_equals_opensims_solver(km):
     worst = 0.0
-    for _ in range(4):
-        q, qd, qdd = random_state(km, rng)
-        set_state(model, state, km, q, qd)
-        model.realizeVelocity(state)
-        udot = osim.Vector(len(order), 0.0)
-        for k, n in enumerate(order):
-            udot.set(k, float(qdd[km.coordinate_index(n)]))
-        tau = osim.InverseDynamicsSolver(model).solve(state, udot)
+    for state in dynamics()["inverse_dynamics"]:
+        q, qd, qdd = (as_array(km, state[k]) for k in ("q", "qd", "qdd"))
+        tau = state["tau"]  # OpenSim's InverseDynamicsSolver, by coordinate
         mine = km.core.inverse_dynamics(q[None], qd[None], qdd[None])[0]
-        for k, n in enumerate(order):
-            worst = max(worst, abs(tau.get(k) - mine[km.coordinate_index(n)]))
+        for n in tau:
+            worst = max(worst, abs(tau[n] - mine[km.coordinate_index(n)]))
     assert worst < 1e-6, worst
 
 
-@OPENSIM
-def test_external_load_is_minus_j_transpose_f(setup):
+def test_external_load_is_minus_j_transpose_f(km):
     """A force on the calcaneus: tau(with) - tau(without) = -J_P^T F (finite differences of the
     point's position over each coordinate)."""
-    _, _, _, km = setup
     rng = np.random.default_rng(4)
     q, qd, qdd = random_state(km, rng)
     b = km.body_names.index("calcn_r")
@@ -94,23 +71,16 @@ def test_external_load_is_minus_j_transpose_f(setup):
         assert d[j] == pytest.approx(-(f @ dp), abs=1e-5)
 
 
-@OPENSIM
-def test_joint_reactions_equal_simbodys(setup):
+def test_joint_reactions_equal_simbodys(km):
     """No applied forces but gravity: the state's accelerations from forward dynamics and the
     reactions OpenSim computes from them, against musdisc's subtree Newton-Euler."""
-    _, model, state, km = setup
-    rng = np.random.default_rng(2)
     names = [j["name"] for j in km.model["joints"]]
-    sel = [names.index(n) for n in ("hip_r", "knee_r", "ankle_r", "hip_l", "back")]
-    cs = model.getCoordinateSet()
-    for _ in range(3):
-        q, qd, _ = random_state(km, rng)
-        set_state(model, state, km, q, 0.5 * qd)
-        model.realizeAcceleration(state)
-        qdd = np.array([cs.get(n).getAccelerationValue(state) for n in km.coordinate_names])
+    for state in dynamics()["joint_reactions"]:
+        q, qd, qdd = (as_array(km, state[k]) for k in ("q", "qd", "qdd"))
+        sel = [names.index(n) for n in state["reactions"]]  # hip_r, knee_r, ankle_r, hip_l, back
         r = km.core.joint_reactions(
             q[None],
-            0.5 * qd[None],
+            qd[None],
             qdd[None],
             sel,
             np.zeros((1, len(km.muscle_names))),
@@ -118,9 +88,9 @@ def test_joint_reactions_equal_simbodys(setup):
             np.zeros((1, 0)),
         )[0]
         for k, j in enumerate(sel):
-            sv = model.getJointSet().get(names[j]).calcReactionOnChildExpressedInGround(state)
-            m = np.array([sv.get(0).get(i) for i in range(3)])
-            f = np.array([sv.get(1).get(i) for i in range(3)])
+            sv = state["reactions"][names[j]]  # calcReactionOnChildExpressedInGround
+            m = np.array(sv["moment"])
+            f = np.array(sv["force"])
             np.testing.assert_allclose(r[k, :3], f, atol=1e-8)
             np.testing.assert_allclose(r[k, 3:], m, atol=1e-8)
 

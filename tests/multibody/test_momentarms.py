@@ -1,6 +1,7 @@
 """Moment arms from the analytic path Jacobian: against the definition (-dL/dq by central
 differences) across the range of motion, and against OpenSim 4.6's computeMomentArm for every
-muscle x spanned coordinate of gait2392 and the LHDL hip, at the default and extreme poses."""
+muscle x spanned coordinate of gait2392 and the LHDL hip, at the default and extreme poses
+(committed references, tests/reference/*_moment_arms.json)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 from musdisc.io import shared_data_dir
 from musdisc.multibody.kinematics import KinematicModel, rom_poses
+from oracles import reference
 
 MODELS = {
     "gait2392": ("gait2392", "subject01_simbody.osim"),
@@ -78,37 +80,29 @@ def test_spanned_coordinates_are_exactly_those_with_nonzero_moment_arms(km):
         assert nonzero <= spanned, km.muscle_names[m]
 
 
-@pytest.mark.opensim
-def test_moment_arms_equal_opensim(km, tmp_path, monkeypatch):
-    osim = pytest.importorskip("opensim")
-    monkeypatch.chdir(tmp_path)  # OpenSim writes opensim.log into the working directory
-    model = osim.Model(str(km.source))
-    state = model.initSystem()
-    coords = model.getCoordinateSet()
-    muscles = model.getMuscles()
-    rng = np.random.default_rng(11)
-    lo, hi = km.ranges[:, 0], km.ranges[:, 1]
-    poses = [p.q for p in rom_poses(km)] + [
-        lo + (hi - lo) * rng.uniform(0.05, 0.95, len(lo)) for _ in range(2)
-    ]
+def test_moment_arms_equal_opensim(km, request):
+    # OpenSim at rom_poses(km) and 2 random poses (seed 11): body origins, every muscle's length and
+    # computeMomentArm of every muscle x spanned coordinate (committed: tests/reference)
+    ref = reference.values(f"{request.node.callspec.params['km']}_moment_arms")
+    arms = {(m, c): k for k, (m, c) in enumerate(ref["pairs"])}
     worst_r = worst_l = worst_x = 0.0
     n = 0
-    for q in poses:
-        for i, name in enumerate(km.coordinate_names):
-            coords.get(name).setValue(state, float(q[i]), False)
-        model.realizePosition(state)
+    for pose in ref["poses"]:
+        q = np.zeros(len(km.coordinate_names))
+        for name, v in zip(ref["coordinates"], pose["q"], strict=True):
+            q[km.coordinate_index(name)] = v
         lengths, ma = km.lengths_and_moment_arms(q)
         x = km.body_transforms(q)[0]
+        origins = dict(zip(ref["bodies"], pose["body_origins"], strict=True))
         for b, name in enumerate(km.body_names[1:], start=1):
-            t = model.getBodySet().get(name).getTransformInGround(state)
-            p = np.array([t.p().get(k) for k in range(3)])
+            p = np.array(origins[name])
             worst_x = max(worst_x, np.abs(p - x[b, :3, 3]).max())
-        for k in range(muscles.getSize()):
-            mu = muscles.get(k)
-            m = km.muscle_index(mu.getName())
-            worst_l = max(worst_l, abs(mu.getLength(state) - lengths[0, m]))
+        for name, length in zip(ref["muscles"], pose["lengths"], strict=True):
+            m = km.muscle_index(name)
+            worst_l = max(worst_l, abs(length - lengths[0, m]))
             for c in km.spanned(m):
-                r = mu.computeMomentArm(state, coords.get(km.coordinate_names[c]))
+                # a pair missing from the reference: musdisc's spanned set changed; regenerate
+                r = pose["moment_arms"][arms[name, km.coordinate_names[c]]]
                 worst_r = max(worst_r, abs(r - ma[0, m, c]))
                 n += 1
     assert n > 50
