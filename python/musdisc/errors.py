@@ -109,6 +109,11 @@ class UnknownNameError(InputError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class UnrepresentedComponentError(InputError):
+    """A model component that changes a result and that musdisc does not represent (a wrap
+    object type, a constraint); the message names it and what it affects."""
+
+
 class UnitsError(InputError):
     """Coordinates whose size is implausible for the declared units (a femur 400 m long)."""
 
@@ -172,5 +177,6 @@ __all__ = [
     "TooFewPointsError",
     "UnitsError",
     "UnknownNameError",
+    "UnrepresentedComponentError",
     "ZeroLengthLineError",
 ]

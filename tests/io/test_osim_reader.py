@@ -409,11 +409,10 @@ HAND_MODEL = """<?xml version="1.0" encoding="UTF-8" ?>
 </OpenSimDocument>
 """
 
+# the WrapSphere is represented (it lies far from the path) and the coupler is not enforced, so
+# neither is warned about; what is left changes no path and no coordinate's motion
 HAND_WARNINGS = [
-    "wrap object WrapSphere 'far_sphere' on body 'b2'",
     "force CoordinateActuator 'act'",
-    "muscle 'm_conditional' wraps over 'far_sphere'",
-    "constraint CoordinateCouplerConstraint 'coupler'",
     "contact geometry ContactHalfSpace 'floor'",
 ]
 
@@ -555,7 +554,9 @@ def transform(x) -> np.ndarray:
 def test_plain_json_with_the_documented_keys(key):
     md = read_osim(model_path(key))
     assert json.loads(json.dumps(md)) == md
-    assert set(md) == {"name", "source", "gravity", "bodies", "coordinates", "joints", "muscles", "warnings"}
+    assert set(md) == {"name", "source", "gravity", "bodies", "coordinates", "joints", "muscles", "couplers",
+                       "wrapping", "warnings", "unrepresented"}
+    assert md["wrapping"] == "opensim" and md["unrepresented"] == []
     assert md["bodies"][0] == {"name": "ground", "mass": 0.0, "com": [0.0] * 3, "inertia": [0.0] * 6}
     for b in md["bodies"]:
         assert set(b) == {"name", "mass", "com", "inertia"} and len(b["com"]) == 3 and len(b["inertia"]) == 6
@@ -729,6 +730,12 @@ def test_hand_model_details(hand_path):
     assert [c["name"] for c in md["coordinates"]][:3] == ["c_a", "c_b", "c_c"]
     assert coords["c_b"]["motion_type"] == "rotational"  # LinearFunction of slope -1
     assert coords["c_c"]["motion_type"] == "coupled"  # a polynomial only
+    # the PathWrap over the (represented) sphere, and no coupler: it is not enforced
+    m = next(m for m in md["muscles"] if m["name"] == "m_conditional")
+    assert [(w["name"], w["type"], w["radius"], w["method"], w["range"]) for w in m["wraps"]] == [
+        ("far_sphere", "WrapSphere", 0.001, "hybrid", [-1, -1])
+    ]
+    assert md["couplers"] == []
     assert coords["ball_y"]["locked"] and coords["c_c"]["clamped"]
     pin = next(j for j in md["joints"] if j["type"] == "PinJoint")
     # b1_tilted is an offset frame on the offset frame b1_base: composed into one offset of b1

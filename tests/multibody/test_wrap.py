@@ -21,6 +21,7 @@ def _model(theta_axis=(0.0, 0.0, 1.0), tilt=0.0) -> dict:
     return {
         "name": "wrap_test",
         "gravity": [0, -9.81, 0],
+        "wrapping": "geodesic",
         "bodies": [
             {"name": "ground", "mass": 0.0, "com": [0, 0, 0], "inertia": [0] * 6},
             {"name": "link", "mass": 1.0, "com": [0, -0.2, 0], "inertia": [0.01, 0.01, 0.01, 0, 0, 0]},
@@ -180,6 +181,8 @@ def test_wraps_round_trip_through_osim_files(tmp_path):
     )
     back = read_osim(tmp_path / "m.osim")
     assert [w["name"] for w in back["muscles"][0]["wraps"]] == ["cyl"]
+    assert back["wrapping"] == "opensim"  # a file's default; the geodesic is an option
+    back["wrapping"] = "geodesic"
     q = np.linspace(-1.2, 1.2, 13)[:, None]
     a, ra = KinematicModel(md).lengths_and_moment_arms(q)
     b, rb = KinematicModel(back).lengths_and_moment_arms(q)

@@ -218,17 +218,21 @@ def run_matched(
     *,
     reserves: float | None = None,
     lower_activation: float | None = None,
+    wrapping: str | None = None,
 ) -> MatchedGait:
     """Static optimisation and contact forces of the cadaver ``model`` (a .osim path or a read
     model dict with the same coordinates as ``match``) over the matched trial. Muscle activations
     are bounded as OpenSim bounds them (:func:`musdisc.gait.pipeline.muscle_control_bounds`: 0.01 for a
-    Thelen or Millard muscle), or from ``lower_activation`` (e.g. 0: ideal force generators) to 1."""
+    Thelen or Millard muscle), or from ``lower_activation`` (e.g. 0: ideal force generators) to 1.
+    ``wrapping`` ("opensim" or "geodesic") overrides the model's wrapping algorithm."""
     import time
 
     from musdisc.gait.pipeline import muscle_control_bounds
     from musdisc.io.osim.reader import read_osim
 
     md = read_osim(model) if not isinstance(model, dict) else model
+    if wrapping is not None:
+        md = {**md, "wrapping": wrapping}
     km = KinematicModel(md, source=str(model) if not isinstance(model, dict) else md.get("source", ""))
     if km.coordinate_names != match.coordinates:
         raise InputError(

@@ -59,10 +59,17 @@ class KinematicModel:
         self.ranges = np.array([c["range"] for c in model["coordinates"]], dtype=float)
 
     @classmethod
-    def from_osim(cls, path: str | Path) -> KinematicModel:
+    def from_osim(
+        cls, path: str | Path, *, wrapping: str | None = None, allow_unrepresented: bool = False
+    ) -> KinematicModel:
+        """The model of an OpenSim file; ``wrapping`` "opensim" (the file's default: OpenSim's
+        algorithms) or "geodesic" (the exact shortest path over cylinders)."""
         from musdisc.io.osim.reader import read_osim
 
-        return cls(read_osim(path), source=str(path))
+        model = read_osim(path, allow_unrepresented=allow_unrepresented)
+        if wrapping is not None:
+            model["wrapping"] = wrapping
+        return cls(model, source=str(path))
 
     @property
     def default_pose(self) -> np.ndarray:

@@ -224,6 +224,9 @@ def tlem2_model(dataset: Dataset | None = None, folder=None) -> KinematicModel:
         "joints": joints,
         "muscles": [],
         "wrap_objects": wraps,
+        # the thesis's TLEM cylinders are infinite: musdisc's exact shortest path over them, as
+        # validated for this model (OpenSim's WrapCylinder on the written file is <= 0.4% longer)
+        "wrapping": "geodesic",
         "notes": notes,
     }
     return KinematicModel(model, source=f"TLEM 2.0 landmark-built model ({folder})")

@@ -861,7 +861,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
         # ideal force generators from zero activation (the chapter's static optimisation): the
         # 1% minimum activation OpenSim imposes on a Thelen muscle would add 1% of PCSA x 1 N/mm^2
         # on every line (about 1.5 body weights of TLEM's 68 kN in all)
-        r = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0)
+        r = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0, wrapping="geodesic")
         gait_s[name] = time.perf_counter() - t
         curves[name] = r.contact_BW
         rows.append(
@@ -918,7 +918,9 @@ def _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, le
             ]
             path = Path(tmp) / f"{name}.osim"
             write_discretised_osim(base, path, dm, notes="no wrapping")
-            curves[name] = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0).contact_BW
+            curves[name] = run_matched(
+                path, match, reserves=cfg.reserves, lower_activation=0.0, wrapping="geodesic"
+            ).contact_BW
             if k == 0:
                 out["hip_flexor_moment_arms_mm"] = _hip_flexor_arms(path)
     out.update(_joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct))
@@ -956,7 +958,7 @@ def _hip_flexor_arms(path: Path) -> dict:
     discusses them (with and without TLEM's wrapping cylinders)."""
     from musdisc.multibody.kinematics import KinematicModel
 
-    km = KinematicModel.from_osim(path)
+    km = KinematicModel.from_osim(path, wrapping="geodesic")
     c = km.coordinate_index("hip_flexion_r")
     q = np.zeros((2, len(km.coordinate_names)))
     q[1, c] = np.radians(-20.0)

@@ -4,7 +4,7 @@
 use musdisc_core::multibody::{kinematics::lengths_and_moment_arms, Model};
 
 const MODEL: &str = r#"{
-  "name": "wrap", "gravity": [0, -9.81, 0],
+  "name": "wrap", "gravity": [0, -9.81, 0], "wrapping": "geodesic",
   "bodies": [{"name": "ground", "mass": 0, "com": [0,0,0], "inertia": [0,0,0,0,0,0]},
              {"name": "link", "mass": 1, "com": [0,-0.2,0], "inertia": [0.01,0.01,0.01,0,0,0]}],
   "coordinates": [{"name": "q", "joint": 0, "default": 0, "range": [-1.5, 1.5], "locked": false,

@@ -97,13 +97,21 @@ Muscles
     parses as one, else as its text (``"true"``). ``pennation_angle`` is
     ``pennation_angle_at_optimal``.
 
-    ``wraps`` (present when the path has any): the WrapCylinders of its ``<PathWrapSet>`` in
-    order, ``{"name", "body", "offset": {"translation", "orientation"} (the cylinder frame in the
-    body: ``translation`` and ``xyz_body_rotation``; the axis is its z), "radius", "length"}``.
-    musdisc wraps the first segment of the path that passes through the (infinite) cylinder over
-    the shorter side, along the exact shortest path (Rust ``musdisc_core::wrap``); ``length`` is
-    kept but not used. OpenSim 4.6's WrapCylinder spiral on the same file is slightly longer (up
-    to 0.4% of the length on TLEM's cylinders, tested), never shorter.
+    ``wraps`` (present when the path has any): its PathWraps in order, each the wrap object
+    ``{"name", "type": "WrapCylinder"|"WrapSphere"|"WrapEllipsoid"|"WrapTorus", "body", "offset":
+    {"translation", "orientation"} (the object's frame in the body: ``translation`` and
+    ``xyz_body_rotation``), "quadrant" (as in the file: "all", "+x", "-y", ...), "active"}`` with
+    its dimensions (``radius`` and ``length`` of a cylinder, ``radius`` of a sphere,
+    ``dimensions`` of an ellipsoid, ``inner_radius`` and ``outer_radius`` of a torus; OpenSim's
+    defaults when absent) and the PathWrap's ``method`` ("hybrid", "midpoint", "axial") and
+    ``range`` ([start, end], 1-based path points, -1 for the ends). The Rust core wraps them as
+    OpenSim 4.6 does (``"wrapping": "opensim"``, the default) or, for cylinders, along the exact
+    shortest path (``"geodesic"``).
+
+    ``couplers``: the enforced CoordinateCouplerConstraints, ``{"name", "dependent": coordinate
+    index, "independent": [index], "function", "scale"}``: the dependent coordinate is
+    ``scale * function(independent)`` wherever a pose is set, and moment arms about the
+    independent coordinate include its share (as OpenSim's ``computeMomentArm``).
 
     ``points``, in path order: ``{"name", "type": "fixed"|"conditional"|"moving", "body": base
     body index, "frame_offset": {"translation", "orientation"} when the point's
@@ -118,13 +126,15 @@ Muscles
     (it sets it to NaN) and is given here as in the file, or zeros. The path length is the sum
     of the distances between consecutive active points in ground.
 
-Warnings
-    Components that are not represented are listed in ``warnings`` and each emitted as an
-    :class:`OpenSimWarning` (a ``UserWarning``; ``warnings.simplefilter("ignore",
-    OpenSimWarning)`` silences them): wrap objects other than active WrapCylinders of quadrant
-    "all", wraps over part of a path (a ``range``), constraints (CoordinateCouplerConstraint,
-    ...), forces other than muscles, contact geometry, controllers, probes, other components,
-    prescribed coordinates.
+Warnings and refusals
+    A component that changes a muscle path or a coordinate's motion and that musdisc does not
+    represent (a path over a wrap object of another type, a constraint other than a coupler of one
+    coordinate) is an :class:`~musdisc.errors.UnrepresentedComponentError` naming it, unless
+    ``allow_unrepresented=True`` (then a warning, and the model's ``unrepresented`` lists it so
+    that outputs can be marked). Components that change no path and no coordinate's motion
+    (forces other than muscles, contact geometry, controllers, probes, other components,
+    prescribed coordinates) are listed in ``warnings`` and each emitted as an
+    :class:`OpenSimWarning` (``warnings.simplefilter("ignore", OpenSimWarning)`` silences them).
     Markers and display geometry are ignored silently.
 
 Errors
@@ -147,7 +157,7 @@ from typing import Any
 
 import numpy as np
 
-from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning
+from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning, UnrepresentedComponentError
 from musdisc.io._xml import Node, parse_xml, xml_bool
 
 __all__ = ["FUNCTION_TYPES", "JOINT_TYPES", "read_osim"]
@@ -204,6 +214,9 @@ _SET_NAMES = {
     "ComponentSet": "componentset",
     "ProbeSet": "probeset",
 }
+#: the quadrant names OpenSim 4.6 accepts (WrapObject::extendFinalizeFromProperties)
+_QUADRANTS = ("all", "ALL", "All", "Unassigned", "-x", "-X", "x", "+x", "X", "+X", "-y", "-Y", "y", "+y",
+              "Y", "+Y", "-z", "-Z", "z", "+z", "Z", "+Z")
 # Model children that are data, not components, and ignored silently
 _SILENT = {"MarkerSet", "credits", "publications", "length_units", "force_units", "gravity",
            "defaults", "assembly_accuracy", "Ground", "BodySet", "JointSet", "ForceSet"}
@@ -213,10 +226,14 @@ _SILENT = {"MarkerSet", "credits", "publications", "length_units", "force_units"
 
 
 class _Reader:
-    def __init__(self, path: Path, source: str) -> None:
+    def __init__(self, path: Path, source: str, allow_unrepresented: bool = False) -> None:
         self.path = path
         self.source = source
+        self.allow_unrepresented = allow_unrepresented
         self.warnings: list[str] = []
+        self.unrepresented_components: list[str] = []
+        self.unknown_wraps: dict[str, str] = {}
+        self.coordinate_names: list[str] = []
 
     # ---- small helpers
     def err(self, node: Node, what: str) -> MalformedFileError:
@@ -249,6 +266,64 @@ class _Reader:
 
     def warn(self, message: str) -> None:
         self.warnings.append(message)
+
+    def unrepresented(self, message: str) -> None:
+        """A component that changes a muscle path or a coordinate's motion and that musdisc does
+        not represent: an error unless the caller allows it (then a warning, and listed in the
+        model's ``unrepresented``)."""
+        if not self.allow_unrepresented:
+            raise UnrepresentedComponentError(
+                f"{self.path}: {message}. musdisc would give wrong numbers for what it affects; "
+                "remove the component, or pass --allow-unrepresented (read_osim(..., "
+                "allow_unrepresented=True)) to go on with it marked in every output"
+            )
+        self.unrepresented_components.append(message)
+        self.warn(message + " (allowed: results that depend on it are marked)")
+
+    def text_of(self, node: Node, tag: str) -> str:
+        c = node.child(tag)
+        return (c.text or "").strip() if c is not None else ""
+
+    def read_constraints(self) -> list[dict]:
+        """CoordinateCouplerConstraints become couplers (the dependent coordinate = scale x
+        function of the independent one); other enforced constraints are not represented."""
+        couplers: list[dict] = []
+        cs = self.model.child("ConstraintSet")
+        for c in cs.objects() if cs is not None else []:
+            enforced = self.prop_bool(c, "isEnforced", True)
+            if c.child("isDisabled") is not None and self.prop_bool(c, "isDisabled", False):
+                enforced = False
+            if not enforced:
+                continue
+            if c.tag != "CoordinateCouplerConstraint":
+                self.unrepresented(f"constraint {c.tag} {c.name!r} (line {c.line}) is not represented")
+                continue
+            dep = self.text_of(c, "dependent_coordinate_name")
+            ind = self.text_of(c, "independent_coordinate_names").split()
+            for name in [dep, *ind]:
+                if name not in self.coordinate_names:
+                    raise self.err(
+                        c, f"coordinate {name!r} is not a coordinate of the model; fix the coupler's "
+                        "dependent_coordinate_name / independent_coordinate_names"
+                    )
+            fn = c.child("coupled_coordinates_function")
+            func = self.inner_function(fn, f"coupler {c.name!r}") if fn is not None else None
+            if func is None:
+                raise self.err(c, "has no coupled_coordinates_function; give the coupler its function")
+            if len(ind) != 1:
+                self.unrepresented(
+                    f"constraint CoordinateCouplerConstraint {c.name!r} couples {dep!r} to {len(ind)} "
+                    "coordinates; only couplers of one coordinate are represented"
+                )
+                continue
+            couplers.append({
+                "name": c.name,
+                "dependent": self.coordinate_names.index(dep),
+                "independent": [self.coordinate_names.index(ind[0])],
+                "function": func,
+                "scale": self.prop_float(c, "scale_factor", 1.0),
+            })
+        return couplers
 
     # ---- component paths
     def comp_path(self, node: Node) -> str:
@@ -363,7 +438,18 @@ class _Reader:
         joint_set = model.child("JointSet")
         self.joints_xml = joint_set.objects() if joint_set is not None else []
         joints, coordinates = self.read_joints()
+        self.coordinate_names = [c["name"] for c in coordinates]
         muscles = self.read_muscles()
+        for m in muscles:
+            n = len(m["points"])
+            for w in m.get("wraps", []):
+                lo, hi = w["range"]
+                if (lo >= 1 and lo > n) or (hi >= 1 and hi > n) or (lo >= 1 and hi >= 1 and lo > hi):
+                    raise MalformedFileError(
+                        f"{self.path}: muscle {m['name']!r} wraps over {w['name']!r} with range {lo} {hi}, "
+                        f"outside its {n} path points; give 1-based point numbers (or -1 for the ends)"
+                    )
+        couplers = self.read_constraints()
         self.check_other_components()
         return {
             "name": model.name,
@@ -373,7 +459,10 @@ class _Reader:
             "coordinates": coordinates,
             "joints": joints,
             "muscles": muscles,
+            "couplers": couplers,
+            "wrapping": "opensim",
             "warnings": self.warnings,
+            "unrepresented": self.unrepresented_components,
         }
 
     def collect_bodies(self) -> list[Node]:
@@ -404,29 +493,49 @@ class _Reader:
         return nodes
 
     def read_wraps(self, body: Node, index: int) -> None:
-        """WrapCylinders (quadrant "all", active) become wrap specs; other wrap objects are warned
-        about and left out."""
+        """Every wrap object of ``body`` (WrapCylinder, WrapSphere, WrapEllipsoid, WrapTorus)
+        becomes a wrap spec; other wrap objects are remembered as not represented (an error if a
+        path wraps over one)."""
         ws = body.child("WrapObjectSet")
         for w in ws.objects() if ws is not None else []:
-            qn, an = w.child("quadrant"), w.child("active")
+            qn = w.child("quadrant")
             quadrant = (qn.text or "all").strip() if qn is not None else "all"
-            active = an is None or (an.text or "true").strip().lower() == "true"
-            if w.tag != "WrapCylinder" or quadrant.lower() not in ("all", "") or not active:
-                self.warn(
-                    f"wrap object {w.tag} {w.name!r} on body {body.name!r} is not represented (only active "
-                    "WrapCylinders with quadrant all are; paths are straight past it)"
-                )
-                continue
-            self.wraps[w.name] = {
+            spec: dict = {
                 "name": w.name,
+                "type": w.tag,
                 "body": index,
                 "offset": {
                     "translation": self.prop_floats(w, "translation", [0.0] * 3, 3),
                     "orientation": self.prop_floats(w, "xyz_body_rotation", [0.0] * 3, 3),
                 },
-                "radius": self.prop_float(w, "radius", None),
-                "length": self.prop_float(w, "length", 1.0),
+                "quadrant": "all" if quadrant in ("", "Unassigned") else quadrant,
+                "active": self.prop_bool(w, "active", True),
             }
+            if w.tag == "WrapCylinder":
+                spec["radius"] = self.prop_float(w, "radius", 1.0)
+                spec["length"] = self.prop_float(w, "length", 1.0)
+            elif w.tag == "WrapSphere":
+                spec["radius"] = self.prop_float(w, "radius", 0.05)
+            elif w.tag == "WrapEllipsoid":
+                spec["dimensions"] = self.prop_floats(w, "dimensions", [0.05] * 3, 3)
+            elif w.tag == "WrapTorus":
+                spec["inner_radius"] = self.prop_float(w, "inner_radius", 0.01)
+                spec["outer_radius"] = self.prop_float(w, "outer_radius", 0.05)
+            else:
+                self.unknown_wraps[w.name] = f"{w.tag} {w.name!r} on body {body.name!r} (line {w.line})"
+                continue
+            if quadrant not in _QUADRANTS:
+                raise self.err(w, f"quadrant {quadrant!r} is not one of {', '.join(_QUADRANTS)}")
+            for key in ("radius", "length", "inner_radius", "outer_radius", "dimensions"):
+                values = spec.get(key)
+                for v in values if isinstance(values, list) else [] if values is None else [values]:
+                    if not v > 0:
+                        raise self.err(
+                            w, f"{key} {spec[key]} must be positive (metres); fix the wrap object"
+                        )
+            if w.name in self.wraps:
+                raise self.err(w, f"a second wrap object named {w.name!r}; wrap object names must be unique")
+            self.wraps[w.name] = spec
 
     def collect_frames(self) -> dict[str, _Frame]:
         frames: dict[str, _Frame] = {"/" + self.ground_name: _Frame(0, None, None)}
@@ -662,17 +771,31 @@ class _Reader:
         for w in pws.objects() if pws is not None else []:
             wrap = w.child("wrap_object")
             name = (wrap.text or "").strip() if wrap is not None else ""
-            rng = w.child("range")
-            whole = rng is None or [int(float(x)) for x in (rng.text or "-1 -1").split()] == [-1, -1]
-            spec = self.wraps.get(name)
-            if spec is None or not whole:
-                self.warn(
-                    f"muscle {f.name!r} wraps over {name or w.name!r}: not represented"
-                    + ("" if whole else " (a wrap over part of the path, range set)")
-                    + "; its length here is the straight-line path through its points"
+            if name in self.unknown_wraps:
+                self.unrepresented(
+                    f"muscle {f.name!r} wraps over {self.unknown_wraps[name]}, a wrap object musdisc "
+                    "does not represent; its path there would be straight"
                 )
                 continue
-            wraps.append(spec)
+            spec = self.wraps.get(name)
+            if spec is None:
+                known = ", ".join(sorted(self.wraps)[:12]) or "none"
+                raise self.err(
+                    w, f"wraps over {name!r}, which is no wrap object of the model (known: {known}); "
+                    "fix the PathWrap's wrap_object"
+                )
+            method = (self.text_of(w, "method") or "hybrid").lower()
+            if method not in ("hybrid", "midpoint", "axial", "unassigned"):
+                raise self.err(w, f"method {method!r}: use hybrid, midpoint or axial")
+            rng = w.child("range")
+            try:
+                lo, hi = ([int(float(x)) for x in rng.text.split()] if rng is not None and rng.text
+                          else [-1, -1])
+            except ValueError:
+                text = rng.text if rng is not None else ""
+                raise self.err(w, f"range {text!r}: expected two integers") from None
+            method = "hybrid" if method == "unassigned" else method
+            wraps.append({**spec, "method": method, "range": [lo, hi]})
         if wraps:
             out["wraps"] = wraps
         pps = gp.child("PathPointSet")
@@ -733,8 +856,10 @@ class _Reader:
         for c in self.model.children:
             if c.tag in _SILENT:
                 continue
-            if c.tag in ("ConstraintSet", "ContactGeometrySet", "ControllerSet", "ProbeSet", "ComponentSet"):
-                what = {"ConstraintSet": "constraint", "ContactGeometrySet": "contact geometry",
+            if c.tag == "ConstraintSet":
+                continue  # read_constraints
+            if c.tag in ("ContactGeometrySet", "ControllerSet", "ProbeSet", "ComponentSet"):
+                what = {"ContactGeometrySet": "contact geometry",
                         "ControllerSet": "controller", "ProbeSet": "probe",
                         "ComponentSet": "component"}[c.tag]
                 for o in c.objects():
@@ -824,7 +949,7 @@ def _xyz_angles(r: np.ndarray) -> list[float]:
     return [a, b, c]
 
 
-def read_osim(path: str | Path) -> dict:
+def read_osim(path: str | Path, *, allow_unrepresented: bool = False) -> dict:
     """Read an OpenSim 4 model file into the plain dict described in this module's docstring.
 
     Components that are not represented are listed in ``["warnings"]`` and emitted as
@@ -833,7 +958,7 @@ def read_osim(path: str | Path) -> dict:
     p = Path(path)
     if not p.is_file():
         raise MissingFileError(f"OpenSim model {p} does not exist; check the path")
-    reader = _Reader(p, str(path))
+    reader = _Reader(p, str(path), allow_unrepresented)
     model = reader.read(parse_xml(p.read_bytes(), p))
     for w in model["warnings"]:
         warnings.warn(f"{p}: {w}", OpenSimWarning, stacklevel=2)

@@ -8,9 +8,10 @@
 //! the parent (F) frame. Path points: fixed, conditional (active while their coordinate is within
 //! its range, widened by 1e-5 as OpenSim does) and moving (location components are functions of
 //! their coordinates clamped to the coordinates' ranges, as OpenSim evaluates them).
-use super::model::{Joint, Model, PointKind, Wrap};
+use super::model::{Joint, Model, PointKind, Wrap, Wrapping};
+use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
-use crate::geom::{homogeneous, skew, P3};
+use crate::geom::{homogeneous, rigid_inverse, skew, P3};
 use nalgebra::{Matrix3, Matrix4, Rotation3, Unit};
 use rayon::prelude::*;
 
@@ -27,9 +28,24 @@ pub struct Workspace {
     dpts: Vec<P3>,
     /// body of each active point (tangent points of wraps included)
     bodies: Vec<usize>,
-    /// path length beyond the sum of the point-to-point distances (helical arcs minus chords)
+    /// for each active point, its index among the path's points, or `NOT_A_PATH_POINT` for a
+    /// wrap's tangent point
+    orig: Vec<usize>,
+    /// for each active point, the index of the path's wrap it is a tangent point of, or `NO_WRAP`
+    wrap_of: Vec<usize>,
+    /// length over the surface of each wrap of the path (m), for its inserted tangent points
+    wrap_len: Vec<f64>,
+    /// path length beyond the sum of the point-to-point distances (arcs minus chords)
     extra: f64,
+    /// the pose with the couplers applied
+    pub(crate) q: Vec<f64>,
 }
+
+const NOT_A_PATH_POINT: usize = usize::MAX;
+const NO_WRAP: usize = usize::MAX;
+/// OpenSim's GeometryPath stops iterating over several wrap objects when the length changes by
+/// less than this (m)
+const WRAP_LENGTH_TOLERANCE: f64 = 0.0005;
 
 impl Model {
     /// Joint transform X_FM and its derivatives with respect to its coordinates.
@@ -89,11 +105,18 @@ impl Model {
     /// Forward kinematics with derivatives into the workspace.
     pub(crate) fn forward(&self, q: &[f64], ws: &mut Workspace) {
         let (nb, nc) = (self.n_bodies(), self.n_coordinates());
+        ws.q.clear();
+        ws.q.extend_from_slice(q);
+        self.couple(&mut ws.q);
+        let q = &ws.q;
         ws.xg.clear();
         ws.xg.resize(nb, Matrix4::identity());
         ws.dxg.clear();
         ws.dxg.resize(nb * nc, Matrix4::zeros());
         let mut d = Vec::new();
+        // a coupler's dependent coordinate moves with its independent one: the derivative of a
+        // transform with respect to the independent coordinate includes the dependent's share
+        let slopes = self.coupler_slopes(q);
         for j in &self.joints {
             let xfm = self.joint_transform(j, q, &mut d);
             let tail = j.x_po * xfm * j.x_co_inv; // parent body -> child body
@@ -104,7 +127,13 @@ impl Model {
             }
             let head = xp * j.x_po;
             for (c, dm) in &d {
-                ws.dxg[j.child * nc + c] += head * dm * j.x_co_inv;
+                let dx = head * dm * j.x_co_inv;
+                ws.dxg[j.child * nc + c] += dx;
+                for &(dep, ind, slope) in &slopes {
+                    if dep == *c {
+                        ws.dxg[j.child * nc + ind] += dx * slope;
+                    }
+                }
             }
         }
     }
@@ -115,21 +144,25 @@ impl Model {
         ws.xg.clone()
     }
 
-    /// Active path points of muscle m in ground, and their derivatives (dense over coordinates).
-    fn path_points(&self, m: usize, q: &[f64], ws: &mut Workspace) {
+    /// Active path points of muscle m in ground, and their derivatives (dense over coordinates),
+    /// wrapped over the path's wrap objects; forward kinematics already in the workspace.
+    fn path_points(&self, m: usize, ws: &mut Workspace) {
         let nc = self.n_coordinates();
         ws.pts.clear();
         ws.dpts.clear();
         ws.bodies.clear();
+        ws.orig.clear();
+        ws.wrap_of.clear();
         ws.extra = 0.0;
-        for p in &self.paths[m].points {
+        let slopes = self.coupler_slopes(&ws.q);
+        for (index, p) in self.paths[m].points.iter().enumerate() {
             let mut loc = p.location;
             let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
             match &p.kind {
                 PointKind::Fixed => {}
                 PointKind::Conditional { coord, range } => {
                     // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
-                    let v = q[*coord];
+                    let v = ws.q[*coord];
                     if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
                         continue;
                     }
@@ -143,7 +176,7 @@ impl Model {
                                 (0.0, false)
                             } else {
                                 let [lo, hi] = self.spec.coordinates[*c].range;
-                                (q[*c].clamp(lo, hi), q[*c] >= lo && q[*c] <= hi)
+                                (ws.q[*c].clamp(lo, hi), ws.q[*c] >= lo && ws.q[*c] <= hi)
                             };
                             let (v, dv) = func.eval(x);
                             loc[k] = v;
@@ -159,6 +192,8 @@ impl Model {
             let pg = (xb * h).xyz();
             ws.pts.push(pg);
             ws.bodies.push(p.body);
+            ws.orig.push(index);
+            ws.wrap_of.push(NO_WRAP);
             let base = ws.dpts.len();
             ws.dpts.resize(base + nc, P3::zeros());
             for &c in &self.body_deps[p.body] {
@@ -168,47 +203,223 @@ impl Model {
             for (k, dl) in dloc.iter().enumerate() {
                 if let Some((c, dv)) = dl {
                     ws.dpts[base + c] += r.column(k) * *dv;
+                    for &(dep, ind, slope) in &slopes {
+                        if dep == *c {
+                            ws.dpts[base + ind] += r.column(k) * (*dv * slope);
+                        }
+                    }
                 }
             }
         }
-        for w in &self.paths[m].wraps {
-            self.apply_wrap(w, ws);
+        match self.wrapping {
+            Wrapping::Geodesic => {
+                for w in &self.paths[m].wraps {
+                    self.apply_geodesic(w, ws);
+                }
+            }
+            Wrapping::OpenSim => self.apply_wraps(m, ws),
         }
     }
 
-    /// Wraps the first segment of the current path that passes through the cylinder: its two
-    /// tangent points are inserted as points fixed to the cylinder's body (with their
-    /// derivatives as such: by the envelope theorem, the first derivative of the shortest path
-    /// is that of the path with its tangent points held fixed on the surface), and the helical
-    /// arc minus its chord goes to `ws.extra`.
-    fn apply_wrap(&self, w: &Wrap, ws: &mut Workspace) {
+    /// Inserts the tangent points r1, r2 (in the wrap body's frame) of wrap `k` of the path
+    /// before point `at`, as points fixed to the wrap's body, with `length` over the surface.
+    fn insert_tangent_points(
+        &self,
+        w: &Wrap,
+        k: usize,
+        at: usize,
+        r: [P3; 2],
+        length: f64,
+        ws: &mut Workspace,
+    ) {
         let nc = self.n_coordinates();
-        let to_cyl = w.inverse
-            * ws.xg[w.body]
-                .try_inverse()
-                .unwrap_or_else(Matrix4::identity);
+        let xb = ws.xg[w.body];
+        let (h1, h2) = (r[0].push(1.0), r[1].push(1.0));
+        let mut d = vec![P3::zeros(); 2 * nc];
+        for &c in &self.body_deps[w.body] {
+            let dx = ws.dxg[w.body * nc + c];
+            d[c] = (dx * h1).xyz();
+            d[nc + c] = (dx * h2).xyz();
+        }
+        ws.pts.splice(at..at, [(xb * h1).xyz(), (xb * h2).xyz()]);
+        ws.bodies.splice(at..at, [w.body, w.body]);
+        ws.orig.splice(at..at, [NOT_A_PATH_POINT, NOT_A_PATH_POINT]);
+        ws.wrap_of.splice(at..at, [k, k]);
+        ws.dpts.splice(at * nc..at * nc, d);
+        ws.wrap_len[k] = length;
+    }
+
+    /// Removes the tangent points of wrap `k` from the current path, if it has them.
+    fn remove_tangent_points(&self, k: usize, ws: &mut Workspace) {
+        let nc = self.n_coordinates();
+        if let Some(at) = ws.wrap_of.iter().position(|&w| w == k) {
+            ws.pts.drain(at..at + 2);
+            ws.bodies.drain(at..at + 2);
+            ws.orig.drain(at..at + 2);
+            ws.wrap_of.drain(at..at + 2);
+            ws.dpts.drain(at * nc..(at + 2) * nc);
+        }
+    }
+
+    /// Length of the current path: the distances between consecutive points, except between the
+    /// two tangent points of a wrap, where the length over the surface counts (OpenSim's
+    /// `calcLengthAfterPathComputation`).
+    fn current_length(&self, m: usize, ws: &Workspace) -> f64 {
+        let wraps = &self.paths[m].wraps;
+        let mut len = 0.0;
+        for k in 1..ws.pts.len() {
+            let (a, b) = (ws.wrap_of[k - 1], ws.wrap_of[k]);
+            if a != NO_WRAP && b != NO_WRAP && wraps[a].object_id == wraps[b].object_id {
+                if a == b {
+                    len += ws.wrap_len[b];
+                }
+            } else {
+                len += (ws.pts[k] - ws.pts[k - 1]).norm();
+            }
+        }
+        len
+    }
+
+    /// OpenSim 4.6's `GeometryPath::applyWrapObjects`: each wrap of the path in turn (up to 8
+    /// passes over several wraps, until the length changes by less than 0.5 mm) wraps the segment
+    /// of its range that intersects it (a mandatory wrap) or else the one whose length grows
+    /// least; its tangent points are inserted as points fixed to its body. Each pose starts from
+    /// no previous wrap, so results do not depend on the order poses are evaluated in.
+    fn apply_wraps(&self, m: usize, ws: &mut Workspace) {
+        let wraps = &self.paths[m].wraps;
+        let n = wraps.len();
+        if n == 0 {
+            return;
+        }
+        ws.wrap_len.clear();
+        ws.wrap_len.resize(n, 0.0);
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut previous = vec![WrapResult::reset(); n];
+        let mut results = vec![Action::NoWrap; n];
+        let max_iterations = if n < 2 { 1 } else { 8 };
+        let mut last_length = f64::INFINITY;
+        for kk in 0..max_iterations {
+            for i in 0..n {
+                let k = order[i];
+                let w = &wraps[k];
+                results[i] = Action::NoWrap;
+                self.remove_tangent_points(k, ws);
+                if !w.active {
+                    continue;
+                }
+                // the first and last active points of the wrap's range, in the current path
+                let in_range = |o: usize| o != NOT_A_PATH_POINT && o >= w.range.0 && o <= w.range.1;
+                let (Some(start), Some(end)) = (
+                    ws.orig.iter().position(|&o| in_range(o)),
+                    ws.orig.iter().rposition(|&o| in_range(o)),
+                ) else {
+                    // no active point in the range: OpenSim stops wrapping the path here
+                    self.finish_wraps(m, ws);
+                    return;
+                };
+                let to_wrap = w.inverse * rigid_inverse(&ws.xg[w.body]);
+                let local = |p: &P3| (to_wrap * p.push(1.0)).xyz();
+                let mut best: Option<(usize, [P3; 2], f64)> = None;
+                let mut min_change = f64::INFINITY;
+                for pt1 in start..end {
+                    let pt2 = pt1 + 1;
+                    let (a, b) = (ws.wrap_of[pt1], ws.wrap_of[pt2]);
+                    if a != NO_WRAP && b != NO_WRAP && wraps[a].object_id == wraps[b].object_id {
+                        continue; // both tangent points of one wrap object
+                    }
+                    let (p1, p2) = (local(&ws.pts[pt1]), local(&ws.pts[pt2]));
+                    let (action, res, flag) =
+                        wrap::wrap_line(&w.object, w.method, &p1, &p2, &previous[k], n == 1);
+                    results[i] = action;
+                    if !matches!(action, Action::Wrapped | Action::MandatoryWrap) {
+                        continue;
+                    }
+                    // OpenSim converts the tangent points to the body frame only with its flag set
+                    let body = |r: &P3| {
+                        if flag {
+                            (w.frame * r.push(1.0)).xyz()
+                        } else {
+                            *r
+                        }
+                    };
+                    let (r1, r2) = (body(&res.r1), body(&res.r2));
+                    if action == Action::MandatoryWrap {
+                        best = Some((pt2, [r1, r2], res.wrap_path_length));
+                        previous[k] = res;
+                        break;
+                    }
+                    let xb = ws.xg[w.body];
+                    let (g1, g2) = ((xb * r1.push(1.0)).xyz(), (xb * r2.push(1.0)).xyz());
+                    let change = (ws.pts[pt1] - g1).norm()
+                        + res.wrap_path_length
+                        + (ws.pts[pt2] - g2).norm()
+                        - (ws.pts[pt2] - ws.pts[pt1]).norm();
+                    if change < min_change {
+                        min_change = change;
+                        best = Some((pt2, [r1, r2], res.wrap_path_length));
+                        previous[k] = res;
+                    }
+                }
+                match best {
+                    None => previous[k] = WrapResult::reset(),
+                    Some((at, r, length)) => self.insert_tangent_points(w, k, at, r, length, ws),
+                }
+            }
+            let length = self.current_length(m, ws);
+            if (length - last_length).abs() < WRAP_LENGTH_TOLERANCE {
+                break;
+            }
+            last_length = length;
+            if kk == 0
+                && n > 1
+                && results[0] == Action::NoWrap
+                && results[1] == Action::InsideRadius
+            {
+                order.swap(0, 1);
+                self.remove_tangent_points(0, ws);
+            }
+        }
+        self.finish_wraps(m, ws);
+    }
+
+    /// The surface lengths of the inserted wraps beyond their chords go to `ws.extra`.
+    fn finish_wraps(&self, m: usize, ws: &mut Workspace) {
+        let chords: f64 = (1..ws.pts.len())
+            .map(|k| (ws.pts[k] - ws.pts[k - 1]).norm())
+            .sum();
+        ws.extra = self.current_length(m, ws) - chords;
+    }
+
+    /// `wrapping = "geodesic"`: wraps the first segment of the current path that passes through
+    /// the (infinite) cylinder along the exact shortest path: its two tangent points are inserted
+    /// as points fixed to the cylinder's body (with their derivatives as such: by the envelope
+    /// theorem, the first derivative of the shortest path is that of the path with its tangent
+    /// points held fixed on the surface), and the helical arc minus its chord goes to `ws.extra`.
+    /// Wrap objects other than cylinders are ignored in this mode.
+    fn apply_geodesic(&self, w: &Wrap, ws: &mut Workspace) {
+        let wrap::Surface::Cylinder { radius, .. } = w.object.surface else {
+            return;
+        };
+        let to_cyl = w.inverse * rigid_inverse(&ws.xg[w.body]);
         let local = |p: &P3| (to_cyl * p.push(1.0)).xyz();
         for k in 1..ws.pts.len() {
-            let Some(wr) = super::wrap::geodesic::wrap_cylinder(
-                &local(&ws.pts[k - 1]),
-                &local(&ws.pts[k]),
-                w.radius,
-            ) else {
+            let Some(wr) =
+                wrap::geodesic::wrap_cylinder(&local(&ws.pts[k - 1]), &local(&ws.pts[k]), radius)
+            else {
                 continue;
             };
-            let xc = ws.xg[w.body] * w.frame;
-            let (h1, h2) = (wr.t1.push(1.0), wr.t2.push(1.0));
-            let (g1, g2) = ((xc * h1).xyz(), (xc * h2).xyz());
-            let mut d = vec![P3::zeros(); 2 * nc];
-            for &c in &self.body_deps[w.body] {
-                let dx = ws.dxg[w.body * nc + c] * w.frame;
-                d[c] = (dx * h1).xyz();
-                d[nc + c] = (dx * h2).xyz();
-            }
-            ws.extra += wr.arc - (g2 - g1).norm();
-            ws.pts.splice(k..k, [g1, g2]);
-            ws.bodies.splice(k..k, [w.body, w.body]);
-            ws.dpts.splice(k * nc..k * nc, d);
+            let (r1, r2) = (
+                (w.frame * wr.t1.push(1.0)).xyz(),
+                (w.frame * wr.t2.push(1.0)).xyz(),
+            );
+            let before = ws.extra;
+            ws.wrap_len.clear();
+            ws.wrap_len.push(0.0);
+            self.insert_tangent_points(w, 0, k, [r1, r2], wr.arc, ws);
+            // geodesic wraps are not tracked for removal: each wraps once, in order
+            ws.wrap_of[k] = NO_WRAP;
+            ws.wrap_of[k + 1] = NO_WRAP;
+            ws.extra = before + wr.arc - (ws.pts[k + 1] - ws.pts[k]).norm();
             return;
         }
     }
@@ -221,7 +432,8 @@ impl Model {
         q: &[f64],
         ws: &mut Workspace,
     ) -> Vec<(usize, P3)> {
-        self.path_points(m, q, ws);
+        let _ = q;
+        self.path_points(m, ws);
         ws.bodies
             .iter()
             .copied()
@@ -229,7 +441,10 @@ impl Model {
             .collect()
     }
 
-    /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc).
+    /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc), as
+    /// OpenSim's `computeMomentArm` defines it with coupled coordinates: about an independent
+    /// coordinate the dependent ones move with it; about a dependent coordinate, its independent
+    /// one moves by 1 / slope (Simbody's projection of a unit speed onto the constraint).
     pub fn length_and_moment_arms(
         &self,
         m: usize,
@@ -238,7 +453,8 @@ impl Model {
         ma: &mut [f64],
     ) -> f64 {
         let nc = self.n_coordinates();
-        self.path_points(m, q, ws);
+        let _ = q;
+        self.path_points(m, ws);
         ma.iter_mut().for_each(|v| *v = 0.0);
         let mut len = ws.extra;
         for k in 1..ws.pts.len() {
@@ -251,6 +467,12 @@ impl Model {
             let e = seg / l;
             for &c in &self.paths[m].spanned {
                 ma[c] -= e.dot(&(ws.dpts[k * nc + c] - ws.dpts[(k - 1) * nc + c]));
+            }
+        }
+        let spanned = &self.paths[m].spanned;
+        for (dep, ind, slope) in self.coupler_slopes(&ws.q) {
+            if spanned.contains(&dep) {
+                ma[dep] = ma[ind] / slope;
             }
         }
         len

@@ -9,6 +9,7 @@
 //! coordinates). The algorithms that evaluate a model are in [`super::kinematics`] and
 //! [`super::dynamics`].
 use super::functions::{Function, FunctionSpec};
+use super::wrap::{Method, Quadrant, Surface, WrapObject};
 use crate::error::KinematicsError;
 use crate::geom::{homogeneous, rigid_inverse, P3};
 use nalgebra::{Matrix4, Rotation3, Vector3};
@@ -130,15 +131,69 @@ pub struct MuscleSpec {
     pub wraps: Vec<WrapSpec>,
 }
 
-/// A wrapping cylinder fixed to `body`: its frame (`offset`: translation and body-fixed X-Y-Z
-/// rotation in the body frame) has the cylinder axis along z; radius in metres.
+/// A wrap object fixed to `body` that a path wraps over (one PathWrap of the path, in order):
+/// its frame (`offset`: translation and body-fixed X-Y-Z rotation in the body frame), its surface
+/// (`type` WrapCylinder, WrapSphere, WrapEllipsoid or WrapTorus with the dimensions that type has,
+/// metres), the `quadrant` it constrains the path to, whether it is `active`, the PathWrap's
+/// `method` and its `range` of path points (1-based over the path's points, -1 for the ends).
 #[derive(Debug, Clone, Deserialize)]
 pub struct WrapSpec {
     #[serde(default)]
     pub name: String,
     pub body: usize,
     pub offset: FrameSpec,
+    #[serde(rename = "type", default = "cylinder_type")]
+    pub kind: String,
+    #[serde(default)]
     pub radius: f64,
+    #[serde(default = "one")]
+    pub length: f64,
+    #[serde(default)]
+    pub dimensions: [f64; 3],
+    #[serde(default)]
+    pub inner_radius: f64,
+    #[serde(default)]
+    pub outer_radius: f64,
+    #[serde(default = "all_quadrants")]
+    pub quadrant: String,
+    #[serde(default = "yes")]
+    pub active: bool,
+    #[serde(default = "hybrid")]
+    pub method: String,
+    #[serde(default = "whole_path")]
+    pub range: [i64; 2],
+}
+
+fn cylinder_type() -> String {
+    "WrapCylinder".into()
+}
+fn one() -> f64 {
+    1.0
+}
+fn all_quadrants() -> String {
+    "all".into()
+}
+fn yes() -> bool {
+    true
+}
+fn hybrid() -> String {
+    "hybrid".into()
+}
+fn whole_path() -> [i64; 2] {
+    [-1, -1]
+}
+
+/// A CoordinateCouplerConstraint: the `dependent` coordinate equals `scale` x `function` of the
+/// `independent` one wherever a pose is set.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CouplerSpec {
+    #[serde(default)]
+    pub name: String,
+    pub dependent: usize,
+    pub independent: Vec<usize>,
+    pub function: FunctionSpec,
+    #[serde(default = "one")]
+    pub scale: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -152,6 +207,13 @@ pub struct ModelSpec {
     pub joints: Vec<JointSpec>,
     #[serde(default)]
     pub muscles: Vec<MuscleSpec>,
+    /// CoordinateCouplerConstraints, applied in order
+    #[serde(default)]
+    pub couplers: Vec<CouplerSpec>,
+    /// how paths wrap: "opensim" (default: OpenSim 4.6's algorithms) or "geodesic" (the exact
+    /// shortest path over cylinders)
+    #[serde(default)]
+    pub wrapping: String,
 }
 
 /// 4x4 homogeneous transform of an offset frame (translation, XYZ body-fixed Euler angles).
@@ -205,11 +267,32 @@ pub(super) struct Point {
 
 #[derive(Debug, Clone)]
 pub(super) struct Wrap {
+    /// the wrap object's index among the model's wrap objects (two PathWraps may share one)
+    pub(super) object_id: usize,
     pub(super) body: usize,
-    /// the cylinder frame in the body frame, and its inverse
+    /// the wrap object's frame in the body frame, and its inverse
     pub(super) frame: Matrix4<f64>,
     pub(super) inverse: Matrix4<f64>,
-    pub(super) radius: f64,
+    pub(super) object: WrapObject,
+    pub(super) method: Method,
+    pub(super) active: bool,
+    /// first and last path point (0-based, over every point of the path) it may wrap between
+    pub(super) range: (usize, usize),
+}
+
+/// How paths wrap (see [`ModelSpec::wrapping`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wrapping {
+    OpenSim,
+    Geodesic,
+}
+
+#[derive(Debug, Clone)]
+pub(super) struct Coupler {
+    pub(super) dependent: usize,
+    pub(super) independent: usize,
+    pub(super) f: Function,
+    pub(super) scale: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -225,8 +308,11 @@ pub struct Model {
     pub spec: ModelSpec,
     pub(super) joints: Vec<Joint>,
     pub(super) paths: Vec<Path>,
-    /// coordinates each body's pose depends on (sorted)
+    /// coordinates each body's pose depends on (sorted); an independent coordinate of a coupler
+    /// wherever its dependent coordinate is
     pub(super) body_deps: Vec<Vec<usize>>,
+    pub(super) couplers: Vec<Coupler>,
+    pub(super) wrapping: Wrapping,
 }
 
 fn kerr(joint: &str, reason: String) -> KinematicsError {
@@ -347,6 +433,40 @@ impl Model {
                 coords,
             });
         }
+        let mut couplers = Vec::with_capacity(spec.couplers.len());
+        for c in &spec.couplers {
+            idx(
+                &format!("dependent coordinate of coupler {:?}", c.name),
+                c.dependent,
+                nc,
+            )?;
+            let [independent] = c.independent[..] else {
+                return Err(kerr(
+                    &c.name,
+                    format!(
+                        "the coupler has {} independent coordinates; only couplers of one coordinate are supported",
+                        c.independent.len()
+                    ),
+                ));
+            };
+            idx(
+                &format!("independent coordinate of coupler {:?}", c.name),
+                independent,
+                nc,
+            )?;
+            if !c.scale.is_finite() {
+                return Err(kerr(
+                    &c.name,
+                    format!("the coupler's scale factor is {}", c.scale),
+                ));
+            }
+            couplers.push(Coupler {
+                dependent: c.dependent,
+                independent,
+                f: Function::from_spec(&c.function),
+                scale: c.scale,
+            });
+        }
         let mut body_deps: Vec<Vec<usize>> = vec![Vec::new(); nb];
         for j in &joints {
             let mut d = body_deps[j.parent].clone();
@@ -354,10 +474,25 @@ impl Model {
                 if !d.contains(&c) {
                     d.push(c);
                 }
+                for k in couplers.iter().filter(|k| k.dependent == c) {
+                    if !d.contains(&k.independent) {
+                        d.push(k.independent);
+                    }
+                }
             }
             d.sort_unstable();
             body_deps[j.child] = d;
         }
+        let wrapping = match spec.wrapping.as_str() {
+            "" | "opensim" => Wrapping::OpenSim,
+            "geodesic" => Wrapping::Geodesic,
+            other => {
+                return Err(KinematicsError::Json {
+                    message: format!("wrapping {other:?}: use \"opensim\" or \"geodesic\""),
+                })
+            }
+        };
+        let mut object_ids: Vec<(usize, String)> = Vec::new();
         let mut paths = Vec::with_capacity(spec.muscles.len());
         for m in &spec.muscles {
             let mut points = Vec::new();
@@ -429,22 +564,55 @@ impl Model {
                     w.body,
                     nb,
                 )?;
-                if !(w.radius > 0.0 && w.radius.is_finite()) {
+                let object = wrap_object(w).map_err(|reason| {
+                    kerr(&m.name, format!("wrap object {:?}: {reason}", w.name))
+                })?;
+                let method = match w.method.to_ascii_lowercase().as_str() {
+                    "hybrid" | "unassigned" => Method::Hybrid,
+                    "midpoint" => Method::Midpoint,
+                    "axial" => Method::Axial,
+                    other => {
+                        return Err(kerr(
+                            &m.name,
+                            format!(
+                                "wrap over {:?}: method {other:?}; use hybrid, midpoint or axial",
+                                w.name
+                            ),
+                        ))
+                    }
+                };
+                let n = m.points.len() as i64;
+                let (lo, hi) = (w.range[0], w.range[1]);
+                let start = if lo < 1 { 0 } else { lo - 1 };
+                let end = if hi < 1 { n - 1 } else { hi - 1 };
+                if start > end || end >= n {
                     return Err(kerr(
                         &m.name,
                         format!(
-                            "wrap {:?} has radius {} (must be positive)",
-                            w.name, w.radius
+                            "wrap over {:?}: range {lo} {hi} is outside the path's {n} points",
+                            w.name
                         ),
                     ));
                 }
+                let key = (w.body, w.name.clone());
+                let object_id = match object_ids.iter().position(|k| *k == key) {
+                    Some(i) => i,
+                    None => {
+                        object_ids.push(key);
+                        object_ids.len() - 1
+                    }
+                };
                 let frame = frame_matrix(&w.offset);
-                let inverse = frame.try_inverse().unwrap_or_else(Matrix4::identity);
+                let inverse = rigid_inverse(&frame);
                 wraps.push(Wrap {
+                    object_id,
                     body: w.body,
                     frame,
                     inverse,
-                    radius: w.radius,
+                    object,
+                    method,
+                    active: w.active,
+                    range: (start as usize, end as usize),
                 });
             }
             // spanned: coordinates that some but not all path bodies depend on, and those of
@@ -475,6 +643,8 @@ impl Model {
             joints,
             paths,
             body_deps,
+            couplers,
+            wrapping,
         })
     }
 
@@ -491,6 +661,32 @@ impl Model {
     pub fn spanned(&self, muscle: usize) -> &[usize] {
         &self.paths[muscle].spanned
     }
+    /// How this model's paths wrap.
+    pub fn wrapping(&self) -> Wrapping {
+        self.wrapping
+    }
+
+    /// The pose with every coupler's dependent coordinate set from its independent one.
+    pub fn couple(&self, q: &mut [f64]) {
+        for c in &self.couplers {
+            q[c.dependent] = c.scale * c.f.eval(q[c.independent]).0;
+        }
+    }
+
+    /// (dependent, independent, d dependent / d independent) of every coupler at pose q (coupled).
+    pub fn coupler_slopes(&self, q: &[f64]) -> Vec<(usize, usize, f64)> {
+        self.couplers
+            .iter()
+            .map(|c| {
+                (
+                    c.dependent,
+                    c.independent,
+                    c.scale * c.f.eval(q[c.independent]).1,
+                )
+            })
+            .collect()
+    }
+
     pub fn body_dependencies(&self, body: usize) -> &[usize] {
         &self.body_deps[body]
     }
@@ -517,4 +713,58 @@ impl Model {
             })
             .collect()
     }
+}
+
+/// The wrap object of a spec, its dimensions checked.
+fn wrap_object(w: &WrapSpec) -> Result<WrapObject, String> {
+    let positive = |what: &str, v: f64| -> Result<f64, String> {
+        if v > 0.0 && v.is_finite() {
+            Ok(v)
+        } else {
+            Err(format!(
+                "{what} is {v} (must be positive); fix it in the model file"
+            ))
+        }
+    };
+    let surface = match w.kind.as_str() {
+        "WrapCylinder" => Surface::Cylinder {
+            radius: positive("radius", w.radius)?,
+            length: positive("length", w.length)?,
+        },
+        "WrapSphere" => Surface::Sphere {
+            radius: positive("radius", w.radius)?,
+        },
+        "WrapEllipsoid" => {
+            for (k, v) in w.dimensions.iter().enumerate() {
+                positive(&format!("dimension {k}"), *v)?;
+            }
+            Surface::Ellipsoid {
+                dimensions: w.dimensions,
+            }
+        }
+        "WrapTorus" => Surface::Torus {
+            inner_radius: positive("inner_radius", w.inner_radius)?,
+            outer_radius: positive("outer_radius", w.outer_radius)?,
+        },
+        other => {
+            return Err(format!(
+                "type {other:?} is not a wrap object musdisc represents"
+            ))
+        }
+    };
+    let quadrant = match w.quadrant.as_str() {
+        "all" | "ALL" | "All" | "Unassigned" | "" => Quadrant::All,
+        "-x" | "-X" => Quadrant::NegX,
+        "x" | "+x" | "X" | "+X" => Quadrant::PosX,
+        "-y" | "-Y" => Quadrant::NegY,
+        "y" | "+y" | "Y" | "+Y" => Quadrant::PosY,
+        "-z" | "-Z" => Quadrant::NegZ,
+        "z" | "+z" | "Z" | "+Z" => Quadrant::PosZ,
+        other => {
+            return Err(format!(
+                "quadrant {other:?}; use all, +x, -x, +y, -y, +z or -z"
+            ))
+        }
+    };
+    Ok(WrapObject { surface, quadrant })
 }
