@@ -1,16 +1,518 @@
-//! OpenSim 4.6's WrapCylinder (every quadrant). Not implemented yet: never wraps.
+//! OpenSim 4.6's `WrapCylinder::wrapLine` (every quadrant), in the cylinder's frame: axis z
+//! through the origin, radius `r`, `length` centred on z = 0.
+//!
+//! The algorithm, as OpenSim computes it:
+//!
+//! 1. **Inside.** If either path point is closer than `r` to the (infinite) axis: `InsideRadius`.
+//! 2. **Intersection.** The mutually closest points of the line p1 -> p2 and the axis segment
+//!    (z from -length/2 to length/2, taken as an infinite line) decide whether the segment
+//!    "intersects" the cylinder: their distance is below `r` and the point on p1 -> p2 lies
+//!    strictly between p1 and p2. Unconstrained (`quadrant = all`): intersecting is a
+//!    `MandatoryWrap`, anything else `NoWrap`.
+//! 3. **Candidates.** In the plane through p normal to the axis, p (at distance d from its foot
+//!    on the axis) has two tangent points on the circle, `a = c + h u` and `b = c - h u`, with
+//!    c the chord's centre at r^2/d from the foot towards p, h = sqrt(r^2 - (r^2/d)^2) and
+//!    `u = z x (p - foot)/d`.
+//! 4. **Choice.** Unconstrained: the pair (one candidate of each point) whose radial directions
+//!    are the most aligned (the shortest arc). Constrained (quadrant axis `k`, sign `s`, a point
+//!    is "on the active side" when `DSIGN(x[k]) == s`, `DSIGN(0) = +1`):
+//!    * if p1 or p2 is on the active side: intersecting is a `MandatoryWrap`; otherwise, if p1
+//!      and p2 lie on different sides and the closest point of the line to the axis is not on
+//!      the active side, `Wrapped`; otherwise `NoWrap`. With neither point on the active side
+//!      the segment is always `Wrapped` (even when it misses the cylinder);
+//!    * the pair is (r1a, r2b) or (r1b, r2a), picked by which candidates lie on the active side
+//!      (r1a/r1b first, then r2a/r2b); its "far side" flag comes from comparing the angles
+//!      alpha = ang(r1a, r2b), beta = ang(r1b, r2a) (far side when none is active);
+//!    * a "long wrap" (going more than half way round) is flagged when
+//!      `((r1 - foot1) + (r2 - foot2)) . ((r1 - p1) + (r2 - p2)) < 0`.
+//! 5. **Apex and sliding.** The tangent points are slid along the cylinder's generators so that
+//!    they lie in the plane through p1, p2 and an "apex" on the surface: the surface point above
+//!    the axis point nearest the point of p1 -> p2 at the ratio |p1 - foot1| / (sum of both),
+//!    on the side of the plane (p1, p2, axis point) nearer to it, or farther for a far-side
+//!    wrap. A tangent point moves to the plane only if the plane meets its generator within
+//!    +-10 m of it and the move goes towards the other point's foot (OpenSim's test projects
+//!    onto the line through foot1 *along the vector foot2*, reproduced as is).
+//! 6. **Length.** If both tangent points have |z| > length/2: `NoWrap`.
+//! 7. **Spiral.** The surface path is the helix from r1 to r2: angle theta = signed angle from
+//!    r1 to r2 about +z (`2 pi - theta` for a long wrap, turning the other way), axial rise h,
+//!    `wrap_path_length = sqrt((r theta)^2 + h^2)`. The surface points depend on OpenSim's
+//!    `singleWrap` (the path has a single PathWrap) and on the model's display hints:
+//!    * `single_wrap` with visualisation disabled (Moco's models): just r1 and r2;
+//!    * otherwise the helix sampled every 2 mm (points at t = i/n, i < n, so without r2), and,
+//!      unless `single_wrap`, the tangent points adjusted: while the helix has at least two
+//!      samples and fewer than 100 adjustments were made, each tangent point whose straight
+//!      line and helix leave it at axial angles differing by more than 0.1 degree is moved 1.5
+//!      times towards the intersection of the line (p, w) with its generator (w the helix
+//!      sample next to it), and the helix is rebuilt. A model's visualisation is enabled by
+//!      default, so a path with one wrap cylinder gets the unadjusted tangent points, a path
+//!      with several the adjusted ones.
+//!
+//! The previous wrap enters only through `r1, r2 = previous.r1 * previous.factor`, which every
+//! branch overwrites before use (and OpenSim's PathWrap always stores `factor = NaN`): the
+//! cylinder has no history dependence. Where OpenSim reads uninitialised values (a segment
+//! parallel to the axis under a constrained quadrant; a degenerate tangent adjustment) NaN is
+//! used here.
+
+use super::math::{
+    closest_point_on_line, distance_squared_point_to_line, dsign, intersect_line_seg_plane,
+    intersect_lines, normalize_or_zero, unit_vec,
+};
 use super::{Action, Quadrant, WrapResult};
 use crate::geom::P3;
+use std::f64::consts::PI;
 
-/// OpenSim's `WrapCylinder::wrapLine` in the cylinder's frame (axis z, centred, `length` along z).
+/// OpenSim's `MAX_ITERATIONS` of the tangent-point adjustment.
+const MAX_ITERATIONS: usize = 100;
+/// OpenSim's `TANGENCY_THRESHOLD`: 0.1 degree (the comment there says 1 degree).
+const TANGENCY_THRESHOLD: f64 = 0.1 * (PI / 180.0);
+/// Length of one sampled wrap segment on the surface (m).
+const WRAP_SEGMENT_LENGTH: f64 = 0.002;
+/// Half-length of the generator segment on which a tangent point may slide (m).
+const SLIDE_HALF_LENGTH: f64 = 10.0;
+
+/// OpenSim's `p0`: the point of the axis line its helpers use.
+fn axis_point() -> P3 {
+    P3::new(0.0, 0.0, -1.0)
+}
+
+/// OpenSim's `dn`: the axis direction.
+fn axis_dir() -> P3 {
+    P3::z()
+}
+
+fn unit_or_zero(v: &P3) -> P3 {
+    normalize_or_zero(v).0
+}
+
+/// The tangent geometry of one path point: its foot on the axis, its distance to the axis and
+/// the two candidate tangent points.
+struct Candidates {
+    foot: P3,
+    dist: f64,
+    a: P3,
+    b: P3,
+}
+
+fn candidates(p: &P3, radius: f64) -> Candidates {
+    let (foot, _) = closest_point_on_line(p, &axis_point(), &axis_dir());
+    let (v, dist) = normalize_or_zero(&(p - foot));
+    // the tangent points lie on the chord at r sin(theta) = r^2 / dist from the axis
+    let along = radius * (radius / dist);
+    let centre = foot + along * v;
+    let half_chord = (radius * radius - along * along).sqrt();
+    let u = axis_dir().cross(&v);
+    Candidates {
+        foot,
+        dist,
+        a: centre + half_chord * u,
+        b: centre - half_chord * u,
+    }
+}
+
+/// The angle between two vectors, `acos` of the normalised dot product (NaN-propagating).
+fn angle_between(u: &P3, v: &P3) -> f64 {
+    (u.dot(v) / (u.norm() * v.norm())).acos()
+}
+
+/// OpenSim's `WrapCylinder::wrapLine` in the cylinder's frame, for a model with OpenSim's default
+/// display hints (visualisation enabled): the action, the result (r1, r2, wrap points and
+/// `wrap_path_length`) and `aFlag` (true when the result holds a wrap). `previous` is the
+/// PathWrap's previous result ([`WrapResult::reset`] for none) and `single_wrap` OpenSim's
+/// `WrapResult::singleWrap` (the path has exactly one PathWrap), which then skips the
+/// tangent-point adjustment. See [`wrap_line_with_visualization`].
 pub fn wrap_line(
-    _radius: f64,
-    _length: f64,
-    _quadrant: Quadrant,
-    _p1: &P3,
-    _p2: &P3,
+    radius: f64,
+    length: f64,
+    quadrant: Quadrant,
+    p1: &P3,
+    p2: &P3,
     previous: &WrapResult,
-    _single_wrap: bool,
+    single_wrap: bool,
 ) -> (Action, WrapResult, bool) {
-    (Action::NoWrap, previous.clone(), false)
+    wrap_line_with_visualization(
+        radius,
+        length,
+        quadrant,
+        p1,
+        p2,
+        previous,
+        single_wrap,
+        true,
+    )
+}
+
+/// [`wrap_line`] with the model's `ModelDisplayHints::isVisualizationEnabled()` given:
+/// `false` (as Moco sets it) together with `single_wrap` makes the surface path just r1 and r2,
+/// without sampling the helix.
+#[allow(clippy::too_many_arguments)]
+pub fn wrap_line_with_visualization(
+    radius: f64,
+    length: f64,
+    quadrant: Quadrant,
+    p1: &P3,
+    p2: &P3,
+    previous: &WrapResult,
+    single_wrap: bool,
+    visualization: bool,
+) -> (Action, WrapResult, bool) {
+    let mut res = WrapResult {
+        r1: previous.r1 * previous.factor,
+        r2: previous.r2 * previous.factor,
+        c1: previous.c1,
+        sv: previous.sv,
+        factor: previous.factor,
+        wrap_pts: Vec::new(),
+        wrap_path_length: 0.0,
+        single_wrap,
+    };
+    let (p0, dn) = (axis_point(), axis_dir());
+    let r_squared = radius * radius;
+
+    // 1. a path point inside the (infinite) cylinder
+    if distance_squared_point_to_line(p1, &p0, &dn) < r_squared
+        || distance_squared_point_to_line(p2, &p0, &dn) < r_squared
+    {
+        return (Action::InsideRadius, res, false);
+    }
+
+    // 2. closest approach of p1 -> p2 to the axis
+    let half = 0.5 * length;
+    let nan3 = P3::repeat(f64::NAN);
+    let (near12, t12, near00) =
+        intersect_lines(p1, p2, &P3::new(0.0, 0.0, -half), &P3::new(0.0, 0.0, half))
+            .map_or((nan3, f64::NAN, nan3), |c| (c.on_first, c.s, c.on_second));
+    let intersects = (near12 - near00).norm_squared() < r_squared && t12 > 0.0 && t12 < 1.0;
+
+    let (wrap_axis, wrap_sign) = quadrant.axis_and_sign();
+    let constrained = wrap_sign != 0;
+    let mut action = Action::Wrapped;
+    if !constrained {
+        if intersects {
+            action = Action::MandatoryWrap;
+        } else {
+            return (Action::NoWrap, res, false);
+        }
+    }
+
+    // 3. tangent point candidates
+    let c1 = candidates(p1, radius);
+    let c2 = candidates(p2, radius);
+
+    // 4. choice of the pair
+    let mut far_side_wrap = false;
+    let mut long_wrap = false;
+    let (mut r1, mut r2);
+    if constrained {
+        let side = |v: &P3| dsign(v[wrap_axis]);
+        let active = |v: &P3| side(v) == wrap_sign;
+        if active(p1) || active(p2) {
+            if intersects {
+                action = Action::MandatoryWrap;
+            } else if side(p1) != side(p2) && !active(&near12) {
+                action = Action::Wrapped;
+            } else {
+                return (Action::NoWrap, res, false);
+            }
+        }
+        let alpha = angle_between(&(c1.a - c1.foot), &(c2.b - c2.foot));
+        let beta = angle_between(&(c1.b - c1.foot), &(c2.a - c2.foot));
+        // pair A = (r1a, r2b) is a far-side wrap when alpha > beta, pair B = (r1b, r2a) when not
+        let (pair_a, always_far) = if active(&c1.a) && active(&c1.b) {
+            (!active(&c2.a), false)
+        } else if active(&c1.a) {
+            (true, false)
+        } else if active(&c1.b) || active(&c2.a) {
+            (false, false)
+        } else if active(&c2.b) {
+            (true, false)
+        } else {
+            // no candidate on the active side
+            (alpha > beta, true)
+        };
+        far_side_wrap = always_far || (pair_a == (alpha > beta));
+        (r1, r2) = if pair_a { (c1.a, c2.b) } else { (c1.b, c2.a) };
+        let sum_musc = (r1 - p1) + (r2 - p2);
+        let sum_r = (r1 - c1.foot) + (r2 - c2.foot);
+        long_wrap = sum_r.dot(&sum_musc) < 0.0;
+    } else {
+        let (a1, b1) = (
+            unit_or_zero(&(c1.a - c1.foot)),
+            unit_or_zero(&(c1.b - c1.foot)),
+        );
+        let (a2, b2) = (
+            unit_or_zero(&(c2.a - c2.foot)),
+            unit_or_zero(&(c2.b - c2.foot)),
+        );
+        let (dot1, dot2, dot3, dot4) = (a1.dot(&a2), a1.dot(&b2), b1.dot(&a2), b1.dot(&b2));
+        (r1, r2) = if dot1 > dot2 && dot1 > dot3 && dot1 > dot4 {
+            (c1.a, c2.a)
+        } else if dot2 > dot3 && dot2 > dot4 {
+            (c1.a, c2.b)
+        } else if dot3 > dot4 {
+            (c1.b, c2.a)
+        } else {
+            (c1.b, c2.b)
+        };
+    }
+
+    // 5. the apex: the surface point "above" the path, then the plane (p1, p2, apex)
+    let t = c1.dist / (c1.dist + c2.dist);
+    let mpt = p1 + t * (p2 - p1);
+    let (axis_pt, _) = closest_point_on_line(&mpt, &p0, &dn);
+    let l1 = unit_or_zero(&(p1 - axis_pt));
+    let l2 = unit_or_zero(&(p2 - axis_pt));
+    let normal = unit_or_zero(&unit_vec(&l1.cross(&l2)));
+    let apex1 = axis_pt + radius * unit_or_zero(&dn.cross(&normal));
+    let apex2 = axis_pt + radius * unit_or_zero(&normal.cross(&dn));
+    let apex1_nearer = (mpt - apex1).norm_squared() < (mpt - apex2).norm_squared();
+    let apex = if far_side_wrap == apex1_nearer {
+        apex2
+    } else {
+        apex1
+    };
+    let uu = unit_or_zero(&(p1 - apex));
+    let vv = unit_or_zero(&(p2 - apex));
+    let plane = unit_vec(&uu.cross(&vv));
+    let d = -p1.dot(&plane);
+    // slide each tangent point along its generator onto the plane, if that moves it towards
+    // the other end (OpenSim projects on the line through foot1 along the vector foot2)
+    let slide = |r: &P3, towards: &P3, from: &P3| -> P3 {
+        let ends = (r - SLIDE_HALF_LENGTH * dn, r + SLIDE_HALF_LENGTH * dn);
+        match intersect_line_seg_plane(&ends.0, &ends.1, &plane, d) {
+            Some(rp) => {
+                let (proj, _) = closest_point_on_line(&rp, &c1.foot, &c2.foot);
+                if (proj - towards).norm_squared() < (from - towards).norm_squared() {
+                    rp
+                } else {
+                    *r
+                }
+            }
+            None => *r,
+        }
+    };
+    r1 = slide(&r1, &c2.foot, &c1.foot);
+    r2 = slide(&r2, &c1.foot, &c2.foot);
+    res.r1 = r1;
+    res.r2 = r2;
+
+    // 6. both tangent points beyond the cylinder's length
+    let outside = |z: f64| z < -half || z > half;
+    if outside(r1.z) && outside(r2.z) {
+        return (Action::NoWrap, res, false);
+    }
+
+    // 7. the helix and the length
+    spiral_path(radius, p1, p2, long_wrap, visualization, &mut res);
+    (action, res, true)
+}
+
+/// The point at fraction `t` of the helix from `r1` turning `angle` about +z and rising
+/// `axial` (OpenSim's `CalcSpiralWrapPoint`).
+fn spiral_point(r1: &P3, angle: f64, axial: f64, t: f64) -> P3 {
+    let (s, c) = (t * angle).sin_cos();
+    P3::new(c * r1.x - s * r1.y, s * r1.x + c * r1.y, r1.z + t * axial)
+}
+
+/// OpenSim's `_make_spiral_path`: the wrap points and `wrap_path_length` of the helix from
+/// `res.r1` to `res.r2`, adjusting the tangent points (unless `res.single_wrap`).
+fn spiral_path(
+    radius: f64,
+    p1: &P3,
+    p2: &P3,
+    long_wrap: bool,
+    visualization: bool,
+    res: &mut WrapResult,
+) {
+    let (p0, dn) = (axis_point(), axis_dir());
+    let sense = if long_wrap { -1.0 } else { 1.0 };
+    let mut iterations = 0;
+    'restart: loop {
+        res.wrap_pts.clear();
+        let (r1a, _) = closest_point_on_line(&res.r1, &p0, &dn);
+        let (r2a, _) = closest_point_on_line(&res.r2, &p0, &dn);
+        let axial = (r2a - r1a).dot(&dn);
+        let (uu, vv) = (res.r1 - r1a, res.r2 - r2a);
+        let mut theta = uu.cross(&vv).dot(&dn).atan2(uu.dot(&vv));
+        if long_wrap {
+            theta = 2.0 * PI - theta;
+        }
+        let x = radius * theta;
+        res.wrap_path_length = (x * x + axial * axial).sqrt();
+        let turn = sense * theta;
+
+        if res.single_wrap && !visualization {
+            res.wrap_pts.push(spiral_point(&res.r1, turn, axial, 0.0));
+            res.wrap_pts.push(spiral_point(&res.r1, turn, axial, 1.0));
+            return;
+        }
+        // C's (int) truncation; NaN counts as fewer than one segment
+        let n = ((res.wrap_path_length / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
+        for i in 0..n {
+            let t = i as f64 / n as f64;
+            let w = spiral_point(&res.r1, turn, axial, t);
+            if i == 1 && iterations < MAX_ITERATIONS && !res.single_wrap {
+                let adjusted1 = adjust_tangent_point(p1, &mut res.r1, &w);
+                // OpenSim's helper reads the (possibly just adjusted) r1
+                let w2 = spiral_point(&res.r1, turn, axial, 1.0 - t);
+                let adjusted2 = adjust_tangent_point(p2, &mut res.r2, &w2);
+                if adjusted1 || adjusted2 {
+                    iterations += 1;
+                    continue 'restart;
+                }
+            }
+            res.wrap_pts.push(w);
+        }
+        return;
+    }
+}
+
+/// OpenSim's `_adjust_tangent_point`: when the straight line `pt -> r` and the helix `r -> w`
+/// leave `r` at axial angles differing by more than [`TANGENCY_THRESHOLD`], move `r` 1.5 times
+/// towards the intersection of the line `pt -> w` with the generator through `r`.
+fn adjust_tangent_point(pt: &P3, r: &mut P3, w: &P3) -> bool {
+    let dn = axis_dir();
+    let alpha = unit_or_zero(&(*r - pt)).dot(&dn).acos();
+    let omega = unit_or_zero(&(w - *r)).dot(&dn).acos();
+    if (alpha - omega).abs() > TANGENCY_THRESHOLD {
+        let (pt_a, _) = closest_point_on_line(pt, r, &dn);
+        let (w_a, _) = closest_point_on_line(w, r, &dn);
+        let target =
+            intersect_lines(pt, w, &pt_a, &w_a).map_or(P3::repeat(f64::NAN), |c| c.on_second);
+        *r += 1.5 * (target - *r);
+        true
+    } else {
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn total(p1: &P3, p2: &P3, w: &WrapResult) -> f64 {
+        (w.r1 - p1).norm() + w.wrap_path_length + (p2 - w.r2).norm()
+    }
+
+    /// The tangent points from (x, y) to the unit circle: angles atan2(y, x) +- acos(r / d).
+    fn tangent_angles(x: f64, y: f64, r: f64) -> (f64, f64) {
+        let (th, a) = (y.atan2(x), (r / x.hypot(y)).acos());
+        (th - a, th + a)
+    }
+
+    #[test]
+    fn symmetric_planar_wrap_has_the_closed_form() {
+        // P = (-d, e, z0), S = (d, e, z0): wraps over +y, tangents mirror images, arc r * angle
+        let (r, d, e, z0) = (1.0, 3.0, 0.3, 0.2);
+        let (p1, p2) = (P3::new(-d, e, z0), P3::new(d, e, z0));
+        for (single, vis) in [(true, false), (true, true), (false, true)] {
+            let (act, w, flag) = wrap_line_with_visualization(
+                r,
+                4.0,
+                Quadrant::All,
+                &p1,
+                &p2,
+                &WrapResult::reset(),
+                single,
+                vis,
+            );
+            assert_eq!((act, flag), (Action::MandatoryWrap, true));
+            let (up, _) = tangent_angles(-d, e, r); // the upper tangent point of P
+            let t1 = P3::new(r * up.cos(), r * up.sin(), z0);
+            let t2 = P3::new(-t1.x, t1.y, z0);
+            assert!(
+                (w.r1 - t1).norm() < 1e-14 && (w.r2 - t2).norm() < 1e-14,
+                "{:?}",
+                w.r1
+            );
+            let arc = r * (2.0 * up - PI);
+            assert!((w.wrap_path_length - arc).abs() < 1e-14);
+            let lt = (d * d + e * e - r * r).sqrt();
+            assert!((total(&p1, &p2, &w) - (2.0 * lt + arc)).abs() < 1e-13);
+            // the wrap points follow the arc on the surface, from r1
+            assert!((w.wrap_pts[0] - t1).norm() < 1e-14);
+            assert!(w
+                .wrap_pts
+                .iter()
+                .all(|q| (q.xy().norm() - r).abs() < 1e-12 && q.y > 0.0));
+            let n = if single && !vis {
+                2
+            } else {
+                (arc / 0.002) as usize
+            };
+            assert_eq!(w.wrap_pts.len(), n);
+        }
+    }
+
+    #[test]
+    fn a_constrained_quadrant_forces_the_other_side() {
+        // the same segment constrained to -y goes under the cylinder, between the lower
+        // tangent points, although neither end is on the -y side
+        let (r, d, e, z0) = (1.0, 3.0, 0.3, 0.2);
+        let (p1, p2) = (P3::new(-d, e, z0), P3::new(d, e, z0));
+        let (act, w, flag) =
+            wrap_line(r, 4.0, Quadrant::NegY, &p1, &p2, &WrapResult::reset(), true);
+        assert_eq!((act, flag), (Action::Wrapped, true));
+        let (_, low) = tangent_angles(-d, e, r);
+        let t1 = P3::new(r * low.cos(), r * low.sin(), z0);
+        let t2 = P3::new(-t1.x, t1.y, z0);
+        assert!((w.r1 - t1).norm() < 1e-14 && (w.r2 - t2).norm() < 1e-14);
+        let arc = r * (3.0 * PI - 2.0 * low);
+        assert!(
+            (w.wrap_path_length - arc).abs() < 1e-13,
+            "{} {arc}",
+            w.wrap_path_length
+        );
+        // the +y quadrant gives the unconstrained answer, but merely "wrapped"
+        let (act, wy, _) = wrap_line(r, 4.0, Quadrant::PosY, &p1, &p2, &WrapResult::reset(), true);
+        let (_, wa, _) = wrap_line(r, 4.0, Quadrant::All, &p1, &p2, &WrapResult::reset(), true);
+        assert_eq!(act, Action::MandatoryWrap);
+        assert!((wy.r1 - wa.r1).norm() < 1e-14 && (wy.r2 - wa.r2).norm() < 1e-14);
+    }
+
+    #[test]
+    fn misses_inside_and_beyond_the_ends() {
+        let prev = WrapResult::reset();
+        let w = |p1: P3, p2: P3| wrap_line(1.0, 1.0, Quadrant::All, &p1, &p2, &prev, true).0;
+        assert_eq!(
+            w(P3::new(-3.0, 1.5, 0.1), P3::new(3.0, 1.5, 0.1)),
+            Action::NoWrap
+        );
+        assert_eq!(
+            w(P3::new(0.5, 0.0, 0.1), P3::new(3.0, 0.0, 0.1)),
+            Action::InsideRadius
+        );
+        // parallel to the axis
+        assert_eq!(
+            w(P3::new(2.0, 0.0, -1.0), P3::new(2.0, 0.0, 1.0)),
+            Action::NoWrap
+        );
+        // crossing the axis line beyond the displayed length: tangent points out of range
+        assert_eq!(
+            w(P3::new(-3.0, 0.1, 2.0), P3::new(3.0, 0.1, 2.1)),
+            Action::NoWrap
+        );
+    }
+
+    #[test]
+    fn helical_wrap_is_symmetric_and_nearly_tangent() {
+        // P = (-d, e, -h), S = (d, e, h): the wrap is point-symmetric about the y axis
+        let (p1, p2) = (P3::new(-0.3, 0.02, -0.1), P3::new(0.3, 0.02, 0.1));
+        let (act, w, _) = wrap_line(
+            0.05,
+            1.0,
+            Quadrant::All,
+            &p1,
+            &p2,
+            &WrapResult::reset(),
+            false,
+        );
+        assert_eq!(act, Action::MandatoryWrap);
+        let mirrored = P3::new(-w.r2.x, w.r2.y, -w.r2.z);
+        assert!((w.r1 - mirrored).norm() < 1e-12, "{:?} {:?}", w.r1, w.r2);
+        assert!(total(&p1, &p2, &w) > (p2 - p1).norm());
+        // after the adjustment the straight line meets the helix within 0.1 degree (axially)
+        let alpha = (w.r1 - p1).normalize().z.acos();
+        let omega = (w.wrap_pts[1] - w.r1).normalize().z.acos();
+        assert!((alpha - omega).abs() <= TANGENCY_THRESHOLD);
+    }
 }
