@@ -14,7 +14,7 @@ import numpy as np
 from markupsafe import Markup
 
 from musdisc import __version__
-from musdisc.report.layout import DASH, count, num, number, span
+from musdisc.report.layout import DASH, count, markup, num, number, span
 from musdisc.report.moments import combined_moment, stats
 from musdisc.report.run_data import (
     about,
@@ -96,8 +96,8 @@ def _poses_text(conv: dict) -> str:
 
 def _about_text(conv: dict) -> Any:
     if about(conv) == "joint":
-        return Markup("<b>the joint centres</b> the muscle spans (Chapter 4 style): {}").format(
-            centres_text(conv))
+        return markup("<b>the joint centres</b> the muscle spans (Chapter 4 style): {}",
+                      centres_text(conv))
     return "the attachment centroids (Chapter 3)"
 
 
@@ -125,7 +125,7 @@ def header_info(conv: dict) -> list[Row]:
         ["Density grid", _densities_text(st.get("densities_per_mm") or [])],
         ["Large representation", f"{num(st.get('large_density_per_mm'))} lines/mm"],
         ["Rank tolerance (rtol)", num(st.get("rank_rtol"))],
-        ["Muscle tension sigma", Markup("{} N/cm<sup>2</sup>").format(sig_s)],
+        ["Muscle tension sigma", markup("{} N/cm<sup>2</sup>", sig_s)],
         ["Extra moment points", ref_s],
         ["Muscles", str(len(conv["muscles"]))],
         ["Poses", _poses_text(conv)],
@@ -178,14 +178,13 @@ def fit_rows(conv: dict) -> list[Row]:
             area = number(f.get("area_mm2"))
             arc = number(f.get("arc_length_mm"))
             size: Any = (
-                Markup("{} mm<sup>2</sup>").format(num(area)) if math.isfinite(area)
+                markup("{} mm<sup>2</sup>", num(area)) if math.isfinite(area)
                 else f"{num(arc)} mm (arc)" if math.isfinite(arc) else DASH
             )
             rows.append([
                 m["name"],
                 f.get("side", ""),
-                Markup("{}<br><span class='small'>{}</span>").format(f.get("name", ""),
-                                                                     f.get("source", "")),
+                markup("{}<br><span class='small'>{}</span>", f.get("name", ""), f.get("source", "")),
                 thesis.SHAPE_LABELS.get(str(f.get("shape", "")), str(f.get("shape", ""))),
                 count(f.get("n_points")),
                 num(f.get("rms_mm")),
@@ -235,7 +234,7 @@ def error_rows(conv: dict) -> list[Row]:
                 erf_s = span("bad", erf_s)
             dens: Any = num(p.get("density_converged"))
             if not p.get("converged", True):
-                dens = Markup("{} {}").format(dens, span("bad", "(not converged)"))
+                dens = markup("{} {}", dens, span("bad", "(not converged)"))
             rows.append([
                 m["name"], p.get("pose", ""),
                 count(p.get("n_large")), count(p.get("n_reduced")),

@@ -8,8 +8,8 @@ Escaping: the environment has ``autoescape=True``, and every ``{{ expression }}`
 already :class:`~markupsafe.Markup` is escaped with :func:`html.escape` (``&quot;`` and ``&#x27;``
 for quotes, the entities the pages have always used) before jinja2's own escaping sees it. Python
 code hands data to the templates as plain values; the few fragments it formats itself
-(:func:`span`, cells with ``<sub>`` in their headings) are ``Markup`` built with markupsafe's
-formatting, which escapes the values put into them.
+(a highlighted cell, a unit with a superscript) are built by :func:`markup`, which escapes the
+values it puts in the same way.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from markupsafe import Markup
 
 from musdisc import __version__
 
-__all__ = ["DASH", "Markup", "count", "fmt", "num", "number", "render_page", "span"]
+__all__ = ["DASH", "count", "fmt", "markup", "num", "number", "render_page", "span"]
 
 #: What a table shows for a missing number.
 DASH = "\u2013"
@@ -66,11 +66,6 @@ def fmt(x: Any, spec: str) -> str:
     return format(x, spec)
 
 
-def span(cls: str, text: Any) -> Markup:
-    """``<span class='cls'>text</span>`` (text escaped unless it is Markup)."""
-    return Markup("<span class='{}'>{}</span>").format(cls, text)
-
-
 def _escape(value: Any) -> Any:
     """The environment's ``finalize``: html.escape for plain values, Markup passed through."""
     if hasattr(value, "__html__"):
@@ -78,6 +73,17 @@ def _escape(value: Any) -> Any:
     if value is None:
         return ""
     return Markup(html.escape(str(value), quote=True))
+
+
+def markup(template: str, *values: Any) -> Markup:
+    """A pre-rendered fragment: ``template`` (HTML, ``{}`` placeholders) with ``values`` escaped
+    as the templates escape them (Markup values are put in as they are)."""
+    return Markup(template).format(*(_escape(v) for v in values))
+
+
+def span(cls: str, text: Any) -> Markup:
+    """``<span class='cls'>text</span>``, the text escaped."""
+    return markup("<span class='{}'>{}</span>", cls, text)
 
 
 _ENV = jinja2.Environment(

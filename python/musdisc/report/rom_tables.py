@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from markupsafe import Markup
 
-from musdisc.report.layout import DASH, num, number, span
+from musdisc.report.layout import DASH, markup, num, number, span
 from musdisc.report.moments import broad_reason, combined_moment, muscle_er, stats
 from musdisc.report.run_data import others_label, pose_names, rom_poses, single_line
 from musdisc.studies import thesis
@@ -80,7 +80,7 @@ def pose_rows(conv: dict) -> list[Row]:
                                      else "") or DASH,
             num(p0.get("value_deg"), 4) if p0.get("value_deg") is not None else DASH,
             _table2_text(name, p0.get("coordinate")),
-            Markup("{}: {}").format(span("bad", "clipped"), note) if note else "",
+            markup("{}: {}", span("bad", "clipped"), note) if note else "",
             str(len(found)),
             str(len(found) - cnt),
             f"{md:.3f}" if cnt else DASH,
