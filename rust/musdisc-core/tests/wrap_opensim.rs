@@ -67,11 +67,20 @@ fn p3(a: &[f64; 3]) -> P3 {
     P3::new(a[0], a[1], a[2])
 }
 
-/// The largest differences over a fixture.
+/// The coverage of a fixture and the largest differences found.
 #[derive(Default, Debug)]
 struct MaxDiff {
     samples: usize,
+    /// wrapped in OpenSim's path
     wrapped: usize,
+    /// outcomes of `wrap_line`
+    inside: usize,
+    mandatory: usize,
+    /// `Wrapped` but rejected by GeometryPath (a NaN length change)
+    rejected: usize,
+    /// wrapped over more than half the circumference (cylinder) or with OpenSim's negative
+    /// far-side length (sphere)
+    long_or_far: usize,
     tangent: f64,
     wrap_length: f64,
     length: f64,
@@ -120,6 +129,12 @@ fn check(file: &str, surface: impl Fn(&Scenario) -> Surface) -> MaxDiff {
                 sc.quadrant
             );
             max.samples += 1;
+            match action {
+                Action::InsideRadius => max.inside += 1,
+                Action::MandatoryWrap => max.mandatory += 1,
+                Action::Wrapped if !taken => max.rejected += 1,
+                _ => {}
+            }
             if taken != s.wrapped {
                 failures.push(format!("{id}: wrapped {taken}, OpenSim {}", s.wrapped));
                 continue;
@@ -133,6 +148,15 @@ fn check(file: &str, surface: impl Fn(&Scenario) -> Surface) -> MaxDiff {
                 continue;
             }
             max.wrapped += 1;
+            let long = match object.surface {
+                Surface::Cylinder { radius, .. } => {
+                    let rise = res.r2.z - res.r1.z;
+                    res.wrap_path_length.powi(2) - rise * rise
+                        > (std::f64::consts::PI * radius).powi(2)
+                }
+                _ => res.wrap_path_length < 0.0,
+            };
+            max.long_or_far += usize::from(long);
             let e_t = (res.r1 - p3(&s.r1.unwrap()))
                 .norm()
                 .max((res.r2 - p3(&s.r2.unwrap())).norm());
@@ -180,4 +204,22 @@ fn cylinder_matches_opensim() {
         length: sc.length,
     });
     assert!(max.samples >= 300 && max.wrapped >= 150, "{max:?}");
+    assert!(
+        max.inside >= 10 && max.mandatory >= 50 && max.long_or_far >= 10,
+        "{max:?}"
+    );
+}
+
+#[test]
+fn sphere_matches_opensim() {
+    let max = check("wrap_sphere.json", |sc| Surface::Sphere {
+        radius: sc.radius,
+    });
+    assert!(max.samples >= 300 && max.wrapped >= 100, "{max:?}");
+    // the through-centre cases are the rejected ones
+    assert!(
+        max.inside >= 10 && max.mandatory >= 20 && max.rejected >= 5,
+        "{max:?}"
+    );
+    assert!(max.long_or_far >= 5, "{max:?}");
 }

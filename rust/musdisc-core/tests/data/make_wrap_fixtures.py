@@ -196,11 +196,21 @@ def cylinder_points(rng, r: float, length: float):
     return rounded(p1), rounded(p2)
 
 
-def sphere_points(rng, r: float):
+def sphere_points(rng, r: float, quadrant: str):
     """End points in the sphere frame: mostly roughly opposite (the segment crosses the sphere),
-    some at random, some inside, and a few through the centre (OpenSim's degenerate branch)."""
+    some at random, some inside, a few through the centre (OpenSim's degenerate branch) and,
+    for a constrained quadrant, some close to the sphere on its inactive side (where OpenSim
+    finds far-side wraps)."""
     mode = rng.uniform()
-    if mode < 0.55:
+    if quadrant != "all" and mode < 0.15:
+        d = unit(rng)
+        p1 = d * r * rng.uniform(1.05, 1.8)
+        e = -d + 0.8 * unit(rng)
+        p2 = e / np.linalg.norm(e) * r * rng.uniform(1.05, 1.8)
+        axis, sign = "xyz".index(quadrant[1]), 1.0 if quadrant[0] == "+" else -1.0
+        p1[axis] = -sign * abs(p1[axis])
+        p2[axis] = -sign * abs(p2[axis])
+    elif mode < 0.55:
         d = unit(rng)
         p1 = d * r * rng.uniform(1.05, 6)
         e = -d + 0.6 * unit(rng)
@@ -247,7 +257,7 @@ def make(kind: str, rng, per_scenario: int) -> dict:
             if kind == "cylinder":
                 p1, p2 = cylinder_points(rng, dims["radius"], dims["length"])
             else:
-                p1, p2 = sphere_points(rng, dims["radius"])
+                p1, p2 = sphere_points(rng, dims["radius"], quadrant)
             samples.append(sc.evaluate(p1, p2))
         scenarios.append({"quadrant": quadrant, "single_wrap": single,
                           "visualization": visualization, **dims,
