@@ -26,6 +26,8 @@ _ATT_COLOR = {"origin": "C0", "insertion": "C1"}
 
 # -- Fig. 3 analogue: convergence --------------------------------------------------------------
 def fig3(conv: dict, muscle: dict, path: Path) -> None:
+    """One muscle's sweeps over the line density in the reference pose, both schemes: moments,
+    moment errors, the convergence criterion, force and force error."""
     with figure(figsize=(12.5, 8.6)) as fig:
         _draw_fig3(fig, conv, muscle)
         save(fig, path)
@@ -145,6 +147,7 @@ def _bar_width(k: int) -> float:
 
 def fig4(groups: list[dict], path: Path, page: str, *, about: str = "centroid",
          pose_text: str = "") -> None:
+    """Bars of ||M_large|| and ||M_reduced|| per group with e_a above each pair (one page)."""
     with figure(figsize=(_bar_width(len(groups)), 5.6)) as fig:
         _draw_fig4(fig.add_subplot(), groups, page, about=about, pose_text=pose_text)
         save(fig, path)
@@ -202,6 +205,7 @@ def _whiskers(values: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.nda
 
 def fig5(groups: list[dict], path: Path, page: str, *, about: str, others: str,
          n_others: int) -> None:
+    """Moments over the other poses (mean, min-max) next to the reference pose (one page)."""
     with figure(figsize=(_bar_width(len(groups)), 6.0)) as fig:
         _draw_fig5(fig.add_subplot(), groups, page, about=about, others=others, n_others=n_others)
         save(fig, path)
@@ -240,6 +244,7 @@ def _draw_fig5(ax: Axes, groups: list[dict], page: str, *, about: str, others: s
 
 def fig6(groups: list[dict], path: Path, page: str, *, about: str, others: str,
          n_others: int) -> None:
+    """e_a in the reference pose next to its mean and min-max over the other poses (one page)."""
     with figure(figsize=(_bar_width(len(groups)), 6.0)) as fig:
         _draw_fig6(fig.add_subplot(), groups, page, about=about, others=others, n_others=n_others)
         save(fig, path)

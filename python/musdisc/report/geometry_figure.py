@@ -46,6 +46,8 @@ def _shaded(tris: np.ndarray, rgb=(0.85, 0.83, 0.78), alpha: float = 0.4) -> np.
 
 
 def fig2(muscle: dict, mg: dict, meshes: list, path: Path) -> None:
+    """The muscle's stored geometry ``mg`` (:func:`~musdisc.report.run_data.muscle_geometry`) on
+    the bone ``meshes`` near it."""
     with figure(figsize=(8.4, 7.6)) as fig:
         _draw_fig2(fig.add_subplot(projection="3d"), muscle, mg, meshes)
         save(fig, path)
