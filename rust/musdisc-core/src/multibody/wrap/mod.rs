@@ -169,6 +169,7 @@ pub fn wrap_line(
             p1,
             p2,
             previous,
+            single_wrap,
         ),
     }
 }
