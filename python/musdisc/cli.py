@@ -213,7 +213,9 @@ def cmd_momentarms(args) -> int:
     from musdisc.io.motion import read_motion
     from musdisc.multibody.kinematics import KinematicModel
 
-    km = KinematicModel.from_osim(args.model)
+    km = KinematicModel.from_osim(
+        args.model, wrapping=args.wrapping, allow_unrepresented=args.allow_unrepresented
+    )
     motion = read_motion(args.motion)
     q = km.poses_from_motion(motion, missing=args.missing)
     km.check_ranges(q, where=str(args.motion))  # PoseRangeWarnings, printed by main()
@@ -263,7 +265,8 @@ def cmd_gait(args) -> int:
     bar = tqdm(
         total=2, desc="gait", unit="step", disable=args.no_progress if hasattr(args, "no_progress") else True
     )
-    model = read_osim(args.model)
+    model = read_osim(args.model, allow_unrepresented=args.allow_unrepresented)
+    model["wrapping"] = args.wrapping
     bar.set_postfix_str("ID, SO, JR")
     res = run_gait(
         args.model,
@@ -275,6 +278,7 @@ def cmd_gait(args) -> int:
         lowpass=args.lowpass,
         physiology=args.physiology == "on",
         model=model,
+        allow_unrepresented=args.allow_unrepresented,
     )
     out = Path(args.out)
     # write everything into a fresh folder next to the output, then move the files in
@@ -374,6 +378,21 @@ def parser() -> argparse.ArgumentParser:
         )
         return s
 
+    def opensim_model(s):
+        s.add_argument(
+            "--wrapping",
+            choices=["opensim", "geodesic"],
+            default="opensim",
+            help="opensim: OpenSim 4.6's wrap algorithms (default); geodesic: the exact shortest path "
+            "over cylinders",
+        )
+        s.add_argument(
+            "--allow-unrepresented",
+            action="store_true",
+            help="go on with model components musdisc does not represent (one grouped warning; the "
+            "outputs they affect are marked) instead of refusing the model",
+        )
+
     def dataset(s):
         s.add_argument("dataset", help="TOML manifest or NMSBuilder .nms file")
 
@@ -469,6 +488,7 @@ def parser() -> argparse.ArgumentParser:
         cmd_gait,
     )
     s.add_argument("model", help="OpenSim 4 model (.osim)")
+    opensim_model(s)
     s.add_argument("--ik", required=True, help="inverse-kinematics motion (.mot)")
     s.add_argument("--external-loads", required=True, help="OpenSim ExternalLoads .xml (with its GRF .mot)")
     s.add_argument("--actuators", help="reserve/residual actuator set .xml")
@@ -514,6 +534,7 @@ def parser() -> argparse.ArgumentParser:
         cmd_momentarms,
     )
     s.add_argument("model", help="OpenSim 4 model (.osim)")
+    opensim_model(s)
     s.add_argument(
         "--motion",
         required=True,

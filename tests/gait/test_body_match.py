@@ -139,6 +139,7 @@ def test_static_optimisation_balances_the_scaled_moments(tmp_path):
     lines, _ = element_lines(read_tlem(T), 1e6)
     write_discretised_osim(base, tmp_path / "elements.osim", lines)
     md = read_osim(tmp_path / "elements.osim")
+    md["wrapping"] = "geodesic"  # TLEM's cylinders, as the study wraps over them
     assert len(md["muscles"]) == 166
     m = _match(tkm)
     r = run_matched(md, m, reserves=1.0, lower_activation=0.0)

@@ -412,7 +412,6 @@ HAND_MODEL = """<?xml version="1.0" encoding="UTF-8" ?>
 # the WrapSphere is represented (it lies far from the path) and the coupler is not enforced, so
 # neither is warned about; what is left changes no path and no coordinate's motion
 HAND_WARNINGS = [
-    "force CoordinateActuator 'act'",
     "contact geometry ContactHalfSpace 'floor'",
 ]
 
@@ -555,7 +554,7 @@ def test_plain_json_with_the_documented_keys(key):
     md = read_osim(model_path(key))
     assert json.loads(json.dumps(md)) == md
     assert set(md) == {"name", "source", "gravity", "bodies", "coordinates", "joints", "muscles", "couplers",
-                       "wrapping", "warnings", "unrepresented"}
+                       "other_forces", "wrapping", "warnings", "unrepresented"}
     assert md["wrapping"] == "opensim" and md["unrepresented"] == []
     assert md["bodies"][0] == {"name": "ground", "mass": 0.0, "com": [0.0] * 3, "inertia": [0.0] * 6}
     for b in md["bodies"]:
@@ -736,6 +735,8 @@ def test_hand_model_details(hand_path):
         ("far_sphere", "WrapSphere", 0.001, "hybrid", [-1, -1])
     ]
     assert md["couplers"] == []
+    # forces without a muscle path are listed, not warned about (paths do not depend on them)
+    assert [(f["type"], f["name"]) for f in md["other_forces"]] == [("CoordinateActuator", "act")]
     assert coords["ball_y"]["locked"] and coords["c_c"]["clamped"]
     pin = next(j for j in md["joints"] if j["type"] == "PinJoint")
     # b1_tilted is an offset frame on the offset frame b1_base: composed into one offset of b1

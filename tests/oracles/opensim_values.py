@@ -10,6 +10,8 @@ restores OpenSim's process-wide defaults of the files it read afterwards
                                              transforms, muscle lengths, path points at poses
     random_poses(coordinates, n, seed)       the default pose and n random poses within the ranges
     moment_arms(model, coords, poses, pairs)   body origins, lengths, computeMomentArm at poses
+    coupled_paths(model, poses, pairs)       lengths and computeMomentArm at poses with the
+                                             couplers' dependent coordinates set by OpenSim
     inverse_dynamics_at(model, states)       InverseDynamicsSolver at (q, qdot, qddot) states
     joint_reactions_at(model, states, joints)   forward-dynamics accelerations and the joints'
                                              reactions on the child in ground, gravity only
@@ -36,6 +38,7 @@ from oracles.opensim_runs import Table, _opensim_in_tempdir, pristine_opensim_de
 __all__ = [
     "MOTION_TYPES",
     "coordinates_in_radians",
+    "coupled_paths",
     "external_forces_at",
     "filtered_storage",
     "gcv_splines",
@@ -345,3 +348,53 @@ def coordinates_in_radians(model_path: PathLike, motion_path: PathLike) -> Table
         data = np.column_stack([_array_double(osim, lambda a, n=n: storage.getDataColumn(n, a))
                                 for n in names])
     return Table(np.array(times), names, data)
+
+
+def coupled_paths(model_path: PathLike, poses: Sequence[Mapping[str, float]],
+                  pairs: Sequence[tuple[str, str]]) -> dict:
+    """At each pose (values of the independent coordinates by name; the others at their defaults):
+    the dependent coordinates of the model's CoordinateCouplerConstraints set from their coupler
+    functions (OpenSim's own functions and scale factors), then ``q`` (every coordinate, in
+    OpenSim's order), ``lengths`` (every muscle) and ``moment_arms`` (computeMomentArm of each
+    (muscle, coordinate) of ``pairs``). ``constraint_error``: the largest coupler residual held."""
+    path = Path(model_path).resolve()
+    with _opensim_in_tempdir("warn", [path]) as (osim, _):
+        model = osim.Model(str(path))
+        state = model.initSystem()
+        coords, muscles = model.getCoordinateSet(), model.getMuscles()
+        names = [coords.get(i).getName() for i in range(coords.getSize())]
+        mnames = [muscles.get(k).getName() for k in range(muscles.getSize())]
+        couplers = []
+        cset = model.getConstraintSet()
+        for i in range(cset.getSize()):
+            c = osim.CoordinateCouplerConstraint.safeDownCast(cset.get(i))
+            if c is None or not c.get_isEnforced():
+                continue
+            ind = c.getIndependentCoordinateNames()
+            couplers.append(([ind.get(k) for k in range(ind.getSize())], c.getDependentCoordinateName(),
+                             c.getFunction(), float(c.getPropertyByName("scale_factor").toString())))
+        out = {"coordinates": names, "muscles": mnames, "pairs": [list(p) for p in pairs], "poses": []}
+        for pose in poses:
+            for n in names:
+                c = coords.get(n)
+                if not c.getDefaultLocked():
+                    c.setValue(state, float(pose.get(n, c.getDefaultValue())), False)
+            worst = 0.0
+            for ind, dep, f, scale in couplers:
+                x = osim.Vector(len(ind), 0.0)
+                for k, n in enumerate(ind):
+                    x.set(k, coords.get(n).getValue(state))
+                coords.get(dep).setValue(state, scale * f.calcValue(x), False)
+            model.realizePosition(state)
+            for ind, dep, f, scale in couplers:
+                x = osim.Vector(len(ind), 0.0)
+                for k, n in enumerate(ind):
+                    x.set(k, coords.get(n).getValue(state))
+                worst = max(worst, abs(coords.get(dep).getValue(state) - scale * f.calcValue(x)))
+            out["poses"].append({
+                "q": [float(coords.get(n).getValue(state)) for n in names],
+                "lengths": [muscles.get(m).getLength(state) for m in mnames],
+                "moment_arms": [muscles.get(m).computeMomentArm(state, coords.get(c)) for m, c in pairs],
+                "constraint_error": worst,
+            })
+    return out

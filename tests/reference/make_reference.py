@@ -81,6 +81,14 @@ GRF_XML = f"{GAIT}/subject01_walk1_grf.xml"
 GRF_MOT = f"{GAIT}/subject01_walk1_grf.mot"
 ACTUATORS = f"{GAIT}/gait2392_SO_Residual_Actuators.xml"
 LHDL = "lhdl_hip/opensim/LHDL_hip_r_v4.osim"
+#: the models with wrap objects and couplers (issue: today's OpenSim models, exactly)
+WRAPPED = {
+    "rajagopal2016": "opensim_models/Rajagopal2016.osim",
+    "rlu2023": "opensim_models/RajagopalLaiUhlrich2023.osim",
+    "arm26": "opensim_models/arm26.osim",
+    "gc5": "gc5/GC5.osim",
+}
+WRAPPED_POSES, WRAPPED_SEED = 30, 4606
 TRIAL = (MODEL, IK, GRF_XML, GRF_MOT)
 WINDOW, LOWPASS = (0.5, 1.6), 6.0
 LOAD_TIMES = [0.0, 0.0123, 0.5, 0.71234, 1.0, 1.3333, 1.6, 2.2, 2.5]
@@ -247,6 +255,28 @@ def _dynamics() -> Made:
 # --------------------------------------------------------------------------- the entries
 
 
+def _coupled_paths(key: str, rel: str) -> Callable[[], Made]:
+    """The default pose and WRAPPED_POSES random poses (independent, unlocked coordinates uniform
+    within 5-95% of their ranges, seed WRAPPED_SEED), every muscle x spanned coordinate."""
+
+    def make() -> Made:
+        from musdisc.multibody.kinematics import KinematicModel
+
+        km = KinematicModel.from_osim(shared(rel))
+        dependent = {c["dependent"] for c in km.model.get("couplers", [])}
+        free = [i for i, c in enumerate(km.model["coordinates"]) if not c["locked"] and i not in dependent]
+        rng = np.random.default_rng(WRAPPED_SEED)
+        lo, hi = km.ranges[:, 0], km.ranges[:, 1]
+        poses: list[dict[str, float]] = [{}]
+        for _ in range(WRAPPED_POSES):
+            u = rng.uniform(0.05, 0.95, len(lo))
+            poses.append({km.coordinate_names[i]: float(lo[i] + (hi[i] - lo[i]) * u[i]) for i in free})
+        pairs = [(m, km.coordinate_names[c]) for i, m in enumerate(km.muscle_names) for c in km.spanned(i)]
+        return Made({f"{key}_paths.json": values.coupled_paths(shared(rel), poses, pairs)})
+
+    return make
+
+
 ENTRIES: dict[str, Entry] = {e.name: e for e in [
     Entry("gait2392_id_0.5-1.6", "InverseDynamicsTool, gait2392 walking 0.5-1.6 s, 6 Hz, muscles excluded",
           TRIAL, _id(0.5, 1.6), {"t0": 0.5, "t1": 1.6, "lowpass": LOWPASS, "exclude": ["muscles"]},
@@ -295,6 +325,11 @@ ENTRIES: dict[str, Entry] = {e.name: e for e in [
     Entry("lhdl_moment_arms", "LHDL hip body origins, muscle lengths and moment arms at rom_poses + 2",
           (LHDL,), _moment_arms("lhdl", LHDL), {"random_poses": 2, "seed": 11},
           rounding=MOMENT_ARM_ROUNDING, rtol=1e-9, atol=1e-14),
+    *[Entry(f"{key}_paths", f"{rel}: muscle lengths and computeMomentArm of every muscle x spanned "
+            f"coordinate at the default + {WRAPPED_POSES} random poses, couplers applied",
+            (rel,), _coupled_paths(key, rel), {"random_poses": WRAPPED_POSES, "seed": WRAPPED_SEED},
+            rounding={"lengths": 12, "moment_arms": 10}, rtol=1e-9, atol=1e-12)
+      for key, rel in WRAPPED.items()],
     Entry("gait2392_dynamics", "InverseDynamicsSolver at 4 random states; accelerations and reactions of "
           "hip_r, knee_r, ankle_r, hip_l, back at 3 (every force disabled)", (MODEL,), _dynamics,
           {"id_seed": 1, "jr_seed": 2}, rtol=1e-10, atol=1e-10),

@@ -54,4 +54,4 @@ def test_the_manifest_lists_every_reference_file():
     present = {p.name for p in reference.REFERENCE_DIR.iterdir() if p.is_file()}
     assert present - listed == {"MANIFEST.json", "make_reference.py", Path(__file__).name}
     total = sum((reference.REFERENCE_DIR / f).stat().st_size for f in listed)
-    assert total < 1.5 * 2**20, total  # small text files
+    assert total < 2 * 2**20, total  # small text files

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from musdisc.errors import ParameterError
+from musdisc.errors import OpenSimWarning, ParameterError, UnrepresentedComponentError
 from musdisc.io.atomic import write_text
 from musdisc.multibody.dynamics import SolverStatus, inverse_dynamics, joint_reactions, static_optimization
 from musdisc.multibody.kinematics import KinematicModel
@@ -59,6 +60,8 @@ class GaitResult:
     body_rotations: np.ndarray | None = None  # (p, bodies, 3, 3) in ground
     parent_points: np.ndarray | None = None  # (p, joints, 3): the joint frame's origin in the parent
     joint_bodies: list[tuple[int, int]] = field(default_factory=list)  # (child, parent) indices
+    #: model components the results do not represent (allowed by the caller); empty normally
+    unrepresented: list[str] = field(default_factory=list)
 
     def reaction(
         self, k: int, on: str = "child", frame: str = "ground"
@@ -142,6 +145,33 @@ def actuator_spec(a: dict) -> dict:
     raise ParameterError(f"actuator {a.get('name')!r}: type {t!r} is not supported")
 
 
+def _check_dynamics_components(model: dict, where: str, allowed: bool) -> None:
+    """What inverse dynamics, static optimisation and joint reaction do not represent yet: the
+    model's own forces other than muscles (OpenSim's tools would use them) and coupled coordinates
+    (OpenSim's tools project the generalised forces onto the independent coordinates)."""
+    issues = []
+    forces = model.get("other_forces", [])
+    if forces:
+        names = ", ".join(f"{f['type']} {f['name']!r}" for f in forces[:6])
+        names += ", ..." if len(forces) > 6 else ""
+        issues.append(f"{len(forces)} forces other than muscles ({names}) that OpenSim's static optimisation "
+                      "would use")
+    if model.get("couplers"):
+        names = ", ".join(repr(c.get("name", "")) for c in model["couplers"])
+        issues.append(f"coordinate couplers ({names}) whose generalised forces OpenSim projects onto the "
+                      "independent coordinates")
+    if not issues:
+        return
+    message = f"{where}: the walking analyses do not represent " + "; and ".join(issues)
+    if not allowed:
+        raise UnrepresentedComponentError(
+            message + ". Their results would be wrong; pass --allow-unrepresented to run without them "
+            "(the summary marks it)"
+        )
+    model.setdefault("unrepresented", []).append(message)
+    warnings.warn(message + " (allowed: the summary marks it)", OpenSimWarning, stacklevel=3)
+
+
 def run_gait(
     model_path: str | Path,
     ik_path: str | Path,
@@ -154,9 +184,12 @@ def run_gait(
     physiology: bool = False,
     joints: list[str] | None = None,
     model: dict | None = None,
+    allow_unrepresented: bool = False,
 ) -> GaitResult:
     """Runs inverse dynamics, static optimisation and joint reaction (see the module docstring).
-    ``model`` may give an already-read model dict for ``model_path``."""
+    ``model`` may give an already-read model dict for ``model_path``. A model with forces other
+    than muscles (its own CoordinateActuators, springs, ...) or with couplers is refused unless
+    ``allow_unrepresented``: the dynamics would need them."""
     from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.io.motion import read_motion
@@ -169,7 +202,8 @@ def run_gait(
         )
     timing = {}
     t = time.perf_counter()
-    model = model if model is not None else read_osim(model_path)
+    model = model if model is not None else read_osim(model_path, allow_unrepresented=allow_unrepresented)
+    _check_dynamics_components(model, str(model_path), allow_unrepresented)
     km = KinematicModel(model, source=str(model_path))
     motion = read_motion(ik_path)
     known = {c["name"] for c in model["coordinates"]}
@@ -229,6 +263,7 @@ def run_gait(
         body_rotations=x[:, :, :3, :3],
         parent_points=km.joint_origins(q2, sel, "parent", transforms=x),
         joint_bodies=[(model["joints"][j]["child"], model["joints"][j]["parent"]) for j in sel],
+        unrepresented=list(model.get("unrepresented", [])),
     )
 
 
@@ -309,6 +344,7 @@ def write_gait(
             k.replace("_s", ""): 1e3 * v / max(n, 1) for k, v in r.timing_s.items() if k != "inputs_s"
         },
         "notes": r.notes,
+        "unrepresented": r.unrepresented,
     }
     _sto(out / "inverse_dynamics.sto", r.times, id_cols, r.tau, "Inverse Dynamics")
     _sto(out / "so_activation.sto", r.times, r.actuator_names, r.controls, "Static Optimization activations")

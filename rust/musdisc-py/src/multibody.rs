@@ -195,4 +195,34 @@ impl Kinematics {
         let (l, r) = run(py, move || kinematics::lengths_and_moment_arms(&m, &q))?;
         Ok((arr(py, &[np, nm], l), arr(py, &[np, nm, nc], r)))
     }
+
+    /// The current path of muscle `muscle` at pose `q` (n_coordinates,): the body of each point
+    /// and the points in ground ((k, 3) m), wrap tangent points included, couplers applied.
+    fn path_points<'py>(
+        &self,
+        py: Python<'py>,
+        muscle: usize,
+        q: Vec<f64>,
+    ) -> PyResult<(Vec<usize>, Bound<'py, PyAny>)> {
+        let m = self.inner.clone();
+        let (nm, nc) = (m.n_muscles(), m.n_coordinates());
+        if q.len() != nc {
+            return Err(shape_err("q", &format!("({nc},)"), &[q.len()]));
+        }
+        if muscle >= nm {
+            return Err(shape_err(
+                "muscle",
+                &format!("an index below {nm}"),
+                &[muscle],
+            ));
+        }
+        let pts = run(py, move || {
+            let mut ws = kinematics::Workspace::default();
+            m.body_transforms(&q, &mut ws);
+            Ok(m.path_points_in_ground(muscle, &q, &mut ws))
+        })?;
+        let bodies = pts.iter().map(|(b, _)| *b).collect();
+        let flat = pts.iter().flat_map(|(_, p)| [p.x, p.y, p.z]).collect();
+        Ok((bodies, arr(py, &[pts.len(), 3], flat)))
+    }
 }

@@ -108,6 +108,10 @@ Muscles
     OpenSim 4.6 does (``"wrapping": "opensim"``, the default) or, for cylinders, along the exact
     shortest path (``"geodesic"``).
 
+    ``other_forces``: the forces that are not muscles with a path (CoordinateActuators, springs,
+    ...), ``{"type", "name", "line"}``: paths do not depend on them, the dynamics would (the gait
+    pipeline refuses a model that has them unless allowed).
+
     ``couplers``: the enforced CoordinateCouplerConstraints, ``{"name", "dependent": coordinate
     index, "independent": [index], "function", "scale"}``: the dependent coordinate is
     ``scale * function(independent)`` wherever a pose is set, and moment arms about the
@@ -132,8 +136,8 @@ Warnings and refusals
     coordinate) is an :class:`~musdisc.errors.UnrepresentedComponentError` naming it, unless
     ``allow_unrepresented=True`` (then a warning, and the model's ``unrepresented`` lists it so
     that outputs can be marked). Components that change no path and no coordinate's motion
-    (forces other than muscles, contact geometry, controllers, probes, other components,
-    prescribed coordinates) are listed in ``warnings`` and each emitted as an
+    (contact geometry, controllers, probes, other components, prescribed coordinates) are listed in
+    ``warnings`` and each emitted as an
     :class:`OpenSimWarning` (``warnings.simplefilter("ignore", OpenSimWarning)`` silences them).
     Markers and display geometry are ignored silently.
 
@@ -233,6 +237,7 @@ class _Reader:
         self.warnings: list[str] = []
         self.unrepresented_components: list[str] = []
         self.unknown_wraps: dict[str, str] = {}
+        self.other_forces: list[dict] = []
         self.coordinate_names: list[str] = []
 
     # ---- small helpers
@@ -460,6 +465,7 @@ class _Reader:
             "joints": joints,
             "muscles": muscles,
             "couplers": couplers,
+            "other_forces": self.other_forces,
             "wrapping": "opensim",
             "warnings": self.warnings,
             "unrepresented": self.unrepresented_components,
@@ -739,8 +745,9 @@ class _Reader:
                 or f.child("max_isometric_force") is not None
             )
             if gp is None or not is_muscle:
-                what = "path force" if f.child("GeometryPath") or f.child("FunctionBasedPath") else "force"
-                self.warn(f"{what} {f.tag} {f.name!r} is not represented (only muscles with a GeometryPath)")
+                # no path of a muscle: kinematics and moment arms do not depend on it; the analyses
+                # that would (static optimisation, dynamics) check ``other_forces``
+                self.other_forces.append({"type": f.tag, "name": f.name, "line": f.line})
                 continue
             muscles.append(self.muscle(f, gp))
         names = [m["name"] for m in muscles]

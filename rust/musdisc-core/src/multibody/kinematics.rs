@@ -35,6 +35,13 @@ pub struct Workspace {
     wrap_of: Vec<usize>,
     /// length over the surface of each wrap of the path (m), for its inserted tangent points
     wrap_len: Vec<f64>,
+    /// the position of each active point in ground as OpenSim's length and force directions see
+    /// it: a wrap's tangent point at the place it had when first looked at during this pose's path
+    /// computation (OpenSim caches a point's location in ground once per realisation, and moves
+    /// tangent points without refreshing that cache); the other points where they are
+    seen: Vec<P3>,
+    /// first-seen positions of each wrap's two tangent points during this pose's computation
+    seen_tangent: Vec<[Option<P3>; 2]>,
     /// path length beyond the sum of the point-to-point distances (arcs minus chords)
     extra: f64,
     /// the pose with the couplers applied
@@ -212,12 +219,14 @@ impl Model {
             }
         }
         match self.wrapping {
+            Wrapping::OpenSim if !self.paths[m].wraps.is_empty() => self.apply_wraps(m, ws),
+            Wrapping::OpenSim => ws.seen.clone_from(&ws.pts),
             Wrapping::Geodesic => {
                 for w in &self.paths[m].wraps {
                     self.apply_geodesic(w, ws);
                 }
+                ws.seen.clone_from(&ws.pts);
             }
-            Wrapping::OpenSim => self.apply_wraps(m, ws),
         }
     }
 
@@ -261,21 +270,35 @@ impl Model {
         }
     }
 
-    /// Length of the current path: the distances between consecutive points, except between the
-    /// two tangent points of a wrap, where the length over the surface counts (OpenSim's
-    /// `calcLengthAfterPathComputation`).
-    fn current_length(&self, m: usize, ws: &Workspace) -> f64 {
+    /// The position in ground of current path point `i` as OpenSim sees it (see
+    /// `Workspace::seen`): a tangent point's first-seen position during this computation.
+    fn seen_point(&self, i: usize, ws: &mut Workspace) -> P3 {
+        let k = ws.wrap_of[i];
+        if k == NO_WRAP {
+            return ws.pts[i];
+        }
+        let slot = usize::from(i > 0 && ws.wrap_of[i - 1] == k);
+        *ws.seen_tangent[k][slot].get_or_insert(ws.pts[i])
+    }
+
+    /// Length of the current path: the distances between consecutive points (as OpenSim sees
+    /// them), except between the two tangent points of a wrap, where the length over the surface
+    /// counts (OpenSim's `calcLengthAfterPathComputation`).
+    fn current_length(&self, m: usize, ws: &mut Workspace) -> f64 {
         let wraps = &self.paths[m].wraps;
         let mut len = 0.0;
+        let mut prev = self.seen_point(0, ws);
         for k in 1..ws.pts.len() {
+            let here = self.seen_point(k, ws);
             let (a, b) = (ws.wrap_of[k - 1], ws.wrap_of[k]);
             if a != NO_WRAP && b != NO_WRAP && wraps[a].object_id == wraps[b].object_id {
                 if a == b {
                     len += ws.wrap_len[b];
                 }
             } else {
-                len += (ws.pts[k] - ws.pts[k - 1]).norm();
+                len += (here - prev).norm();
             }
+            prev = here;
         }
         len
     }
@@ -293,6 +316,8 @@ impl Model {
         }
         ws.wrap_len.clear();
         ws.wrap_len.resize(n, 0.0);
+        ws.seen_tangent.clear();
+        ws.seen_tangent.resize(n, [None, None]);
         let mut order: Vec<usize> = (0..n).collect();
         let mut previous = vec![WrapResult::reset(); n];
         let mut results = vec![Action::NoWrap; n];
@@ -319,7 +344,7 @@ impl Model {
                 };
                 let to_wrap = w.inverse * rigid_inverse(&ws.xg[w.body]);
                 let local = |p: &P3| (to_wrap * p.push(1.0)).xyz();
-                let mut best: Option<(usize, [P3; 2], f64)> = None;
+                let mut best: Option<(usize, [P3; 2], f64, bool)> = None;
                 let mut min_change = f64::INFINITY;
                 for pt1 in start..end {
                     let pt2 = pt1 + 1;
@@ -343,26 +368,30 @@ impl Model {
                         }
                     };
                     let (r1, r2) = (body(&res.r1), body(&res.r2));
+                    let surface = !res.wrap_pts.is_empty();
                     if action == Action::MandatoryWrap {
-                        best = Some((pt2, [r1, r2], res.wrap_path_length));
+                        best = Some((pt2, [r1, r2], res.wrap_path_length, surface));
                         previous[k] = res;
                         break;
                     }
+                    // OpenSim's calcPathLengthChange, with the end points as it sees them
                     let xb = ws.xg[w.body];
                     let (g1, g2) = ((xb * r1.push(1.0)).xyz(), (xb * r2.push(1.0)).xyz());
-                    let change = (ws.pts[pt1] - g1).norm()
-                        + res.wrap_path_length
-                        + (ws.pts[pt2] - g2).norm()
-                        - (ws.pts[pt2] - ws.pts[pt1]).norm();
+                    let (s1, s2) = (self.seen_point(pt1, ws), self.seen_point(pt2, ws));
+                    let change = (s1 - g1).norm() + res.wrap_path_length + (s2 - g2).norm()
+                        - (s2 - s1).norm();
                     if change < min_change {
                         min_change = change;
-                        best = Some((pt2, [r1, r2], res.wrap_path_length));
+                        best = Some((pt2, [r1, r2], res.wrap_path_length, surface));
                         previous[k] = res;
                     }
                 }
+                // a wrap without surface points (a torus whose tube cylinder missed) is no wrap
                 match best {
-                    None => previous[k] = WrapResult::reset(),
-                    Some((at, r, length)) => self.insert_tangent_points(w, k, at, r, length, ws),
+                    Some((at, r, length, true)) => {
+                        self.insert_tangent_points(w, k, at, r, length, ws)
+                    }
+                    _ => previous[k] = WrapResult::reset(),
                 }
             }
             let length = self.current_length(m, ws);
@@ -382,12 +411,15 @@ impl Model {
         self.finish_wraps(m, ws);
     }
 
-    /// The surface lengths of the inserted wraps beyond their chords go to `ws.extra`.
+    /// The positions OpenSim's length and force directions use go to `ws.seen`, and the surface
+    /// lengths of the inserted wraps beyond the chords between them to `ws.extra`.
     fn finish_wraps(&self, m: usize, ws: &mut Workspace) {
-        let chords: f64 = (1..ws.pts.len())
-            .map(|k| (ws.pts[k] - ws.pts[k - 1]).norm())
+        let length = self.current_length(m, ws);
+        ws.seen = (0..ws.pts.len()).map(|i| self.seen_point(i, ws)).collect();
+        let chords: f64 = (1..ws.seen.len())
+            .map(|k| (ws.seen[k] - ws.seen[k - 1]).norm())
             .sum();
-        ws.extra = self.current_length(m, ws) - chords;
+        ws.extra = length - chords;
     }
 
     /// `wrapping = "geodesic"`: wraps the first segment of the current path that passes through
@@ -456,12 +488,15 @@ impl Model {
         let _ = q;
         self.path_points(m, ws);
         ma.iter_mut().for_each(|v| *v = 0.0);
+        // the tension acts along each segment between points on different bodies, in the
+        // direction OpenSim sees (GeometryPath::produceForces); a segment within one body moves
+        // rigidly with it and carries no force to the bones
         let mut len = ws.extra;
         for k in 1..ws.pts.len() {
-            let seg = ws.pts[k] - ws.pts[k - 1];
+            let seg = ws.seen[k] - ws.seen[k - 1];
             let l = seg.norm();
             len += l;
-            if l <= 0.0 {
+            if l <= 0.0 || ws.bodies[k] == ws.bodies[k - 1] {
                 continue;
             }
             let e = seg / l;
