@@ -32,7 +32,13 @@ import numpy as np
 
 from musdisc.errors import OpenSimWarning, ParameterError, UnrepresentedComponentError
 from musdisc.io.atomic import write_text
-from musdisc.multibody.dynamics import SolverStatus, inverse_dynamics, joint_reactions, static_optimization
+from musdisc.multibody.dynamics import (
+    SolverStatus,
+    inverse_dynamics,
+    joint_reactions,
+    static_optimization,
+    status_counts,
+)
 from musdisc.multibody.kinematics import KinematicModel
 
 __all__ = ["GaitResult", "actuator_spec", "muscle_control_bounds", "run_gait", "write_gait"]
@@ -336,8 +342,8 @@ def write_gait(
         "t1": float(r.times[-1]),
         "body_weight_N": r.body_weight_N,
         "joints": joints,
-        "so_status": {s: r.status.count(s) for s in sorted(set(r.status))},
-        "so_status_per_frame": r.status,
+        "so_status": status_counts(r.status),
+        "so_status_per_frame": [s.value for s in r.status],
         "so_residual_per_frame": r.residual.tolist(),
         "timing_s": r.timing_s,
         "per_frame_ms": {

@@ -18,7 +18,14 @@ import numpy as np
 
 from musdisc.multibody.kinematics import KinematicModel
 
-__all__ = ["SolverStatus", "StaticOptimization", "inverse_dynamics", "joint_reactions", "static_optimization"]
+__all__ = [
+    "SolverStatus",
+    "StaticOptimization",
+    "inverse_dynamics",
+    "joint_reactions",
+    "static_optimization",
+    "status_counts",
+]
 
 
 class SolverStatus(str, Enum):
@@ -54,7 +61,12 @@ class StaticOptimization:
 
     def status_counts(self) -> dict[str, int]:
         """Frames per status, e.g. ``{"solved": 67}`` (sorted by status text)."""
-        return dict(sorted(Counter(s.value for s in self.status).items()))
+        return status_counts(self.status)
+
+
+def status_counts(status: Sequence[SolverStatus]) -> dict[str, int]:
+    """Frames per status text, e.g. ``{"solved": 67}``, sorted."""
+    return dict(sorted(Counter(SolverStatus(s).value for s in status).items()))
 
 
 def _actuators_json(actuators: str | Sequence[dict]) -> str:

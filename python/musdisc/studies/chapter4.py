@@ -67,6 +67,7 @@ import numpy as np
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, ParameterError
 from musdisc.io.atomic import write_text
 from musdisc.model import DEFAULT_SIGMA_PA, Area, Dataset, Muscle
+from musdisc.multibody.dynamics import status_counts
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -814,7 +815,7 @@ def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscl
                 "level": name if k is not None else "published (gait2392, 43 per leg)",
                 "total_lines": int(sum(counts.values())),
                 "lines_per_muscle": counts,
-                "status": {s: r.status.count(s) for s in sorted(set(r.status))},
+                "status": status_counts(r.status),
             }
         )
         bar.update(1)
@@ -869,7 +870,7 @@ def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
                 "level": name if k is not None else f"published (TLEM 2.0, {len(dm)} elements)",
                 "total_lines": int(sum(counts.values())),
                 "lines_per_muscle": counts,
-                "status": {s: r.status.count(s) for s in sorted(set(r.status))},
+                "status": status_counts(r.status),
                 "max_residual_N_m": float(np.max(r.residual)),
                 "reserve_peak_N_m": float(np.abs(r.forces[:, len(r.muscle_names) :]).max())
                 if r.actuator_names
