@@ -504,3 +504,53 @@ def test_gait2392_round_trip(gait, tmp_path, monkeypatch):
                 r = muscles.get(name).computeMomentArm(state, coords.get(km.coordinate_names[c]))
                 worst = max(worst, abs(r - ma[0, m, c]))
     assert worst < 1e-9, worst
+
+
+@pytest.mark.parametrize("template", ["glmax1_r", "psoas_r"])
+def test_lines_keep_the_template_muscles_wraps(tmp_path, template):
+    """Lines written onto a model with wrap objects keep the template muscle's PathWraps (its
+    methods, in order; a range of the template's points becomes the whole line), so that they
+    wrap as the template did: OpenSim's length of each line equals musdisc's."""
+    rajagopal = _data("opensim_models", "Rajagopal2016.osim")
+    md = read_osim(rajagopal)
+    m = next(m for m in md["muscles"] if m["name"] == template)
+    pts = m["points"]
+    assert all(p["type"] == "fixed" for p in pts)
+    bodies = [md["bodies"][p["body"]]["name"] for p in (pts[0], pts[-1])]
+    lines = np.array([[pts[0]["location"], pts[-1]["location"]], [pts[1]["location"], pts[-1]["location"]]])
+    if md["bodies"][pts[1]["body"]]["name"] != bodies[0]:
+        lines[1, 0] = pts[0]["location"]
+    out = write_discretised_osim(
+        rajagopal, tmp_path / "lines.osim",
+        [DiscretisedMuscle(template, lines, tuple(bodies), m["max_isometric_force"], template=template,
+                           replaces=(template,))],
+    )
+    back = read_osim(out)
+    written = [x for x in back["muscles"] if x["name"].startswith(f"{template}_")]
+    assert len(written) == 2
+    for line in written:
+        assert [(w["name"], w["method"], w["range"]) for w in line["wraps"]] == [
+            (w["name"], w["method"], [-1, -1]) for w in m["wraps"]
+        ]
+    km = KinematicModel(back)
+    q = km.default_pose.copy()
+    hip = km.coordinate_index("hip_flexion_r")
+    q[hip] = 1.2  # flexed: the gluteus maximus goes over the back of the pelvis
+    lengths, _ = km.lengths_and_moment_arms(q)
+    idx = [km.muscle_index(x["name"]) for x in written]
+    straight = [np.linalg.norm(np.subtract(*_ground_ends(km, q, i))) for i in idx]
+    assert any(lengths[0, i] > s + 1e-4 for i, s in zip(idx, straight, strict=True))  # a line wraps
+    osim = pytest.importorskip("opensim")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path)
+        model = osim.Model(str(out))
+        state = model.initSystem()
+        model.getCoordinateSet().get("hip_flexion_r").setValue(state, 1.2)
+        for i, x in zip(idx, written, strict=True):
+            length = model.getMuscles().get(x["name"]).getLength(state)
+            assert length == pytest.approx(lengths[0, i], abs=1e-9)
+
+
+def _ground_ends(km: KinematicModel, q, muscle: int):
+    bodies, pts = km.core.path_points(muscle, list(q))
+    return pts[0], pts[-1]

@@ -28,7 +28,8 @@ How the file is made
       with ``repr``, so the numbers round-trip exactly). The template's ``<PathWrapSet>``, its
       conditional and moving points are dropped (a FunctionBasedPath is replaced by a
       GeometryPath); ``wraps`` gives the lines a ``<PathWrapSet>`` of PathWraps (method hybrid,
-      whole path) over wrap objects of the base model.
+      whole path) over wrap objects of the base model; without ``wraps`` the lines keep the
+      template's PathWraps (their methods, in order, each over the whole line).
     * The lines take the place in the ``<ForceSet>`` of the first muscle they replace (else they
       are appended). The ``replaces`` muscles are removed, and so are references to them:
       in ``<ObjectGroup>`` members they are replaced by the new lines' names; from actuator
@@ -124,7 +125,7 @@ class DiscretisedMuscle:
     #: slack lengths scaled to each line's length
     line_properties: tuple[dict, ...] | None = None
     #: names of wrap objects of the base model every line wraps over (a ``<PathWrapSet>`` of
-    #: PathWraps over the whole path, in this order)
+    #: PathWraps over the whole path, in this order); empty: the template's PathWraps, if any
     wraps: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -381,6 +382,7 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
             el.insert(i, path)
         children = list(path)
         old_points = path.find("PathPointSet")
+        template_wraps = path.find("PathWrapSet")
         i = children.index(old_points) if old_points is not None else 0
         points = _path_points(line_name, spec.lines[k], frames)
         path.insert(i, points)
@@ -389,7 +391,16 @@ def _line_elements(spec: DiscretisedMuscle, template: ET.Element | None, frames:
                 path.remove(c)
                 if c.tag == "PathWrapSet" and j > 0 and children[j - 1].tag is ET.Comment:
                     path.remove(children[j - 1])  # the wrap set's description
-        if spec.wraps:
+        if not spec.wraps and template_wraps is not None and len(template_wraps.findall("./objects/*")):
+            # the line wraps over what the template muscle wraps over, in its order; a range of
+            # the template's points has no meaning on the line's points: the whole line
+            pws = copy.deepcopy(template_wraps)
+            for pw in pws.findall("./objects/PathWrap"):
+                rng = pw.find("range")
+                if rng is not None:
+                    rng.text = "-1 -1"
+            path.insert(list(path).index(points) + 1, pws)
+        elif spec.wraps:
             pws = ET.Element("PathWrapSet")
             wobjects = ET.SubElement(pws, "objects")
             for w in spec.wraps:
