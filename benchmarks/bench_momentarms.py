@@ -1,7 +1,11 @@
-"""Moment arms of every (muscle, spanned coordinate, pose) of gait2392 at 1,000 poses: musdisc's
+"""Moment arms of every (muscle, spanned coordinate, pose) of a model at 1,000 poses: musdisc's
 Rust core next to OpenSim's ``Muscle.computeMomentArm``, timed in the same run. Prints JSON.
 
-    python benchmarks/bench_momentarms.py [--poses 1000] [--opensim-poses 5]
+    python benchmarks/bench_momentarms.py [--poses 1000] [--opensim-poses 5] [--model M.osim]
+
+gait2392 by default (no wrap objects); ``--model .../opensim_models/Rajagopal2016.osim`` times
+a model with wrap cylinders (one-sided ones and ranges) and coupled patellae. Poses are uniform
+within 5-95% of each coordinate's range, couplers applied.
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     lo, hi = km.ranges[:, 0], km.ranges[:, 1]
     q = lo + (hi - lo) * rng.uniform(0.05, 0.95, (args.poses, len(lo)))
+    locked = [i for i, c in enumerate(km.model["coordinates"]) if c["locked"]]
+    q[:, locked] = km.default_pose[locked]  # OpenSim does not move locked coordinates
+    q = km.core.couple(q)
     pairs = sum(len(km.spanned(m)) for m in range(len(km.muscle_names)))
     km.lengths_and_moment_arms(q[:10])  # warm up
     best = np.inf
@@ -44,6 +51,8 @@ def main(argv=None) -> int:
     evals = pairs * args.poses
     out = {
         "model": Path(args.model).name,
+        "wrap_objects": sum(len(m.get("wraps", [])) for m in km.model["muscles"]),
+        "couplers": len(km.model.get("couplers", [])),
         "muscles": len(km.muscle_names),
         "muscle_coordinate_pairs": pairs,
         "poses": args.poses,

@@ -118,6 +118,13 @@ class Kinematics:
         """(p, n_bodies, 4, 4) body frames in ground."""
     def lengths_and_moment_arms(self, poses: Array) -> tuple[Array, Array]:
         """(lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq)."""
+    def couple(self, poses: Array) -> Array:
+        """(p, n_coordinates) poses with each coupler's dependent coordinate set from its
+        independent one."""
+    def couple_states(self, q: Array, qd: Array, qdd: Array) -> tuple[Array, Array, Array]:
+        """(q, qd, qdd) (p, n_coordinates) with each coupler's dependent coordinate, speed and
+        acceleration following its independent one (the second derivative of the coupler's
+        function included)."""
     def path_points(self, muscle: int, q: list[float]) -> tuple[list[int], Array]:
         """The current path of ``muscle`` at pose q (n_coordinates,): each point's body and the
         points in ground ((k, 3) m), wrap tangent points included, couplers applied."""

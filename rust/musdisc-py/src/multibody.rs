@@ -225,4 +225,48 @@ impl Kinematics {
         let flat = pts.iter().flat_map(|(_, p)| [p.x, p.y, p.z]).collect();
         Ok((bodies, arr(py, &[pts.len(), 3], flat)))
     }
+
+    /// States (q, qd, qdd, each (p, n_coordinates)) with every CoordinateCouplerConstraint's
+    /// dependent coordinate, its speed and acceleration following its independent one
+    /// (q_d = s f(q_i), qd_d = s f' qd_i, qdd_d = s (f'' qd_i^2 + f' qdd_i)), as the dynamics set
+    /// them.
+    #[allow(clippy::type_complexity)]
+    fn couple_states<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        qd: PyReadonlyArray2<'py, f64>,
+        qdd: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let nc = self.inner.n_coordinates();
+        let (np, mut q, mut qd, mut qdd) = states_of(&q, &qd, &qdd, nc)?;
+        let n = nc.max(1);
+        for ((a, b), c) in q
+            .chunks_mut(n)
+            .zip(qd.chunks_mut(n))
+            .zip(qdd.chunks_mut(n))
+        {
+            self.inner.couple_state(a, b, c);
+        }
+        Ok((
+            arr(py, &[np, nc], q),
+            arr(py, &[np, nc], qd),
+            arr(py, &[np, nc], qdd),
+        ))
+    }
+
+    /// The poses (p, n_coordinates) with every CoordinateCouplerConstraint's dependent
+    /// coordinate set from its independent one (as every computation sets them).
+    fn couple<'py>(
+        &self,
+        py: Python<'py>,
+        poses: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let nc = self.inner.n_coordinates();
+        let (np, mut q) = poses_array(&poses, nc)?;
+        for row in q.chunks_mut(nc.max(1)) {
+            self.inner.couple(row);
+        }
+        Ok(arr(py, &[np, nc], q))
+    }
 }

@@ -25,6 +25,8 @@ pub struct Workspace {
     /// dxg[b * nc + c]: derivative of body b's transform in ground with respect to coordinate c
     pub(crate) dxg: Vec<Matrix4<f64>>,
     pts: Vec<P3>,
+    /// derivatives of the points with respect to the path's spanned coordinates:
+    /// `dpts[k * ns + s]` for point k and `spanned[s]`
     dpts: Vec<P3>,
     /// body of each active point (tangent points of wraps included)
     bodies: Vec<usize>,
@@ -162,6 +164,8 @@ impl Model {
         ws.wrap_of.clear();
         ws.extra = 0.0;
         let slopes = self.coupler_slopes(&ws.q);
+        let slot = &self.paths[m].slot;
+        let ns = self.paths[m].spanned.len();
         for (index, p) in self.paths[m].points.iter().enumerate() {
             let mut loc = p.location;
             let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
@@ -202,17 +206,22 @@ impl Model {
             ws.orig.push(index);
             ws.wrap_of.push(NO_WRAP);
             let base = ws.dpts.len();
-            ws.dpts.resize(base + nc, P3::zeros());
+            ws.dpts.resize(base + ns, P3::zeros());
+            let xo = p.offset * h;
             for &c in &self.body_deps[p.body] {
-                ws.dpts[base + c] = (ws.dxg[p.body * nc + c] * p.offset * h).xyz();
+                if let Some(&s) = slot.get(c).filter(|s| **s != usize::MAX) {
+                    ws.dpts[base + s] = (ws.dxg[p.body * nc + c] * xo).xyz();
+                }
             }
             let r = xb.fixed_view::<3, 3>(0, 0).into_owned();
             for (k, dl) in dloc.iter().enumerate() {
                 if let Some((c, dv)) = dl {
-                    ws.dpts[base + c] += r.column(k) * *dv;
+                    if slot[*c] != usize::MAX {
+                        ws.dpts[base + slot[*c]] += r.column(k) * *dv;
+                    }
                     for &(dep, ind, slope) in &slopes {
-                        if dep == *c {
-                            ws.dpts[base + ind] += r.column(k) * (*dv * slope);
+                        if dep == *c && slot[ind] != usize::MAX {
+                            ws.dpts[base + slot[ind]] += r.column(k) * (*dv * slope);
                         }
                     }
                 }
@@ -223,7 +232,7 @@ impl Model {
             Wrapping::OpenSim => ws.seen.clone_from(&ws.pts),
             Wrapping::Geodesic => {
                 for w in &self.paths[m].wraps {
-                    self.apply_geodesic(w, ws);
+                    self.apply_geodesic(m, w, ws);
                 }
                 ws.seen.clone_from(&ws.pts);
             }
@@ -232,8 +241,10 @@ impl Model {
 
     /// Inserts the tangent points r1, r2 (in the wrap body's frame) of wrap `k` of the path
     /// before point `at`, as points fixed to the wrap's body, with `length` over the surface.
+    #[allow(clippy::too_many_arguments)]
     fn insert_tangent_points(
         &self,
+        m: usize,
         w: &Wrap,
         k: usize,
         at: usize,
@@ -242,31 +253,35 @@ impl Model {
         ws: &mut Workspace,
     ) {
         let nc = self.n_coordinates();
+        let (slot, ns) = (&self.paths[m].slot, self.paths[m].spanned.len());
         let xb = ws.xg[w.body];
         let (h1, h2) = (r[0].push(1.0), r[1].push(1.0));
-        let mut d = vec![P3::zeros(); 2 * nc];
+        let mut d = vec![P3::zeros(); 2 * ns];
         for &c in &self.body_deps[w.body] {
-            let dx = ws.dxg[w.body * nc + c];
-            d[c] = (dx * h1).xyz();
-            d[nc + c] = (dx * h2).xyz();
+            let s = slot[c];
+            if s != usize::MAX {
+                let dx = ws.dxg[w.body * nc + c];
+                d[s] = (dx * h1).xyz();
+                d[ns + s] = (dx * h2).xyz();
+            }
         }
         ws.pts.splice(at..at, [(xb * h1).xyz(), (xb * h2).xyz()]);
         ws.bodies.splice(at..at, [w.body, w.body]);
         ws.orig.splice(at..at, [NOT_A_PATH_POINT, NOT_A_PATH_POINT]);
         ws.wrap_of.splice(at..at, [k, k]);
-        ws.dpts.splice(at * nc..at * nc, d);
+        ws.dpts.splice(at * ns..at * ns, d);
         ws.wrap_len[k] = length;
     }
 
     /// Removes the tangent points of wrap `k` from the current path, if it has them.
-    fn remove_tangent_points(&self, k: usize, ws: &mut Workspace) {
-        let nc = self.n_coordinates();
+    fn remove_tangent_points(&self, m: usize, k: usize, ws: &mut Workspace) {
+        let ns = self.paths[m].spanned.len();
         if let Some(at) = ws.wrap_of.iter().position(|&w| w == k) {
             ws.pts.drain(at..at + 2);
             ws.bodies.drain(at..at + 2);
             ws.orig.drain(at..at + 2);
             ws.wrap_of.drain(at..at + 2);
-            ws.dpts.drain(at * nc..(at + 2) * nc);
+            ws.dpts.drain(at * ns..(at + 2) * ns);
         }
     }
 
@@ -328,7 +343,7 @@ impl Model {
                 let k = order[i];
                 let w = &wraps[k];
                 results[i] = Action::NoWrap;
-                self.remove_tangent_points(k, ws);
+                self.remove_tangent_points(m, k, ws);
                 if !w.active {
                     continue;
                 }
@@ -389,7 +404,7 @@ impl Model {
                 // a wrap without surface points (a torus whose tube cylinder missed) is no wrap
                 match best {
                     Some((at, r, length, true)) => {
-                        self.insert_tangent_points(w, k, at, r, length, ws)
+                        self.insert_tangent_points(m, w, k, at, r, length, ws)
                     }
                     _ => previous[k] = WrapResult::reset(),
                 }
@@ -405,7 +420,7 @@ impl Model {
                 && results[1] == Action::InsideRadius
             {
                 order.swap(0, 1);
-                self.remove_tangent_points(0, ws);
+                self.remove_tangent_points(m, 0, ws);
             }
         }
         self.finish_wraps(m, ws);
@@ -428,7 +443,7 @@ impl Model {
     /// theorem, the first derivative of the shortest path is that of the path with its tangent
     /// points held fixed on the surface), and the helical arc minus its chord goes to `ws.extra`.
     /// Wrap objects other than cylinders are ignored in this mode.
-    fn apply_geodesic(&self, w: &Wrap, ws: &mut Workspace) {
+    fn apply_geodesic(&self, m: usize, w: &Wrap, ws: &mut Workspace) {
         let wrap::Surface::Cylinder { radius, .. } = w.object.surface else {
             return;
         };
@@ -447,7 +462,7 @@ impl Model {
             let before = ws.extra;
             ws.wrap_len.clear();
             ws.wrap_len.push(0.0);
-            self.insert_tangent_points(w, 0, k, [r1, r2], wr.arc, ws);
+            self.insert_tangent_points(m, w, 0, k, [r1, r2], wr.arc, ws);
             // geodesic wraps are not tracked for removal: each wraps once, in order
             ws.wrap_of[k] = NO_WRAP;
             ws.wrap_of[k + 1] = NO_WRAP;
@@ -484,7 +499,6 @@ impl Model {
         ws: &mut Workspace,
         ma: &mut [f64],
     ) -> f64 {
-        let nc = self.n_coordinates();
         let _ = q;
         self.path_points(m, ws);
         ma.iter_mut().for_each(|v| *v = 0.0);
@@ -500,8 +514,9 @@ impl Model {
                 continue;
             }
             let e = seg / l;
-            for &c in &self.paths[m].spanned {
-                ma[c] -= e.dot(&(ws.dpts[k * nc + c] - ws.dpts[(k - 1) * nc + c]));
+            let ns = self.paths[m].spanned.len();
+            for (s, &c) in self.paths[m].spanned.iter().enumerate() {
+                ma[c] -= e.dot(&(ws.dpts[k * ns + s] - ws.dpts[(k - 1) * ns + s]));
             }
         }
         let spanned = &self.paths[m].spanned;

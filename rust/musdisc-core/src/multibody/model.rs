@@ -300,6 +300,9 @@ pub(super) struct Path {
     pub(super) points: Vec<Point>,
     pub(super) wraps: Vec<Wrap>,
     pub(super) spanned: Vec<usize>,
+    /// for each coordinate, its index in `spanned` (the derivative slot of the path's points),
+    /// or `usize::MAX` when the muscle does not span it
+    pub(super) slot: Vec<usize>,
 }
 
 /// An immutable kinematic model (the model half of the model/workspace pair).
@@ -632,10 +635,15 @@ impl Model {
             }
             spanned.sort_unstable();
             spanned.dedup();
+            let mut slot = vec![usize::MAX; nc];
+            for (s, &c) in spanned.iter().enumerate() {
+                slot[c] = s;
+            }
             paths.push(Path {
                 points,
                 wraps,
                 spanned,
+                slot,
             });
         }
         Ok(Model {
@@ -671,6 +679,26 @@ impl Model {
         for c in &self.couplers {
             q[c.dependent] = c.scale * c.f.eval(q[c.independent]).0;
         }
+    }
+
+    /// A state (pose, speeds, accelerations of one frame) with every coupler's dependent
+    /// coordinate following its independent one: q_d = s f(q_i), qd_d = s f'(q_i) qd_i and
+    /// qdd_d = s (f''(q_i) qd_i^2 + f'(q_i) qdd_i), the velocity and acceleration constraints of
+    /// OpenSim's CoordinateCouplerConstraint.
+    pub fn couple_state(&self, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]) {
+        for c in &self.couplers {
+            let i = c.independent;
+            let (v, d, dd) = c.f.eval2(q[i]);
+            q[c.dependent] = c.scale * v;
+            qd[c.dependent] = c.scale * d * qd[i];
+            qdd[c.dependent] = c.scale * (dd * qd[i] * qd[i] + d * qdd[i]);
+        }
+    }
+
+    /// Whether coordinate `c` is the dependent coordinate of a coupler (OpenSim's
+    /// `Coordinate::isDependent`).
+    pub fn is_dependent(&self, c: usize) -> bool {
+        self.couplers.iter().any(|k| k.dependent == c)
     }
 
     /// (dependent, independent, d dependent / d independent) of every coupler at pose q (coupled).
