@@ -941,3 +941,74 @@ def test_warnings_can_be_silenced(hand_path):
         md = read_osim(hand_path)
     assert len(md["warnings"]) == len(HAND_WARNINGS)
     assert issubclass(OpenSimWarning, UserWarning)
+
+
+# ------------------------------------------------------------------ wrap objects and couplers: bad input
+
+_RAJAGOPAL = ("opensim_models", "Rajagopal2016.osim")
+_COUPLER = '<CoordinateCouplerConstraint name="patellofemoral_knee_angle_r_con">'
+
+
+def _rajagopal_variant(tmp_path, old: str, new: str, after: str = ""):
+    """Rajagopal2016 with the first ``old`` (after ``after``) replaced by ``new``."""
+    src = shared_data_dir().joinpath(*_RAJAGOPAL)
+    if not src.is_file():
+        pytest.skip(f"{src} not found (set MUSDISC_SHARED_DATA)")
+    text = src.read_text(encoding="utf-8")
+    i = text.index(after) if after else 0
+    j = text.index(old, i)
+    p = tmp_path / "variant.osim"
+    p.write_text(text[:j] + new + text[j + len(old):], encoding="utf-8")
+    return p
+
+
+GMAX = '<WrapCylinder name="Gmax1_at_pelvis_r">'
+GMAX_PATH = "<wrap_object>Gmax1_at_pelvis_r</wrap_object>"
+#: case: (text, replacement, after this text, the message expected)
+BAD_INPUT = {
+    # a cylinder radius that is not positive: the file, the line, the wrap object and the fix
+    "radius": (
+        GMAX, GMAX + "<radius>-0.04</radius>", "",
+        r"variant\.osim line \d+: <WrapCylinder name='Gmax1_at_pelvis_r'>: radius -0\.04 must be positive",
+    ),
+    "quadrant": (
+        "<quadrant>-x</quadrant>", "<quadrant>sideways</quadrant>", GMAX,
+        r"<WrapCylinder name='Gmax1_at_pelvis_r'>: quadrant 'sideways' is not one of",
+    ),
+    "wrap-object": (
+        GMAX_PATH, GMAX_PATH.replace("pelvis", "nowhere"), "",
+        r"wraps over 'Gmax1_at_nowhere_r', which is no wrap object of the model .*fix the PathWrap",
+    ),
+    "coupler-coordinate": (
+        "knee_angle_r</independent_coordinate_names>", "knee_angle_x</independent_coordinate_names>",
+        _COUPLER, r"'patellofemoral_knee_angle_r_con'>: coordinate 'knee_angle_x' is not a coordinate",
+    ),
+    "coupler-function": (
+        "<coefficients> 1 0</coefficients>", "<coefficients> 1 0 0 7</coefficients>", _COUPLER,
+        r"variant\.osim line \d+: <LinearFunction>: a LinearFunction needs 2 coefficients",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUT))
+def test_bad_wrap_objects_and_couplers_are_named(tmp_path, case):
+    from musdisc.errors import MalformedFileError
+
+    old, new, after, expected = BAD_INPUT[case]
+    with pytest.raises(MalformedFileError, match=expected):
+        read_osim(_rajagopal_variant(tmp_path, old, new, after))
+
+
+def test_an_unrepresented_wrap_object_is_refused_unless_allowed(tmp_path):
+    from musdisc.errors import UnrepresentedComponentError
+
+    path = _rajagopal_variant(tmp_path, GMAX, GMAX.replace("WrapCylinder", "WrapCylinderObst"))
+    text = path.read_text()
+    i = text.index('<WrapCylinderObst name="Gmax1_at_pelvis_r">')
+    path.write_text(text[:i] + text[i:].replace("</WrapCylinder>", "</WrapCylinderObst>", 1))
+    with pytest.raises(UnrepresentedComponentError, match=r"muscle 'glmax1_r' wraps over WrapCylinderObst "
+                       r"'Gmax1_at_pelvis_r' on body 'pelvis'.*--allow-unrepresented"):
+        read_osim(path)
+    with pytest.warns(OpenSimWarning, match="allowed: results that depend on it are marked"):
+        md = read_osim(path, allow_unrepresented=True)
+    assert any("glmax1_r" in u for u in md["unrepresented"])
