@@ -124,8 +124,8 @@ def test_moment_arm_is_minus_dl_dq(case):
     """The definition, on musdisc's own lengths (central differences, away from wrap on/off
     transitions), for every muscle whose path is straight or wraps over one cylinder: with
     wrapping = "geodesic" (the exact shortest path) to 2e-6 m, and with OpenSim's wrapping over an
-    unconstrained cylinder within 2 mm (measured 1.7 mm; OpenSim's spiral is close to, not exactly, a shortest path:
-    it does not adjust the tangent points of a single wrap)."""
+    unconstrained cylinder within 2 mm (measured 1.7 mm; OpenSim's spiral is close to, not
+    exactly, a shortest path: it does not adjust the tangent points of a single wrap)."""
     key, km, ref = case
     geodesic = KinematicModel({**km.model, "wrapping": "geodesic"}, source=km.source)
     index = [km.coordinate_index(n) for n in ref["coordinates"]]
