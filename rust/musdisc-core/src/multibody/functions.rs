@@ -1,4 +1,4 @@
-//! OpenSim's scalar functions of one variable, with exact first derivatives.
+//! OpenSim's scalar functions of one variable, with exact first and second derivatives.
 //!
 //! * `SimmSpline`: the Forsythe-Malcolm-Moler cubic spline (end conditions matching the third
 //!   derivatives of cubics through the first and last four knots), linear extrapolation with the
@@ -233,6 +233,22 @@ impl Cubic {
             b + dx * (2.0 * c + 3.0 * d * dx),
         )
     }
+
+    /// Second derivative at t: 2c + 6d dx within the knots, 0 where the spline extrapolates
+    /// linearly (and for fewer than two knots).
+    fn second_derivative(&self, t: f64) -> f64 {
+        let n = self.x.len();
+        if n < 2 || t < self.x[0] || t > self.x[n - 1] {
+            return 0.0;
+        }
+        let k = self
+            .x
+            .partition_point(|&v| v <= t)
+            .saturating_sub(1)
+            .min(n - 2);
+        let dx = t - self.x[k];
+        2.0 * self.c[k] + 6.0 * self.d[k] * dx
+    }
 }
 
 impl Function {
@@ -300,6 +316,28 @@ impl Function {
             }
         }
     }
+
+    /// (value, first derivative, second derivative) at t. The second derivative is that of the
+    /// function as evaluated: zero for constants, lines and piecewise-linear functions (also at
+    /// their kinks) and where a spline extrapolates linearly.
+    pub fn eval2(&self, t: f64) -> (f64, f64, f64) {
+        let (v, d) = self.eval(t);
+        let dd = match self {
+            Function::Constant(_) | Function::Linear(..) | Function::PiecewiseLinear(..) => 0.0,
+            Function::Spline(c) => c.second_derivative(t),
+            Function::Multiplier(s, f) => s * f.eval2(t).2,
+            Function::Polynomial(c) => {
+                let (mut v, mut d, mut dd) = (0.0, 0.0, 0.0);
+                for &a in c {
+                    dd = dd * t + 2.0 * d;
+                    d = d * t + v;
+                    v = v * t + a;
+                }
+                dd
+            }
+        };
+        (v, d, dd)
+    }
 }
 
 #[cfg(test)]
@@ -336,6 +374,43 @@ mod tests {
         let f = Function::Spline(Cubic::fmm(&x, &yc));
         for t in [-1.5, 0.1, 2.7] {
             assert!((f.eval(t).0 - (0.5 * t * t * t - t + 1.0)).abs() < 1e-10);
+        }
+    }
+
+    fn check_second_derivative(f: &Function, ts: &[f64]) {
+        for &t in ts {
+            let h = 1e-5;
+            let fd = (f.eval(t + h).1 - f.eval(t - h).1) / (2.0 * h);
+            let (v, d, dd) = f.eval2(t);
+            assert_eq!((v, d), f.eval(t));
+            assert!(
+                (fd - dd).abs() < 1e-5 * (1.0 + fd.abs()),
+                "t {t}: {fd} vs {dd}"
+            );
+        }
+    }
+
+    #[test]
+    fn second_derivatives() {
+        let x = [-2.0, -1.0, 0.0, 0.5, 1.5, 3.0];
+        let y = [0.3, -0.1, 0.2, 0.25, -0.4, 0.1];
+        // away from the knots (the second derivative of a cubic spline is continuous there too,
+        // its third is not); beyond the ends the spline is a line
+        let ts = [-2.5, -1.7, -0.3, 0.2, 1.0, 2.2, 3.5];
+        let spline = Function::Spline(Cubic::fmm(&x, &y));
+        check_second_derivative(&spline, &ts);
+        assert_eq!(spline.eval2(3.5).2, 0.0);
+        assert!(spline.eval2(0.2).2.abs() > 1e-3);
+        check_second_derivative(&Function::Spline(Cubic::natural(&x, &y)), &ts);
+        let p = Function::Polynomial(vec![0.5, 2.0, -3.0, 1.0]); // 0.5t^3 + 2t^2 - 3t + 1
+        assert!((p.eval2(2.0).2 - (3.0 * 2.0 + 4.0)).abs() < 1e-12);
+        check_second_derivative(&Function::Multiplier(-1.5, Box::new(p)), &ts);
+        for f in [
+            Function::Linear(2.0, 1.0),
+            Function::Constant(3.0),
+            Function::PiecewiseLinear(x.to_vec(), y.to_vec()),
+        ] {
+            assert_eq!(f.eval2(0.7).2, 0.0);
         }
     }
 
