@@ -1,7 +1,8 @@
 """Atomic file output: write to a temporary file in the same folder, then rename.
 
 A command that fails half-way therefore leaves either the old file or nothing, never a
-partial file.
+partial file. A target that cannot be a file (an existing folder, a path under a file) is an
+InputError (:func:`musdisc.io.run_output.check_output_file`).
 """
 
 from __future__ import annotations
@@ -12,13 +13,15 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from musdisc.io.run_output import check_output_file
+
 __all__ = ["atomic_path", "write_bytes", "write_text"]
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path next to ``path``; renames it to ``path`` if the block succeeds."""
-    path = Path(path)
+    path = check_output_file(path, "output file")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)

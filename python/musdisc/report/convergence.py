@@ -24,20 +24,19 @@
 This module draws the figures (:mod:`~musdisc.report.convergence_figures`,
 :mod:`~musdisc.report.geometry_figure`), gathers the tables
 (:mod:`~musdisc.report.convergence_tables`, :mod:`~musdisc.report.rom_tables`) and renders
-``templates/convergence.html``. Nothing is left half-written: the figures are drawn into a
-temporary folder and the page into a temporary file, and both are moved into place only when
-everything has been drawn.
+``templates/convergence.html``. Nothing is left half-written: the page and the figures are made
+in a temporary folder beside the run's folder and swapped in together only when everything has
+been drawn (:func:`musdisc.io.run_output.run_output`).
 """
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import tempfile
 from pathlib import Path
 
-from musdisc.errors import MalformedFileError
+from musdisc.errors import MalformedFileError, MusdiscError
+from musdisc.io.atomic import write_text
+from musdisc.io.run_output import run_output
 from musdisc.report import convergence_figures as figs
 from musdisc.report import convergence_tables as tables
 from musdisc.report import geometry_figure, rom_tables
@@ -72,7 +71,6 @@ __all__ = [
 FIG4_GROUPS_PER_PAGE = 30
 #: Muscle-attachment groups per Fig. 5 / Fig. 6 page.
 ROM_GROUPS_PER_PAGE = 20
-_FIGURE_PREFIXES = ("fig2_", "fig3_", "fig4_", "fig5_", "fig6_")
 
 
 def write_report(out_dir: Path, *, progress: bool = False) -> Path:
@@ -86,36 +84,22 @@ def write_report(out_dir: Path, *, progress: bool = False) -> Path:
     """
     out_dir = Path(out_dir)
     conv, geom = load_run(out_dir)
-    tmp_figs = Path(tempfile.mkdtemp(prefix=".report-figures-", dir=out_dir))
-    tmp_html: str | None = None
-    try:
+    # the page and its figures are made in a folder beside out_dir and swapped in together; the
+    # run's other files (convergence.json, ...) stay
+    with run_output(out_dir, option="DIR") as tmp:
+        figs = tmp / "figures"
+        figs.mkdir()
         try:
-            page, names = _render(conv, geom, tmp_figs, progress)
-        except (KeyError, TypeError, IndexError) as exc:
+            page, _ = _render(conv, geom, figs, progress)
+        except MusdiscError:
+            raise
+        except (KeyError, TypeError, IndexError, ValueError) as exc:
             raise MalformedFileError(
                 f"{out_dir / 'convergence.json'} does not follow the convergence.json schema "
-                f"({type(exc).__name__}: {exc})"
+                f"({type(exc).__name__}: {exc}); rerun `musdisc convergence` to write it again"
             ) from exc
-        fd, tmp_html = tempfile.mkstemp(prefix=".report-", suffix=".html.tmp", dir=out_dir)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(page)
-        os.chmod(tmp_html, 0o644)  # mkstemp makes it private; a report is for reading
-        figs_dir = out_dir / "figures"
-        figs_dir.mkdir(exist_ok=True)
-        for old in figs_dir.iterdir():
-            if old.name.startswith(_FIGURE_PREFIXES) and old.suffix == ".png" \
-                    and old.name not in names:
-                old.unlink()
-        for name in names:
-            os.replace(tmp_figs / name, figs_dir / name)
-        target = out_dir / "report.html"
-        os.replace(tmp_html, target)
-        tmp_html = None
-        return target
-    finally:
-        if tmp_html is not None and os.path.exists(tmp_html):
-            os.unlink(tmp_html)
-        shutil.rmtree(tmp_figs, ignore_errors=True)
+        write_text(tmp / "report.html", page)
+    return out_dir / "report.html"
 
 
 def _slug(name: str) -> str:

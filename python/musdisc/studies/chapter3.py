@@ -22,7 +22,8 @@ import numpy as np
 from musdisc import __version__
 from musdisc.discretise.convergence import DEFAULT_DENSITIES, analyse_muscle
 from musdisc.discretise.lines import SCHEMES
-from musdisc.io.atomic import atomic_path, write_text
+from musdisc.io.atomic import write_text
+from musdisc.io.run_output import run_output
 from musdisc.model import Dataset
 from musdisc.studies.thesis import table1_row
 
@@ -142,7 +143,9 @@ def run_dataset(
     extreme poses of the chapter's Table 2, one coordinate at a time; needs [kinematics]);
     about : "centroid" (moments about the attachment centroids, as Chapter 3) or "joint"
     (about the centres of the joints the muscle spans, as Chapter 4; needs [kinematics]).
-    Returns the content of ``convergence.json``. Nothing is written unless every muscle succeeds.
+    Returns the content of ``convergence.json``. Nothing is written unless every muscle succeeds;
+    the run's files replace those of a previous run in ``out_dir`` all at once
+    (:func:`musdisc.io.run_output.run_output`).
     """
     from musdisc.errors import InputError, ParameterError
 
@@ -265,12 +268,11 @@ def run_dataset(
                         {"muscle": e["name"], "pose": p["pose"], "scheme": s}
                         | {key: sw[key][k] for key in sw}
                     )
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "geometry.npz") as tmp:
-        with open(tmp, "wb") as fh:
+    # the whole run is written into a folder beside out_dir and swapped in at the end
+    with run_output(out_dir) as out:
+        with open(out / "geometry.npz", "wb") as fh:
             np.savez_compressed(fh, **geometry)
-    write_text(out / "muscles.csv", _csv(muscle_rows))
-    write_text(out / "sweep.csv", _csv(sweep_rows))
-    write_text(out / "convergence.json", json.dumps(result, indent=1))
+        write_text(out / "muscles.csv", _csv(muscle_rows))
+        write_text(out / "sweep.csv", _csv(sweep_rows))
+        write_text(out / "convergence.json", json.dumps(result, indent=1))
     return result

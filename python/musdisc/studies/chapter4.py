@@ -54,6 +54,7 @@ n whose A reaches rank(A)). Every check runs before any work; nothing partial is
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import sys
@@ -66,6 +67,7 @@ import numpy as np
 
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, ParameterError
 from musdisc.io.atomic import write_text
+from musdisc.io.run_output import run_output
 from musdisc.model import DEFAULT_SIGMA_PA, Area, Dataset, Muscle
 from musdisc.multibody.dynamics import status_counts
 
@@ -641,10 +643,10 @@ def run_study(
     per_muscle, cores = _discretise(cfg, ds, link, poses, bar, groups)
     t_disc = time.perf_counter() - t_start
     out = Path(out_dir)
-    created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    tmp_models = Path(tempfile.mkdtemp(prefix=".study-", dir=out))
-    try:
+    actuators = cfg.actuators
+    # everything is made in a temporary folder beside DIR and swapped in at the end: a failure
+    # leaves DIR as it was (musdisc.io.run_output)
+    with run_output(out) as tmp_models, _restored_on_error(cfg, actuators):
         if cfg.case == "tlem2":
             rows, curves, models, pct, extra = _tlem_levels(
                 cfg, tmp_models, ds, link, cores, per_muscle, match, bar
@@ -652,7 +654,7 @@ def run_study(
         else:
             if cfg.reserves is not None:
                 cfg.actuators = write_actuators_with_reserves(
-                    cfg.actuators, model, cfg.reserves, tmp_models / "actuators.xml"
+                    cfg.actuators, model, cfg.reserves, tmp_models / "study_actuators.xml"
                 )
             rows, curves, models, pct, extra = _gait2392_levels(
                 cfg, tmp_models, model, ds, groups, link, cores, per_muscle, bar
@@ -668,28 +670,22 @@ def run_study(
             "models_and_gait_runs": time.perf_counter() - t_start - t_disc,
             **result.pop("timing_parts_s", {}),
         }
-        # everything is made in the temporary folder first: a failure leaves DIR as it was
         write_text(tmp_models / "study.json", json.dumps(result, indent=1))
         if report is not None:
             report(result, tmp_models)
-        import shutil
-
-        for f in sorted(tmp_models.iterdir()):
-            dest = out / ("study_actuators.xml" if f.name == "actuators.xml" else f.name)
-            if f.is_dir() and dest.is_dir():
-                shutil.rmtree(dest)
-            f.replace(dest)
-        tmp_models.rmdir()
-    except BaseException:
-        import shutil
-
-        shutil.rmtree(tmp_models, ignore_errors=True)
-        if created and not any(out.iterdir()):
-            out.rmdir()
-        raise
     if result["actuators"] is not None and cfg.case == "gait2392" and cfg.reserves is not None:
         cfg.actuators = out / "study_actuators.xml"
     return result
+
+
+@contextlib.contextmanager
+def _restored_on_error(cfg, actuators):
+    """A failed run leaves ``cfg.actuators`` as it was (not the deleted temporary file)."""
+    try:
+        yield
+    except BaseException:
+        cfg.actuators = actuators
+        raise
 
 
 def _figure_lines(cfg, per_muscle, cores, link, count: int = 6) -> dict:

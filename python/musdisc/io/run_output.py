@@ -1,0 +1,142 @@
+"""Whole-run output: a run is written into a temporary folder beside its target and swapped in.
+
+Every command that writes a folder (``convergence``, ``report``, ``gait``, ``study``, ``demo``) does
+so through :func:`run_output`::
+
+    with run_output(out, option="--out") as tmp:
+        ...write every file of the run into tmp...
+
+On success the temporary folder becomes ``out`` (the old folder is renamed aside, the new one
+renamed in, the files of the old folder that the run did not write are moved over, the rest of the
+old folder is deleted); on any failure the temporary folder is deleted and ``out`` is left exactly
+as it was, byte for byte. A run therefore leaves either the complete previous results or the
+complete new ones, never a mixture.
+
+Single files (``lines --out``, ``momentarms --out``, ``build --osim``) are written with
+:func:`musdisc.io.atomic.atomic_path`, which checks the target with :func:`check_output_file`.
+A target that cannot be a folder (an existing file, a path under a file) or a file (an existing
+folder, a path under a file) is an :class:`~musdisc.errors.InputError` naming the path and the fix,
+raised before any work.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from musdisc.errors import InputError
+
+__all__ = ["check_output_dir", "check_output_file", "run_output"]
+
+
+def _file_ancestor(path: Path) -> Path | None:
+    """The first existing ancestor of ``path`` that is not a folder (None: none is)."""
+    for parent in path.absolute().parents:
+        if parent.exists():
+            return None if parent.is_dir() else parent
+        if parent.is_symlink():  # a dangling link: nothing can be made under it
+            return parent
+    return None
+
+
+def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
+    """``path`` as an output folder: new, or an existing folder. Raises InputError otherwise."""
+    path = Path(path)
+    if str(path) == "":
+        raise InputError(f"{option} is empty; give the folder to write the results into")
+    if path.exists() and not path.is_dir():
+        raise InputError(
+            f"{option} {path} is an existing file, not a folder: give {option} a new folder (or the "
+            "folder of a previous run), or move the file away"
+        )
+    bad = _file_ancestor(path)
+    if bad is not None:
+        raise InputError(
+            f"{option} {path}: {bad} is a file, so no folder can be made under it: give {option} a "
+            "path whose parents are folders"
+        )
+    return path
+
+
+def check_output_file(path: str | os.PathLike, option: str = "--out", example: str = "out.csv") -> Path:
+    """``path`` as an output file: new, or an existing file. Raises InputError otherwise."""
+    path = Path(path)
+    text = os.fspath(path)
+    if text == "":
+        raise InputError(f"{option} is empty; give the file to write")
+    if path.is_dir() or text.endswith(("/", os.sep)):
+        raise InputError(
+            f"{option} {text} is a folder, not a file: give {option} a file name (for example "
+            f"{Path(text) / example})"
+        )
+    bad = _file_ancestor(path)
+    if bad is not None:
+        raise InputError(
+            f"{option} {path}: {bad} is a file, so no file can be made under it: give {option} a "
+            "path whose parents are folders"
+        )
+    return path
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """The ancestors of ``path`` that do not exist yet, outermost first."""
+    missing = []
+    for parent in path.absolute().parents:
+        if parent.exists():
+            break
+        missing.append(parent)
+    return missing[::-1]
+
+
+def _permissions(folder: Path) -> None:
+    """mkdtemp makes private folders; give the run's folder the usual permissions."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(folder, 0o777 & ~umask)
+
+
+def _swap(tmp: Path, target: Path) -> None:
+    if not target.exists():
+        os.rename(tmp, target)
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+    os.rmdir(aside)
+    os.rename(target, aside)
+    try:
+        os.rename(tmp, target)
+    except BaseException:
+        os.rename(aside, target)
+        raise
+    # the old folder's files that this run does not write (another command's results, the user's
+    # own files) stay
+    for entry in sorted(aside.iterdir()):
+        if not os.path.lexists(target / entry.name):
+            os.rename(entry, target / entry.name)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[Path]:
+    """Yields an empty temporary folder beside ``target``; on success it replaces ``target``.
+
+    On failure (any exception) the temporary folder is deleted, as are the missing parents of
+    ``target`` that were made for it, and ``target`` is untouched. Files of an existing ``target``
+    that the run does not write are kept. ``option`` names the target in messages."""
+    target = Path(os.path.abspath(check_output_dir(target, option)))
+    made = _missing_parents(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        _permissions(tmp)
+        yield tmp
+        _swap(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for parent in reversed(made):
+            with contextlib.suppress(OSError):
+                parent.rmdir()  # only if still empty
+        raise

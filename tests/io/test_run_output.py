@@ -1,0 +1,92 @@
+"""One run, one swap: musdisc.io.run_output leaves either the previous results or the new ones."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from musdisc.errors import InputError
+from musdisc.io.atomic import write_text
+from musdisc.io.run_output import check_output_dir, check_output_file, run_output
+
+
+def tree(folder):
+    return {
+        str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None for p in sorted(folder.rglob("*"))
+    }
+
+
+def test_a_new_folder_appears_whole(tmp_path):
+    out = tmp_path / "a" / "b" / "run"
+    with run_output(out) as tmp:
+        assert tmp.parent == out.parent and tmp.is_dir() and not any(tmp.iterdir())
+        (tmp / "x.txt").write_text("x")
+        assert not out.exists()
+    assert tree(out) == {"x.txt": b"x"}
+    assert sorted(p.name for p in out.parent.iterdir()) == ["run"]  # no temporaries left
+    assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # not mkdtemp's private folder
+
+
+def test_success_replaces_the_run_and_keeps_other_files(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "x.txt").write_text("old")
+    (out / "notes.md").write_text("mine")
+    (out / "figures").mkdir()
+    (out / "figures" / "stale.png").write_text("old figure")
+    with run_output(out) as tmp:
+        (tmp / "x.txt").write_text("new")
+        (tmp / "figures").mkdir()
+        (tmp / "figures" / "fig.png").write_text("new figure")
+    assert tree(out) == {
+        "figures": None,
+        "figures/fig.png": b"new figure",
+        "notes.md": b"mine",
+        "x.txt": b"new",
+    }
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.mark.parametrize("fail_after", [0, 1, 2])
+def test_failure_leaves_the_previous_run_byte_for_byte(tmp_path, fail_after):
+    out = tmp_path / "run"
+    out.mkdir()
+    for k in range(3):
+        (out / f"f{k}.txt").write_text(f"old {k}")
+    before = tree(out)
+    with pytest.raises(RuntimeError, match="boom"):
+        with run_output(out) as tmp:
+            for k in range(fail_after):
+                write_text(tmp / f"f{k}.txt", f"new {k}")
+            raise RuntimeError("boom")
+    assert tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_failure_removes_the_parents_it_made(tmp_path):
+    out = tmp_path / "new" / "deeper" / "run"
+    with pytest.raises(RuntimeError):
+        with run_output(out):
+            raise RuntimeError("boom")
+    assert not any(tmp_path.iterdir())
+
+
+def test_targets_that_cannot_be_folders_or_files(tmp_path):
+    f = tmp_path / "file.txt"
+    f.write_text("keep")
+    with pytest.raises(InputError, match=r"file.txt is an existing file, not a folder.*move the file away"):
+        check_output_dir(f)
+    with pytest.raises(InputError, match=r"file.txt is a file, so no folder can be made under it"):
+        check_output_dir(f / "sub" / "run", "--out")
+    with pytest.raises(InputError, match=r"is a folder, not a file: give --osim a file name"):
+        check_output_file(tmp_path, "--osim", "model.osim")
+    with pytest.raises(InputError, match=r"file.txt is a file, so no file can be made under it"):
+        check_output_file(f / "x.csv")
+    with pytest.raises(InputError, match="is a folder, not a file"):
+        write_text(tmp_path, "x")  # every atomic write checks its target
+    with pytest.raises(InputError):
+        with run_output(f):
+            pass
+    assert f.read_text() == "keep"
+    assert sorted(os.listdir(tmp_path)) == ["file.txt"]
