@@ -241,11 +241,7 @@ impl Kinematics {
         let nc = self.inner.n_coordinates();
         let (np, mut q, mut qd, mut qdd) = states_of(&q, &qd, &qdd, nc)?;
         let n = nc.max(1);
-        for ((a, b), c) in q
-            .chunks_mut(n)
-            .zip(qd.chunks_mut(n))
-            .zip(qdd.chunks_mut(n))
-        {
+        for ((a, b), c) in q.chunks_mut(n).zip(qd.chunks_mut(n)).zip(qdd.chunks_mut(n)) {
             self.inner.couple_state(a, b, c);
         }
         Ok((
