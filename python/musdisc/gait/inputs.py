@@ -55,6 +55,16 @@ different body inertias; see ``test_inverse_dynamics_against_the_shipped_referen
 
 Missing coordinate columns: ``missing="error"`` (default) raises, naming them; ``"default"`` uses
 the coordinate's default value, as the inverse dynamics tool does (AnalyzeTool uses 0).
+
+Coupled coordinates (CoordinateCouplerConstraints)
+--------------------------------------------------
+OpenSim's tools take a dependent coordinate's q, q' and q'' from its own column like any other
+(the InverseDynamicsTool from its splines, or its default value and zero rates without a column;
+the AnalyzeTool assembles q to the constraint but keeps the column's speed). musdisc computes
+them from the coupler instead (:meth:`KinematicModel.couple_states`, the pipeline does): equal to
+OpenSim's when the column agrees with the coupler, and without OpenSim's trap of a Coupled
+coordinate given in degrees (not converted, so read as radians). A dependent coordinate's column
+may be absent; :func:`dependent_columns_note` says when a present one disagrees.
 """
 
 from __future__ import annotations
@@ -66,7 +76,7 @@ from musdisc.io.motion import Motion
 from musdisc.multibody.kinematics import KinematicModel
 from musdisc.signal import filter_storage, natural_spline
 
-__all__ = ["TOOLS", "foot_contacts", "loads_in_ground", "prepare_coordinates"]
+__all__ = ["TOOLS", "dependent_columns_note", "foot_contacts", "loads_in_ground", "prepare_coordinates"]
 
 #: which OpenSim tool's processing :func:`prepare_coordinates` reproduces
 TOOLS = ("inverse_dynamics", "analyze")
@@ -113,7 +123,9 @@ def prepare_coordinates(
         raise InputError(f"{where}: {len(motion.time)} rows; OpenSim's quintic splines need at least 6")
     # filtering and splines are linear, so filtering radians equals OpenSim's filtering of the
     # file's degrees followed by the conversion (to rounding)
-    q_all = motion.coordinates(model, missing=missing)
+    names = model["coordinates"]
+    dependent = [names[c["dependent"]]["name"] for c in model.get("couplers", [])]
+    q_all = motion.coordinates(model, missing=missing, optional=dependent)
     times, filtered = filter_storage(motion.time, q_all, lowpass_Hz)
     # OpenSim's time selection on the processed storage
     i0 = _index_at_or_before(times, max(times[0], t0))
@@ -129,6 +141,33 @@ def prepare_coordinates(
         qdot = u[sel]
         qddot = natural_spline(times, u, 5)(times[sel], 1)
     return times[sel].copy(), q, qdot, qddot
+
+
+def dependent_columns_note(motion: Motion, model: dict, km: KinematicModel, tol: float = 1e-6) -> str | None:
+    """One line when the motion's own columns of couplers' dependent coordinates (read as OpenSim
+    reads them: a Coupled coordinate is not converted from degrees) differ from what the couplers
+    give by more than ``tol`` (rad or m) at some row; None when they agree or are absent. musdisc
+    computes dependent coordinates from their couplers and ignores such columns. The Grand
+    Challenge IK files give the patellae (``knee_angle_r_beta``) in degrees: OpenSim's tools
+    would take those numbers as radians."""
+    names = [c["name"] for c in model["coordinates"]]
+    dependent = [c["dependent"] for c in model.get("couplers", [])]
+    present = [d for d in dependent if names[d] in motion.columns]
+    if not present:
+        return None
+    raw = motion.coordinates(model, missing="default", optional=[names[d] for d in dependent])
+    coupled = np.asarray(km.core.couple(np.ascontiguousarray(raw)))
+    diff = np.abs(raw[:, present] - coupled[:, present]).max(axis=0)
+    bad = [d for d, e in zip(present, diff, strict=True) if e > tol]
+    if not bad:
+        return None
+    hint = ""
+    if motion.in_degrees and np.abs(np.deg2rad(raw[:, bad]) - coupled[:, bad]).max() <= tol:
+        hint = (" (they are the couplers' values in degrees: OpenSim does not convert a Coupled coordinate "
+                "from degrees, so its tools would take them as radians)")
+    return (f"{motion.where}: the columns of {', '.join(names[d] for d in bad)} (dependent coordinates of "
+            f"CoordinateCouplerConstraints) differ from their couplers by up to {diff.max():.4g}{hint}; "
+            "musdisc computes dependent coordinates from their couplers and ignores those columns")
 
 
 def foot_contacts(

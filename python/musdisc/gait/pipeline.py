@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from musdisc.errors import OpenSimWarning, ParameterError, UnrepresentedComponentError
+from musdisc.errors import InputError, OpenSimWarning, ParameterError, UnrepresentedComponentError
 from musdisc.io.atomic import write_text
 from musdisc.multibody.dynamics import (
     SolverStatus,
@@ -41,7 +41,14 @@ from musdisc.multibody.dynamics import (
 )
 from musdisc.multibody.kinematics import KinematicModel
 
-__all__ = ["GaitResult", "actuator_spec", "muscle_control_bounds", "run_gait", "write_gait"]
+__all__ = [
+    "GaitResult",
+    "actuator_spec",
+    "model_actuators",
+    "muscle_control_bounds",
+    "run_gait",
+    "write_gait",
+]
 
 
 @dataclass
@@ -113,21 +120,23 @@ def muscle_control_bounds(model: dict) -> tuple[list[float], list[float]]:
     return lower, upper
 
 
-def _finite(v: float) -> float:
-    """Unbounded controls (OpenSim's -infinity / infinity) as large finite numbers for JSON."""
-    return float(np.clip(float(v), -1e12, 1e12))
+def _finite(v: float | None, unbounded: float) -> float:
+    """Unbounded controls (OpenSim's -infinity / infinity; None in a model dict) as large finite
+    numbers for JSON."""
+    return unbounded if v is None else float(np.clip(float(v), -1e12, 1e12))
 
 
 def actuator_spec(a: dict) -> dict:
     """The Rust core's description of an actuator read by :func:`musdisc.io.loads.read_actuators`
-    (bodies and coordinates by index, unbounded controls as +-1e12)."""
+    or of a model's own (:func:`model_actuators`): bodies and coordinates by index, unbounded
+    controls as +-1e12."""
     t = a["type"]
     common = {
         "type": t,
         "name": a.get("name", ""),
         "optimal_force": float(a["optimal_force"]),
-        "min_control": _finite(a["min_control"]),
-        "max_control": _finite(a["max_control"]),
+        "min_control": _finite(a["min_control"], -1e12),
+        "max_control": _finite(a["max_control"], 1e12),
     }
     if t == "CoordinateActuator":
         return {**common, "coordinate": int(a["coordinate"])}
@@ -151,24 +160,24 @@ def actuator_spec(a: dict) -> dict:
     raise ParameterError(f"actuator {a.get('name')!r}: type {t!r} is not supported")
 
 
+def model_actuators(model: dict) -> list[dict]:
+    """The model's own CoordinateActuators, PointActuators and TorqueActuators (enabled or not),
+    as :func:`musdisc.io.osim.reader.read_osim` reads them (``other_forces`` entries with an
+    ``"actuator"``), in ForceSet order."""
+    return [f["actuator"] for f in model.get("other_forces", []) if "actuator" in f]
+
+
 def _check_dynamics_components(model: dict, where: str, allowed: bool) -> None:
-    """What inverse dynamics, static optimisation and joint reaction do not represent yet: the
-    model's own forces other than muscles (OpenSim's tools would use them) and coupled coordinates
-    (OpenSim's tools project the generalised forces onto the independent coordinates)."""
-    issues = []
-    forces = model.get("other_forces", [])
-    if forces:
-        names = ", ".join(f"{f['type']} {f['name']!r}" for f in forces[:6])
-        names += ", ..." if len(forces) > 6 else ""
-        issues.append(f"{len(forces)} forces other than muscles ({names}) that OpenSim's static optimisation "
-                      "would use")
-    if model.get("couplers"):
-        names = ", ".join(repr(c.get("name", "")) for c in model["couplers"])
-        issues.append(f"coordinate couplers ({names}) whose generalised forces OpenSim projects onto the "
-                      "independent coordinates")
-    if not issues:
+    """What inverse dynamics, static optimisation and joint reaction do not represent: the
+    model's own forces other than muscles and actuators (springs, ligaments, limit forces, ...:
+    OpenSim's tools would apply them)."""
+    forces = [f for f in model.get("other_forces", []) if "actuator" not in f]
+    if not forces:
         return
-    message = f"{where}: the walking analyses do not represent " + "; and ".join(issues)
+    names = ", ".join(f"{f['type']} {f['name']!r}" for f in forces[:6])
+    names += ", ..." if len(forces) > 6 else ""
+    message = (f"{where}: the walking analyses do not represent {len(forces)} force(s) other than muscles "
+               f"and actuators ({names}) that OpenSim's tools would apply")
     if not allowed:
         raise UnrepresentedComponentError(
             message + ". Their results would be wrong; pass --allow-unrepresented to run without them "
@@ -176,6 +185,34 @@ def _check_dynamics_components(model: dict, where: str, allowed: bool) -> None:
         )
     model.setdefault("unrepresented", []).append(message)
     warnings.warn(message + " (allowed: the summary marks it)", OpenSimWarning, stacklevel=3)
+
+
+def _actuator_set(model: dict, model_path, actuators_xml, replace: bool) -> tuple[list[dict], list[str]]:
+    """The enabled actuators static optimisation uses, as OpenSim's AnalyzeTool with
+    ``replace_force_set = false`` does: the model's own, then those of ``actuators_xml``; with
+    ``replace`` the file's only. Notes saying which."""
+    from musdisc.io.loads import read_actuators
+
+    own = [] if replace else [a for a in model_actuators(model) if a.get("enabled", True)]
+    extra = read_actuators(actuators_xml, model) if actuators_xml is not None else []
+    extra = [a for a in extra if a.get("enabled", True)]
+    acts = own + extra
+    names = [a["name"] for a in acts]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(
+            f"{actuators_xml}: actuator name(s) {', '.join(dup)} also name actuators of {model_path}; "
+            "rename them, or pass --replace-actuators to use the file's actuators instead of the model's"
+        )
+    notes = []
+    if own:
+        notes.append(f"{len(own)} actuator(s) of the model ({', '.join(a['name'] for a in own[:4])}"
+                     f"{', ...' if len(own) > 4 else ''}) join static optimisation, as OpenSim's with the "
+                     "model's force set")
+    elif replace and model_actuators(model):
+        notes.append(f"the model's {len(model_actuators(model))} actuator(s) replaced by those of "
+                     f"{actuators_xml} (--replace-actuators)")
+    return acts, notes
 
 
 def run_gait(
@@ -191,13 +228,15 @@ def run_gait(
     joints: list[str] | None = None,
     model: dict | None = None,
     allow_unrepresented: bool = False,
+    replace_actuators: bool = False,
 ) -> GaitResult:
     """Runs inverse dynamics, static optimisation and joint reaction (see the module docstring).
-    ``model`` may give an already-read model dict for ``model_path``. A model with forces other
-    than muscles (its own CoordinateActuators, springs, ...) or with couplers is refused unless
-    ``allow_unrepresented``: the dynamics would need them."""
-    from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
-    from musdisc.io.loads import read_actuators, read_external_loads
+    ``model`` may give an already-read model dict for ``model_path``. The model's own actuators
+    join static optimisation, then those of ``actuators_xml`` (``replace_actuators``: the
+    file's only). A model with forces other than muscles and actuators (springs, ligaments, ...)
+    is refused unless ``allow_unrepresented``: the dynamics would need them."""
+    from musdisc.gait.inputs import dependent_columns_note, loads_in_ground, prepare_coordinates
+    from musdisc.io.loads import read_external_loads
     from musdisc.io.motion import read_motion
     from musdisc.io.osim.reader import read_osim
 
@@ -217,11 +256,27 @@ def run_gait(
     t0 = float(motion.time[0]) if t0 is None else float(t0)
     t1 = float(motion.time[-1]) if t1 is None else float(t1)
     loads = read_external_loads(loads_xml, model)
-    acts = read_actuators(actuators_xml, model) if actuators_xml is not None else []
-    acts = [a for a in acts if a.get("enabled", True)]
+    acts, act_notes = _actuator_set(model, model_path, actuators_xml, replace_actuators)
     rust_acts = json.dumps([actuator_spec(a) for a in acts])
+    coupler_notes = []
+    if km.dependent_coordinates:
+        names = model["coordinates"]
+        coupler_notes.append(
+            "coupled coordinates follow their CoordinateCouplerConstraints ("
+            + ", ".join(f"{names[c['dependent']]['name']} of {names[c['independent'][0]]['name']}"
+                        for c in model["couplers"])
+            + "): inverse dynamics reports every coordinate's generalised force ignoring the constraints "
+            "(as OpenSim's InverseDynamicsTool), static optimisation balances the independent ones"
+        )
+        disagreement = dependent_columns_note(motion, model, km)
+        if disagreement:
+            warnings.warn(disagreement, OpenSimWarning, stacklevel=2)
+            coupler_notes.append(disagreement)
     times, q, qd, qdd = prepare_coordinates(motion, model, t0, t1, lowpass, tool="inverse_dynamics")
     times2, q2, qd2, qdd2 = prepare_coordinates(motion, model, t0, t1, lowpass, tool="analyze")
+    # dependent coordinates, their speeds and accelerations from their couplers
+    q, qd, qdd = km.couple_states(q, qd, qdd)
+    q2, qd2, qdd2 = km.couple_states(q2, qd2, qdd2)
     lg, lb = loads_in_ground(km, loads, times, q)
     lg2, _ = loads_in_ground(km, loads, times2, q2)
     timing["inputs_s"] = time.perf_counter() - t
@@ -230,7 +285,11 @@ def run_gait(
     tau = inverse_dynamics(km, q, qd, qdd, lg, lb)
     timing["inverse_dynamics_s"] = time.perf_counter() - t
 
-    rows = [i for i, c in enumerate(model["coordinates"]) if not c.get("locked", False)]
+    # OpenSim's unconstrained coordinates: neither locked nor dependent on a coupler
+    dependent = set(km.dependent_coordinates)
+    rows = [
+        i for i, c in enumerate(model["coordinates"]) if not c.get("locked", False) and i not in dependent
+    ]
     t = time.perf_counter()
     lower, upper = muscle_control_bounds(model)
     so = static_optimization(km, q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper)
@@ -263,7 +322,9 @@ def run_gait(
         body_weight_N=float(mass * g),
         timing_s=timing,
         notes=list(loads.notes)
-        + ([f"{ik_path}: columns not in the model, ignored: {', '.join(extra)}"] if extra else []),
+        + ([f"{ik_path}: columns not in the model, ignored: {', '.join(extra)}"] if extra else [])
+        + act_notes
+        + coupler_notes,
         n_muscles=nm,
         parent_names=[km.body_names[model["joints"][j]["parent"]] for j in sel],
         body_rotations=x[:, :, :3, :3],
@@ -293,14 +354,11 @@ def write_gait(
     are :func:`musdisc.report.gait.write_gait_report`'s."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # OpenSim labels a coordinate's generalised force "_force" when it drives only translations
-    drives: dict[int, set[str]] = {}
-    for j in model["joints"]:
-        for ax in j["axes"]:
-            for c in ax["coordinates"]:
-                drives.setdefault(c, set()).add(ax["kind"])
+    # OpenSim labels a coordinate's generalised force "_moment" when its motion type is rotational,
+    # else "_force" (translational and coupled coordinates: gait2392's pelvis_tx, GC5's patellae)
+    motion = [c.get("motion_type", "rotational") for c in model["coordinates"]]
     id_cols = [
-        f"{n}_{'force' if drives.get(i) == {'translation'} else 'moment'}"
+        f"{n}_{'moment' if motion[i] == 'rotational' else 'force'}"
         for i, n in enumerate(result.coordinate_names)
     ]
     r = result

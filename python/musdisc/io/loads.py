@@ -11,11 +11,15 @@ Every enabled ``<ExternalForce>`` of the file becomes an :class:`ExternalForceSp
 applied to, the bodies its force and point are expressed in (body indices into ``model["bodies"]``,
 0 = ground; an empty name means ground, as in OpenSim), and its force, point and torque columns.
 The data file is the ``<datafile>``, relative to the xml's folder (OpenSim changes into that folder
-to read it). Columns are found as OpenSim's ``Storage::getColumnIndicesForIdentifier`` finds them:
-every column whose label *starts with* the identifier, in file order, and there must be exactly
-three (``ground_force_v`` -> ``ground_force_vx``, ``_vy``, ``_vz``; ``ground_torque_`` ->
-``ground_torque_x``, ...). An identifier that is empty or ``Unassigned`` means "none": a force
-without a point acts at the applied body's origin; a force needs a force or a torque, and a point
+to read it). A datafile that does not exist (an absolute path from the authors' machine, as in the
+Grand Challenge files) is looked for by its file name in the xml's folder, with an
+:class:`~musdisc.errors.OpenSimWarning` naming the file used (and a note); several files of that
+name (differing in case only) are a MissingFileError, never a guess. Columns are found as
+OpenSim's ``Storage::getColumnIndicesForIdentifier`` finds them: every column whose label *starts
+with* the identifier, in file order, and there must be exactly three (``ground_force_v`` ->
+``ground_force_vx``, ``_vy``, ``_vz``; ``ground_torque_`` -> ``ground_torque_x``, ...). An
+identifier that is empty or ``Unassigned`` means "none": a force without a point acts at the
+applied body's origin; a force needs a force or a torque, and a point
 makes no sense without a force (OpenSim's rules, the same errors).
 
 Interpolation, as OpenSim's ``ExternalForce`` does it
@@ -26,16 +30,18 @@ Interpolation, as OpenSim's ``ExternalForce`` does it
     ``getPointAtTime`` / ``getTorqueAtTime`` to 1e-12 N on gait2392). ``method="linear"`` is
     plain linear interpolation; on gait2392's 600 Hz ground reactions it differs from OpenSim's by
     up to 0.27 N (force), 0.1 mm (point) and 0.14 N m (torque) between samples, and not at all at the
-    samples. Times outside the data are a :class:`TimeRangeError` (OpenSim would extrapolate).
+    samples. Times outside the data are a :class:`TimeRangeError` (OpenSim would extrapolate),
+    except within a thousandth of a sample step of its ends (taken at the ends).
 
 Filtering
     OpenSim never filters the ground-reaction data itself. ``lowpass_cutoff_frequency_for_load_kinematics``
-    (an ExternalLoads property in OpenSim 4) filters the *load kinematics* file
-    (``external_loads_model_kinematics_file``), which OpenSim uses only to re-express points given
-    in ground in the applied bodies' frames; musdisc ignores that file (with a note in
-    :attr:`ExternalLoads.notes`) and reports the two properties. ``read_external_loads(...,
-    lowpass_Hz=f)`` optionally filters every data column with OpenSim's coordinate filter (pad,
-    resample when needed, 3rd-order Butterworth forward and backward, see
+    belongs to the *load kinematics* file (``external_loads_model_kinematics_file``), which
+    OpenSim 3 used to re-express points given in ground in the applied bodies' frames; OpenSim 4.6
+    ignores it ("not supported anymore") and so does musdisc (a note in
+    :attr:`ExternalLoads.notes`; the file need not exist), reporting the two properties.
+    ``read_external_loads(..., lowpass_Hz=f)`` optionally filters every data column with
+    OpenSim's coordinate filter (pad, resample when needed, 3rd-order Butterworth forward and
+    backward, see
     :mod:`musdisc.gait.inputs`) before interpolation: a musdisc option, not OpenSim behaviour.
 
 Actuators
@@ -59,18 +65,28 @@ musdisc applies each file's own defaults only, which is what OpenSim does in a f
 from __future__ import annotations
 
 import math
+import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from musdisc.errors import MalformedFileError, MissingFileError, TimeRangeError, UnknownNameError
+from musdisc.errors import (
+    MalformedFileError,
+    MissingFileError,
+    OpenSimWarning,
+    TimeRangeError,
+    UnknownNameError,
+)
 from musdisc.io._xml import Node, child_text, find, floats, load_xml, malformed, xml_bool
 from musdisc.io.motion import Motion, read_motion
 
 __all__ = [
     "ACTUATOR_TYPES",
+    "actuator_defaults",
+    "actuator_from_node",
     "ExternalForceSpec",
     "ExternalLoads",
     "LoadSample",
@@ -188,7 +204,10 @@ class ExternalLoads:
         if t.ndim != 1:
             raise ValueError(f"times must be 1-D, got shape {t.shape}")
         lo, hi = float(self.time[0]), float(self.time[-1])
-        tol = 1e-9 * max(1.0, abs(lo), abs(hi))
+        # times a thousandth of a sample step beyond the ends count as the ends (a coordinate
+        # storage resampled by OpenSim's filter starts a fraction of a microsecond early)
+        step = float(np.min(np.diff(self.time))) if len(self.time) > 1 else 0.0
+        tol = max(1e-9 * max(1.0, abs(lo), abs(hi)), 1e-3 * step)
         if len(t) and (not np.all(np.isfinite(t)) or t.min() < lo - tol or t.max() > hi + tol):
             bad = t[~np.isfinite(t) | (t < lo - tol) | (t > hi + tol)]
             raise TimeRangeError(
@@ -228,6 +247,38 @@ def _identifier_columns(loads_path: Path, data: Motion, force: str, kind: str,
     return (found[0], found[1], found[2])
 
 
+def _resolve_datafile(path: Path, text: str, notes: list[str]) -> Path:
+    """The ExternalLoads file's data file: as given (relative to the xml's folder), else the file
+    of the same name in the xml's folder (real files often carry an absolute path from another
+    machine, e.g. ``D:\\data\\walk_grf.mot``), with a warning; never one of several."""
+    given = Path(text)
+    datafile = given if given.is_absolute() else path.parent / given
+    if datafile.is_file():
+        return datafile
+    name = re.split(r"[\\/]", text.strip())[-1]
+    folder = path.parent
+    found: list[Path] = []
+    if name and folder.is_dir():
+        exact = folder / name
+        if exact.is_file():
+            found = [exact]
+        else:  # a path written on a case-insensitive file system
+            found = sorted(p for p in folder.iterdir() if p.is_file() and p.name.lower() == name.lower())
+    if len(found) > 1:
+        raise MissingFileError(
+            f"{path}: data file {text!r} does not exist and its name matches several files in "
+            f"{folder}: {', '.join(p.name for p in found)}; give the datafile's path in the xml"
+        )
+    if not found:
+        raise MissingFileError(f"{path}: data file {text!r} ({datafile}) does not exist, nor does a file "
+                               f"{name!r} in {folder}; the datafile is relative to the xml's folder")
+    message = (f"{path}: data file {text!r} does not exist; using {found[0].name} in the ExternalLoads "
+               "file's folder")
+    warnings.warn(message, OpenSimWarning, stacklevel=3)
+    notes.append(message)
+    return found[0]
+
+
 def read_external_loads(xml_path: str | Path, model: dict, lowpass_Hz: float | None = None) -> ExternalLoads:
     """Read an OpenSim ExternalLoads .xml and its data file (module docstring).
 
@@ -247,14 +298,9 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_Hz: float | N
     if not datafile_text:
         raise MalformedFileError(f"{path} line {el.line}: <ExternalLoads> has no <datafile>; name the "
                                  "ground reaction .mot/.sto file there")
-    datafile = Path(datafile_text)
-    if not datafile.is_absolute():
-        datafile = path.parent / datafile
-    if not datafile.is_file():
-        raise MissingFileError(f"{path}: data file {datafile_text!r} ({datafile}) does not exist; the "
-                               "datafile is relative to the xml's folder")
-    data = read_motion(datafile)
     notes: list[str] = []
+    datafile = _resolve_datafile(path, datafile_text, notes)
+    data = read_motion(datafile)
     if lowpass_Hz is not None and lowpass_Hz >= 0:
         from musdisc.signal import filter_storage
 
@@ -277,9 +323,9 @@ def read_external_loads(xml_path: str | Path, model: dict, lowpass_Hz: float | N
             raise malformed(path, kin_lp_el, f"not a number: {kin_lp_el.text!r}") from None
     if kin:
         notes.append(
-            f"external_loads_model_kinematics_file {kin!r} ignored: OpenSim uses it (filtered at "
-            f"{kin_lp} Hz) to re-express points given in ground in the applied bodies; here points stay "
-            "in the body they are expressed in"
+            f"external_loads_model_kinematics_file {kin!r} (and its low-pass {kin_lp} Hz) ignored, as "
+            "OpenSim 4.6 ignores it ('not supported anymore'): points stay in the body they are "
+            "expressed in"
         )
     forces: list[ExternalForceSpec] = []
     objects = el.child("objects")
@@ -370,6 +416,56 @@ def _unit(path: Path, node: Node, v: list[float], what: str) -> list[float]:
     return [x / n for x in v]
 
 
+def actuator_defaults(path: Path, defaults: Node | None) -> dict[str, dict]:
+    """The properties an actuator of each type takes when its element lacks them: OpenSim 4.6's
+    defaults, overridden by the objects of a ``<defaults>`` element (a set file's or a model's)."""
+    out: dict[str, dict] = {t: {**_COMMON, **d} for t, d in _CLASS_DEFAULTS.items()}
+    if defaults is not None:
+        for d in defaults.children:
+            if d.tag in out:
+                out[d.tag] = _properties(path, d, out[d.tag])
+    return out
+
+
+def actuator_from_node(path: Path, node: Node, model: dict, defaults: dict[str, dict] | None = None) -> dict:
+    """One CoordinateActuator, PointActuator or TorqueActuator element (of a set file or a
+    model's ForceSet) as :func:`read_actuators` describes it; ``defaults`` from
+    :func:`actuator_defaults` (OpenSim's own when None)."""
+    if node.tag not in ACTUATOR_TYPES:
+        raise MalformedFileError(f"{path} line {node.line}: <{node.tag} name={node.name!r}> is not an "
+                                 f"actuator musdisc reads ({', '.join(ACTUATOR_TYPES)})")
+    defaults = defaults if defaults is not None else actuator_defaults(path, None)
+    coord_names = [c["name"] for c in model["coordinates"]]
+    where = f"{path} line {node.line}: {node.tag} {node.name!r}"
+    p = _properties(path, node, defaults[node.tag])
+    enabled = not xml_bool(path, node, "isDisabled", False) and xml_bool(path, node, "appliesForce", True)
+    a = {"name": node.name, "type": node.tag, "enabled": enabled, "optimal_force": p["optimal_force"],
+         "min_control": p["min_control"], "max_control": p["max_control"]}
+    if a["min_control"] > a["max_control"]:
+        raise malformed(path, node, f"min_control {a['min_control']} > max_control {a['max_control']}")
+    if node.tag == "CoordinateActuator":
+        name = p["coordinate"]
+        if name not in coord_names:
+            raise UnknownNameError(
+                f"{where}: coordinate {name!r} is not in model {model.get('name', '')!r}; its "
+                f"coordinates are: {', '.join(coord_names)}"
+            )
+        a.update(coordinate=coord_names.index(name), coordinate_name=name)
+    elif node.tag == "PointActuator":
+        b = _body_index(model, p["body"] or "", where, "body")
+        a.update(body=b, body_name=model["bodies"][b]["name"], point=p["point"],
+                 point_is_global=p["point_is_global"],
+                 direction=_unit(path, node, p["direction"], "direction"),
+                 force_is_global=p["force_is_global"])
+    else:
+        ba = _body_index(model, p["bodyA"] or "", where, "bodyA")
+        bb = _body_index(model, p["bodyB"] or "", where, "bodyB")
+        a.update(bodyA=ba, bodyB=bb, bodyA_name=model["bodies"][ba]["name"],
+                 bodyB_name=model["bodies"][bb]["name"], axis=_unit(path, node, p["axis"], "axis"),
+                 torque_is_global=p["torque_is_global"])
+    return a
+
+
 def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
     """Read an OpenSim actuator set (a ``ForceSet`` file such as gait2392_SO_Residual_Actuators.xml).
 
@@ -386,7 +482,8 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
     The force of a PointActuator is control x optimal_force along direction; a TorqueActuator
     applies control x optimal_force about axis to bodyA and the opposite to bodyB.
     MalformedFileError for unknown actuator types (all named) or bad values; UnknownNameError
-    for a body or coordinate the model lacks.
+    for a body or coordinate the model lacks. (A model's own actuators are read by
+    :func:`musdisc.io.osim.reader.read_osim` with :func:`actuator_from_node`.)
     """
     path = Path(xml_path)
     root = load_xml(path, "actuator set")
@@ -394,12 +491,7 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
     if fs is None:
         raise MalformedFileError(
             f"{path}: no <ForceSet> element; is this an OpenSim actuator (force set) file?")
-    defaults: dict[str, dict] = {t: {**_COMMON, **d} for t, d in _CLASS_DEFAULTS.items()}
-    dnode = fs.child("defaults")
-    if dnode is not None:
-        for d in dnode.children:
-            if d.tag in defaults:
-                defaults[d.tag] = _properties(path, d, defaults[d.tag])
+    defaults = actuator_defaults(path, fs.child("defaults"))
     objects = fs.child("objects")
     nodes = [] if objects is None else list(objects.children)
     unknown = [n for n in nodes if n.tag not in ACTUATOR_TYPES]
@@ -409,35 +501,4 @@ def read_actuators(xml_path: str | Path, model: dict) -> list[dict]:
             + ", ".join(f"<{n.tag} name={n.name!r}> (line {n.line})" for n in unknown)
             + f"; musdisc reads {', '.join(ACTUATOR_TYPES)}"
         )
-    coord_names = [c["name"] for c in model["coordinates"]]
-    out = []
-    for node in nodes:
-        where = f"{path} line {node.line}: {node.tag} {node.name!r}"
-        p = _properties(path, node, defaults[node.tag])
-        enabled = not xml_bool(path, node, "isDisabled", False) and xml_bool(path, node, "appliesForce", True)
-        a = {"name": node.name, "type": node.tag, "enabled": enabled, "optimal_force": p["optimal_force"],
-             "min_control": p["min_control"], "max_control": p["max_control"]}
-        if a["min_control"] > a["max_control"]:
-            raise malformed(path, node, f"min_control {a['min_control']} > max_control {a['max_control']}")
-        if node.tag == "CoordinateActuator":
-            name = p["coordinate"]
-            if name not in coord_names:
-                raise UnknownNameError(
-                    f"{where}: coordinate {name!r} is not in model {model.get('name', '')!r}; its "
-                    f"coordinates are: {', '.join(coord_names)}"
-                )
-            a.update(coordinate=coord_names.index(name), coordinate_name=name)
-        elif node.tag == "PointActuator":
-            b = _body_index(model, p["body"] or "", where, "body")
-            a.update(body=b, body_name=model["bodies"][b]["name"], point=p["point"],
-                     point_is_global=p["point_is_global"],
-                     direction=_unit(path, node, p["direction"], "direction"),
-                     force_is_global=p["force_is_global"])
-        else:
-            ba = _body_index(model, p["bodyA"] or "", where, "bodyA")
-            bb = _body_index(model, p["bodyB"] or "", where, "bodyB")
-            a.update(bodyA=ba, bodyB=bb, bodyA_name=model["bodies"][ba]["name"],
-                     bodyB_name=model["bodies"][bb]["name"], axis=_unit(path, node, p["axis"], "axis"),
-                     torque_is_global=p["torque_is_global"])
-        out.append(a)
-    return out
+    return [actuator_from_node(path, node, model, defaults) for node in nodes]

@@ -88,7 +88,7 @@ class Motion:
                 f"{', '.join(self.columns[:12])}{', ...' if len(self.columns) > 12 else ''})"
             ) from None
 
-    def coordinates(self, model: dict, missing: str = "error") -> np.ndarray:
+    def coordinates(self, model: dict, missing: str = "error", optional: Sequence[str] = ()) -> np.ndarray:
         """(n, ncoords) the model's coordinates in the model's order, radians and metres.
 
         ``model`` is a :func:`musdisc.io.osim.reader.read_osim` dict. A coordinate's column is the one
@@ -97,7 +97,9 @@ class Motion:
         (as OpenSim does, coupled coordinates are left as they are: gait2392's pelvis_tx is
         "coupled" and in metres). Columns that are not coordinates are ignored. Coordinates
         without a column: ``missing="error"`` raises UnknownNameError listing them all;
-        ``missing="default"`` fills them with the coordinate's default value.
+        ``missing="default"`` fills them with the coordinate's default value. Coordinates named in
+        ``optional`` (a coupler's dependent coordinates, which are computed) take their default
+        value when absent either way.
         """
         if missing not in ("error", "default"):
             raise ValueError(f"missing must be 'error' or 'default', not {missing!r}")
@@ -107,7 +109,7 @@ class Motion:
             key = m.group(1) if m else label
             index.setdefault(key, j)
         coords = model["coordinates"]
-        absent = [c["name"] for c in coords if c["name"] not in index]
+        absent = [c["name"] for c in coords if c["name"] not in index and c["name"] not in optional]
         if absent and missing == "error":
             raise UnknownNameError(
                 f"{self.where}: no column for the model's coordinate(s) {', '.join(absent)} "

@@ -143,6 +143,19 @@ class KinematicModel:
             [(x[:, j[side]] @ offset_transform(j[f"{side}_offset"]))[:, :3, 3] for j in js], axis=1
         )
 
+    @property
+    def dependent_coordinates(self) -> list[int]:
+        """Indices of the coordinates that CoordinateCouplerConstraints make dependent, in the
+        couplers' order."""
+        return [int(c["dependent"]) for c in self.model.get("couplers", [])]
+
+    def couple_states(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qd, qdd) (p, n_coordinates) with every coupler's dependent coordinate following its
+        independent one: q_d = s f(q_i), qd_d = s f'(q_i) qd_i, qdd_d = s (f''(q_i) qd_i^2 +
+        f'(q_i) qdd_i) (OpenSim's position, velocity and acceleration constraints)."""
+        a, b, c = self.core.couple_states(self._q(q), self._q(qd), self._q(qdd))
+        return np.asarray(a), np.asarray(b), np.asarray(c)
+
     def lengths_and_moment_arms(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Path lengths (p, n_muscles) m and moment arms (p, n_muscles, n_coordinates) m."""
         lengths, ma = self.core.lengths_and_moment_arms(self._q(q))

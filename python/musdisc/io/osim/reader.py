@@ -109,8 +109,13 @@ Muscles
     shortest path (``"geodesic"``).
 
     ``other_forces``: the forces that are not muscles with a path (CoordinateActuators, springs,
-    ...), ``{"type", "name", "line"}``: paths do not depend on them, the dynamics would (the gait
-    pipeline refuses a model that has them unless allowed).
+    ...), ``{"type", "name", "line"}``: paths do not depend on them, the dynamics would. A
+    CoordinateActuator, PointActuator or TorqueActuator also has ``"actuator"``: the actuator as
+    :func:`musdisc.io.loads.read_actuators` describes a set file's (name, type, enabled,
+    optimal_force, min_control, max_control, coordinate or bodies by index, ...; the model's
+    ``<defaults>`` apply), except that an unbounded control limit is None; static optimisation
+    uses them as OpenSim's AnalyzeTool does the model's force set. The gait pipeline refuses a
+    model with other forces (springs, ligaments, CoordinateLimitForces, ...) unless allowed.
 
     ``couplers``: the enforced CoordinateCouplerConstraints, ``{"name", "dependent": coordinate
     index, "independent": [index], "function", "scale"}``: the dependent coordinate is
@@ -163,6 +168,7 @@ import numpy as np
 
 from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning, UnrepresentedComponentError
 from musdisc.io._xml import Node, parse_xml, xml_bool
+from musdisc.io.loads import ACTUATOR_TYPES, actuator_defaults, actuator_from_node
 
 __all__ = ["FUNCTION_TYPES", "JOINT_TYPES", "read_osim"]
 
@@ -238,6 +244,7 @@ class _Reader:
         self.unrepresented_components: list[str] = []
         self.unknown_wraps: dict[str, str] = {}
         self.other_forces: list[dict] = []
+        self.actuator_nodes: list[tuple[dict, Node]] = []
         self.coordinate_names: list[str] = []
 
     # ---- small helpers
@@ -329,6 +336,21 @@ class _Reader:
                 "scale": self.prop_float(c, "scale_factor", 1.0),
             })
         return couplers
+
+    def read_actuators(self, coordinates: list[dict]) -> None:
+        """Adds ``"actuator"`` to the ``other_forces`` entry of each CoordinateActuator,
+        PointActuator and TorqueActuator: the actuator as :func:`musdisc.io.loads.read_actuators`
+        reads a set file's (the model's ``<defaults>`` apply, as OpenSim registers them), with
+        unbounded control limits as None (JSON has no infinity)."""
+        stub = {"name": self.model.name, "source": self.source, "bodies": self.bodies,
+                "coordinates": coordinates}
+        defaults = actuator_defaults(self.path, self.model.child("defaults"))
+        for entry, node in self.actuator_nodes:
+            a = actuator_from_node(self.path, node, stub, defaults)
+            for key in ("min_control", "max_control"):
+                if not math.isfinite(a[key]):
+                    a[key] = None
+            entry["actuator"] = a
 
     # ---- component paths
     def comp_path(self, node: Node) -> str:
@@ -455,6 +477,7 @@ class _Reader:
                         f"outside its {n} path points; give 1-based point numbers (or -1 for the ends)"
                     )
         couplers = self.read_constraints()
+        self.read_actuators(coordinates)
         self.check_other_components()
         return {
             "name": model.name,
@@ -745,9 +768,12 @@ class _Reader:
                 or f.child("max_isometric_force") is not None
             )
             if gp is None or not is_muscle:
-                # no path of a muscle: kinematics and moment arms do not depend on it; the analyses
-                # that would (static optimisation, dynamics) check ``other_forces``
+                # no path of a muscle: kinematics and moment arms do not depend on it; the
+                # analyses that would (static optimisation, dynamics) take the actuators and check
+                # ``other_forces``
                 self.other_forces.append({"type": f.tag, "name": f.name, "line": f.line})
+                if f.tag in ACTUATOR_TYPES:
+                    self.actuator_nodes.append((self.other_forces[-1], f))
                 continue
             muscles.append(self.muscle(f, gp))
         names = [m["name"] for m in muscles]

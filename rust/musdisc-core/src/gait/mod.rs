@@ -1,15 +1,18 @@
 //! Static optimisation over a motion (ideal force generators, F = a F0): the generalised forces
 //! from inverse dynamics are shared among the muscles (moment arms from the path Jacobian) and
 //! the reserve / residual actuators, frame by frame (warm-started, in parallel over chunks).
+//! With CoordinateCouplerConstraints the balance is on the independent coordinates (see
+//! [`crate::multibody::dynamics`]).
 use crate::error::{Error, KinematicsError};
 use crate::geom::{rigid_inverse, vee, P3};
 use crate::multibody::dynamics::{
-    body_motion, check_states, inertial_wrench, inverse_dynamics_frame, ExternalLoad,
+    body_motion, check_states, inertial_wrench, inverse_dynamics_frame, own_derivatives, project,
+    ExternalLoad,
 };
 use crate::multibody::kinematics::Workspace;
 use crate::multibody::model::{frame_matrix, Model};
 use crate::solvers::qp::{solve, Status};
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
 use rayon::prelude::*;
 use serde::Deserialize;
 
@@ -148,14 +151,22 @@ fn optimal_force(act: &ActuatorSpec) -> f64 {
     }
 }
 
-fn angular_jacobian(model: &Model, ws: &Workspace, b: usize, j: usize) -> P3 {
+fn angular_jacobian(model: &Model, ws: &Workspace, d: &[Matrix4<f64>], b: usize, j: usize) -> P3 {
     let nc = model.n_coordinates();
     let rt = ws.xg[b].fixed_view::<3, 3>(0, 0).transpose();
-    vee(&(ws.dxg[b * nc + j].fixed_view::<3, 3>(0, 0) * rt))
+    vee(&(d[b * nc + j].fixed_view::<3, 3>(0, 0) * rt))
 }
 
-/// Column of generalised forces of actuator `act` at unit control (workspace at the frame's q).
-fn actuator_column(model: &Model, ws: &Workspace, act: &ActuatorSpec, col: &mut [f64]) {
+/// Column of generalised forces of actuator `act` at unit control on every coordinate moving on
+/// its own (workspace at the frame's q; `d` its [`own_derivatives`]), projected onto the
+/// independent coordinates.
+fn actuator_column(
+    model: &Model,
+    ws: &Workspace,
+    d: &[Matrix4<f64>],
+    act: &ActuatorSpec,
+    col: &mut [f64],
+) {
     let nc = model.n_coordinates();
     col.iter_mut().for_each(|v| *v = 0.0);
     let of = optimal_force(act);
@@ -173,7 +184,7 @@ fn actuator_column(model: &Model, ws: &Workspace, act: &ActuatorSpec, col: &mut 
             let local = rigid_inverse(&ws.xg[body]) * point.push(1.0);
             let f = direction * of;
             for &j in model.body_dependencies(body) {
-                col[j] += f.dot(&(ws.dxg[body * nc + j] * local).xyz());
+                col[j] += f.dot(&(d[body * nc + j] * local).xyz());
             }
         }
         Some(UnitLoad::Torque {
@@ -183,13 +194,14 @@ fn actuator_column(model: &Model, ws: &Workspace, act: &ActuatorSpec, col: &mut 
         }) => {
             let t = axis * of;
             for &j in model.body_dependencies(body_a) {
-                col[j] += t.dot(&angular_jacobian(model, ws, body_a, j));
+                col[j] += t.dot(&angular_jacobian(model, ws, d, body_a, j));
             }
             for &j in model.body_dependencies(body_b) {
-                col[j] -= t.dot(&angular_jacobian(model, ws, body_b, j));
+                col[j] -= t.dot(&angular_jacobian(model, ws, d, body_b, j));
             }
         }
     }
+    project(model, &ws.q, col);
 }
 
 /// Per-frame static optimisation results.
@@ -206,9 +218,13 @@ pub struct SoFrame {
 }
 
 /// Static optimisation of p frames (q, qd, qdd (p, nc)); `rows`: the coordinates whose
-/// generalised force is matched (the unlocked ones). `tau` (p, nc), when given, is the
-/// generalised force to match instead of the model's own inverse dynamics (for a model driven
-/// by another body's net joint moments, as the body-matched study does).
+/// generalised force is matched (OpenSim's unconstrained ones: neither locked nor a coupler's
+/// dependent coordinate, which is an error here). The generalised forces balanced are the
+/// inverse dynamics projected onto the independent coordinates (the couplers' constraint
+/// forces eliminated, as OpenSim's constrained forward dynamics does), muscles' moment arms and
+/// actuators' columns likewise. `tau` (p, nc), when given, is the generalised force to match
+/// instead of the model's own (projected) inverse dynamics (for a model driven by another
+/// body's net joint moments, as the body-matched study does).
 #[allow(clippy::too_many_arguments)]
 pub fn static_optimization(
     model: &Model,
@@ -231,6 +247,33 @@ pub fn static_optimization(
             }
             .into());
         }
+    }
+    if let Some(&c) = rows.iter().find(|&&c| c >= nc || model.is_dependent(c)) {
+        if c >= nc {
+            return Err(KinematicsError::Index {
+                what: "static optimisation row (coordinate)".into(),
+                index: c,
+                count: nc,
+            }
+            .into());
+        }
+        let coupler = model
+            .spec
+            .couplers
+            .iter()
+            .find(|k| k.dependent == c)
+            .map(|k| k.name.clone())
+            .unwrap_or_default();
+        return Err(KinematicsError::Joint {
+            joint: coupler,
+            reason: format!(
+                "coordinate {:?} is the coupler's dependent coordinate: static optimisation \
+                 balances only independent coordinates (OpenSim's unconstrained ones); leave it \
+                 out of the rows",
+                model.spec.coordinates[c].name
+            ),
+        }
+        .into());
     }
     let n = nm + na;
     let f0: Vec<f64> = model
@@ -277,10 +320,13 @@ pub fn static_optimization(
                     l,
                     &mut ws,
                 );
+                project(model, &ws.q, &mut tau);
                 if let Some(t) = tau_override {
                     tau.copy_from_slice(&t[r.clone()]);
                 }
-                // workspace is at q: muscle moment arms and actuator columns
+                // workspace is at q (coupled): muscle moment arms (about an independent coordinate
+                // its dependents' shares included) and actuator columns
+                let d = own_derivatives(model, &ws);
                 let mut a = DMatrix::zeros(rows.len(), n);
                 for m in 0..nm {
                     model.length_and_moment_arms(m, &q[r.clone()], &mut ws, &mut ma);
@@ -289,7 +335,7 @@ pub fn static_optimization(
                     }
                 }
                 for (k, act) in actuators.iter().enumerate() {
-                    actuator_column(model, &ws, act, &mut col);
+                    actuator_column(model, &ws, &d, act, &mut col);
                     for (i, &c) in rows.iter().enumerate() {
                         a[(i, nm + k)] = col[c];
                     }
@@ -323,7 +369,10 @@ pub fn static_optimization(
 /// p frames with muscle forces `muscle_forces` (p, m) N and actuator forces `actuator_forces`
 /// (p, k) (control x optimal force): the resultant of the inertial forces of the child's subtree
 /// minus every force applied to it from outside the joint (gravity, muscles, external loads,
-/// point and torque actuators), as OpenSim's JointReaction reports it.
+/// point and torque actuators), as OpenSim's JointReaction reports it. Coordinate actuators and
+/// the couplers' constraint forces are mobility forces inside joints: a joint's own are part of
+/// its reaction (as Simbody's mobilizer reactions include them), those of joints within the
+/// subtree cancel; the states' dependent coordinates follow their couplers.
 #[allow(clippy::too_many_arguments)]
 pub fn joint_reactions(
     model: &Model,

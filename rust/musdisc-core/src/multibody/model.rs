@@ -240,8 +240,10 @@ pub(super) struct Joint {
     pub(super) x_po: Matrix4<f64>,
     pub(super) x_co_inv: Matrix4<f64>,
     pub(super) axes: Vec<Axis>,
-    /// coordinates this joint's transform depends on
+    /// coordinates this joint's transform depends on (in index order: OpenSim's mobility order)
     pub(super) coords: Vec<usize>,
+    /// an OpenSim CustomJoint (a Simbody FunctionBased mobilizer)
+    pub(super) custom: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -434,6 +436,7 @@ impl Model {
                 x_co_inv: rigid_inverse(&frame_matrix(&j.child_offset)),
                 axes,
                 coords,
+                custom: j.kind == "CustomJoint",
             });
         }
         let mut couplers = Vec::with_capacity(spec.couplers.len());
