@@ -156,14 +156,8 @@ pub fn wrap_line_with_visualization(
     visualization: bool,
 ) -> (Action, WrapResult, bool) {
     let mut res = WrapResult {
-        r1: previous.r1 * previous.factor,
-        r2: previous.r2 * previous.factor,
-        c1: previous.c1,
-        sv: previous.sv,
-        factor: previous.factor,
-        wrap_pts: Vec::new(),
-        wrap_path_length: 0.0,
         single_wrap,
+        ..WrapResult::from_previous(previous)
     };
     let (p0, dn) = (axis_point(), axis_dir());
     let r_squared = radius * radius;

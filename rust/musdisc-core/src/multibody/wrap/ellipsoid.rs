@@ -439,16 +439,10 @@ pub fn wrap_line(
 ) -> (Action, WrapResult, bool) {
     let (wrap_axis, wrap_sign) = quadrant.axis_and_sign();
     let factor = 3.0 / (dimensions[0] + dimensions[1] + dimensions[2]);
+    // `single_wrap` is not used by the ellipsoid: the path's flag, carried by its previous wrap
     let mut res = WrapResult {
-        r1: previous.r1 * previous.factor,
-        r2: previous.r2 * previous.factor,
-        c1: previous.c1,
-        sv: previous.sv,
         factor,
-        wrap_pts: Vec::new(),
-        wrap_path_length: 0.0,
-        // not used by the ellipsoid; the path's flag, carried by its previous wrap
-        single_wrap: previous.single_wrap,
+        ..WrapResult::from_previous(previous)
     };
     let no_wrap = |mut res: WrapResult, action: Action| {
         res.wrap_path_length = 0.0;

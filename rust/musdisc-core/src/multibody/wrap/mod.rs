@@ -118,6 +118,22 @@ pub struct WrapResult {
 }
 
 impl WrapResult {
+    /// The result a `wrapLine` starts from: the previous wrap's fields as OpenSim copies them in
+    /// (tangent points re-scaled by its factor, `c1`, `sv`, the factor), no surface points and
+    /// no length yet.
+    pub(crate) fn from_previous(previous: &WrapResult) -> Self {
+        WrapResult {
+            r1: previous.r1 * previous.factor,
+            r2: previous.r2 * previous.factor,
+            c1: previous.c1,
+            sv: previous.sv,
+            factor: previous.factor,
+            wrap_pts: Vec::new(),
+            wrap_path_length: 0.0,
+            single_wrap: previous.single_wrap,
+        }
+    }
+
     /// The state of a PathWrap that has not wrapped yet (OpenSim's `PathWrap::resetPreviousWrap`).
     pub fn reset() -> Self {
         let ninf = P3::repeat(f64::NEG_INFINITY);

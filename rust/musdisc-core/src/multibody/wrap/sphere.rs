@@ -77,15 +77,10 @@ pub fn wrap_line(
     previous: &WrapResult,
 ) -> (Action, WrapResult, bool) {
     let mut res = WrapResult {
-        r1: previous.r1 * previous.factor,
-        r2: previous.r2 * previous.factor,
-        c1: previous.c1,
-        sv: previous.sv,
-        factor: previous.factor,
-        wrap_pts: Vec::new(),
         // as OpenSim's fresh WrapResult (the sphere does not read `singleWrap`)
         wrap_path_length: f64::NAN,
         single_wrap: false,
+        ..WrapResult::from_previous(previous)
     };
 
     // 1. a path point inside the sphere
