@@ -48,7 +48,8 @@ Example::
 Tables and keys
 ===============
 Unknown keys are errors everywhere (the message lists the allowed keys and near matches), so
-typos are caught. Paths are relative to ``root``; ``${VAR}`` in any path is replaced by the
+typos are caught; every key has a declared type (:class:`musdisc.io.schema.Manifest`), checked
+before anything is read. Paths are relative to ``root``; ``${VAR}`` in any path is replaced by the
 environment variable (``${MUSDISC_SHARED_DATA}`` defaults to ``../shared/data`` beside the
 project root when unset; any other unset variable is an error).
 
@@ -160,7 +161,8 @@ from musdisc.io.mesh.reader import mesh_volume, read_mesh, sample_surface
 from musdisc.io.nms import NmsFile, read_nms, reference_landmarks
 from musdisc.io.paths import SHARED_DATA_ENV, expand_vars
 from musdisc.io.points import read_index_csv, read_points_csv
-from musdisc.io.units import UNIT_SCALE, bbox_diagonal, units_scale
+from musdisc.io.schema import check_manifest
+from musdisc.io.units import UNIT_SCALE, bbox_diagonal, check_point_units, units_scale
 from musdisc.model import DEFAULT_SIGMA_PA, SHAPES, Area, Dataset, Mesh, Muscle
 
 if sys.version_info >= (3, 11):
@@ -380,6 +382,7 @@ class _Loader:
             ) from None
         except UnicodeDecodeError as exc:
             raise MalformedFileError(f"{self.path}: not a UTF-8 text file ({exc})") from None
+        check_manifest(doc, self.path)  # the declared schema (musdisc.io.schema): types, unknown keys
         with self.at(""):
             self.keys(doc, TOP_KEYS, "the manifest's top level")
             if "dataset" not in doc:
@@ -508,6 +511,8 @@ class _Loader:
         path = self.resolve(self.string(ds, "expected") or "", "expected-results file")
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise MalformedFileError(f"{path}: not a UTF-8 text file ({exc}); save it as UTF-8") from None
         except json.JSONDecodeError as exc:
             raise MalformedFileError(
                 f"{path}: line {exc.lineno}, column {exc.colno}: not valid JSON ({exc.msg})"
@@ -636,6 +641,7 @@ class _Loader:
             points, source = read_points_csv(path, units), str(path)
         elif src == "points":
             points, source = self.points(t["points"], scale, "points"), f"{self.path.name}: points"
+            check_point_units(points, "points", units)
         else:
             with self.at("mesh_patch"):
                 points, source = self.mesh_patch(t["mesh_patch"], units)

@@ -71,3 +71,25 @@ def check_units(
             f"{source}: bounding-box diagonal is {diag:.4g} m when read as {units!r}, smaller than "
             f"the plausible {lo_m:g} m; {hint}"
         )
+
+
+#: points read in millimetres that all lie closer than this to their frame's origin (metres) are
+#: implausible for a body part: metres declared as millimetres (the lower bound of the meshes' check)
+MIN_POINT_RADIUS_M = MESH_DIAGONAL_RANGE_M[0]
+
+
+def check_point_units(points_m: np.ndarray, source: str, units: str) -> None:
+    """Reject attachment points in millimetres that all lie within 1 mm of their frame's origin
+    (coordinates in metres declared as millimetres): the plausibility check of meshes, for points.
+
+    A cloud of only the origin itself is allowed (a via point at a body's origin)."""
+    pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    if units != "mm" or len(pts) == 0 or not np.all(np.isfinite(pts)):
+        return
+    radius = float(np.linalg.norm(pts, axis=1).max())
+    if 0.0 < radius < MIN_POINT_RADIUS_M:
+        raise UnitsError(
+            f"{source}: every point lies within {radius * 1e3:.3g} mm of the frame's origin when read "
+            f"as 'mm', closer than the plausible {MIN_POINT_RADIUS_M * 1e3:g} mm; the coordinates are "
+            'probably in metres: declare units = "m"'
+        )

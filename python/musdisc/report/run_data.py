@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import math
 import re
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -72,8 +74,11 @@ def load_run(out_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
     try:
         with np.load(gpath, allow_pickle=False) as z:
             geom = {k: np.asarray(z[k]) for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise MalformedFileError(f"{gpath}: cannot be read as a .npz archive: {exc}") from exc
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # truncated, not a zip
+        raise MalformedFileError(
+            f"{gpath}: cannot be read as a .npz archive ({type(exc).__name__}: {exc}); rerun "
+            "`musdisc convergence` to write it again"
+        ) from exc
     return conv, geom
 
 

@@ -155,9 +155,14 @@ def load_study(path: str | Path) -> StudyConfig:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise MalformedFileError(f"{path}: not a UTF-8 text file ({e}); save it as UTF-8") from None
     t = doc.get("study")
     if not isinstance(t, dict):
         raise InputError(f"{path}: needs a [study] table (keys: {', '.join(STUDY_KEYS)})")
+    from musdisc.io.schema import check_study
+
+    check_study(doc, path)  # the declared schema: every key's type, unknown keys
     unknown = sorted(set(t) - set(STUDY_KEYS))
     if unknown:
         raise InputError(
