@@ -182,7 +182,7 @@ def _expected(err: dict, key: str) -> str:
         "model_type": "a table ({ ... } or [section])",
         "model_attributes_type": "a table ({ ... } or [section])",
         "finite_number": "a finite number",
-    }.get(kind, ctx.get("expected") or err.get("msg", "another value"))
+    }.get(kind, str(ctx.get("expected") or err.get("msg") or "another value"))
 
 
 def _get(doc: Any, loc: tuple) -> Any:
