@@ -51,16 +51,7 @@ struct Sample {
 }
 
 fn quadrant(name: &str) -> Quadrant {
-    match name {
-        "all" => Quadrant::All,
-        "+x" => Quadrant::PosX,
-        "-x" => Quadrant::NegX,
-        "+y" => Quadrant::PosY,
-        "-y" => Quadrant::NegY,
-        "+z" => Quadrant::PosZ,
-        "-z" => Quadrant::NegZ,
-        _ => panic!("quadrant {name}"),
-    }
+    Quadrant::parse(name).unwrap_or_else(|| panic!("quadrant {name}"))
 }
 
 fn p3(a: &[f64; 3]) -> P3 {

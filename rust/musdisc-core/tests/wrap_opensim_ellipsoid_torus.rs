@@ -52,25 +52,11 @@ fn pdiff(a: &P3, b: &P3) -> f64 {
 }
 
 fn quadrant(name: &str) -> Quadrant {
-    match name {
-        "all" => Quadrant::All,
-        "+x" => Quadrant::PosX,
-        "-x" => Quadrant::NegX,
-        "+y" => Quadrant::PosY,
-        "-y" => Quadrant::NegY,
-        "+z" => Quadrant::PosZ,
-        "-z" => Quadrant::NegZ,
-        other => panic!("quadrant {other}"),
-    }
+    Quadrant::parse(name).unwrap_or_else(|| panic!("quadrant {name}"))
 }
 
 fn method(name: &str) -> Method {
-    match name {
-        "hybrid" => Method::Hybrid,
-        "midpoint" => Method::Midpoint,
-        "axial" => Method::Axial,
-        other => panic!("method {other}"),
-    }
+    Method::parse(name).unwrap_or_else(|| panic!("method {name}"))
 }
 
 /// Whether OpenSim's GeometryPath would insert the wrap points of this result.

@@ -573,20 +573,15 @@ impl Model {
                 let object = wrap_object(w).map_err(|reason| {
                     kerr(&m.name, format!("wrap object {:?}: {reason}", w.name))
                 })?;
-                let method = match w.method.to_ascii_lowercase().as_str() {
-                    "hybrid" | "unassigned" => Method::Hybrid,
-                    "midpoint" => Method::Midpoint,
-                    "axial" => Method::Axial,
-                    other => {
-                        return Err(kerr(
-                            &m.name,
-                            format!(
-                                "wrap over {:?}: method {other:?}; use hybrid, midpoint or axial",
-                                w.name
-                            ),
-                        ))
-                    }
-                };
+                let method = Method::parse(&w.method).ok_or_else(|| {
+                    kerr(
+                        &m.name,
+                        format!(
+                            "wrap over {:?}: method {:?}; use hybrid, midpoint or axial",
+                            w.name, w.method
+                        ),
+                    )
+                })?;
                 let n = m.points.len() as i64;
                 let (lo, hi) = (w.range[0], w.range[1]);
                 let start = if lo < 1 { 0 } else { lo - 1 };
@@ -783,19 +778,11 @@ fn wrap_object(w: &WrapSpec) -> Result<WrapObject, String> {
             ))
         }
     };
-    let quadrant = match w.quadrant.as_str() {
-        "all" | "ALL" | "All" | "Unassigned" | "" => Quadrant::All,
-        "-x" | "-X" => Quadrant::NegX,
-        "x" | "+x" | "X" | "+X" => Quadrant::PosX,
-        "-y" | "-Y" => Quadrant::NegY,
-        "y" | "+y" | "Y" | "+Y" => Quadrant::PosY,
-        "-z" | "-Z" => Quadrant::NegZ,
-        "z" | "+z" | "Z" | "+Z" => Quadrant::PosZ,
-        other => {
-            return Err(format!(
-                "quadrant {other:?}; use all, +x, -x, +y, -y, +z or -z"
-            ))
-        }
-    };
+    let quadrant = Quadrant::parse(&w.quadrant).ok_or_else(|| {
+        format!(
+            "quadrant {:?}; use all, +x, -x, +y, -y, +z or -z",
+            w.quadrant
+        )
+    })?;
     Ok(WrapObject { surface, quadrant })
 }

@@ -32,6 +32,21 @@ pub enum Quadrant {
 }
 
 impl Quadrant {
+    /// A quadrant by the names OpenSim 4.6 accepts ("all", "-x", "x", "+x", ... in either case;
+    /// "Unassigned" or empty: all), or None.
+    pub fn parse(name: &str) -> Option<Quadrant> {
+        Some(match name {
+            "all" | "ALL" | "All" | "Unassigned" | "" => Quadrant::All,
+            "-x" | "-X" => Quadrant::NegX,
+            "x" | "+x" | "X" | "+X" => Quadrant::PosX,
+            "-y" | "-Y" => Quadrant::NegY,
+            "y" | "+y" | "Y" | "+Y" => Quadrant::PosY,
+            "-z" | "-Z" => Quadrant::NegZ,
+            "z" | "+z" | "Z" | "+Z" => Quadrant::PosZ,
+            _ => return None,
+        })
+    }
+
     /// The wrap axis (0, 1, 2 for x, y, z) and sign (-1, 0 for all quadrants, +1), as OpenSim's
     /// `WrapObject::setupQuadrant` sets `_wrapAxis` and `_wrapSign`.
     pub fn axis_and_sign(self) -> (usize, i32) {
@@ -66,6 +81,18 @@ pub enum Method {
     Hybrid,
     Midpoint,
     Axial,
+}
+
+impl Method {
+    /// A method by OpenSim's names, in any case ("Unassigned": hybrid, OpenSim's default), or None.
+    pub fn parse(name: &str) -> Option<Method> {
+        Some(match name.to_ascii_lowercase().as_str() {
+            "hybrid" | "unassigned" => Method::Hybrid,
+            "midpoint" => Method::Midpoint,
+            "axial" => Method::Axial,
+            _ => return None,
+        })
+    }
 }
 
 /// The surface of a wrap object, in its own frame (dimensions in metres).
