@@ -10,15 +10,18 @@ n = 1 is the centroid-to-centroid line. Two sampling schemes: ``strips`` (the ch
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import numpy as np
 
 from musdisc import _core
-from musdisc.errors import FitError, LinesError, UnknownNameError
+from musdisc.errors import EffectError, FitError, LinesError, UnknownNameError, ZeroLengthLineError
 from musdisc.model import Area, Muscle
 
 SCHEMES = ("strips", "equal-area")
 
-__all__ = ["SCHEMES", "build", "generate", "via_bodies"]
+__all__ = ["SCHEMES", "build", "generate", "named", "via_bodies"]
 
 def via_bodies(muscle: Muscle) -> list[str]:
     """'origin' or 'insertion' for each via area, from its body name."""
@@ -83,3 +86,25 @@ def generate(muscle: Muscle | _core.Muscle, n: int, scheme: str = "equal-area") 
     """n lines of action: ``(n, path_len, 3) float64, metres`` (origin, vias, insertion)."""
     core = muscle if isinstance(muscle, _core.Muscle) else build(muscle)
     return core.lines(int(n), scheme)
+
+
+@contextlib.contextmanager
+def named(muscle: Muscle) -> Iterator[None]:
+    """Re-raises the core's line and effect errors raised inside the block (a zero-length line,
+    an inadmissible count) with the muscle, its areas and their sources named, and the fix."""
+    try:
+        yield
+    except (LinesError, EffectError) as e:
+        if str(e).startswith(f"muscle {muscle.name!r}"):
+            raise
+
+        def areas(side: str, items) -> str:
+            return ", ".join(f"{side} {a.name!r}" + (f" from {a.source}" if a.source else "") for a in items)
+
+        where = f"{areas('origin', muscle.origins)}; {areas('insertion', muscle.insertions)}"
+        msg = f"muscle {muscle.name!r} ({where}): {e}"
+        if isinstance(e, ZeroLengthLineError):
+            msg += "; check the areas' bodies and coordinates (and their units)"
+        err = type(e)(msg)
+        err.__dict__.update(vars(e) | {"muscle": muscle.name})
+        raise err from e

@@ -162,7 +162,7 @@ from musdisc.io.nms import NmsFile, read_nms, reference_landmarks
 from musdisc.io.paths import SHARED_DATA_ENV, expand_vars
 from musdisc.io.points import read_index_csv, read_points_csv
 from musdisc.io.schema import check_manifest
-from musdisc.io.units import UNIT_SCALE, bbox_diagonal, check_point_units, units_scale
+from musdisc.io.units import UNIT_SCALE, bbox_diagonal, check_coordinates, check_point_units, units_scale
 from musdisc.model import DEFAULT_SIGMA_PA, SHAPES, Area, Dataset, Mesh, Muscle
 
 if sys.version_info >= (3, 11):
@@ -641,6 +641,7 @@ class _Loader:
             points, source = read_points_csv(path, units), str(path)
         elif src == "points":
             points, source = self.points(t["points"], scale, "points"), f"{self.path.name}: points"
+            check_coordinates(points, "points", units)
             check_point_units(points, "points", units)
         else:
             with self.at("mesh_patch"):

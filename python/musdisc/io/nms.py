@@ -27,7 +27,7 @@ import numpy as np
 
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
 from musdisc.io.mesh.reader import mesh_volume, read_mesh, transform_mesh
-from musdisc.io.units import units_scale
+from musdisc.io.units import check_coordinates, units_scale
 from musdisc.model import Area, Dataset, Mesh, Muscle
 
 #: ``LC_SET_Ori_<k>_<muscle id>`` / ``LC_SET_Ins_<k>_<muscle id>``: attachment sub-area clouds
@@ -145,7 +145,17 @@ def _matrix(node: ET.Element, path: Path) -> np.ndarray:
             f"{path}: node {node.get('Name')!r} (Id {node.get('Id')}): its matrix is not 16 "
             f"finite numbers: {' '.join(text.split())[:120]!r}"
         )
+    if np.abs(values).max() > _MAX_MATRIX_ENTRY:  # overflows the poses' products; no body is that far
+        raise MalformedFileError(
+            f"{path}: node {node.get('Name')!r} (Id {node.get('Id')}): its matrix has an entry of "
+            f"{np.abs(values).max():.4g}, beyond the plausible {_MAX_MATRIX_ENTRY:g} (rotations are within "
+            "1, positions a few hundred mm); check the coordinates"
+        )
     return values.reshape(4, 4)
+
+
+#: largest plausible entry of a node's pose matrix (file units): 10 km in mm
+_MAX_MATRIX_ENTRY = 1e7
 
 
 def _tag_number(node: ET.Element, tag: str) -> float | None:
@@ -213,9 +223,11 @@ def read_nms(path: str | Path, units: str = "mm") -> NmsFile:
                 out.groups[f"{name}/{lname}"] = "/".join((*group, name))
             if name in out.clouds:
                 raise MalformedFileError(f"{path}: two landmark clouds are called {name!r}")
+            cloud = np.array(pts, dtype=np.float64).reshape(-1, 3)
+            check_coordinates(cloud, f"{path}: landmark cloud {name!r} (Id {node.get('Id')})", units)
             out.clouds[name] = NmsCloud(
                 name=name,
-                points=np.array(pts, dtype=np.float64).reshape(-1, 3),
+                points=cloud,
                 names=tuple(names),
                 group=gpath,
                 node_id=node.get("Id", ""),
@@ -224,6 +236,7 @@ def read_nms(path: str | Path, units: str = "mm") -> NmsFile:
             children = [c for c in children if c.get("Type") != "albaVMELandmark"]
         elif ntype == "albaVMELandmark":
             out.landmarks[name] = position(pose)
+            check_coordinates(out.landmarks[name], f"{path}: landmark {name!r} (Id {node.get('Id')})", units)
             standalone.append(name)
             out.groups[name] = gpath
         elif ntype == "albaVMESurface":

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.errors import MalformedFileError, MissingFileError, UnitsError
-from musdisc.io.units import check_point_units, units_scale
+from musdisc.io.units import check_coordinates, check_point_units, units_scale
 
 _UNITS_COMMENT = re.compile(r"^#\s*units?\s*[:=]\s*(\S+)\s*$", re.IGNORECASE)
 
@@ -87,6 +87,7 @@ def read_points_csv(path: str | Path, units: str) -> np.ndarray:
     if not rows:
         raise MalformedFileError(f"{path}: no points (only blank, comment or header lines)")
     points = np.array(rows, dtype=np.float64) * scale
+    check_coordinates(points, str(path), units)
     check_point_units(points, str(path), units)
     return points
 

@@ -93,3 +93,31 @@ def check_point_units(points_m: np.ndarray, source: str, units: str) -> None:
             f"as 'mm', closer than the plausible {MIN_POINT_RADIUS_M * 1e3:g} mm; the coordinates are "
             'probably in metres: declare units = "m"'
         )
+
+
+#: no coordinate of a body part lies farther than this from its frame's origin (metres)
+MAX_COORDINATE_M = 1000.0
+
+
+def check_coordinates(points_m: np.ndarray, source: str, units: str) -> None:
+    """Reject non-finite coordinates and coordinates farther than :data:`MAX_COORDINATE_M` from
+    the frame's origin (a 1e305 typed into a cloud, millimetres of a far frame read as metres),
+    before they reach the numerical core."""
+    pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise UnitsError(f"{source}: point {int(np.flatnonzero(bad)[0])} has a NaN or infinite coordinate")
+    far = np.abs(pts).max(axis=1) > MAX_COORDINATE_M
+    if far.any():
+        k = int(np.flatnonzero(far)[0])
+        hint = (
+            'the coordinates are probably in millimetres: declare units = "mm"'
+            if units == "m"
+            else "check the coordinates and their units"
+        )
+        raise UnitsError(
+            f"{source}: point {k} lies {float(np.abs(pts[k]).max()):.4g} m from the frame's origin when "
+            f"read as {units!r}, farther than the plausible {MAX_COORDINATE_M:g} m; {hint}"
+        )

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.discretise.lines import build as build_core
+from musdisc.discretise.lines import named
 from musdisc.errors import InputError
 from musdisc.model import Dataset, Muscle
 
@@ -68,8 +69,9 @@ def build_osim(
     selected = [dataset.muscle(m) for m in muscles] if muscles else list(dataset.muscles)
     for m in selected:
         core = build_core(m)
-        n = line_count(core, m, lines=lines, density=density, converged=converged, scheme=scheme)
-        local, bodies = link.lines_in_body_frames(m, core.lines(n, scheme))
+        with named(m):
+            n = line_count(core, m, lines=lines, density=density, converged=converged, scheme=scheme)
+            local, bodies = link.lines_in_body_frames(m, core.lines(n, scheme))
         replaces = tuple(mapping.get(m.name, ()))
         out_muscles.append(
             DiscretisedMuscle(

@@ -21,7 +21,7 @@ import numpy as np
 
 from musdisc import __version__
 from musdisc.discretise.convergence import DEFAULT_DENSITIES, analyse_muscle
-from musdisc.discretise.lines import SCHEMES
+from musdisc.discretise.lines import SCHEMES, named
 from musdisc.io.atomic import write_text
 from musdisc.io.run_output import run_output
 from musdisc.model import Dataset
@@ -196,10 +196,11 @@ def run_dataset(
                 [c.side for c in centres],
             )
             kw["about_refs"] = True
-        entry, geo = analyse_muscle(
-            dataset, m, scheme=scheme, densities=dens, tolerance=tolerance, large_density=large_density,
-            table1=table1_row(m.name), **kw
-        )
+        with named(m):  # a zero-length line names the muscle, its areas and their files
+            entry, geo = analyse_muscle(
+                dataset, m, scheme=scheme, densities=dens, tolerance=tolerance,
+                large_density=large_density, table1=table1_row(m.name), **kw
+            )
         entries.append(entry)
         geometry.update(geo)
     for mesh in dataset.meshes:

@@ -99,6 +99,11 @@ class _Cursor:
                 f"number ({exc})"
             ) from None
         if code[0] in "iu":
+            if not np.all(np.isfinite(values)) or np.any(np.abs(values) > 2**62):
+                raise MalformedFileError(
+                    f"{self.path}: lines {start_line}-{self.lineno()}: an {vtk_type} value is not a "
+                    "whole number in range"
+                )
             return values.astype(np.int64)
         return values
 
@@ -122,6 +127,16 @@ def _ints(words: list[str], n: int, cur: _Cursor, what: str) -> list[int]:
 def _read_cells(cur: _Cursor, words: list[str], version: float) -> tuple[np.ndarray, np.ndarray]:
     """One cell section -> (offsets (ncells+1,), connectivity) as int64."""
     n_a, n_b = _ints(words, 2, cur, words[0])
+    if n_a < 0 or n_b < 0:
+        raise cur.fail(f"{words[0]}: negative count in {' '.join(words)!r}")
+    if max(n_a, n_b) > len(cur.data):  # every value takes at least a byte: no allocation for it
+        raise cur.fail(
+            f"{words[0]}: the counts in {' '.join(words)!r} exceed the file's {len(cur.data)} bytes"
+        )
+    if version < 5.0 and n_a > n_b:
+        raise cur.fail(
+            f"{words[0]}: {n_a} cells cannot fit in {n_b} numbers (each cell takes its count first)"
+        )
     if version >= 5.0:
         # n_a = number of offsets (ncells + 1), n_b = connectivity size
         got: dict[str, np.ndarray] = {}
@@ -248,6 +263,8 @@ def read_legacy_vtk(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             if len(words) != 3:
                 raise cur.fail(f"expected 'POINTS n type', got {line!r}")
             (n,) = _ints(words, 1, cur, "POINTS")
+            if not 0 <= 3 * n <= len(cur.data):
+                raise cur.fail(f"POINTS count {n} is negative or larger than the file can hold")
             points = cur.array(3 * n, words[2]).astype(np.float64).reshape(n, 3)
         elif key in _CELL_SECTIONS:
             offsets, conn = _read_cells(cur, words, version)

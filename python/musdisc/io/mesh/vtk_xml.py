@@ -220,7 +220,13 @@ def read_vtp(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     all_pts, all_tris, base = [], [], 0
     for k, piece in enumerate(pieces):
         where = f"Piece {k}"
-        n = int(piece.get("NumberOfPoints", "0"))
+        text = piece.get("NumberOfPoints", "0")
+        try:
+            n = int(text)
+        except ValueError:
+            raise dec.fail(f"{where}: NumberOfPoints={text!r} is not a whole number") from None
+        if n < 0:
+            raise dec.fail(f"{where}: NumberOfPoints={n} is negative")
         da = piece.find("Points/DataArray")
         if da is None:
             if n:
