@@ -40,6 +40,14 @@ OpenSim state
     restored.
 
 What OpenSim does to the coordinates before these analyses: :mod:`musdisc.gait.inputs`.
+
+Trials as shipped (GC5)
+    :func:`opensim_trial_inputs` writes the inputs OpenSim must be given to compute what musdisc
+    computes from a trial as shipped: the coordinates in radians, a coupler's dependent column
+    converted like its independent coordinate (OpenSim does not convert a Coupled coordinate from
+    degrees, so it would read the Grand Challenge patellae's degrees as radians), and the
+    ExternalLoads file with its datafile as musdisc resolves it (the shipped absolute Windows
+    path would not load) and no external_loads_model_kinematics_file (OpenSim 4.6 ignores it).
 """
 
 from __future__ import annotations
@@ -63,6 +71,7 @@ from musdisc.io.paths import project_root
 
 __all__ = [
     "CACHE_ENV",
+    "opensim_trial_inputs",
     "IDResult",
     "JRResult",
     "SOResult",
@@ -512,6 +521,46 @@ def run_joint_reaction(
         table = _table(out)
     _store(folder, key, meta, {"reaction_loads": table}, seconds)
     return JRResult(table, seconds)
+
+
+def opensim_trial_inputs(model: str | os.PathLike, ik: str | os.PathLike, loads_xml: str | os.PathLike,
+                         folder: str | os.PathLike) -> tuple[Path, Path]:
+    """(coordinates, external loads) files in ``folder`` that make OpenSim's tools see the trial
+    (``ik``, ``loads_xml``) as musdisc does (module docstring): ``coordinates.mot`` in radians
+    (inDegrees=no; rotational columns converted, and the couplers' dependent columns whose
+    independent coordinate is rotational) and ``external_loads.xml`` naming the resolved data file
+    by its absolute path, without a kinematics file. The same inputs give the same files."""
+    import re
+    import warnings
+
+    from musdisc.io.loads import read_external_loads
+    from musdisc.io.osim.reader import read_osim
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    md = read_osim(model)
+    motion = read_motion(ik)
+    kind = {c["name"]: c["motion_type"] for c in md["coordinates"]}
+    names = [c["name"] for c in md["coordinates"]]
+    for c in md.get("couplers", []):
+        kind[names[c["dependent"]]] = kind[names[c["independent"][0]]]
+    data = motion.data.copy()
+    if motion.in_degrees:
+        for j, label in enumerate(motion.columns):
+            if kind.get(label) == "rotational":
+                data[:, j] = np.deg2rad(data[:, j])
+    coordinates = write_sto(folder / "coordinates.mot", motion.time, motion.columns, data, name="Coordinates",
+                            in_degrees=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the datafile found by name: musdisc's warning
+        datafile = read_external_loads(loads_xml, md).datafile.resolve()
+    text = Path(loads_xml).read_text(encoding="utf-8")
+    text = re.sub(r"<datafile>.*?</datafile>", lambda _: f"<datafile>{datafile}</datafile>", text, flags=re.S)
+    text = re.sub(r"<external_loads_model_kinematics_file>.*?</external_loads_model_kinematics_file>",
+                  "<external_loads_model_kinematics_file />", text, flags=re.S)
+    loads = folder / "external_loads.xml"
+    write_text(loads, text)
+    return coordinates, loads
 
 
 def reaction_resultant(table: Table, joint: str, on_body: str, in_frame: str = "ground") -> np.ndarray:

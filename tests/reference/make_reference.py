@@ -24,6 +24,18 @@ What
       gait2392_dynamics          InverseDynamicsSolver at 4 random states, forward-dynamics
                                  accelerations and joint reactions at 3 (gravity only)
     (lhdl: lhdl_hip/opensim/LHDL_hip_r_v4.osim). The poses and states are stored with the values.
+
+    GC5 walking trial ss1 as shipped (gc5/GC5.osim, gc5/trials/PS_ngait_og_ss1_kinematics.mot,
+    _External_Forces.xml and _kinetics.mot), through :mod:`oracles.opensim_runs`, on the inputs
+    :func:`oracles.opensim_runs.opensim_trial_inputs` derives (the coordinates in radians, the
+    patellae's columns too; the ExternalLoads datafile resolved), 0-1.09 s (the whole trial,
+    about one stride), 6 Hz:
+      gc5_ss1_id                 InverseDynamicsTool, muscles excluded
+      gc5_ss1_so                 StaticOptimization with the model's own CoordinateActuators (GC5
+                                 ships no residual actuator file), p = 2, muscle physiology off;
+                                 _force.sto keeps the actuators' columns (not the external loads')
+      gc5_ss1_jr                 JointReaction of hip, walker_knee and ankle, right and left, on
+                                 the child, in ground, from gc5_ss1_so's forces
     Tool outputs are copied as OpenSim wrote them (8 decimals); API values exactly (``repr``) where
     a test compares to 1e-12 or tighter, else rounded: 12 significant digits for lengths,
     transforms and path points (compared to 1e-9 m), 10 for moment arms (compared to 1e-6 m).
@@ -89,6 +101,15 @@ WRAPPED = {
     "gc5": "gc5/GC5.osim",
 }
 WRAPPED_POSES, WRAPPED_SEED = 30, 4606
+GC5 = "gc5/GC5.osim"
+GC5_WINDOW = (0.0, 1.09)
+GC5_JOINTS = ["hip_r", "walker_knee_r", "ankle_r", "hip_l", "walker_knee_l", "ankle_l"]
+
+
+def gc5_trial(trial: str) -> tuple[str, str, str, str]:
+    """The shared GC5 files of walking trial ``trial`` (ss1, ss3): model, IK, loads xml and data."""
+    base = f"gc5/trials/PS_ngait_og_{trial}"
+    return GC5, f"{base}_kinematics.mot", f"{base}_External_Forces.xml", f"{base}_kinetics.mot"
 TRIAL = (MODEL, IK, GRF_XML, GRF_MOT)
 WINDOW, LOWPASS = (0.5, 1.6), 6.0
 LOAD_TIMES = [0.0, 0.0123, 0.5, 0.71234, 1.0, 1.3333, 1.6, 2.2, 2.5]
@@ -155,6 +176,53 @@ def _jr_entry(name: str, what: str, joints: list[str], on: list[str], frame: lis
                  {"t0": WINDOW[0], "t1": WINDOW[1], "lowpass": LOWPASS, "joints": joints, "on_body": on,
                   "in_frame": frame, "forces": "gait2392_so_force.sto"}, made_from=("gait2392_so",),
                  rtol=1e-9, atol=2e-8)
+
+
+def _gc5(kind: str, trial: str) -> Callable[[], Made]:
+    """OpenSim's ID, SO or JR on GC5 trial ``trial`` as shipped (see the module docstring)."""
+
+    def make() -> Made:
+        import tempfile
+
+        model, ik, xml, _ = (shared(rel) for rel in gc5_trial(trial))
+        name = f"gc5_{trial}_{kind}"
+        with tempfile.TemporaryDirectory(prefix="musdisc-gc5-") as tmp:
+            coords, loads = runs.opensim_trial_inputs(model, ik, xml, tmp)
+            if kind == "id":
+                r = runs.run_inverse_dynamics(model, coords, loads, *GC5_WINDOW, LOWPASS, cache=False)
+                return Made({f"{name}.sto": runs.Table(r.times, r.columns, r.data)}, r.seconds)
+            if kind == "so":
+                so = runs.run_static_optimization(model, coords, loads, None, *GC5_WINDOW, LOWPASS, p=2.0,
+                                                  use_muscle_physiology=False, cache=False)
+                keep = [so.forces.columns.index(c) for c in so.activations.columns]
+                forces = runs.Table(so.forces.times, so.activations.columns, so.forces.data[:, keep])
+                return Made({f"{name}_activation.sto": so.activations, f"{name}_force.sto": forces},
+                            so.seconds)
+            forces = reference.read_table(reference.REFERENCE_DIR / f"gc5_{trial}_so_force.sto")
+            jr = runs.run_joint_reaction(model, coords, loads, forces, *GC5_WINDOW, GC5_JOINTS, ["child"],
+                                         ["ground"], lowpass=LOWPASS, cache=False)
+            return Made({f"{name}.sto": jr.table}, jr.seconds)
+
+    return make
+
+
+def _gc5_entries(trial: str) -> list[Entry]:
+    inputs = gc5_trial(trial)
+    window = {"t0": GC5_WINDOW[0], "t1": GC5_WINDOW[1], "lowpass": LOWPASS,
+              "inputs": "opensim_runs.opensim_trial_inputs"}
+    return [
+        Entry(f"gc5_{trial}_id", f"InverseDynamicsTool, GC5 {trial} as shipped (coordinates in radians), "
+              "0-1.09 s, 6 Hz, muscles excluded", inputs, _gc5("id", trial),
+              {**window, "exclude": ["muscles"]}, rtol=1e-9, atol=2e-8),
+        Entry(f"gc5_{trial}_so", f"StaticOptimization, GC5 {trial} as shipped, the model's actuators, "
+              "0-1.09 s, 6 Hz, p = 2, physiology off: activations and the actuators' forces", inputs,
+              _gc5("so", trial), {**window, "p": 2.0, "use_muscle_physiology": False, "convergence": 1e-4,
+                                  "max_iterations": 100}, rtol=1e-9, atol=2e-8),
+        Entry(f"gc5_{trial}_jr", f"JointReaction of {', '.join(GC5_JOINTS)} on the child, in ground, GC5 "
+              f"{trial} from gc5_{trial}_so's forces", inputs, _gc5("jr", trial),
+              {**window, "joints": GC5_JOINTS, "on_body": ["child"], "in_frame": ["ground"],
+               "forces": f"gc5_{trial}_so_force.sto"}, made_from=(f"gc5_{trial}_so",), rtol=1e-9, atol=2e-8),
+    ]
 
 
 # --------------------------------------------------------------------------- the API values
@@ -333,6 +401,7 @@ ENTRIES: dict[str, Entry] = {e.name: e for e in [
     Entry("gait2392_dynamics", "InverseDynamicsSolver at 4 random states; accelerations and reactions of "
           "hip_r, knee_r, ankle_r, hip_l, back at 3 (every force disabled)", (MODEL,), _dynamics,
           {"id_seed": 1, "jr_seed": 2}, rtol=1e-10, atol=1e-10),
+    *_gc5_entries("ss1"),
 ]}
 
 
