@@ -1,23 +1,53 @@
 """Inverse dynamics, static optimisation and joint reaction over a motion (the Rust core), as
 OpenSim's tools define them, with OpenSim's coordinate processing (:mod:`musdisc.gait.inputs`).
 
-    musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml [--actuators ACT.xml]
-                 [--t0 T --t1 T] [--lowpass HZ] --out DIR
+    musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml [--actuators ACT.xml
+                 [--replace-actuators]] [--t0 T --t1 T] [--lowpass HZ] --out DIR
 
-writes ``inverse_dynamics.sto`` (``<coordinate>_moment`` / ``_force``, N m or N),
-``so_activation.sto`` and ``so_force.sto`` (muscles, then the actuators), ``joint_reaction.sto``
-(``<joint>_on_<child>_in_ground_fx ... _mz`` and ``_px .. _pz``, the reaction on the joint's child
-body at the origin of the joint frame in the child, as OpenSim's JointReaction reports it) and
-``summary.json`` (per joint the peak resultant contact force in N and body weights and its time,
-the per-frame solver statuses, timing); :mod:`musdisc.report.gait` adds
-``figures/joint_contact.png`` and ``gait.html``.
+writes ``inverse_dynamics.sto`` (``<coordinate>_moment`` for a rotational coordinate, else
+``_force``, as OpenSim labels them; N m or N), ``so_activation.sto`` and ``so_force.sto`` (muscles,
+then the actuators), ``joint_reaction.sto`` (``<joint>_on_<child>_in_ground_fx ... _mz`` and
+``_px .. _pz``, the reaction on the joint's child body at the origin of the joint frame in the
+child, as OpenSim's JointReaction reports it) and ``summary.json`` (per joint the peak resultant
+contact force in N and body weights and its time, the per-frame solver statuses, timing, notes);
+:mod:`musdisc.report.gait` adds ``figures/joint_contact.png`` and ``gait.html``.
 
 Static optimisation minimises sum a^2 over muscles (ideal force generators F = a F0, 0 <= a <= 1,
 OpenSim's ``use_muscle_physiology = false``) and the actuators (within their control limits),
-matching the inverse-dynamics generalised force of every unlocked coordinate; a frame the
+matching the inverse-dynamics generalised force of every unconstrained coordinate; a frame the
 actuators cannot balance comes back with status "infeasible" and its residual (N m), not as an
 error. The physiological mode (force-length-velocity with a rigid tendon) is not implemented yet:
 ``physiology=True`` raises a ParameterError.
+
+The actuators are, as OpenSim's AnalyzeTool with ``replace_force_set = false`` has them, the
+model's own CoordinateActuators, PointActuators and TorqueActuators (enabled ones, with their
+optimal forces and control limits) followed by those of ``--actuators``; ``--replace-actuators``
+uses the file's only (the muscles stay; OpenSim's replace_force_set would drop them too). A name
+in both is an error. Any other force of the model that is not a muscle (springs, ligaments,
+CoordinateLimitForces, ...) is refused by name unless ``--allow-unrepresented``.
+
+Coupled coordinates (CoordinateCouplerConstraints, e.g. the patellae of Rajagopal's models and of
+the Grand Challenge model GC5), as OpenSim's tools treat them (opensim-core 4.6):
+
+* InverseDynamicsTool: ``InverseDynamicsSolver`` calls Simbody's
+  ``calcResidualForceIgnoringConstraints``: the generalised force of every coordinate with its own
+  q, q', q'', the dependent ones included (``knee_angle_r_beta_force``, labelled ``_force``
+  because a Coupled coordinate is not Rotational); the constraint plays no part.
+* StaticOptimization: its acceleration constraints are the coordinates that are not
+  ``isConstrained`` (neither locked, prescribed, nor a coupler's dependent one); the accelerations
+  come from forward dynamics with the constraints, so the coupler's force is eliminated: musdisc
+  balances the generalised forces projected onto the independent coordinates (tau_i + s f' tau_d;
+  a muscle's moment arm about the knee includes its patellar share, as computeMomentArm's).
+* JointReaction: Simbody's mobilizer reactions after forward dynamics include the constraint
+  forces; the coupler's are mobility forces inside the coupled joints (inside a reported joint,
+  part of its reaction; inside a subtree, cancelling), which the subtree resultant musdisc computes
+  from the coupled motion includes.
+
+musdisc computes the dependent coordinates, speeds and accelerations from the couplers (f''
+included) and does not read their columns; a column that disagrees is said in one warning (the GC5
+IK files give the patellae in degrees, which OpenSim, not converting a Coupled coordinate, would
+read as radians). Simbody's velocity terms of a CustomJoint whose one coordinate turns several
+rotations (the walker knee) are reproduced (:mod:`musdisc.multibody.dynamics` in the core).
 """
 
 from __future__ import annotations

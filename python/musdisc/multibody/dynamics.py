@@ -77,7 +77,9 @@ def inverse_dynamics(
     km: KinematicModel, q, qd, qdd, loads: np.ndarray | None = None, load_bodies: Sequence[int] | None = None
 ) -> np.ndarray:
     """(p, n_coordinates) generalised forces (N m or N) for the motion, with external ``loads``
-    (p, k, 9: force N, point m, torque N m in ground) applied to ``load_bodies`` (k,)."""
+    (p, k, 9: force N, point m, torque N m in ground) applied to ``load_bodies`` (k,): every
+    coordinate's, ignoring the couplers' constraints (as OpenSim's InverseDynamicsTool), the
+    dependent coordinates' states following their couplers."""
     bodies = None if load_bodies is None else list(load_bodies)
     return np.asarray(km.core.inverse_dynamics(q, qd, qdd, loads, bodies))
 

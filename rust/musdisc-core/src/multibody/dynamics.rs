@@ -15,6 +15,10 @@
 //! coordinates' included. [`project`] maps generalised forces onto the independent coordinates
 //! (tau_i + s f'(q_i) tau_d): the equations of motion with the coupler's constraint force
 //! eliminated, which static optimisation balances.
+//!
+//! The velocity terms of an OpenSim CustomJoint are Simbody's (`MobilizedBody::FunctionBased`),
+//! which differ from the exact ones when one coordinate turns several of its rotations (see
+//! `function_based_bias`): OpenSim's numbers, to 1e-9 N m on GC5's walker knees.
 use super::kinematics::{check_poses, Workspace};
 use super::model::Model;
 use crate::error::{Error, KinematicsError};
