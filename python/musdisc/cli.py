@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+from musdisc.io import options as opt
 
 EPILOG = """\
 units: everything inside is SI (m, N, N m). Manifests declare the units of their coordinates
@@ -41,20 +42,6 @@ examples:
 data: examples/*.toml find the shared test data through MUSDISC_SHARED_DATA
 (default ../shared/data relative to the project root).
 """
-
-
-def _densities(text: str) -> list[float]:
-    """'0.01:1.0:0.01' (start:stop:step, inclusive) or '0.05,0.1,0.2'."""
-    try:
-        if ":" in text:
-            a, b, s = (float(x) for x in text.split(":"))
-            k = int(round((b - a) / s))
-            return [round(a + i * s, 10) for i in range(k + 1)]
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(
-            f"densities must be start:stop:step (e.g. 0.01:1:0.01) or a comma list; got {text!r}"
-        ) from e
 
 
 def _load(path: str):
@@ -108,12 +95,13 @@ def cmd_fit(args) -> int:
 
 
 def cmd_lines(args) -> int:
-    from musdisc.discretise.lines import build
+    from musdisc.discretise.lines import build, named
     from musdisc.io.atomic import write_text
 
     ds = _load(args.dataset)
     m = ds.muscle(args.muscle)
-    lines = build(m).lines(args.n, args.scheme)
+    with named(m):
+        lines = build(m).lines(args.n, args.scheme)
     rows = ["line,path_point,x_m,y_m,z_m"]
     for k, line in enumerate(lines):
         for j, p in enumerate(line):
@@ -129,7 +117,7 @@ def cmd_lines(args) -> int:
 
 def cmd_effect(args) -> int:
     from musdisc.discretise.effect import effect, split
-    from musdisc.discretise.lines import build
+    from musdisc.discretise.lines import build, named
 
     ds = _load(args.dataset)
     names = list(ds.reference_points)
@@ -140,14 +128,15 @@ def cmd_effect(args) -> int:
         refs = [ds.reference_points[r][1] for r in names]
         ins = {a.body for a in m.insertions}
         bodies = ["insertion" if ds.reference_points[r][0] in ins else "origin" for r in names]
-        y = effect(
-            core,
-            n,
-            force=m.max_force_N,
-            scheme=args.scheme,
-            refs=np.array(refs) if refs else None,
-            ref_bodies=bodies or None,
-        )[0]
+        with named(m):
+            y = effect(
+                core,
+                n,
+                force=m.max_force_N,
+                scheme=args.scheme,
+                refs=np.array(refs) if refs else None,
+                ref_bodies=bodies or None,
+            )[0]
         e = split(y, names)
         out.append(
             {
@@ -254,12 +243,11 @@ def cmd_build(args) -> int:
 
 
 def cmd_gait(args) -> int:
-    import tempfile
-
     from tqdm.auto import tqdm
 
     from musdisc.gait.pipeline import run_gait, write_gait
     from musdisc.io.osim.reader import read_osim
+    from musdisc.io.run_output import run_output
     from musdisc.report.gait import write_gait_report
 
     bar = tqdm(
@@ -281,21 +269,14 @@ def cmd_gait(args) -> int:
         allow_unrepresented=args.allow_unrepresented,
     )
     out = Path(args.out)
-    # write everything into a fresh folder next to the output, then move the files in
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f".{out.name}.", dir=out.parent) as tmp:
+    # the whole run is written into a folder beside the output and swapped in at the end
+    with run_output(out) as tmp:
         bar.update(1)
         bar.set_postfix_str("writing")
         summary = write_gait(res, tmp, model, on=args.jr_on, frame=args.jr_in)
         write_gait_report(res, tmp)
         bar.update(1)
         bar.close()
-        out.mkdir(parents=True, exist_ok=True)
-        for f in sorted(Path(tmp).rglob("*")):
-            if f.is_file():
-                dest = out / f.relative_to(tmp)
-                dest.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(f, dest)
     for j in ("hip", "knee", "ankle"):
         for name, v in summary["joints"].items():
             if name.startswith(j):
@@ -334,14 +315,18 @@ def cmd_report(args) -> int:
 def cmd_demo(args) -> int:
     from musdisc.datasets import synthetic_manifest
     from musdisc.io import load_dataset
+    from musdisc.io.run_output import run_output
     from musdisc.report.convergence import write_report
     from musdisc.studies.chapter3 import run_dataset
 
     manifest = synthetic_manifest()
     print(f"demo dataset (synthetic, analytic geometry): {manifest}", file=sys.stderr)
     ds = load_dataset(manifest)
-    res = run_dataset(ds, args.out, scheme=args.scheme, progress=not args.no_progress)
-    path = write_report(Path(args.out), progress=not args.no_progress)
+    # the convergence results and the report are one run: both or neither replace a previous demo
+    with run_output(args.out) as tmp:
+        res = run_dataset(ds, tmp, scheme=args.scheme, progress=not args.no_progress)
+        write_report(tmp, progress=not args.no_progress)
+    path = Path(args.out) / "report.html"
     for m in res["muscles"]:
         p = m["poses"][0]
         print(
@@ -416,14 +401,18 @@ def parser() -> argparse.ArgumentParser:
     s = add("lines", "generate n lines of action of one muscle (CSV, metres)", cmd_lines)
     dataset(s)
     s.add_argument("--muscle", required=True, help="muscle name")
-    s.add_argument("-n", type=int, required=True, help="number of lines (1 = centroid to centroid)")
+    s.add_argument("-n", type=opt.count, required=True, help="number of lines (1 = centroid to centroid)")
     scheme(s)
-    s.add_argument("--out", help="CSV file to write (default: stdout)")
+    s.add_argument(
+        "--out", type=opt.output_file("--out", "lines.csv"), help="CSV file to write (default: stdout)"
+    )
 
     s = add("effect", "generalised force vector Y_n (forces N, moments N m)", cmd_effect)
     dataset(s)
     muscles(s)
-    s.add_argument("-n", type=int, required=True, help="number of lines (the next admissible is used)")
+    s.add_argument(
+        "-n", type=opt.count, required=True, help="number of lines (the next admissible is used)"
+    )
     scheme(s)
     s.add_argument("--json", action="store_true", help="print JSON")
 
@@ -433,18 +422,23 @@ def parser() -> argparse.ArgumentParser:
         cmd_convergence,
     )
     dataset(s)
-    s.add_argument("--out", required=True, help="output folder (convergence.json, CSV tables)")
+    s.add_argument(
+        "--out",
+        type=opt.output_dir("--out"),
+        required=True,
+        help="output folder (convergence.json, CSV tables)",
+    )
     muscles(s)
     scheme(s)
     s.add_argument(
         "--tolerance",
-        type=float,
+        type=opt.tolerance,
         default=0.05,
         help="relative moment error that counts as converged (default 0.05)",
     )
     s.add_argument(
         "--densities",
-        type=_densities,
+        type=opt.densities,
         default=None,
         help="lines per mm of the longest attachment dimension, start:stop:step or a "
         "comma list (default 0.01:1:0.01)",
@@ -470,14 +464,21 @@ def parser() -> argparse.ArgumentParser:
     )
     dataset(s)
     g = s.add_mutually_exclusive_group(required=True)
-    g.add_argument("--lines", type=int, help="lines per muscle (the next admissible count is used)")
-    g.add_argument("--density", type=float, help="lines per mm of each muscle's longest attachment dimension")
+    g.add_argument("--lines", type=opt.count, help="lines per muscle (the next admissible count is used)")
+    g.add_argument(
+        "--density", type=opt.density, help="lines per mm of each muscle's longest attachment dimension"
+    )
     g.add_argument(
         "--converged",
         action="store_true",
         help="each muscle's converged line count (reference pose, 5%% tolerance)",
     )
-    s.add_argument("--osim", required=True, help="OpenSim model to write (needs [kinematics] model)")
+    s.add_argument(
+        "--osim",
+        type=opt.output_file("--osim", "model.osim"),
+        required=True,
+        help="OpenSim model to write (needs [kinematics] model)",
+    )
     muscles(s)
     scheme(s)
 
@@ -492,9 +493,13 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--ik", required=True, help="inverse-kinematics motion (.mot)")
     s.add_argument("--external-loads", required=True, help="OpenSim ExternalLoads .xml (with its GRF .mot)")
     s.add_argument("--actuators", help="reserve/residual actuator set .xml")
-    s.add_argument("--t0", type=float, help="start time, s (default: the motion's first)")
-    s.add_argument("--t1", type=float, help="end time, s (default: the motion's last)")
-    s.add_argument("--lowpass", type=float, help="low-pass cut-off for the coordinates, Hz (as OpenSim)")
+    s.add_argument("--t0", type=opt.finite("--t0"), help="start time, s (default: the motion's first)")
+    s.add_argument("--t1", type=opt.finite("--t1"), help="end time, s (default: the motion's last)")
+    s.add_argument(
+        "--lowpass",
+        type=opt.positive("--lowpass"),
+        help="low-pass cut-off for the coordinates, Hz (as OpenSim)",
+    )
     s.add_argument(
         "--physiology",
         choices=["off", "on"],
@@ -514,7 +519,7 @@ def parser() -> argparse.ArgumentParser:
         default="ground",
         help="frame the reactions are expressed in (default ground)",
     )
-    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--out", type=opt.output_dir("--out"), required=True, help="output folder")
 
     s = add(
         "study",
@@ -524,7 +529,12 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument(
         "study", help="study file (TOML), e.g. examples/gait2392_walking.toml or examples/tlem2_walking.toml"
     )
-    s.add_argument("--out", required=True, help="output folder (study.json, Mod1..Mod5.osim, report.html)")
+    s.add_argument(
+        "--out",
+        type=opt.output_dir("--out"),
+        required=True,
+        help="output folder (study.json, Mod1..Mod5.osim, report.html)",
+    )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add(
@@ -540,7 +550,12 @@ def parser() -> argparse.ArgumentParser:
         required=True,
         help=".mot/.sto with one pose per row (degrees when its header says inDegrees=yes)",
     )
-    s.add_argument("--out", required=True, help="CSV to write: time,muscle,coordinate,moment_arm_m")
+    s.add_argument(
+        "--out",
+        type=opt.output_file("--out", "moment_arms.csv"),
+        required=True,
+        help="CSV to write: time,muscle,coordinate,moment_arm_m",
+    )
     s.add_argument(
         "--missing",
         choices=["error", "default"],
@@ -553,7 +568,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add("demo", "run fit -> lines -> convergence -> report on the embedded synthetic dataset", cmd_demo)
-    s.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    s.add_argument(
+        "--out", type=opt.output_dir("--out"), default="out/demo", help="output folder (default out/demo)"
+    )
     scheme(s)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -598,8 +615,12 @@ def main(argv: list[str] | None = None) -> int:
             code = args.func(args)
         except MusdiscError as e:
             error = str(e)
-        except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as e:
             error = str(e)
+        except UnicodeDecodeError as e:  # a reader that did not name the file; the readers should
+            error = f"a file is not UTF-8 text ({e}); save it as UTF-8"
+        except OSError as e:  # a full disk, a read-only folder: said, not a traceback
+            error = f"{e.strerror or e}: {e.filename or ''}".rstrip(": ")
     for line in warning_lines(args.command, caught, getattr(args, "verbose", False)):
         print(line, file=sys.stderr)
     if error is not None:

@@ -658,7 +658,7 @@ class _Loader:
                 else "check the coordinates and their units"
             )
             raise UnitsError(
-                f"the points span {extent:.4g} m after conversion from {units!r}, more than the "
+                f"the points ({source}) span {extent:.4g} m after conversion from {units!r}, more than the "
                 f"plausible {MAX_AREA_EXTENT_M} m for one attachment area; {hint}"
             )
         return Area(

@@ -115,6 +115,14 @@ class Motion:
                 f"{self.where}: no column for the model's coordinate(s) {', '.join(absent)} "
                 f"(model {model.get('name', '')!r}); pass missing='default' to use their default values"
             )
+        present = [c["name"] for c in coords if c["name"] in index]
+        if coords and not present:
+            raise UnknownNameError(
+                f"{self.where}: none of the model's {len(coords)} coordinates has a column (model "
+                f"{model.get('name', '')!r}; the file's columns: {', '.join(self.columns[:8])}"
+                f"{', ...' if len(self.columns) > 8 else ''}); every pose would be the default pose: "
+                "give the motion of this model"
+            )
         out = np.empty((len(self.time), len(coords)))
         for i, c in enumerate(coords):
             j = index.get(c["name"])
@@ -122,6 +130,14 @@ class Motion:
                 out[:, i] = c["default"]
                 continue
             values = self.data[:, j]
+            bad = ~np.isfinite(values)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise MalformedFileError(
+                    f"{self.where}: column {self.columns[j]!r} (coordinate {c['name']!r}) is "
+                    f"{values[k]} at t = {self.time[k]:g} s (data row {k + 1}); fill the gap (e.g. "
+                    "interpolate) or cut the motion"
+                )
             if self.in_degrees and c["motion_type"] == "rotational":
                 values = np.deg2rad(values)
             out[:, i] = values
@@ -207,10 +223,20 @@ def read_motion(path: str | Path) -> Motion:
         except ValueError:
             bad = next(p for p in parts if not _is_float(p))
             raise _bad(path, k + 1, f"{bad!r} is not a number") from None
+    if not rows:
+        raise _bad(path, label_line + 1, "no data rows after the column labels: an empty motion")
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(labels))
     time = table[:, t_col].copy()
     if not np.all(np.isfinite(time)):
         raise MalformedFileError(f"{path}: the time column holds non-finite values")
+    step = np.diff(time)
+    if np.any(step <= 0):
+        k = int(np.flatnonzero(step <= 0)[0])
+        how = "repeats" if step[k] == 0 else "goes backwards"
+        raise MalformedFileError(
+            f"{path}: time {how} at data row {k + 2} ({time[k]:g} s, then {time[k + 1]:g} s); rows must "
+            "be in increasing time, each time once"
+        )
     keep = [j for j in range(len(labels)) if j != t_col]
 
     n_rows = _header_int(path, header, header_line, ("nRows", "datarows"))

@@ -64,8 +64,8 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
 
 def check_output_file(path: str | os.PathLike, option: str = "--out", example: str = "out.csv") -> Path:
     """``path`` as an output file: new, or an existing file. Raises InputError otherwise."""
+    text = os.fspath(path)  # before Path(), which drops a trailing slash
     path = Path(path)
-    text = os.fspath(path)
     if text == "":
         raise InputError(f"{option} is empty; give the file to write")
     if path.is_dir() or text.endswith(("/", os.sep)):

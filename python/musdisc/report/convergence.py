@@ -91,6 +91,13 @@ def write_report(out_dir: Path, *, progress: bool = False) -> Path:
         figs.mkdir()
         try:
             page, _ = _render(conv, geom, figs, progress)
+        except MalformedFileError as exc:  # a run_data check: name the file it is about
+            if "convergence.json" in str(exc) or "geometry.npz" in str(exc):
+                raise
+            raise MalformedFileError(
+                f"{out_dir / 'convergence.json'} does not follow the convergence.json schema ({exc}); "
+                "rerun `musdisc convergence` to write it again"
+            ) from exc
         except MusdiscError:
             raise
         except (KeyError, TypeError, IndexError, ValueError) as exc:
