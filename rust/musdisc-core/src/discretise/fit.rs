@@ -5,6 +5,7 @@
 use crate::error::FitError;
 use crate::geom::P3;
 use nalgebra::{DMatrix, DVector, Matrix3};
+use std::cmp::Ordering;
 
 /// Validation and unit-plausibility options shared by all fits.
 #[derive(Debug, Clone, Copy)]
@@ -51,7 +52,11 @@ pub fn principal(points: &[P3]) -> Principal {
     cov /= n;
     let eig = cov.symmetric_eigen();
     let mut idx = [0usize, 1, 2];
-    idx.sort_by(|&a, &b| eig.eigenvalues[b].partial_cmp(&eig.eigenvalues[a]).unwrap());
+    idx.sort_by(|&a, &b| {
+        eig.eigenvalues[b]
+            .partial_cmp(&eig.eigenvalues[a])
+            .unwrap_or(Ordering::Equal)
+    });
     let mut axes = [P3::zeros(); 3];
     for k in 0..2 {
         let mut a: P3 = eig.eigenvectors.column(idx[k]).into_owned();
@@ -103,9 +108,26 @@ pub fn validate(points: &[P3], opts: &FitOptions) -> Result<Principal, FitError>
             }
         }
     }
+    // a coordinate so large that the covariance would overflow: implausible before anything
+    // is computed from it (a 1e305 typed into a cloud)
+    let far = points
+        .iter()
+        .flat_map(|p| p.iter().map(|c| c.abs()))
+        .fold(0.0_f64, f64::max);
+    if far > 1e3 * opts.max_extent_m {
+        return Err(FitError::ImplausibleSize {
+            extent_m: far,
+            max_m: opts.max_extent_m,
+        });
+    }
     // duplicates: sort by x, compare neighbours within the tolerance window
     let mut order: Vec<usize> = (0..points.len()).collect();
-    order.sort_by(|&a, &b| points[a].x.partial_cmp(&points[b].x).unwrap());
+    order.sort_by(|&a, &b| {
+        points[a]
+            .x
+            .partial_cmp(&points[b].x)
+            .unwrap_or(Ordering::Equal)
+    });
     for (k, &i) in order.iter().enumerate() {
         for &j in &order[k + 1..] {
             if points[j].x - points[i].x > opts.duplicate_tol_m {
@@ -272,7 +294,12 @@ pub fn fit_line(
             .iter()
             .map(|p| (p - pr.centroid).dot(&pr.axes[0]))
             .collect();
-        idx.sort_by(|&a, &b| proj[a].partial_cmp(&proj[b]).unwrap().then(a.cmp(&b)));
+        idx.sort_by(|&a, &b| {
+            proj[a]
+                .partial_cmp(&proj[b])
+                .unwrap_or(Ordering::Equal)
+                .then(a.cmp(&b))
+        });
     }
     let mut t = vec![0.0; points.len()];
     let mut acc = 0.0;
@@ -440,8 +467,8 @@ pub fn convex_hull(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
     let mut p: Vec<[f64; 2]> = pts.to_vec();
     p.sort_by(|a, b| {
         a[0].partial_cmp(&b[0])
-            .unwrap()
-            .then(a[1].partial_cmp(&b[1]).unwrap())
+            .unwrap_or(Ordering::Equal)
+            .then(a[1].partial_cmp(&b[1]).unwrap_or(Ordering::Equal))
     });
     p.dedup();
     if p.len() < 3 {
@@ -797,6 +824,20 @@ mod tests {
         let mm: Vec<P3> = (0..5)
             .map(|i| P3::new(100.0 * i as f64, 0.0, 0.0))
             .collect();
+        // a coordinate whose square overflows: a typed error, not a panic in the eigen sort
+        let huge = vec![
+            P3::new(1e305, 0.0, 0.0),
+            P3::new(0.0, 0.01, 0.0),
+            P3::new(0.0, 0.0, 0.01),
+        ];
+        for r in [
+            fit_point(&huge, &o).map(|_| ()),
+            fit_plane(&huge, false, &o).map(|_| ()),
+        ] {
+            assert!(
+                matches!(r, Err(FitError::ImplausibleSize { extent_m, .. }) if extent_m == 1e305)
+            );
+        }
         assert!(matches!(
             fit_line(&mm, 1, false, &o),
             Err(FitError::ImplausibleSize { .. })
