@@ -10,6 +10,7 @@
     musdisc build DATASET (--lines N | --density D | --converged) --osim OUT.osim
     musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml --actuators ACT.xml --out DIR
     musdisc study examples/gait2392_walking.toml --out DIR   (or examples/tlem2_walking.toml)
+    musdisc montecarlo examples/abductor_weakness.toml --out DIR [--samples N] [--resume]
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
 Errors go to stderr with what is wrong, where, and how to fix it; the exit status is then 2 and
@@ -267,6 +268,7 @@ def cmd_gait(args) -> int:
         physiology=args.physiology == "on",
         model=model,
         allow_unrepresented=args.allow_unrepresented,
+        replace_actuators=args.replace_actuators,
     )
     out = Path(args.out)
     # the whole run is written into a folder beside the output and swapped in at the end
@@ -279,7 +281,7 @@ def cmd_gait(args) -> int:
         bar.close()
     for j in ("hip", "knee", "ankle"):
         for name, v in summary["joints"].items():
-            if name.startswith(j):
+            if name.startswith(j) or name.startswith(f"walker_{j}"):  # Rajagopal's walker_knee_r
                 print(
                     f"{name:10} peak {v['peak_BW']:.2f} BW ({v['peak_N']:.0f} N) at t = {v['time_s']:.3f} s"
                 )
@@ -301,6 +303,23 @@ def cmd_study(args) -> int:
         )
         print(f"{row['level'][:34]:34} {row['total_lines']:4d} lines  {peaks}")
     print(f"wrote {Path(args.out) / 'study.json'} and report.html", file=sys.stderr)
+    return 0
+
+
+def cmd_montecarlo(args) -> int:
+    from musdisc.report.montecarlo import write_montecarlo_report
+    from musdisc.studies.montecarlo import load_montecarlo, run_montecarlo
+
+    cfg = load_montecarlo(args.study, samples=args.samples, seed=args.seed, batch_size=args.batch_size)
+    res = run_montecarlo(cfg, args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                         progress=not args.no_progress, report=write_montecarlo_report)
+    for o in res["outputs"]:
+        if o["component"] == "F":
+            print(f"{o['name']:22} baseline {o['baseline_BW']:.2f}  mean {o['mean_BW'] or float('nan'):.2f}  "
+                  f"SD {o['sd_BW'] or float('nan'):.2f} BW  (n {o['n_samples']})")
+    s = res["samples"]
+    print(f"{s['n_ok']} of {s['n']} samples ran ({s['n_failed']} failed, {s['n_with_infeasible_frames']} "
+          f"with unsolved frames); wrote {Path(args.out) / 'summary.json'} and report.html", file=sys.stderr)
     return 0
 
 
@@ -492,7 +511,16 @@ def parser() -> argparse.ArgumentParser:
     opensim_model(s)
     s.add_argument("--ik", required=True, help="inverse-kinematics motion (.mot)")
     s.add_argument("--external-loads", required=True, help="OpenSim ExternalLoads .xml (with its GRF .mot)")
-    s.add_argument("--actuators", help="reserve/residual actuator set .xml")
+    s.add_argument(
+        "--actuators",
+        help="reserve/residual actuator set .xml, added to the model's own actuators (as OpenSim's "
+        "AnalyzeTool with replace_force_set false)",
+    )
+    s.add_argument(
+        "--replace-actuators",
+        action="store_true",
+        help="use the --actuators file's actuators instead of the model's own (the muscles stay)",
+    )
     s.add_argument("--t0", type=opt.finite("--t0"), help="start time, s (default: the motion's first)")
     s.add_argument("--t1", type=opt.finite("--t1"), help="end time, s (default: the motion's last)")
     s.add_argument(
@@ -535,6 +563,23 @@ def parser() -> argparse.ArgumentParser:
         required=True,
         help="output folder (study.json, Mod1..Mod5.osim, report.html)",
     )
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    s = add(
+        "montecarlo",
+        "Chapter 5: Latin-hypercube Monte Carlo of muscle strength (F0) over a walking trial, on Dask",
+        cmd_montecarlo,
+    )
+    s.add_argument("study", help="Monte Carlo study file (TOML), e.g. examples/abductor_weakness.toml")
+    s.add_argument("--out", type=opt.output_dir("--out"), required=True,
+                   help="run folder (samples.csv, batches/, summary.json, outputs.csv, report.html)")
+    s.add_argument("--samples", type=int, help="number of samples N (default: the file's)")
+    s.add_argument("--seed", type=int, help="seed of the Latin hypercube (default: the file's)")
+    s.add_argument("--batch-size", type=int, help="samples per batch (default: the file's)")
+    s.add_argument("--scheduler", help="address of a running Dask scheduler (default: a LocalCluster)")
+    s.add_argument("--workers", type=int, help="worker processes of the LocalCluster (default: the CPU "
+                   "count); 0 runs in this process without Dask")
+    s.add_argument("--resume", action="store_true", help="continue the run in --out, skipping its batches")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add(
