@@ -104,6 +104,10 @@ def parse_xml(data: bytes, path: Path) -> Node:
             f"{path} line {e.lineno}: not well-formed XML ({xml.parsers.expat.errors.messages[e.code]}); "
             "is this an OpenSim .osim file?"
         ) from None
+    except (LookupError, ValueError) as e:  # the XML declaration names an unknown or multi-byte encoding
+        raise MalformedFileError(
+            f"{path}: the XML declaration's encoding cannot be read ({e}); save the file as UTF-8"
+        ) from None
     return root[0]
 
 

@@ -186,6 +186,10 @@ def read_nms(path: str | Path, units: str = "mm") -> NmsFile:
             f"{path}: line {line}, column {col}: not well-formed XML ({exc}); an .nms file "
             "must be the XML that NMSBuilder saves"
         ) from None
+    except (LookupError, ValueError) as exc:  # the XML declaration names an unknown or multi-byte encoding
+        raise MalformedFileError(
+            f"{path}: the XML declaration's encoding cannot be read ({exc}); save the file as UTF-8"
+        ) from None
     top = root.find("Root") if root.tag == "MSF" else None
     if top is None:
         raise MalformedFileError(

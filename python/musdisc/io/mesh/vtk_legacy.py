@@ -162,13 +162,16 @@ def _read_cells(cur: _Cursor, words: list[str], version: float) -> tuple[np.ndar
             for i in range(ncells):
                 if p >= size:
                     raise cur.fail(f"{words[0]}: cell {i} lies past the declared size {size}")
+                if flat[p] < 0:
+                    raise cur.fail(f"{words[0]}: cell {i} has a negative point count {int(flat[p])}")
                 counts[i] = flat[p]
                 starts[i] = p + 1
                 p += int(flat[p]) + 1
             if p != size:
                 raise cur.fail(f"{words[0]}: cells use {p} numbers, the header says {size}")
             offsets = np.concatenate([[0], np.cumsum(counts)])
-            idx = np.concatenate([np.arange(s, s + c) for s, c in zip(starts, counts, strict=True)])
+            ranges = [np.arange(s, s + c) for s, c in zip(starts, counts, strict=True)]
+            idx = np.concatenate(ranges) if ranges else np.zeros(0, dtype=np.int64)
             conn = flat[idx] if len(idx) else np.zeros(0, dtype=np.int64)
     if np.any(np.diff(offsets) < 0) or offsets[0] != 0 or offsets[-1] != len(conn):
         raise cur.fail(f"{words[0]}: inconsistent cell offsets")

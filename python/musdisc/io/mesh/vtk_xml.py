@@ -120,6 +120,13 @@ class _Decoder:
             raise self.fail(f"decompressed {len(data)} bytes, header says {expected}")
         return data
 
+    def _values(self, data: bytes, dtype: np.dtype, what: str) -> np.ndarray:
+        if len(data) % dtype.itemsize:
+            raise self.fail(
+                f"{what}: {len(data)} bytes of data are not a whole number of {dtype.itemsize}-byte values"
+            )
+        return np.frombuffer(data, dtype=dtype)
+
     def array(self, da: ET.Element, ncomp: int, what: str) -> np.ndarray:
         """One DataArray -> (n, ncomp) or (n,) array of its native type."""
         tname = da.get("type", "")
@@ -135,7 +142,7 @@ class _Decoder:
             out = values.astype(dtype.newbyteorder("="))
         elif fmt == "binary":
             text = re.sub(rb"\s+", b"", (da.text or "").encode("ascii", "replace"))
-            out = np.frombuffer(self._payload(text, True), dtype=dtype)
+            out = self._values(self._payload(text, True), dtype, what)
         elif fmt == "appended":
             if self.appended is None:
                 raise self.fail(f"{what}: format='appended' but there is no AppendedData")
@@ -144,7 +151,7 @@ class _Decoder:
             except ValueError:
                 raise self.fail(f"{what}: appended DataArray without a valid offset") from None
             raw = self.appended[offset:]
-            out = np.frombuffer(self._payload(raw, self.encoding == "base64"), dtype=dtype)
+            out = self._values(self._payload(raw, self.encoding == "base64"), dtype, what)
         else:
             raise self.fail(f"{what}: unknown DataArray format {fmt!r}")
         if ncomp > 1:
@@ -165,7 +172,7 @@ def _split_appended(data: bytes, path: Path) -> tuple[bytes, bytes | None, str]:
     if tag_end < 0 or close < 0 or underscore < 0 or underscore > close:
         raise MalformedFileError(f"{path}: cannot find the data of the AppendedData section")
     m = re.search(rb'encoding\s*=\s*"([^"]*)"', data[start:tag_end])
-    encoding = m.group(1).decode() if m else "raw"
+    encoding = m.group(1).decode("utf-8", "replace") if m else "raw"
     appended = data[underscore + 1 : close]
     if encoding == "base64":
         appended = re.sub(rb"\s+", b"", appended)
@@ -207,6 +214,10 @@ def read_vtp(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise MalformedFileError(
             f"{path}: line {line}, column {col}: not well-formed XML ({exc}); is this a VTK "
             "XML PolyData (.vtp) file?"
+        ) from None
+    except (LookupError, ValueError) as exc:  # the XML declaration names an unknown or multi-byte encoding
+        raise MalformedFileError(
+            f"{path}: the XML declaration's encoding cannot be read ({exc}); save the file as UTF-8"
         ) from None
     if root.tag != "VTKFile" or root.get("type") != "PolyData":
         raise MalformedFileError(

@@ -1,0 +1,121 @@
+"""Regressions of the readers' fuzz targets (tests/fuzz, scripts/fuzz): each input, minimised from a
+crasher the fuzzer found, once raised an exception outside musdisc.errors; each must now give a
+clean MusdiscError (here: MalformedFileError) naming the file."""
+
+from __future__ import annotations
+
+import base64
+import struct
+from pathlib import Path
+
+import pytest
+
+from musdisc.errors import MalformedFileError
+from musdisc.io.loads import read_external_loads
+from musdisc.io.mesh.reader import read_mesh
+from musdisc.io.nms import read_nms
+from musdisc.io.osim.reader import read_osim
+
+
+def _b64(b: bytes) -> str:
+    return base64.b64encode(b).decode()
+
+
+def _vtp(points_array: str, appended: bytes = b"") -> bytes:
+    return (
+        b'<?xml version="1.0"?>\n<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" '
+        b'header_type="UInt32"><PolyData><Piece NumberOfPoints="1" NumberOfPolys="0"><Points>'
+        + points_array.encode()
+        + b"</Points></Piece></PolyData>"
+        + appended
+        + b"</VTKFile>\n"
+    )
+
+
+_VTK_HEAD = (
+    b"# vtk DataFile Version 3.0\nfuzz\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 10 0 0 0 10 0\n"
+)
+
+# (name, file name, content, what the message says)
+MESH_CASES = [
+    # a negative point count in a cell sent the cell walk backwards (IndexError)
+    (
+        "vtk-negative-cell-count",
+        "m.vtk",
+        _VTK_HEAD + b"POLYGONS 2 8\n-300 0 1 2\n3 0 1 2\n",
+        "negative point count",
+    ),
+    # binary data whose byte count is not a whole number of Float64 values (ValueError from frombuffer)
+    (
+        "vtp-ragged-binary",
+        "m.vtp",
+        _vtp(
+            '<DataArray type="Float64" NumberOfComponents="3" format="binary">'
+            + _b64(struct.pack("<I", 5))
+            + _b64(b"12345")
+            + "</DataArray>"
+        ),
+        "not a whole number of 8-byte values",
+    ),
+    # an AppendedData encoding attribute that is not UTF-8 (UnicodeDecodeError)
+    (
+        "vtp-appended-encoding-bytes",
+        "m.vtp",
+        _vtp(
+            '<DataArray type="Float64" NumberOfComponents="3" format="appended" offset="0"/>',
+            b'<AppendedData encoding="\xc3(">_</AppendedData>',
+        ),
+        "unknown AppendedData encoding",
+    ),
+    # an XML declaration naming an unknown encoding (LookupError)
+    ("vtp-unknown-encoding", "m.vtp", b'<?xml version="1.0" encoding="UTF-4"?><VTKFile/>', "encoding"),
+]
+
+
+@pytest.mark.parametrize(("name", "file", "content", "says"), MESH_CASES, ids=[c[0] for c in MESH_CASES])
+def test_mesh_crashers_are_malformed_file_errors(tmp_path: Path, name, file, content, says):
+    p = tmp_path / file
+    p.write_bytes(content)
+    with pytest.raises(MalformedFileError) as err:
+        read_mesh(p, "mm")
+    assert str(p) in str(err.value) and says in str(err.value), str(err.value)
+
+
+def test_vtk_zero_cells_is_a_mesh_without_triangles(tmp_path: Path):
+    # a cell section of no cells once raised ValueError (an empty concatenate); a mesh without
+    # triangles is read as such, and what needs triangles (mesh_volume) says so
+    from musdisc.errors import InputError
+    from musdisc.io.mesh.reader import mesh_volume
+
+    p = tmp_path / "m.vtk"
+    p.write_bytes(_VTK_HEAD + b"POLYGONS 0 0\n")
+    mesh = read_mesh(p, "mm")
+    assert mesh.vertices.shape == (3, 3) and mesh.faces.shape[0] == 0
+    with pytest.raises(InputError, match="no triangles"):
+        mesh_volume(mesh)
+
+
+@pytest.mark.parametrize("encoding", ["UTF-4", "utf-7"])
+def test_xml_declaration_encoding_osim(tmp_path: Path, encoding):
+    # UTF-4 is unknown to Python (LookupError), utf-7 is multi-byte for expat (ValueError)
+    p = tmp_path / "m.osim"
+    p.write_bytes(f'<?xml version="1.0" encoding="{encoding}"?><OpenSimDocument/>'.encode())
+    with pytest.raises(MalformedFileError, match="encoding cannot be read") as err:
+        read_osim(p)
+    assert str(p) in str(err.value)
+
+
+def test_xml_declaration_encoding_external_loads(tmp_path: Path):
+    p = tmp_path / "grf.xml"
+    xml = b'<?xml version="1.0" encoding="utf-7"?>\n<OpenSimDocument><ExternalLoads/></OpenSimDocument>'
+    p.write_bytes(xml)
+    with pytest.raises(MalformedFileError, match="encoding cannot be read"):
+        read_external_loads(p, {"bodies": [], "joints": []})
+
+
+@pytest.mark.parametrize("encoding", ["UTF-4", "utf-7"])
+def test_xml_declaration_encoding_nms(tmp_path: Path, encoding):
+    p = tmp_path / "d.nms"
+    p.write_bytes(f'<?xml version="1.0" encoding="{encoding}"?><MSF/>'.encode())
+    with pytest.raises(MalformedFileError, match="encoding"):
+        read_nms(p)
