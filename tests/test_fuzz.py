@@ -69,3 +69,17 @@ def test_fuzz_target_short_run(target: str, tmp_path: Path, atheris_installed: N
         + "\n".join(lines[-60:])
     )
     assert runs and int(runs[-1]) > 0, "\n".join(lines[-30:])
+
+
+@pytest.mark.parametrize("kind", ["exception", "abort"])
+def test_crash_detection_is_real(kind: str, tmp_path: Path, atheris_installed: None):
+    # an exception outside musdisc.errors and an abort (os.abort, as a Rust abort would) both fail
+    # the run and leave the input in the crashers' folder
+    cmd = [
+        sys.executable, str(RUN), "points", "--runs", "200", "--max-time", "20", "--self-test", kind,
+        "--artifacts", str(tmp_path / "crashers"), "--workdir", str(tmp_path / "work"),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode != 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    crashers = list((tmp_path / "crashers").glob("crash-*"))
+    assert crashers and crashers[0].read_bytes().startswith(b"CRASH")

@@ -21,10 +21,13 @@ def _b64(b: bytes) -> str:
     return base64.b64encode(b).decode()
 
 
-def _vtp(points_array: str, appended: bytes = b"") -> bytes:
+def _vtp(points_array: str, appended: bytes = b"", header: str = "UInt32", compressed: bool = False) -> bytes:
+    comp = b' compressor="vtkZLibDataCompressor"' if compressed else b""
     return (
         b'<?xml version="1.0"?>\n<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" '
-        b'header_type="UInt32"><PolyData><Piece NumberOfPoints="1" NumberOfPolys="0"><Points>'
+        + f'header_type="{header}"'.encode()
+        + comp
+        + b'><PolyData><Piece NumberOfPoints="1" NumberOfPolys="0"><Points>'
         + points_array.encode()
         + b"</Points></Piece></PolyData>"
         + appended
@@ -56,6 +59,19 @@ MESH_CASES = [
             + "</DataArray>"
         ),
         "not a whole number of 8-byte values",
+    ),
+    # a zlib block count beyond int64 in a UInt64 header (IndexError on the short block header)
+    (
+        "vtp-uint64-block-count",
+        "m.vtp",
+        _vtp(
+            '<DataArray type="Float64" NumberOfComponents="3" format="binary">'
+            + _b64(struct.pack("<Q", 2**64 - 3))
+            + "</DataArray>",
+            header="UInt64",
+            compressed=True,
+        ),
+        "implausible size",
     ),
     # an AppendedData encoding attribute that is not UTF-8 (UnicodeDecodeError)
     (
@@ -119,3 +135,14 @@ def test_xml_declaration_encoding_nms(tmp_path: Path, encoding):
     p.write_bytes(f'<?xml version="1.0" encoding="{encoding}"?><MSF/>'.encode())
     with pytest.raises(MalformedFileError, match="encoding"):
         read_nms(p)
+
+
+def test_deeply_nested_xml_is_refused(tmp_path: Path):
+    # made by hand beside the fuzzer (mutation rarely nests thousands deep): 5000 nested elements
+    # once overflowed the osim reader's recursive walk of frames (RecursionError)
+    p = tmp_path / "deep.osim"
+    deep = "<a>" * 5000 + "</a>" * 5000
+    p.write_text(f"<OpenSimDocument><Model>{deep}</Model></OpenSimDocument>", encoding="utf-8")
+    with pytest.raises(MalformedFileError, match="nested 201 elements deep") as err:
+        read_osim(p)
+    assert str(p) in str(err.value)

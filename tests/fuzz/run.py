@@ -19,6 +19,7 @@ Without ``--workdir`` the run happens in a child process whose scratch folder is
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import shutil
 import subprocess
@@ -42,6 +43,10 @@ def _parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ap.add_argument("--corpus", type=Path, default=None, help="corpus folder kept between runs")
     ap.add_argument("--workdir", type=Path, default=None, help="scratch folder (default: a temporary one)")
     ap.add_argument("--check-seeds", action="store_true")
+    ap.add_argument(
+        "--self-test", choices=("exception", "abort"), default=None,
+        help="check the crash detection: an input starting with CRASH raises ValueError or aborts",
+    )
     return ap.parse_known_args(argv)
 
 
@@ -75,19 +80,31 @@ def _fuzz(args: argparse.Namespace, extra: list[str]) -> None:
     target.setup(work)
     for name, data in target.seeds().items():
         (seeds / name).write_bytes(data)
+    if args.self_test:
+        (seeds / "self-test").write_bytes(b"CRASH")
     if not any(seeds.iterdir()):
         (seeds / "empty").write_bytes(b"")
     path = work / f"input{target.suffix}"
+    artifacts: Path = args.artifacts or tmp / "crashers"
+    artifacts.mkdir(parents=True, exist_ok=True)
 
     def one_input(data: bytes) -> None:
         path.write_bytes(data)
         try:
+            if args.self_test and data.startswith(b"CRASH"):
+                if args.self_test == "abort":
+                    os.abort()
+                raise ValueError("self-test crash")
             target.read(path)
         except MusdiscError:
             pass
         except KeyboardInterrupt:
             raise
         except BaseException as exc:  # PanicException derives from BaseException
+            # saved here as well as by libFuzzer, so that no crasher is lost
+            saved = artifacts / f"crash-{hashlib.sha1(data).hexdigest()}"
+            saved.write_bytes(data)
+            print(f"fuzz {target.name}: crasher saved to {saved}", file=sys.stderr, flush=True)
             trace = "".join(traceback.format_exception(exc))
             what = f"{type(exc).__module__}.{type(exc).__name__}"
             raise FuzzCrash(f"{target.name}: {what}: {exc}\n{trace}") from exc
@@ -104,8 +121,6 @@ def _fuzz(args: argparse.Namespace, extra: list[str]) -> None:
 
     corpus = args.corpus or tmp / "corpus"
     corpus.mkdir(parents=True, exist_ok=True)
-    artifacts = args.artifacts or tmp / "crashers"
-    artifacts.mkdir(parents=True, exist_ok=True)
     replay = any(not a.startswith("-") for a in extra)
     lf = [
         sys.argv[0],

@@ -65,6 +65,10 @@ def xml_bool(path: Path, node: Node, tag: str, default: bool) -> bool:
     )
 
 
+#: the deepest nesting of elements :func:`parse_xml` accepts (OpenSim models nest about 15 deep)
+MAX_DEPTH = 200
+
+
 def parse_xml(data: bytes, path: Path) -> Node:
     head = data[:200].decode("ascii", errors="replace")
     m = re.search(r"""encoding\s*=\s*["']([A-Za-z0-9_.-]+)["']""", head)
@@ -80,6 +84,11 @@ def parse_xml(data: bytes, path: Path) -> Node:
     stack: list[Node] = []
 
     def start(tag: str, attrib: dict[str, str]) -> None:
+        if len(stack) >= MAX_DEPTH:  # the readers walk the tree recursively
+            raise MalformedFileError(
+                f"{path} line {parser.CurrentLineNumber}: <{tag}> is nested {len(stack) + 1} elements deep "
+                f"(at most {MAX_DEPTH}; OpenSim files nest about 15)"
+            )
         node = Node(tag, dict(attrib), parser.CurrentLineNumber, stack[-1] if stack else None)
         if stack:
             stack[-1].children.append(node)

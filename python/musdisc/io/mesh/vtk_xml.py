@@ -80,13 +80,20 @@ class _Decoder:
         hs = self.header.itemsize
 
         def header_items(n: int) -> tuple[np.ndarray, int]:
+            if n < 0:
+                raise self.fail(f"a data header declares {n} blocks")
             if is_b64:
                 b, end = self._read_b64(raw, 0, n * hs)
             else:
                 if n * hs > len(raw):
                     raise self.fail("appended data ends inside a header (truncated?)")
                 b, end = raw[: n * hs], n * hs
-            return np.frombuffer(b, dtype=self.header).astype(np.int64), end
+            if len(b) < n * hs:
+                raise self.fail("data header is shorter than it should be (truncated?)")
+            items = np.frombuffer(b, dtype=self.header).astype(np.int64)
+            if np.any(items < 0):  # a UInt64 beyond int64: no real file holds that many bytes
+                raise self.fail(f"data header holds an implausible size {int(items.min())}")
+            return items, end
 
         def body(start: int, nbytes: int, hbytes: int) -> bytes:
             if not is_b64:
