@@ -4,7 +4,7 @@
 //!   (`wrapping = "geodesic"`);
 //! * [`cylinder`], [`sphere`], [`ellipsoid`], [`torus`]: OpenSim 4.6's WrapCylinder, WrapSphere,
 //!   WrapEllipsoid and WrapTorus, each its `wrapLine` algorithm (the default, `"opensim"`), with
-//!   [`math`] the helpers of OpenSim's WrapMath.
+//!   `math` the helpers of OpenSim's WrapMath.
 //!
 //! Every `wrap_line` works in the wrap object's own frame (OpenSim's `_pose`): the two path points
 //! `p1`, `p2` (m) in, an [`Action`] and a [`WrapResult`] (tangent points `r1`, `r2`, the surface
