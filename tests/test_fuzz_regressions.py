@@ -146,3 +146,18 @@ def test_deeply_nested_xml_is_refused(tmp_path: Path):
     with pytest.raises(MalformedFileError, match="nested 201 elements deep") as err:
         read_osim(p)
     assert str(p) in str(err.value)
+
+
+@pytest.mark.parametrize("value", ["[" * 3000 + "]" * 3000, "{b=" * 3000 + "1" + "}" * 3000])
+def test_deeply_nested_toml_is_refused(tmp_path: Path, value: str):
+    # made by hand beside the fuzzer: tomllib parses nested arrays and inline tables recursively
+    # (RecursionError) in a manifest and in a study file
+    from musdisc.io import load_dataset
+    from musdisc.studies.chapter4 import load_study
+
+    p = tmp_path / "deep.toml"
+    p.write_text(f"a = {value}\n", encoding="utf-8")
+    for read in (load_dataset, load_study):
+        with pytest.raises(MalformedFileError, match="nested too deeply") as err:
+            read(p)
+        assert str(p) in str(err.value)

@@ -382,6 +382,11 @@ class _Loader:
             ) from None
         except UnicodeDecodeError as exc:
             raise MalformedFileError(f"{self.path}: not a UTF-8 text file ({exc})") from None
+        except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+            raise MalformedFileError(
+                f"{self.path}: arrays or inline tables nested too deeply to parse; see musdisc.io.manifest "
+                "for the format"
+            ) from None
         check_manifest(doc, self.path)  # the declared schema (musdisc.io.schema): types, unknown keys
         with self.at(""):
             self.keys(doc, TOP_KEYS, "the manifest's top level")

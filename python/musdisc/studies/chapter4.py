@@ -157,6 +157,8 @@ def load_study(path: str | Path) -> StudyConfig:
         raise InputError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:
         raise MalformedFileError(f"{path}: not a UTF-8 text file ({e}); save it as UTF-8") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise MalformedFileError(f"{path}: arrays or inline tables nested too deeply to parse") from None
     t = doc.get("study")
     if not isinstance(t, dict):
         raise InputError(f"{path}: needs a [study] table (keys: {', '.join(STUDY_KEYS)})")
