@@ -1,7 +1,8 @@
 """Short bounded fuzz runs of every reader (tests/fuzz; long runs: scripts/fuzz).
 
 Each target runs in its own process under atheris for at most FUZZ_RUNS inputs or FUZZ_SECONDS
-seconds (a few seconds each; the whole module well under a minute). A crash (an exception outside
+seconds (MUSDISC_FUZZ_RUNS, MUSDISC_FUZZ_SECONDS; two processes at a time, the module about
+half a minute). A crash (an exception outside
 musdisc.errors, an abort, an input taking over 10 s) fails the test with the fuzzer's traceback
 and the crashing input written to the test's temporary folder.
 """
@@ -13,6 +14,7 @@ import os
 import re
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -53,15 +55,29 @@ def test_every_target_is_listed():
     assert f"all=({' '.join(TARGETS)})" in fuzz
 
 
+@pytest.fixture(scope="module")
+def short_runs(atheris_installed: None, tmp_path_factory) -> dict:
+    """Every target's short run, two at a time (CI has two cores)."""
+    base = tmp_path_factory.mktemp("fuzz")
+
+    def run(target: str) -> tuple[subprocess.CompletedProcess, Path]:
+        d = base / target
+        cmd = [
+            sys.executable, str(RUN), target, "--runs", str(FUZZ_RUNS), "--max-time", str(FUZZ_SECONDS),
+            "--timeout", "10", "--artifacts", str(d / "crashers"), "--workdir", str(d / "work"),
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180, cwd=ROOT)
+        return proc, d / "crashers"
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip(TARGETS, pool.map(run, TARGETS), strict=True))
+
+
 @pytest.mark.parametrize("target", TARGETS)
-def test_fuzz_target_short_run(target: str, tmp_path: Path, atheris_installed: None):
-    cmd = [
-        sys.executable, str(RUN), target, "--runs", str(FUZZ_RUNS), "--max-time", str(FUZZ_SECONDS),
-        "--timeout", "10", "--artifacts", str(tmp_path / "crashers"), "--workdir", str(tmp_path / "work"),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+def test_fuzz_target_short_run(target: str, short_runs):
+    proc, crashers_dir = short_runs[target]
     out = proc.stdout + proc.stderr
-    crashers = sorted((tmp_path / "crashers").glob("*"))
+    crashers = sorted(crashers_dir.glob("*"))
     runs = re.findall(r"stat::number_of_executed_units: *(\d+)", out)
     lines = [line for line in out.splitlines() if not line.startswith("INFO: Instrumenting")]
     assert proc.returncode == 0 and not crashers, (
