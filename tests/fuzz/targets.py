@@ -83,6 +83,12 @@ def trim_nms(src: Path, landmarks: int = 5) -> bytes:
             kids = [k for k in children if k.tag == "Node" and k.get("Type") == "albaVMELandmark"]
             for k in kids[landmarks:]:
                 children.remove(k)
+    for attributes in tree.getroot().iter("Attributes"):  # the editing history: most of the file
+        for item in [i for i in attributes if i.get("Type") == "albaAttributeTraceability"]:
+            attributes.remove(item)
+    for e in tree.getroot().iter():
+        e.tail = None if e.tail is None or not e.tail.strip() else e.tail
+        e.text = None if e.text is None or not e.text.strip() else e.text
     return b'<?xml version="1.0" encoding="UTF-8" standalone="yes" ?>' + ET.tostring(tree.getroot())
 
 
@@ -218,7 +224,16 @@ def _read_points(path: Path) -> object:
 
 def _nms_seeds() -> dict[str, bytes]:
     real = shared() / "lhdl_hip" / "nmsbuilder" / "_LHDL_hip_r_dataset.nms"
-    return {"lhdl_trimmed.nms": trim_nms(real, 3)} if real.is_file() else {}
+    if not real.is_file():
+        return {}
+    whole = trim_nms(real, 3)
+    # a small one too: the pelvis and one muscle's group (gluteus medius) only
+    root = ET.fromstring(whole)
+    for children in root.iter("Children"):
+        for node in [n for n in children if n.tag == "Node" and n.get("Type") == "albaVMEGroup"]:
+            if node.get("Name") in ("Right_Leg", "R_Glut_Max", "R_Iliacus", "R_Psoas_maj"):
+                children.remove(node)
+    return {"lhdl_trimmed.nms": whole, "lhdl_glut_med.nms": b"<?xml version='1.0'?>" + ET.tostring(root)}
 
 
 def _read_nms(path: Path) -> object:
@@ -366,7 +381,7 @@ TARGETS: dict[str, Target] = {
         Target("manifest", ".toml", _manifest_seeds, _read_manifest, _manifest_setup),
         Target("study", ".toml", _study_seeds, _read_study, lambda w: _manifest_setup(w)),
         Target("points", ".csv", _points_seeds, _read_points),
-        Target("nms", ".nms", _nms_seeds, _read_nms),
+        Target("nms", ".nms", _nms_seeds, _read_nms, max_len=1 << 17),
         Target("vtk", ".vtk", _vtk_seeds, _read_mesh),
         Target("vtp", ".vtp", _vtp_seeds, _read_mesh),
         Target("stl", ".stl", _stl_seeds, _read_mesh),
