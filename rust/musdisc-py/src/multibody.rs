@@ -219,7 +219,7 @@ impl Kinematics {
         let pts = run(py, move || {
             let mut ws = kinematics::Workspace::default();
             m.body_transforms(&q, &mut ws);
-            Ok(m.path_points_in_ground(muscle, &q, &mut ws))
+            Ok(m.path_points_in_ground(muscle, &mut ws))
         })?;
         let bodies = pts.iter().map(|(b, _)| *b).collect();
         let flat = pts.iter().flat_map(|(_, p)| [p.x, p.y, p.z]).collect();

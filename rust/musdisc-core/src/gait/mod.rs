@@ -329,7 +329,7 @@ pub fn static_optimization(
                 let d = own_derivatives(model, &ws);
                 let mut a = DMatrix::zeros(rows.len(), n);
                 for m in 0..nm {
-                    model.length_and_moment_arms(m, &q[r.clone()], &mut ws, &mut ma);
+                    model.length_and_moment_arms(m, &mut ws, &mut ma);
                     for (i, &c) in rows.iter().enumerate() {
                         a[(i, m)] = ma[c] * f0[m];
                     }
@@ -425,7 +425,7 @@ pub fn joint_reactions(
                 if t == 0.0 {
                     continue;
                 }
-                let pts = model.path_points_in_ground(m, qp, ws);
+                let pts = model.path_points_in_ground(m, ws);
                 for k in 0..pts.len() {
                     let mut f = P3::zeros();
                     if k + 1 < pts.len() {

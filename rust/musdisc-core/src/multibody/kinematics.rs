@@ -471,15 +471,9 @@ impl Model {
         }
     }
 
-    /// Active path points of muscle m in ground with their bodies (forward kinematics already in
-    /// the workspace for q).
-    pub fn path_points_in_ground(
-        &self,
-        m: usize,
-        q: &[f64],
-        ws: &mut Workspace,
-    ) -> Vec<(usize, P3)> {
-        let _ = q;
+    /// Active path points of muscle m in ground with their bodies, at the pose whose forward
+    /// kinematics the workspace holds.
+    pub fn path_points_in_ground(&self, m: usize, ws: &mut Workspace) -> Vec<(usize, P3)> {
         self.path_points(m, ws);
         ws.bodies
             .iter()
@@ -491,15 +485,9 @@ impl Model {
     /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc), as
     /// OpenSim's `computeMomentArm` defines it with coupled coordinates: about an independent
     /// coordinate the dependent ones move with it; about a dependent coordinate, its independent
-    /// one moves by 1 / slope (Simbody's projection of a unit speed onto the constraint).
-    pub fn length_and_moment_arms(
-        &self,
-        m: usize,
-        q: &[f64],
-        ws: &mut Workspace,
-        ma: &mut [f64],
-    ) -> f64 {
-        let _ = q;
+    /// one moves by 1 / slope (Simbody's projection of a unit speed onto the constraint). At the
+    /// pose whose forward kinematics the workspace holds.
+    pub fn length_and_moment_arms(&self, m: usize, ws: &mut Workspace, ma: &mut [f64]) -> f64 {
         self.path_points(m, ws);
         ma.iter_mut().for_each(|v| *v = 0.0);
         // the tension acts along each segment between points on different bodies, in the
@@ -553,7 +541,7 @@ pub fn lengths_and_moment_arms(model: &Model, q: &[f64]) -> Result<(Vec<f64>, Ve
             let mut lens = vec![0.0; nm];
             let mut mas = vec![0.0; nm * nc];
             for m in 0..nm {
-                lens[m] = model.length_and_moment_arms(m, qp, ws, &mut mas[m * nc..(m + 1) * nc]);
+                lens[m] = model.length_and_moment_arms(m, ws, &mut mas[m * nc..(m + 1) * nc]);
             }
             (lens, mas)
         })
