@@ -161,3 +161,32 @@ def test_deeply_nested_toml_is_refused(tmp_path: Path, value: str):
         with pytest.raises(MalformedFileError, match="nested too deeply") as err:
             read(p)
         assert str(p) in str(err.value)
+
+
+def test_vtk_field_without_count(tmp_path: Path):
+    # "FIELD" alone on its line: the error message itself indexed the empty word list (IndexError)
+    p = tmp_path / "m.vtk"
+    p.write_bytes(_VTK_HEAD + b"POLYGONS 1 4\n3 0 1 2\nFIELD\n")
+    with pytest.raises(MalformedFileError, match="FIELD: expected 1 numbers") as err:
+        read_mesh(p, "mm")
+    assert str(p) in str(err.value)
+
+
+def test_unknown_home_folder_in_a_path(tmp_path: Path):
+    # "~user/..." for a user without a home folder: pathlib's expanduser raised RuntimeError, in a
+    # manifest's paths and in a study file's
+    from musdisc.errors import InputError
+    from musdisc.io import load_dataset
+    from musdisc.studies.chapter4 import load_study
+
+    user = "~musdisc_no_such_user_4711"
+    manifest = tmp_path / "m.toml"
+    manifest.write_text(f'[dataset]\nunits = "mm"\n[nms]\nfile = "{user}/x.nms"\n', encoding="utf-8")
+    with pytest.raises(InputError, match="home folder is unknown") as err:
+        load_dataset(manifest)
+    assert user in str(err.value)
+    study = tmp_path / "s.toml"
+    study.write_text(f'[study]\nmodel = "{user}/m.osim"\n', encoding="utf-8")
+    with pytest.raises(InputError, match="home folder is unknown") as err:
+        load_study(study)
+    assert "[study] model" in str(err.value)

@@ -159,7 +159,7 @@ from musdisc.errors import (
 )
 from musdisc.io.mesh.reader import mesh_volume, read_mesh, sample_surface
 from musdisc.io.nms import NmsFile, read_nms, reference_landmarks
-from musdisc.io.paths import SHARED_DATA_ENV, expand_vars
+from musdisc.io.paths import SHARED_DATA_ENV, expand_vars, user_path
 from musdisc.io.points import read_index_csv, read_points_csv
 from musdisc.io.schema import check_manifest
 from musdisc.io.units import UNIT_SCALE, bbox_diagonal, check_coordinates, check_point_units, units_scale
@@ -314,7 +314,7 @@ class _Loader:
 
     # -- files ---------------------------------------------------------------------------
     def resolve(self, text: str, what: str) -> Path:
-        p = Path(expand_vars(text, what)).expanduser()
+        p = user_path(expand_vars(text, what), what)
         p = p if p.is_absolute() else self.root / p
         if not p.exists():
             raise MissingFileError(
@@ -412,7 +412,7 @@ class _Loader:
             if "root" in ds:
                 root = self.string(ds, "root")
                 assert root is not None
-                p = Path(expand_vars(root, "root")).expanduser()
+                p = user_path(expand_vars(root, "root"), "root")
                 self.root = p if p.is_absolute() else self.path.parent / p
                 if not self.root.is_dir():
                     raise MissingFileError(

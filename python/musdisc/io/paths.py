@@ -42,6 +42,17 @@ def shared_data_dir() -> Path:
     return (root / ".." / "shared" / "data").resolve()
 
 
+def user_path(text: str, where: str) -> Path:
+    """``text`` as a path with a leading ``~`` or ``~user`` expanded; an :class:`InputError` naming
+    ``where`` when that home folder is unknown (pathlib raises RuntimeError)."""
+    try:
+        return Path(text).expanduser()
+    except RuntimeError:
+        raise InputError(
+            f"{where}: {text!r} starts with '~' but that user's home folder is unknown; write the path out"
+        ) from None
+
+
 def expand_vars(text: str, where: str) -> str:
     """Replace every ``${VAR}`` in ``text`` by the environment variable's value.
 

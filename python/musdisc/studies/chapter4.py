@@ -146,7 +146,7 @@ class StudyConfig:
 
 def load_study(path: str | Path) -> StudyConfig:
     """Reads and checks a study file (every error before any work starts)."""
-    from musdisc.io.paths import expand_vars
+    from musdisc.io.paths import expand_vars, user_path
 
     path = Path(path)
     if not path.is_file():
@@ -174,7 +174,8 @@ def load_study(path: str | Path) -> StudyConfig:
     def optional_file(key: str) -> Path | None:
         if key not in t:
             return None
-        p = Path(expand_vars(str(t[key]), f"{path} [study] {key}")).expanduser()
+        where = f"{path} [study] {key}"
+        p = user_path(expand_vars(str(t[key]), where), where)
         p = p if p.is_absolute() else path.parent / p
         if not p.is_file():
             raise MissingFileError(f"{path}: [study] {key} = {t[key]!r}: {p} does not exist")
@@ -199,7 +200,7 @@ def load_study(path: str | Path) -> StudyConfig:
 
         if "tlem" not in t:
             raise InputError(f'{path}: case "tlem2" needs tlem = "path/to/tlem2" (the TLEM 2.0 folder)')
-        tlem = Path(expand_vars(str(t["tlem"]), f"{path} [study] tlem")).expanduser()
+        tlem = user_path(expand_vars(str(t["tlem"]), f"{path} [study] tlem"), f"{path} [study] tlem")
         tlem = tlem if tlem.is_absolute() else path.parent / tlem
         if not is_tlem_folder(tlem):
             raise MissingFileError(

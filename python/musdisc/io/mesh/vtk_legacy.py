@@ -117,7 +117,7 @@ class _Cursor:
 
 def _ints(words: list[str], n: int, cur: _Cursor, what: str) -> list[int]:
     if len(words) < n + 1:
-        raise cur.fail(f"{what}: expected {n} numbers after {words[0]!r}")
+        raise cur.fail(f"{what}: expected {n} numbers after {words[0] if words else what!r}")
     try:
         return [int(w) for w in words[1 : n + 1]]
     except ValueError:
