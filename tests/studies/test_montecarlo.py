@@ -367,3 +367,16 @@ def test_convergence_of_running_mean_and_sd():
     assert c["converged_5pct"] and c["last_10pct_variation_mean_pct"] < 1
     short = mc._convergence(np.array([1.0, 5.0, 1.0, 9.0]))
     assert not short["converged_5pct"]
+
+
+def test_a_home_folder_that_does_not_exist_is_named(tmp_path, capsys):
+    """A trial file under ``~user/`` of an unknown user: exit 2 naming the key, not a RuntimeError."""
+    import re
+
+    src = (Path(__file__).resolve().parents[2] / "examples" / "abductor_weakness.toml").read_text()
+    study = tmp_path / "s.toml"
+    study.write_text(re.sub(r'^ik = ".*"$', 'ik = "~nosuchuser_musdisc/x.mot"', src, count=1, flags=re.M))
+    assert main(["montecarlo", str(study), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "[trial] ik" in err and "home folder is unknown" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()

@@ -302,13 +302,14 @@ def _schema_error(err: dict, doc: dict, path: Path) -> InputError:
 
 
 def _file(path: Path, table: dict, key: str, optional: bool = False) -> Path | None:
-    from musdisc.io.paths import expand_vars
+    from musdisc.io.paths import expand_vars, user_path
 
     if table.get(key) is None:
         if optional:
             return None
         raise InputError(f'{path}: [trial] needs {key} = "..."')
-    p = Path(expand_vars(str(table[key]), f"{path} [trial] {key}")).expanduser()
+    where = f"{path} [trial] {key}"
+    p = user_path(expand_vars(str(table[key]), where), where)
     p = p if p.is_absolute() else path.parent / p
     if not p.is_file():
         raise MissingFileError(f"{path}: [trial] {key} = {table[key]!r}: {p} does not exist")
