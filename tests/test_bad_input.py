@@ -727,3 +727,58 @@ def test_gait_failure_leaves_the_previous_results(tmp_path, capsys):
     )
     assert code == 2 and "Traceback" not in err and "ik.mot" in err
     assert tree_hash(out) == before
+
+
+# -- paths the operating system refuses (musdisc.io.paths): a name too long for the file system --
+LONG = "n" * 300  # a name over the 255 bytes of most file systems: stat() gives ENAMETOOLONG
+NEAR = "n" * 245  # a name that fits, but not with the temporary written beside it first
+GRF_LONG_DATAFILE = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n<OpenSimDocument Version="40000"><ExternalLoads name="x">'
+    "<objects/><groups/>" f"<datafile>{LONG}.mot</datafile></ExternalLoads></OpenSimDocument>\n"
+)
+PATH_CASES: dict[str, Case] = {
+    "gait --ik name too long": Case(
+        f"gait {{dir}}/none.osim --ik {{dir}}/{LONG}.mot --external-loads {{dir}}/y.xml --out {{out}}",
+        ("argument --ik", "too long for the file system", "shorten the name"),
+    ),
+    "gait --external-loads name too long": Case(
+        f"gait {{dir}}/none.osim --ik {{dir}}/x.mot --external-loads {{dir}}/{LONG}.xml --out {{out}}",
+        ("argument --external-loads", "too long for the file system"),
+    ),
+    "lines dataset name too long": Case(
+        f"lines {{dir}}/{LONG}.toml --muscle disc_to_point -n 3 --out {{out}}",
+        ("argument dataset", "too long for the file system"),
+        out="file",
+    ),
+    "convergence --out name too long": Case(
+        f"convergence {{m}} --out {{dir}}/{LONG} --no-progress", ("argument --out", "too long"), out=""
+    ),
+    "lines --out name too long with the temporary": Case(
+        f"lines {{m}} --muscle disc_to_point -n 3 --out {{dir}}/{NEAR}.csv",
+        ("argument --out", "temporary", "give a shorter name"),
+        out="",
+    ),
+    "manifest: points csv name too long": Case(
+        CONV,
+        ("synthetic.toml", "too long for the file system", "shorten the name"),
+        manifest=(('csv = "disc_to_point_origin.csv"', f'csv = "{LONG}.csv"'),),
+    ),
+    "study: model name too long": Case(
+        "study {dir}/s.toml --out {out}",
+        ("[study] model", "too long for the file system"),
+        {"s.toml": f'[study]\nname = "x"\ncase = "gait2392"\nmodel = "{LONG}.osim"\n'},
+    ),
+    "gait: ExternalLoads datafile name too long": Case(
+        f"gait {GAIT2392}/subject01_simbody.osim --ik {GAIT2392}/subject01_walk1_ik.mot "
+        "--external-loads {dir}/grf.xml --out {out} --no-progress",
+        ("grf.xml: <datafile>", "too long for the file system"),
+        {"grf.xml": GRF_LONG_DATAFILE},
+        needs=GAIT2392 / "subject01_simbody.osim",
+    ),
+}
+CASES.update(PATH_CASES)  # after test_bad_input's parametrisation: these run in test_bad_path
+
+
+@pytest.mark.parametrize("name", sorted(PATH_CASES))
+def test_bad_path(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)

@@ -190,3 +190,82 @@ def test_unknown_home_folder_in_a_path(tmp_path: Path):
     with pytest.raises(InputError, match="home folder is unknown") as err:
         load_study(study)
     assert "[study] model" in str(err.value)
+
+
+LONG = "n" * 300  # over the 255 bytes per name of most file systems: stat() gives ENAMETOOLONG
+
+
+def test_external_loads_datafile_name_too_long(tmp_path: Path):
+    # the loads target's crasher: a <datafile> name too long for the file system made Path.is_file()
+    # raise OSError (ENAMETOOLONG); musdisc.io.paths turns it into an InputError naming the element
+    from musdisc.errors import InputError
+
+    p = tmp_path / "grf.xml"
+    p.write_text(
+        f'<?xml version="1.0"?><OpenSimDocument><ExternalLoads><objects/><datafile>{LONG}.mot'
+        "</datafile></ExternalLoads></OpenSimDocument>",
+        encoding="utf-8",
+    )
+    with pytest.raises(InputError, match="too long for the file system") as err:
+        read_external_loads(p, {"bodies": [], "joints": []})
+    assert f"{p}: <datafile>" in str(err.value) and "shorten the name" in str(err.value)
+
+
+def _readers():
+    from musdisc.io import load_dataset
+    from musdisc.io.motion import read_motion
+    from musdisc.io.points import read_points_csv
+    from musdisc.studies.chapter4 import load_study
+    from musdisc.studies.montecarlo import load_montecarlo
+
+    return [
+        ("manifest", ".toml", load_dataset, "dataset"),
+        ("nms", ".nms", read_nms, "NMSBuilder file"),
+        ("study", ".toml", load_study, "study file"),
+        ("montecarlo", ".toml", load_montecarlo, "study file"),
+        ("points", ".csv", lambda p: read_points_csv(p, "mm"), "points file"),
+        ("vtk", ".vtk", lambda p: read_mesh(p, "mm"), "mesh file"),
+        ("vtp", ".vtp", lambda p: read_mesh(p, "mm"), "mesh file"),
+        ("stl", ".stl", lambda p: read_mesh(p, "mm"), "mesh file"),
+        ("osim", ".osim", read_osim, "OpenSim model"),
+        ("motion", ".mot", read_motion, "motion file"),
+        ("loads", ".xml", lambda p: read_external_loads(p, {"bodies": []}), "external loads file"),
+    ]
+
+
+@pytest.mark.parametrize("reader", [r[0] for r in _readers()])
+def test_every_reader_refuses_a_name_too_long(tmp_path: Path, reader: str):
+    # found through the loads target; by hand every reader given such a path raised OSError
+    from musdisc.errors import InputError
+
+    _, suffix, read, what = next(r for r in _readers() if r[0] == reader)
+    p = tmp_path / f"{LONG}{suffix}"
+    with pytest.raises(InputError, match="too long for the file system") as err:
+        read(p)
+    assert str(err.value).startswith(f"{what} {str(p)[:40]}"), str(err.value)  # shown shortened
+
+
+@pytest.mark.parametrize("reader", [r[0] for r in _readers()])
+def test_every_reader_refuses_a_symlink_loop(tmp_path: Path, reader: str):
+    # Path.is_file() is False on a loop of links (ELOOP), then reading it raised OSError
+    from musdisc.errors import InputError
+
+    _, suffix, read, what = next(r for r in _readers() if r[0] == reader)
+    a, b = tmp_path / f"a{suffix}", tmp_path / f"b{suffix}"
+    a.symlink_to(b)
+    b.symlink_to(a)
+    with pytest.raises(InputError, match="symbolic links on the path form a loop") as err:
+        read(a)
+    assert str(a) in str(err.value)
+
+
+def test_nul_character_in_a_manifest_path(tmp_path: Path):
+    # a TOML "\u0000" escape in a file name: os.stat raises ValueError (embedded null byte)
+    from musdisc.errors import InputError
+    from musdisc.io import load_dataset
+
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('[dataset]\nunits = "mm"\n[nms]\nfile = "a\\u0000b.nms"\n', encoding="utf-8")
+    with pytest.raises(InputError, match="NUL character") as err:
+        load_dataset(manifest)
+    assert str(manifest) in str(err.value)

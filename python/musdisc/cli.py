@@ -398,7 +398,9 @@ def parser() -> argparse.ArgumentParser:
         )
 
     def dataset(s):
-        s.add_argument("dataset", help="TOML manifest or NMSBuilder .nms file")
+        s.add_argument(
+            "dataset", type=opt.input_path("dataset"), help="TOML manifest or NMSBuilder .nms file"
+        )
 
     def scheme(s):
         s.add_argument(
@@ -507,12 +509,18 @@ def parser() -> argparse.ArgumentParser:
         "(OpenSim's definitions)",
         cmd_gait,
     )
-    s.add_argument("model", help="OpenSim 4 model (.osim)")
+    s.add_argument("model", type=opt.input_path("model"), help="OpenSim 4 model (.osim)")
     opensim_model(s)
-    s.add_argument("--ik", required=True, help="inverse-kinematics motion (.mot)")
-    s.add_argument("--external-loads", required=True, help="OpenSim ExternalLoads .xml (with its GRF .mot)")
+    s.add_argument(
+        "--ik", type=opt.input_path("--ik"), required=True, help="inverse-kinematics motion (.mot)"
+    )
+    s.add_argument(
+        "--external-loads", type=opt.input_path("--external-loads"), required=True,
+        help="OpenSim ExternalLoads .xml (with its GRF .mot)",
+    )
     s.add_argument(
         "--actuators",
+        type=opt.input_path("--actuators"),
         help="reserve/residual actuator set .xml, added to the model's own actuators (as OpenSim's "
         "AnalyzeTool with replace_force_set false)",
     )
@@ -532,7 +540,8 @@ def parser() -> argparse.ArgumentParser:
         "--physiology",
         choices=["off", "on"],
         default="off",
-        help="off: ideal force generators F = a F0 (the thesis); on: not implemented yet",
+        help="off: ideal force generators F = a F0 (the thesis); on: each muscle's strength its rigid-tendon "
+        "active force-length-velocity at the frame (OpenSim's use_muscle_physiology = true)",
     )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.add_argument(
@@ -555,7 +564,9 @@ def parser() -> argparse.ArgumentParser:
         cmd_study,
     )
     s.add_argument(
-        "study", help="study file (TOML), e.g. examples/gait2392_walking.toml or examples/tlem2_walking.toml"
+        "study",
+        type=opt.input_path("study"),
+        help="study file (TOML), e.g. examples/gait2392_walking.toml or examples/tlem2_walking.toml",
     )
     s.add_argument(
         "--out",
@@ -570,7 +581,10 @@ def parser() -> argparse.ArgumentParser:
         "Chapter 5: Latin-hypercube Monte Carlo of muscle strength (F0) over a walking trial, on Dask",
         cmd_montecarlo,
     )
-    s.add_argument("study", help="Monte Carlo study file (TOML), e.g. examples/abductor_weakness.toml")
+    s.add_argument(
+        "study", type=opt.input_path("study"),
+        help="Monte Carlo study file (TOML), e.g. examples/abductor_weakness.toml",
+    )
     s.add_argument("--out", type=opt.output_dir("--out"), required=True,
                    help="run folder (samples.csv, batches/, summary.json, outputs.csv, report.html)")
     s.add_argument("--samples", type=int, help="number of samples N (default: the file's)")
@@ -588,10 +602,11 @@ def parser() -> argparse.ArgumentParser:
         "for every pose of a motion file",
         cmd_momentarms,
     )
-    s.add_argument("model", help="OpenSim 4 model (.osim)")
+    s.add_argument("model", type=opt.input_path("model"), help="OpenSim 4 model (.osim)")
     opensim_model(s)
     s.add_argument(
         "--motion",
+        type=opt.input_path("--motion"),
         required=True,
         help=".mot/.sto with one pose per row (degrees when its header says inDegrees=yes)",
     )
@@ -609,7 +624,7 @@ def parser() -> argparse.ArgumentParser:
     )
 
     s = add("report", "write DIR/report.html with figures from a convergence run", cmd_report)
-    s.add_argument("dir", help="folder written by `musdisc convergence`")
+    s.add_argument("dir", type=opt.input_path("dir"), help="folder written by `musdisc convergence`")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add("demo", "run fit -> lines -> convergence -> report on the embedded synthetic dataset", cmd_demo)

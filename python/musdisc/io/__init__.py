@@ -11,7 +11,7 @@ from musdisc.errors import InputError, MissingFileError
 from musdisc.io.manifest import load_manifest
 from musdisc.io.mesh.reader import check_units, mesh_volume, read_mesh
 from musdisc.io.nms import NmsFile, load_nms_dataset, read_nms
-from musdisc.io.paths import shared_data_dir
+from musdisc.io.paths import is_dir, is_file, shared_data_dir
 from musdisc.io.points import read_points_csv
 from musdisc.io.tlem import TABLE_FILES, is_tlem_folder, load_tlem_dataset, read_tlem
 from musdisc.model import Dataset
@@ -40,7 +40,7 @@ def load_dataset(path: str | Path) -> Dataset:
     are in metres.
     """
     path = Path(path)
-    if path.is_dir():
+    if is_dir(path, "dataset"):
         if is_tlem_folder(path):
             return load_tlem_dataset(path)
         raise InputError(
@@ -53,7 +53,7 @@ def load_dataset(path: str | Path) -> Dataset:
             f"{path}: cannot tell what kind of dataset this is from {path.suffix!r}; give a "
             ".toml manifest, an NMSBuilder .nms file or the TLEM 2.0 folder (tlem2/)"
         )
-    if not path.is_file():
+    if not is_file(path, "dataset file"):
         raise MissingFileError(f"dataset file {path} does not exist; check the path")
     if suffix == ".toml":
         return load_manifest(path)

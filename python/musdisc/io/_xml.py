@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from musdisc.errors import MalformedFileError, MissingFileError
+from musdisc.io.paths import is_file, read_bytes
 
 __all__ = ["Node", "child_text", "find", "floats", "load_xml", "malformed", "parse_xml", "xml_bool"]
 
@@ -122,9 +123,9 @@ def parse_xml(data: bytes, path: Path) -> Node:
 
 def load_xml(path: Path, what: str) -> Node:
     """The root element of the XML file ``path``; MissingFileError naming ``what`` if absent."""
-    if not path.is_file():
+    if not is_file(path, f"{what} file"):
         raise MissingFileError(f"{what} file {path} does not exist; check the path")
-    root = parse_xml(path.read_bytes(), path)
+    root = parse_xml(read_bytes(path, f"{what} file"), path)
     return root
 
 

@@ -82,6 +82,7 @@ from musdisc.errors import (
 )
 from musdisc.io._xml import Node, child_text, find, floats, load_xml, malformed, xml_bool
 from musdisc.io.motion import Motion, read_motion
+from musdisc.io.paths import is_dir, is_file, path_error
 
 __all__ = [
     "ACTUATOR_TYPES",
@@ -253,17 +254,22 @@ def _resolve_datafile(path: Path, text: str, notes: list[str]) -> Path:
     machine, e.g. ``D:\\data\\walk_grf.mot``), with a warning; never one of several."""
     given = Path(text)
     datafile = given if given.is_absolute() else path.parent / given
-    if datafile.is_file():
+    what = f"{path}: <datafile>"
+    if is_file(datafile, what):
         return datafile
     name = re.split(r"[\\/]", text.strip())[-1]
     folder = path.parent
     found: list[Path] = []
-    if name and folder.is_dir():
+    if name and is_dir(folder, f"{path}: the ExternalLoads file's folder"):
         exact = folder / name
-        if exact.is_file():
+        if is_file(exact, what):
             found = [exact]
         else:  # a path written on a case-insensitive file system
-            found = sorted(p for p in folder.iterdir() if p.is_file() and p.name.lower() == name.lower())
+            try:
+                names = sorted(p for p in folder.iterdir() if p.name.lower() == name.lower())
+            except OSError as exc:
+                raise path_error(folder, f"{path}: the ExternalLoads file's folder", exc) from None
+            found = [p for p in names if is_file(p, what)]
     if len(found) > 1:
         raise MissingFileError(
             f"{path}: data file {text!r} does not exist and its name matches several files in "

@@ -159,7 +159,16 @@ from musdisc.errors import (
 )
 from musdisc.io.mesh.reader import mesh_volume, read_mesh, sample_surface
 from musdisc.io.nms import NmsFile, read_nms, reference_landmarks
-from musdisc.io.paths import SHARED_DATA_ENV, expand_vars, user_path
+from musdisc.io.paths import (
+    SHARED_DATA_ENV,
+    exists,
+    expand_vars,
+    is_dir,
+    is_file,
+    read_bytes,
+    read_text,
+    user_path,
+)
 from musdisc.io.points import read_index_csv, read_points_csv
 from musdisc.io.schema import check_manifest
 from musdisc.io.units import UNIT_SCALE, bbox_diagonal, check_coordinates, check_point_units, units_scale
@@ -316,7 +325,7 @@ class _Loader:
     def resolve(self, text: str, what: str) -> Path:
         p = user_path(expand_vars(text, what), what)
         p = p if p.is_absolute() else self.root / p
-        if not p.exists():
+        if not exists(p, what):
             raise MissingFileError(
                 f"{what} {p} does not exist (relative paths are taken from root = {self.root}); "
                 "check the path"
@@ -371,11 +380,11 @@ class _Loader:
 
     # -- sections ------------------------------------------------------------------------
     def load(self) -> Dataset:
-        if not self.path.is_file():
+        if not is_file(self.path, "manifest"):
             raise MissingFileError(f"manifest {self.path} does not exist; check the path")
+        data = read_bytes(self.path, "manifest")
         try:
-            with self.path.open("rb") as fh:
-                doc = tomllib.load(fh)
+            doc = tomllib.loads(data.decode())
         except tomllib.TOMLDecodeError as exc:
             raise MalformedFileError(
                 f"{self.path}: not valid TOML: {exc}; see musdisc.io.manifest for the format"
@@ -414,7 +423,7 @@ class _Loader:
                 assert root is not None
                 p = user_path(expand_vars(root, "root"), "root")
                 self.root = p if p.is_absolute() else self.path.parent / p
-                if not self.root.is_dir():
+                if not is_dir(self.root, f"root = {root!r}:"):
                     raise MissingFileError(
                         f"root folder {self.root} does not exist (root = {root!r}); if it uses "
                         f"${{{SHARED_DATA_ENV}}}, set that variable to the shared data folder"
@@ -515,7 +524,7 @@ class _Loader:
     def expected(self, ds: dict, muscles: tuple[str, ...]) -> dict:
         path = self.resolve(self.string(ds, "expected") or "", "expected-results file")
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
+            data = json.loads(read_text(path, "expected-results file"))
         except UnicodeDecodeError as exc:
             raise MalformedFileError(f"{path}: not a UTF-8 text file ({exc}); save it as UTF-8") from None
         except json.JSONDecodeError as exc:

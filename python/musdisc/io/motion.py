@@ -41,6 +41,7 @@ import numpy as np
 
 from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning, UnknownNameError
 from musdisc.io.atomic import write_text
+from musdisc.io.paths import is_file, read_text
 
 __all__ = ["Motion", "read_motion", "write_sto"]
 
@@ -151,12 +152,12 @@ def _bad(path: Path, line: int, what: str) -> MalformedFileError:
 def read_motion(path: str | Path) -> Motion:
     """Read an OpenSim ``.mot`` or ``.sto`` file (see the module docstring)."""
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, "motion file"):
         raise MissingFileError(f"motion file {path} does not exist; check the path")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path, "motion file", "utf-8")
     except UnicodeDecodeError:
-        text = path.read_text(encoding="latin-1")
+        text = read_text(path, "motion file", "latin-1")
     lines = text.splitlines()
 
     name = ""

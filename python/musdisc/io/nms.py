@@ -27,6 +27,7 @@ import numpy as np
 
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
 from musdisc.io.mesh.reader import mesh_volume, read_mesh, transform_mesh
+from musdisc.io.paths import is_file, read_bytes
 from musdisc.io.units import check_coordinates, units_scale
 from musdisc.model import Area, Dataset, Mesh, Muscle
 
@@ -175,11 +176,12 @@ def read_nms(path: str | Path, units: str = "mm") -> NmsFile:
     Raises :class:`MissingFileError`, or :class:`MalformedFileError` with the XML line number.
     """
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, "NMSBuilder file"):
         raise MissingFileError(f"NMSBuilder file {path} does not exist; check the path")
     scale = units_scale(units, str(path))
+    data = read_bytes(path, "NMSBuilder file")
     try:
-        root = ET.parse(path).getroot()
+        root = ET.fromstring(data)
     except ET.ParseError as exc:
         line, col = exc.position
         raise MalformedFileError(

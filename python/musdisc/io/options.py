@@ -26,6 +26,7 @@ __all__ = [
     "densities",
     "density",
     "finite",
+    "input_path",
     "output_dir",
     "output_file",
     "positive",
@@ -190,6 +191,24 @@ def output_dir(option: str) -> Callable[[str], str]:
         return text
 
     parse.__name__ = "output folder"
+    return parse
+
+
+def input_path(option: str) -> Callable[[str], str]:
+    """An input file or folder the operating system can look at: a name too long for the file
+    system, a loop of symbolic links or a folder that may not be searched is refused here, naming
+    ``option`` (:func:`musdisc.io.paths.exists`); a file that does not exist is left to its reader,
+    which names what kind of file it wanted."""
+    from musdisc.io.paths import exists
+
+    def parse(text: str) -> str:
+        try:
+            exists(text, option)
+        except InputError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
+
+    parse.__name__ = "input path"
     return parse
 
 

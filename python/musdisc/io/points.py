@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.errors import MalformedFileError, MissingFileError, UnitsError
+from musdisc.io.paths import is_file, read_text
 from musdisc.io.units import check_coordinates, check_point_units, units_scale
 
 _UNITS_COMMENT = re.compile(r"^#\s*units?\s*[:=]\s*(\S+)\s*$", re.IGNORECASE)
@@ -34,11 +35,11 @@ def read_points_csv(path: str | Path, units: str) -> np.ndarray:
     :class:`UnitsError` (a ``# units:`` comment that disagrees with ``units``).
     """
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, "points file"):
         raise MissingFileError(f"points file {path} does not exist; check the path")
     scale = units_scale(units, str(path))
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        text = read_text(path, "points file", "utf-8-sig")
     except UnicodeDecodeError as exc:
         raise MalformedFileError(f"{path}: not a UTF-8 text file ({exc})") from None
     rows: list[list[float]] = []
@@ -99,11 +100,11 @@ def read_index_csv(path: str | Path, what: str = "face index") -> np.ndarray:
     Returns (k,) int64. Raises :class:`MalformedFileError` with the line number.
     """
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, f"{what} file"):
         raise MissingFileError(f"{what} file {path} does not exist; check the path")
     out: list[int] = []
     first = True
-    for lineno, raw in enumerate(path.read_text(encoding="utf-8-sig").splitlines(), start=1):
+    for lineno, raw in enumerate(read_text(path, f"{what} file", "utf-8-sig").splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue

@@ -29,18 +29,39 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from musdisc.errors import InputError
+from musdisc.io.paths import exists, is_dir, shown
 
 __all__ = ["check_output_dir", "check_output_file", "run_output"]
 
 
-def _file_ancestor(path: Path) -> Path | None:
+def _file_ancestor(path: Path, option: str) -> Path | None:
     """The first existing ancestor of ``path`` that is not a folder (None: none is)."""
     for parent in path.absolute().parents:
-        if parent.exists():
-            return None if parent.is_dir() else parent
+        if exists(parent, option):
+            return None if is_dir(parent, option) else parent
         if parent.is_symlink():  # a dangling link: nothing can be made under it
             return parent
     return None
+
+
+#: bytes the temporary file or folder made beside an output adds to its name (``.NAME.xxxxxxxx.tmp``)
+TEMP_AFFIX = 14
+
+
+def _check_name(path: Path, option: str) -> None:
+    """InputError if ``path``'s name with :data:`TEMP_AFFIX` would be too long for its file system."""
+    limit = 255
+    for parent in path.absolute().parents:
+        if exists(parent, option):
+            with contextlib.suppress(OSError, ValueError):
+                limit = os.pathconf(parent, "PC_NAME_MAX")
+            break
+    n = len(os.fsencode(path.name))
+    if n + TEMP_AFFIX > limit:
+        raise InputError(
+            f"{option} {shown(path)}: the name has {n} bytes; with the {TEMP_AFFIX} of the temporary "
+            f"written beside it first, that is over the file system's {limit} per name: give a shorter name"
+        )
 
 
 def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
@@ -48,17 +69,18 @@ def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
     path = Path(path)
     if str(path) == "":
         raise InputError(f"{option} is empty; give the folder to write the results into")
-    if path.exists() and not path.is_dir():
+    if exists(path, option) and not is_dir(path, option):
         raise InputError(
             f"{option} {path} is an existing file, not a folder: give {option} a new folder (or the "
             "folder of a previous run), or move the file away"
         )
-    bad = _file_ancestor(path)
+    bad = _file_ancestor(path, option)
     if bad is not None:
         raise InputError(
             f"{option} {path}: {bad} is a file, so no folder can be made under it: give {option} a "
             "path whose parents are folders"
         )
+    _check_name(path, option)
     return path
 
 
@@ -68,17 +90,18 @@ def check_output_file(path: str | os.PathLike, option: str = "--out", example: s
     path = Path(path)
     if text == "":
         raise InputError(f"{option} is empty; give the file to write")
-    if path.is_dir() or text.endswith(("/", os.sep)):
+    if is_dir(path, option) or text.endswith(("/", os.sep)):
         raise InputError(
             f"{option} {text} is a folder, not a file: give {option} a file name (for example "
             f"{Path(text) / example})"
         )
-    bad = _file_ancestor(path)
+    bad = _file_ancestor(path, option)
     if bad is not None:
         raise InputError(
             f"{option} {path}: {bad} is a file, so no file can be made under it: give {option} a "
             "path whose parents are folders"
         )
+    _check_name(path, option)
     return path
 
 

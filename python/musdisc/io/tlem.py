@@ -76,6 +76,7 @@ the part distal to the brim is modelled), as the notes say.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -84,6 +85,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, UnknownNameError
+from musdisc.io.paths import is_dir, is_file, read_bytes
 from musdisc.model import Area, Dataset, Mesh, Muscle
 
 __all__ = [
@@ -340,13 +342,14 @@ class _Csv:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        if not path.is_file():
+        if not is_file(path, "TLEM 2.0 table"):
             raise MissingFileError(
                 f"TLEM 2.0 table {path} does not exist; give the tlem2 folder (the one holding "
                 "tables_csv/), e.g. ${MUSDISC_SHARED_DATA}/tlem2"
             )
         try:
-            with path.open(newline="", encoding="utf-8-sig") as fh:
+            text = read_bytes(path, "TLEM 2.0 table").decode("utf-8-sig")  # newlines as open(newline="")
+            with io.StringIO(text, newline="") as fh:
                 reader = csv.reader(fh)
                 self.rows: list[tuple[int, list[str]]] = []
                 for row in reader:
@@ -752,7 +755,7 @@ def _tables_dir(folder: str | Path) -> tuple[Path, Path]:
     if folder.name == "tables_csv":
         folder = folder.parent
     tables = folder / "tables_csv"
-    if not tables.is_dir():
+    if not is_dir(tables, "TLEM 2.0 folder"):
         raise MissingFileError(
             f"{folder} is not a TLEM 2.0 folder: {tables} does not exist (give the tlem2 folder, "
             "e.g. ${MUSDISC_SHARED_DATA}/tlem2)"
@@ -765,7 +768,7 @@ def is_tlem_folder(path: str | Path) -> bool:
     p = Path(path)
     if p.name == "tables_csv":
         p = p.parent
-    return (p / "tables_csv" / TABLE_FILES["A3"]).is_file()
+    return is_file(p / "tables_csv" / TABLE_FILES["A3"], "TLEM 2.0 folder")
 
 
 def read_tlem(folder: str | Path) -> TlemTables:
@@ -971,7 +974,7 @@ def _meshes(folder: Path, origins: dict[str, np.ndarray]) -> tuple[tuple[Mesh, .
     out, missing = [], []
     for suffix, (name, seg) in MESH_FILES.items():
         path = stl / f"{MESH_PREFIX}{suffix}.stl"
-        if not path.is_file():
+        if not is_file(path, "TLEM 2.0 mesh"):
             missing.append(name)
             continue
         mesh = read_mesh(path, "mm", name=name, body=seg)

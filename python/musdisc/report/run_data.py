@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from musdisc.errors import MalformedFileError, MissingFileError
+from musdisc.io.paths import is_file, read_text
 from musdisc.report.layout import number
 
 __all__ = [
@@ -60,13 +61,13 @@ def load_run(out_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
     jpath = out_dir / "convergence.json"
     gpath = out_dir / "geometry.npz"
     for p in (jpath, gpath):
-        if not p.is_file():
+        if not is_file(p, "run folder's file"):
             raise MissingFileError(
                 f"{p} does not exist; run the convergence study first "
                 "(musdisc.discretise.convergence.run_dataset writes it)"
             )
     try:
-        conv = json.loads(jpath.read_text(encoding="utf-8"))
+        conv = json.loads(read_text(jpath, "run folder's file"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise MalformedFileError(f"{jpath}: not valid JSON: {exc}") from exc
     if not isinstance(conv, dict) or not isinstance(conv.get("muscles"), list):

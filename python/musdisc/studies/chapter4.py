@@ -146,13 +146,13 @@ class StudyConfig:
 
 def load_study(path: str | Path) -> StudyConfig:
     """Reads and checks a study file (every error before any work starts)."""
-    from musdisc.io.paths import expand_vars, user_path
+    from musdisc.io.paths import expand_vars, is_file, read_text, user_path
 
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, "study file"):
         raise MissingFileError(f"study file {path} does not exist")
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        doc = tomllib.loads(read_text(path, "study file"))
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:
@@ -177,7 +177,7 @@ def load_study(path: str | Path) -> StudyConfig:
         where = f"{path} [study] {key}"
         p = user_path(expand_vars(str(t[key]), where), where)
         p = p if p.is_absolute() else path.parent / p
-        if not p.is_file():
+        if not is_file(p, where):
             raise MissingFileError(f"{path}: [study] {key} = {t[key]!r}: {p} does not exist")
         return p
 

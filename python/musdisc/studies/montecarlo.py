@@ -302,7 +302,7 @@ def _schema_error(err: dict, doc: dict, path: Path) -> InputError:
 
 
 def _file(path: Path, table: dict, key: str, optional: bool = False) -> Path | None:
-    from musdisc.io.paths import expand_vars, user_path
+    from musdisc.io.paths import expand_vars, is_file, user_path
 
     if table.get(key) is None:
         if optional:
@@ -311,7 +311,7 @@ def _file(path: Path, table: dict, key: str, optional: bool = False) -> Path | N
     where = f"{path} [trial] {key}"
     p = user_path(expand_vars(str(table[key]), where), where)
     p = p if p.is_absolute() else path.parent / p
-    if not p.is_file():
+    if not is_file(p, where):
         raise MissingFileError(f"{path}: [trial] {key} = {table[key]!r}: {p} does not exist")
     return p
 
@@ -322,11 +322,13 @@ def load_montecarlo(
     """Reads and checks a Monte Carlo study file; ``samples``, ``seed`` and ``batch_size``
     override the file's [sampling]. Every problem is an InputError naming the file and the key,
     raised before any work (the model's muscle names are checked by :func:`prepare`)."""
+    from musdisc.io.paths import is_file, read_text
+
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, "study file"):
         raise MissingFileError(f"study file {path} does not exist")
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        doc = tomllib.loads(read_text(path, "study file"))
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:

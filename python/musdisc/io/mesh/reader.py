@@ -13,6 +13,7 @@ import numpy as np
 from musdisc.errors import InputError, MalformedFileError, MissingFileError
 from musdisc.io.mesh.vtk_legacy import read_legacy_vtk
 from musdisc.io.mesh.vtk_xml import read_vtp
+from musdisc.io.paths import is_file
 from musdisc.io.units import check_units, units_scale
 from musdisc.model import Mesh
 
@@ -57,7 +58,7 @@ def read_mesh_arrays(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     ``.stl``/``.obj``/``.ply``/``.off`` through trimesh.
     """
     path = Path(path)
-    if not path.is_file():
+    if not is_file(path, "mesh file"):
         raise MissingFileError(f"mesh file {path} does not exist; check the path")
     suffix = path.suffix.lower()
     if suffix == ".vtk":

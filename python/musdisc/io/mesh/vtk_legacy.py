@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from musdisc.errors import MalformedFileError
+from musdisc.io.paths import read_bytes
 
 _TYPES = {
     "unsigned_char": "u1",
@@ -235,7 +236,7 @@ def read_legacy_vtk(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Raises :class:`MalformedFileError` naming the file (and the line, for ASCII files).
     """
     path = Path(path)
-    cur = _Cursor(path.read_bytes(), path)
+    cur = _Cursor(read_bytes(path, "mesh file"), path)
     first = cur.raw_line() or ""
     if not first.lower().startswith("# vtk datafile version"):
         cur.pos = 0

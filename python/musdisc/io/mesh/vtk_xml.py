@@ -20,6 +20,7 @@ import numpy as np
 
 from musdisc.errors import MalformedFileError
 from musdisc.io.mesh.vtk_legacy import polygons_to_triangles, strips_to_triangles
+from musdisc.io.paths import read_bytes
 
 _TYPES = {
     "Int8": "i1",
@@ -213,7 +214,7 @@ def read_vtp(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Raises :class:`MalformedFileError` naming the file (and the XML line for parse errors).
     """
     path = Path(path)
-    xml, appended, encoding = _split_appended(path.read_bytes(), path)
+    xml, appended, encoding = _split_appended(read_bytes(path, "mesh file"), path)
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as exc:

@@ -169,6 +169,7 @@ import numpy as np
 from musdisc.errors import MalformedFileError, MissingFileError, OpenSimWarning, UnrepresentedComponentError
 from musdisc.io._xml import Node, parse_xml, xml_bool
 from musdisc.io.loads import ACTUATOR_TYPES, actuator_defaults, actuator_from_node
+from musdisc.io.paths import is_file, read_bytes
 
 __all__ = ["FUNCTION_TYPES", "JOINT_TYPES", "read_osim"]
 
@@ -989,10 +990,10 @@ def read_osim(path: str | Path, *, allow_unrepresented: bool = False) -> dict:
     :class:`OpenSimWarning`. Raises MissingFileError or MalformedFileError (file, line, element).
     """
     p = Path(path)
-    if not p.is_file():
+    if not is_file(p, "OpenSim model"):
         raise MissingFileError(f"OpenSim model {p} does not exist; check the path")
     reader = _Reader(p, str(path), allow_unrepresented)
-    model = reader.read(parse_xml(p.read_bytes(), p))
+    model = reader.read(parse_xml(read_bytes(p, "OpenSim model"), p))
     for w in model["warnings"]:
         warnings.warn(f"{p}: {w}", OpenSimWarning, stacklevel=2)
     return model

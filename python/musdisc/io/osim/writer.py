@@ -78,6 +78,7 @@ from musdisc.errors import (
     ZeroLengthLineError,
 )
 from musdisc.io.atomic import write_text
+from musdisc.io.paths import is_file, read_bytes
 
 __all__ = ["DiscretisedMuscle", "DiscretisedMuscleError", "write_discretised_osim"]
 
@@ -261,7 +262,7 @@ def _num(x: float) -> str:
 
 
 def _parse(path: Path) -> ET.Element:
-    data = path.read_bytes()
+    data = read_bytes(path, "OpenSim model")
     head = data[:200].decode("ascii", errors="replace")
     m = re.search(r"""encoding\s*=\s*["']([A-Za-z0-9_.-]+)["']""", head)
     declared = m.group(1) if m else "utf-8"
@@ -517,7 +518,7 @@ def write_discretised_osim(
 
     base = Path(base)
     out = Path(out)
-    if not base.is_file():
+    if not is_file(base, "OpenSim model"):
         raise MissingFileError(f"OpenSim model {base} does not exist; check the path")
     muscles = list(muscles)
     if model_name is not None and (not isinstance(model_name, str) or not model_name.strip()):
