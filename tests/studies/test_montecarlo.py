@@ -38,7 +38,10 @@ def _cfg(study: Path, batch_size: int = 4) -> mc.MonteCarloConfig:
 def _numbers(out: Path) -> dict:
     """What must not depend on workers, batches or interruptions: every sample's arrays."""
     r = mc.read_results(out)
-    return {k: r[k] for k in ("sample", "ok", "fractions", "solved", "curves_BW", "infeasible_frames")}
+    d = {k: r[k] for k in ("sample", "ok", "x", "infeasible_frames", "lines")}
+    for t, v in r["trials"].items():
+        d.update({f"{t}/{k}": a for k, a in v.items()})
+    return d
 
 
 def _same(a: dict, b: dict) -> None:
@@ -82,20 +85,27 @@ def test_reference_run_writes_samples_batches_and_statistics(reference):
     )
     x = np.array([[float(v) for v in r.split(",")[1:]] for r in rows[1:]])
     assert x.shape == (N, 7)
+    assert np.array_equal(x, mc.read_results(out)["x"])
     # Latin hypercube: one sample in each of the N strata of every input, within [0, 1)
     assert all(sorted(np.floor(x[:, k] * N).astype(int)) == list(range(N)) for k in range(7))
     assert [p.name for p in sorted((out / "batches").iterdir())] == ["batch-00000.parquet"]
-    # outputs: 2 hip peaks, 2 knee peaks, 1 ankle peak, 4 components each
+    # outputs: 2 hip peaks, 2 knee peaks, 1 ankle peak, 4 components each; 7 muscles, 2 of them
+    # with 2 peaks
     names = [o["name"] for o in s["outputs"]]
-    assert len(names) == 5 * 4 and "hip_r_peak2_F_BW" in names and "ankle_r_peak1_Fy_BW" in names
+    assert len(names) == 5 * 4 + 9 and "hip_r_peak2_F_BW" in names and "ankle_r_peak1_Fy_BW" in names
+    assert "glut_med1_r_peak2_BW" in names and "iliacus_r_peak1_BW" in names
     r = mc.read_results(out)
+    walk = r["trials"]["walk1"]
     for o in s["outputs"]:
-        use = r["ok"] & r["solved"][:, o["frame"]]
-        v = r["curves_BW"][
-            use, s["joints"].index(o["joint"]), o["frame"], mc.COMPONENTS.index(o["component"])
-        ]
+        use = r["ok"] & walk["solved"][:, o["frame"]]
+        if o["kind"] == "contact":
+            v = walk["curves_BW"][
+                use, s["joints"].index(o["joint"]), o["frame"], mc.COMPONENTS.index(o["component"])
+            ]
+        else:
+            v = walk["muscles_BW"][use, s["muscle_outputs"].index(o["muscle"]), o["frame"]]
         assert o["n_samples"] == use.sum()
-        assert o["n_excluded_unsolved_frame"] == (r["ok"] & ~r["solved"][:, o["frame"]]).sum()
+        assert o["n_excluded_unsolved_frame"] == (r["ok"] & ~walk["solved"][:, o["frame"]]).sum()
         assert o["mean_BW"] == pytest.approx(v.mean()) and o["sd_BW"] == pytest.approx(v.std(ddof=1))
         assert o["min_BW"] <= o["mean_BW"] <= o["max_BW"]
         assert o["cv_pct"] == pytest.approx(100 * o["sd_BW"] / abs(o["mean_BW"]))
@@ -119,8 +129,10 @@ def test_weak_gluteus_medius_anterior_drives_the_hip_force(reference):
     and knee contact forces."""
     _, s = reference
     top = {o["name"]: o["sensitivity"][0]["input"] for o in s["outputs"] if o["sensitivity"]}
-    assert top["knee_r_peak2_F_BW"] == "GMedA"
-    assert top["hip_r_peak2_F_BW"] == "GMedA"
+    assert top["knee_r_peak2_F_BW"] == "GMedA_F0_fraction"
+    assert top["hip_r_peak2_F_BW"] == "GMedA_F0_fraction"
+    # each compartment's own force follows its own strength first
+    assert top["glut_med1_r_peak1_BW"] == "GMedA_F0_fraction" and top["tfl_r_peak1_BW"] == "TFL_F0_fraction"
 
 
 # --- execution on Dask: the same numbers ----------------------------------------------------
@@ -169,7 +181,9 @@ def test_cli_through_a_scheduler_address(study, reference, tmp_path, capsys):
     _same(_numbers(ref), _numbers(out))
     assert _stats(s) == _stats(ref_summary)
     assert (out / "report.html").read_text().count("<tr>") >= 20
-    assert (out / "figures" / "contact_curves.png").stat().st_size > 10_000
+    for fig in ("contact_curves_walk1", "muscle_curves_walk1", "convergence"):
+        assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000, fig
+    assert "Sensitivity" in (out / "report.html").read_text()
     assert "hip_r_peak1_F_BW" in capsys.readouterr().out
 
 
@@ -273,7 +287,7 @@ def test_a_sample_that_raises_is_recorded_and_excluded(study, reference, tmp_pat
     assert s["samples"]["n_failed"] == 1 and s["samples"]["n_ok"] == N - 1
     assert s["samples"]["failures"] == [{"sample": 2, "error": "FloatingPointError: injected"}]
     ref_out, ref = reference
-    solved = mc.read_results(ref_out)["solved"][2]
+    solved = mc.read_results(ref_out)["trials"]["walk1"]["solved"][2]
     for o, o_ref in zip(s["outputs"], ref["outputs"], strict=True):
         # sample 2 left the statistics of every output it counted in, and only those
         assert o["n_samples"] == o_ref["n_samples"] - int(solved[o["frame"]])
@@ -295,7 +309,25 @@ def _bad(tmp_path: Path, study: Path, old: str, new: str) -> Path:
     ("old", "new", "args", "message"),
     [
         ("samples = 200", "smaples = 200", [], "unknown key 'smaples' in [sampling]; did you mean 'samples'"),
-        ("t0 = 0.5", 't0 = "abc"', [], "[trial] t0 must be a number, not 'abc'"),
+        (
+            "window = [0.5, 1.6]",
+            'window = [0.5, "abc"]',
+            [],
+            "[[trial]] 0 ('walk1') window.1 must be a number, not 'abc'",
+        ),
+        (
+            "window = [0.5, 1.6]",
+            "window = [1.6, 0.5]",
+            [],
+            "[[trial]] 0 ('walk1') window = [1.6, 0.5] must be [t0, t1]",
+        ),
+        (
+            '"glut_max1_r", "iliacus_r"]',
+            '"glut_max1_r", "iliacus"]',
+            [],
+            "[outputs] muscles ('iliacus'): 'iliacus' matches no muscle",
+        ),
+        ("muscle_peaks = { glut_med1_r = 2", "muscle_peaks = { glut_med9_r = 2", [], "peaks.glut_med9_r"),
         (
             'lo = 0.0\nhi = 1.0\n\n[[inputs]]\nname = "GMedM"',
             'lo = 0.6\nhi = 0.5\n\n[[inputs]]\nname = "GMedM"',
@@ -378,5 +410,5 @@ def test_a_home_folder_that_does_not_exist_is_named(tmp_path, capsys):
     study.write_text(re.sub(r'^ik = ".*"$', 'ik = "~nosuchuser_musdisc/x.mot"', src, count=1, flags=re.M))
     assert main(["montecarlo", str(study), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "[trial] ik" in err and "home folder is unknown" in err and "Traceback" not in err
+    assert "[[trial]] 0 ('walk1') ik" in err and "home folder is unknown" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import copy
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +46,7 @@ from musdisc.errors import InputError
 from musdisc.multibody.dynamics import SolverStatus, inverse_dynamics, joint_reactions, static_optimization
 from musdisc.multibody.kinematics import KinematicModel, subtree_bodies
 
-__all__ = ["BodyMatch", "MatchedGait", "match_gait", "run_matched"]
+__all__ = ["BodyMatch", "MatchedGait", "match_gait", "rescaled", "run_matched"]
 
 
 @dataclass
@@ -209,6 +209,41 @@ def match_gait(
         body_weight_N=float(body_mass * g),
         scale=scale,
         notes=notes,
+    )
+
+
+def rescaled(
+    match: BodyMatch, target: KinematicModel, leg: tuple[str, str, str] = ("hip_r", "knee_r", "ankle_r")
+) -> BodyMatch:
+    """``match`` carried over to ``target``: the same cadaver model with its joint centres moved
+    (a Monte Carlo sample of the landmarks that define them). The length ratio and the scaled
+    moments are recomputed from ``target``'s leg length (hip to knee to ankle centre); the mass
+    ratio and the intersegmental forces stay (an InputError if ``target``'s leg mass differs)."""
+    tm = target.model
+    m_t = _subtree_mass(tm, _joint(tm, leg[0], target.source)["child"])
+    if abs(m_t - match.scale["cadaver_leg_mass_kg"]) > 1e-9 * max(1.0, m_t):
+        raise InputError(
+            f"{target.source}: leg mass {m_t:.4f} kg differs from the matched model's "
+            f"{match.scale['cadaver_leg_mass_kg']:.4f} kg; match the trial again (match_gait)"
+        )
+    ct = _centres(target, list(leg), target.source)
+    thigh_t, shank_t = float(np.linalg.norm(ct[1] - ct[0])), float(np.linalg.norm(ct[2] - ct[1]))
+    s = match.scale
+    length_ratio = (thigh_t + shank_t) / (s["volunteer_thigh_m"] + s["volunteer_shank_m"])
+    scale = {
+        **s,
+        "length_ratio": length_ratio,
+        "moment_scale": s["mass_ratio"] * length_ratio,
+        "cadaver_thigh_m": thigh_t,
+        "cadaver_shank_m": shank_t,
+        "thigh_ratio": thigh_t / s["volunteer_thigh_m"],
+        "shank_ratio": shank_t / s["volunteer_shank_m"],
+    }
+    return replace(
+        match,
+        tau=match.volunteer_tau * s["mass_ratio"] * length_ratio,
+        scale=scale,
+        notes=[*match.notes, f"length ratio {length_ratio:.4f} for {target.source}"],
     )
 
 
