@@ -19,6 +19,8 @@ restores OpenSim's process-wide defaults of the files it read afterwards
     filtered_storage(motion, lowpass)        Storage.pad(n // 2) then lowpassIIR
     gcv_splines(model, motion, lowpass, times)   q, u, u' of GCVSplineSet(5) on the filtered storage
     coordinates_in_radians(model, motion)    convertDegreesToRadians of a motion's storage
+    muscle_capacities_at(model, states, a)   path lengths, lengthening speeds and
+                                             calcInextensibleTendonActiveFiberForce at states
 
 ``opensim`` is imported only when a function is called. Used by ``tests/reference/make_reference.py``
 (which writes the committed reference files), by its live cross-check and by the tests that feed
@@ -46,6 +48,7 @@ __all__ = [
     "joint_reactions_at",
     "model_facts",
     "moment_arms",
+    "muscle_capacities_at",
     "random_poses",
 ]
 
@@ -396,5 +399,31 @@ def coupled_paths(model_path: PathLike, poses: Sequence[Mapping[str, float]],
                 "lengths": [muscles.get(m).getLength(state) for m in mnames],
                 "moment_arms": [muscles.get(m).computeMomentArm(state, coords.get(c)) for m, c in pairs],
                 "constraint_error": worst,
+            })
+    return out
+
+
+def muscle_capacities_at(model_path: PathLike, states: Sequence[Mapping[str, Mapping[str, float]]],
+                         activation: float = 1.0) -> list[dict]:
+    """At states ``{"q", "qd": {coordinate: value}}`` (every coordinate, the couplers' dependent
+    ones included, set without enforcing constraints), realized to Velocity: for every muscle
+    (the model's order) its ``lengths``, ``speeds`` (getLengtheningSpeed) and ``forces``
+    (calcInextensibleTendonActiveFiberForce(state, activation): OpenSim's strength of the muscle
+    in static optimisation with muscle physiology at activation 1)."""
+    path = Path(model_path).resolve()
+    out = []
+    with _opensim_in_tempdir("warn", [path]) as (osim, _):
+        model = osim.Model(str(path))
+        state = model.initSystem()
+        muscles = model.getMuscles()
+        ms = [muscles.get(k) for k in range(muscles.getSize())]
+        for s in states:
+            _set_state(model, state, s["q"], s["qd"])
+            model.realizeVelocity(state)
+            out.append({
+                "names": [m.getName() for m in ms],
+                "lengths": [m.getLength(state) for m in ms],
+                "speeds": [m.getLengtheningSpeed(state) for m in ms],
+                "forces": [m.calcInextensibleTendonActiveFiberForce(state, float(activation)) for m in ms],
             })
     return out

@@ -19,7 +19,7 @@ Structure (every list is in the order of the file unless said otherwise)::
                            "coordinates": [coordinate indices], "function": F}, ...]}],
      "muscles": [{"name", "class", "max_isometric_force", "optimal_fiber_length",
                   "tendon_slack_length", "pennation_angle", "max_contraction_velocity",
-                  "properties": {...}, "points": [...]}],
+                  "properties": {...}, "curves": {...}, "points": [...]}],
      "warnings": [str, ...]}
 
 Bodies
@@ -95,7 +95,10 @@ Muscles
     OpenSim's Muscle defaults when absent (1000 N, 0.1 m, 0.2 m, 0 rad, 10 optimal fibre lengths
     per second); ``properties`` holds every other scalar child element, as a float when it
     parses as one, else as its text (``"true"``). ``pennation_angle`` is
-    ``pennation_angle_at_optimal``.
+    ``pennation_angle_at_optimal``. ``curves``: each curve element of the muscle
+    (``ActiveForceLengthCurve``, ``ForceVelocityCurve``, ... of a Millard2012EquilibriumMuscle)
+    with its scalar properties as given (absent ones take OpenSim's defaults where
+    :mod:`musdisc.multibody.muscles` uses them); ``{}`` when it has none.
 
     ``wraps`` (present when the path has any): its PathWraps in order, each the wrap object
     ``{"name", "type": "WrapCylinder"|"WrapSphere"|"WrapEllipsoid"|"WrapTorus", "body", "offset":
@@ -790,7 +793,20 @@ class _Reader:
             out[key] = self.prop_float(f, tag, default)
             used.add(tag)
         props: dict[str, Any] = {}
+        curves: dict[str, dict[str, Any]] = {}
         for c in f.children:
+            if c.tag.endswith("Curve") and c.tag not in used:
+                # a muscle curve element (Millard2012's ActiveForceLengthCurve, ...): its scalar
+                # properties; musdisc.multibody.muscles checks and uses them
+                curves[c.tag] = {}
+                for k in c.children:
+                    if k.children or not k.text:
+                        continue
+                    try:
+                        curves[c.tag][k.tag] = float(k.text)
+                    except ValueError:
+                        curves[c.tag][k.tag] = k.text
+                continue
             if c.tag in used or c.children:
                 continue
             if not c.text:
@@ -800,6 +816,7 @@ class _Reader:
             except ValueError:
                 props[c.tag] = c.text
         out["properties"] = props
+        out["curves"] = curves
         pws = gp.child("PathWrapSet")
         wraps = []
         for w in pws.objects() if pws is not None else []:
