@@ -436,7 +436,11 @@ CASES["nms: not XML"] = Case("fit {dir}/d.nms", ("d.nms", "line 1"), {"d.nms": "
 # study files
 STUDY = (ROOT / "examples" / "gait2392_walking.toml").read_text()
 for name, (old, new, expect) in {
-    't0 = "abc"': ("t0 = 0.5", 't0 = "abc"', ("[study]", "t0 must be a number", "'abc'")),
+    'window of text': (
+        "window = [0.5, 2.0]",
+        'window = [0.5, "abc"]',
+        ("[[trial]] 1 ('walk1')", "window[1] must be a number", "'abc'"),
+    ),
     "levels = 5": ("levels = [0.25, 0.5, 0.75]", "levels = 5", ("levels must be a list",)),
     "levels of text": ("levels = [0.25, 0.5, 0.75]", 'levels = ["a"]', ("levels[0] must be a number",)),
     "joints a string": (
@@ -444,7 +448,11 @@ for name, (old, new, expect) in {
         'joints = "hip_r"',
         ("joints must be a list",),
     ),
-    "unknown key": ("t0 = 0.5", "t0 = 0.5\ntolerence = 0.1", ("'tolerence'", "did you mean 'tolerance'")),
+    "unknown key": (
+        "lowpass = 6",
+        "lowpass = 6\ntolerence = 0.1",
+        ("'tolerence'", "did you mean 'tolerance'"),
+    ),
     "unknown table": ("[study]", "[extra]\na = 1\n[study]", ("'extra'", "allowed: study")),
     "no [study]": ("[study]", "[sturdy]", ("[study]",)),
     "reserves text": ("reserves = 1.0", 'reserves = "1"', ("reserves must be a number",)),
@@ -456,7 +464,11 @@ for name, (old, new, expect) in {
     ),
     "not TOML": ("[study]", "[study", ("not valid TOML",)),
     "model missing": ("subject01_simbody.osim", "nope.osim", ("nope.osim", "does not exist")),
-    "case unknown": ('case = "gait2392"', 'case = "gait2393"', ("not known",)),
+    "case, the old format": (
+        'side = "R"',
+        'case = "gait2392"',
+        ("unknown key 'case'", "allowed: name, model"),
+    ),
 }.items():
     CASES[f"study: {name}"] = Case(
         "study {dir}/s.toml --out {out} --no-progress", expect, {"s.toml": STUDY.replace(old, new, 1)}
@@ -766,7 +778,7 @@ PATH_CASES: dict[str, Case] = {
     "study: model name too long": Case(
         "study {dir}/s.toml --out {out}",
         ("[study] model", "too long for the file system"),
-        {"s.toml": f'[study]\nname = "x"\ncase = "gait2392"\nmodel = "{LONG}.osim"\n'},
+        {"s.toml": f'[study]\nname = "x"\nmodel = "{LONG}.osim"\n'},
     ),
     "gait: ExternalLoads datafile name too long": Case(
         f"gait {GAIT2392}/subject01_simbody.osim --ik {GAIT2392}/subject01_walk1_ik.mot "
@@ -781,4 +793,104 @@ CASES.update(PATH_CASES)  # after test_bad_input's parametrisation: these run in
 
 @pytest.mark.parametrize("name", sorted(PATH_CASES))
 def test_bad_path(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+# the generic study file (issue 12): refused before any work, naming the study file's table and key
+_MERGE = 'muscles = ["glut_max[1-3]_l"]'
+_LHDL = ROOT / "examples" / "lhdl_hip.toml"
+_LHDL_GROUP = f'\n[[group]]\nname = "lhdl"\nsource = "manifest"\nmanifest = "{_LHDL}"\nframes = "ground"\n'
+_SHORT_IK = (
+    "walk\nversion=1\nnRows=2\nnColumns=3\ninDegrees=yes\nendheader\ntime\tpelvis_tilt\thip_flexion_r\n"
+    "0.5\t0\t0\n2.0\t0\t0\n"
+)
+
+
+def _study_case(old: str, new: str, expect: tuple[str, ...], extra: dict | None = None, needs=None) -> Case:
+    assert old in STUDY, old
+    return Case(
+        "study {dir}/s.toml --out {out} --no-progress",
+        expect,
+        {"s.toml": STUDY.replace(old, new, 1), **(extra or {})},
+        needs=needs or GAIT2392 / "subject01_simbody.osim",
+    )
+
+
+STUDY_CASES: dict[str, Case] = {
+    "study: a trial lacks the model's coordinates": _study_case(
+        'ik = "${MUSDISC_SHARED_DATA}/gait2392/subject01_walk1_ik.mot"',
+        'ik = "short.mot"',
+        ("[[trial]] 1 ('walk1') ik = 'short.mot'", "lacks", "coordinates", "pelvis_list"),
+        {"short.mot": _SHORT_IK},
+    ),
+    "study: a merge pattern matches no muscle": _study_case(
+        _MERGE,
+        'muscles = ["glmax[1-3]_l"]',
+        ("[[group]] 8 ('glut_max_l') muscles", "'glmax[1-3]_l'", "matches no"),
+    ),
+    "study: merged bundles on different bodies": _study_case(
+        _MERGE,
+        'muscles = ["glut_max1_l", "vas_med_l"]',
+        ("[[group]] 8 ('glut_max_l')", "glut_max1_l, vas_med_l", "different bodies", "pelvis to femur_l"),
+    ),
+    "study: a muscle in two groups": _study_case(
+        _MERGE,
+        'muscles = ["glut_max[1-3]_l", "glut_med2_l"]',
+        ("[[group]] 8 ('glut_max_l') takes 'glut_med2_l'", "[[group]] 5 ('glut_med_l') takes already"),
+    ),
+    "study: a window without a full cycle": _study_case(
+        "window = [0.5, 2.0]",
+        "window = [0.5, 1.5]",
+        ("[[trial]] 1 ('walk1') cycles = 'R'", "no full gait cycle of side R within 0.5-1.5 s", "0.618"),
+    ),
+    "study: a window outside the motion": _study_case(
+        "window = [0.5, 2.0]", "window = [0.5, 9.0]", ("[[trial]] 1 ('walk1') window", "outside the motion")
+    ),
+    "study: cycles of no side": _study_case('cycles = "R"', 'cycles = "middle"', ("cycles", "not a side")),
+    "study: a trial without window or cycles": _study_case(
+        'window = [0.5, 2.0]\ncycles = "R"\n', "", ("[[trial]] 1 ('walk1') needs window",)
+    ),
+    "study: an unknown source": _study_case(
+        'source = "merge"', 'source = "mearge"', ("[[group]] 1 ('glut_med_r') source = 'mearge'", "'merge'")
+    ),
+    "study: a manifest body the model lacks": _study_case(
+        "reserves = 1.0\n",
+        "reserves = 1.0\n",
+        ("[[group]] 9 ('lhdl') bodies", "'femur'", "lacks", "bodies = { femur"),
+        needs=shared_data_dir() / "lhdl_hip",
+    ),
+    "study: landmarks missing for the fit": _study_case(
+        "reserves = 1.0\n",
+        "reserves = 1.0\n",
+        ("[[group]] 9 ('lhdl') landmarks.pelvis", "NOPE", "not among the landmarks"),
+        needs=shared_data_dir() / "lhdl_hip",
+    ),
+    "study: too few landmarks for the fit": _study_case(
+        "reserves = 1.0\n",
+        "reserves = 1.0\n",
+        ("[[group]] 9 ('lhdl') landmarks.femur", "at least 3 landmarks"),
+        needs=shared_data_dir() / "lhdl_hip",
+    ),
+    "study: body_match with a merge group": _study_case(
+        "reserves = 1.0\n",
+        "reserves = 1.0\nbody_match = true\n",
+        ("body_match = true", "exactly one [[group]]"),
+    ),
+}
+# the manifest cases append their group to the example (its last table is a [[group]])
+_GROUPS = {
+    "study: a manifest body the model lacks": _LHDL_GROUP + 'bodies = { pelvis = "pelvis" }\n',
+    "study: landmarks missing for the fit": _LHDL_GROUP
+    + 'bodies = { femur = "femur_r" }\n'
+    + "landmarks = { pelvis = { NOPE = [0, 0, 0], A = [0, 1, 0], B = [1, 0, 0] } }\n",
+    "study: too few landmarks for the fit": _LHDL_GROUP
+    + 'bodies = { femur = "femur_r" }\nlandmarks = { femur = { HJC = [0, 0, 0] } }\n',
+}
+for _name, _text in _GROUPS.items():
+    STUDY_CASES[_name].files["s.toml"] += _text
+CASES.update(STUDY_CASES)
+
+
+@pytest.mark.parametrize("name", sorted(STUDY_CASES))
+def test_bad_generic_study(name, tmp_path, capsys, monkeypatch):
     test_bad_input(name, tmp_path, capsys, monkeypatch)

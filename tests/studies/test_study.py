@@ -4,6 +4,7 @@ with known answers, the gait2392 study end to end, bad study files, and OpenSim'
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -108,18 +109,27 @@ def test_force_sharing_in_the_written_models(study):
 @pytest.mark.parametrize(
     "text, exc, message",
     [
-        ("[study]\nmodel = 'nope.osim'\nik = 'x'\nexternal_loads = 'y'\n", MissingFileError, "nope.osim"),
+        ("[study]\nmodel = 'nope.osim'\n", MissingFileError, "nope.osim"),
         ("[sturdy]\n", InputError, "[study]"),
-        ("[study]\ncase = 'tlem3'\n", InputError, "not known"),
-        ("[study]\ncase = 'tlem2'\n", InputError, "tlem = "),
-        ("[study]\ncase = 'tlem2'\ntlem = 'nowhere'\n", MissingFileError, "not a TLEM 2.0 folder"),
-        ("[study]\nmodle = 1\n", InputError, "modle"),
+        ("[study]\ncase = 'tlem2'\n", InputError, "unknown key 'case'"),
+        ("[study]\nmodle = 1\n", InputError, "did you mean 'model'"),
+        (
+            "[study]\n[[trial]]\nwindo = [0, 1]\n",
+            InputError,
+            "[[trial]] 1: unknown key 'windo' in [[trial]] 1; did you mean 'window'",
+        ),
+        (
+            "[study]\n[[group]]\nname = 'g'\nsorce = 'merge'\n",
+            InputError,
+            "[[group]] 1 ('g'): unknown key 'sorce' in [[group]] 1 ('g'); did you mean 'source'",
+        ),
+        ("[study]\n[[group]]\nsource = 1\n", InputError, "source must be a string"),
     ],
 )
 def test_bad_study_files(tmp_path, text, exc, message):
     p = tmp_path / "s.toml"
     p.write_text(text)
-    with pytest.raises(exc, match=message.replace("[", r"\[")):
+    with pytest.raises(exc, match=re.escape(message)):
         load_study(p)
 
 
@@ -127,7 +137,7 @@ def test_window_without_the_data_is_refused_before_any_work(tmp_path, capsys):
     if not EXAMPLE.is_file() or not (shared_data_dir() / "gait2392").is_dir():
         pytest.skip("gait2392 data not found")
     p = tmp_path / "s.toml"
-    p.write_text(EXAMPLE.read_text().replace("t1 = 2.0", "t1 = 9.0"))
+    p.write_text(EXAMPLE.read_text().replace("window = [0.5, 2.0]", "window = [0.5, 9.0]"))
     out = tmp_path / "o"
     assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
     assert "window" in capsys.readouterr().err and not out.exists()
@@ -172,22 +182,57 @@ def test_opensim_cross_check(study, level):
         assert int(np.argmax(curves[:, k])) == int(np.argmax(r)), j
 
 
+def _copy(example: Path, text: str, tmp_path) -> Path:
+    """The example's text written in tmp_path: its files are named through MUSDISC_SHARED_DATA,
+    its manifest (beside it in examples/) by its full path."""
+    p = tmp_path / "s.toml"
+    p.write_text(
+        text.replace('manifest = "tlem2_leg.toml"', f'manifest = "{example.parent / "tlem2_leg.toml"}"')
+    )
+    return p
+
+
+def _appended(tmp_path, example: Path, text: str) -> Path:
+    return _copy(example, example.read_text() + text, tmp_path)
+
+
 def _edited(tmp_path, example: Path, old: str, new: str) -> Path:
     text = example.read_text()
     assert old in text
-    p = tmp_path / "s.toml"
-    # the example's relative names stay valid: it names its files through MUSDISC_SHARED_DATA
-    p.write_text(text.replace(old, new))
-    return p
+    return _copy(example, text.replace(old, new), tmp_path)
 
 
 @pytest.mark.parametrize(
     "example, old, new, message",
     [
-        (EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["glut_max_r", "vastus_r"]', "vastus_r"),
-        (EXAMPLE, "reserves = 1.0", "reserves = 1.0\ntension_N_per_mm2 = 1", "tlem2"),
-        (TLEM_EXAMPLE, "reserves = 1.0", 'reserves = 1.0\nmuscles = ["gluteus_maximus"]', "gluteus_maximus"),
+        (EXAMPLE, 'muscles = ["glut_max[1-3]_l"]', 'muscles = ["glut_maxx[1-3]_l"]', "matches no muscle"),
+        (
+            EXAMPLE,
+            'muscles = ["glut_max[1-3]_l"]',
+            'muscles = ["glut_max1_l", "vas_med_l"]',
+            "different bodies",
+        ),
+        (
+            EXAMPLE,
+            'muscles = ["glut_max[1-3]_l"]',
+            'muscles = ["glut_max1_l", "glut_med3_l"]',
+            "takes 'glut_med3_l'",
+        ),
+        (
+            EXAMPLE,
+            'muscles = ["glut_max[1-3]_l"]',
+            'muscles = ["glut_max[1-3]_l", "vastus_*_l"]',
+            "near: vas_",
+        ),
+        (EXAMPLE, "reserves = 1.0", "reserves = 1.0\ntension_N_per_mm2 = 100", "N/cm^2"),
+        (EXAMPLE, 'cycles = "R"', 'cycles = "X"', "not a side"),
         (TLEM_EXAMPLE, "tension_N_per_mm2 = 1.0", "tension_N_per_mm2 = 100", "N/cm^2"),
+        (
+            TLEM_EXAMPLE,
+            'frames = "manifest"',
+            'frames = "manifest"\nmuscles = ["gluteus_maximus"]',
+            "gluteus_maximus",
+        ),
         (
             TLEM_EXAMPLE,
             'joints = ["hip_r", "knee_r", "ankle_r"]',
@@ -326,11 +371,12 @@ def test_tlem_models_load_in_opensim_with_our_lengths(tlem_study):
 def test_a_window_without_two_heel_strikes_is_refused(tmp_path, capsys):
     if not (shared_data_dir() / "gait2392").is_dir():
         pytest.skip("gait2392 data not found")
-    p = _edited(tmp_path, EXAMPLE, "t1 = 2.0", "t1 = 1.5")
+    p = _edited(tmp_path, EXAMPLE, "window = [0.5, 2.0]", "window = [0.5, 1.5]")
     out = tmp_path / "o"
     assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "1 heel strike(s)" in err and "0.618" in err and not out.exists(), err
+    assert "[[trial]] 1 ('walk1') cycles = 'R'" in err and "no full gait cycle of side R" in err, err
+    assert "0.618" in err and not out.exists(), err
 
 
 class _Data:
@@ -429,7 +475,7 @@ def test_the_cycle_runs_from_heel_strike_to_heel_strike(study):
 def test_explicit_line_counts_are_checked_before_any_work(tmp_path, capsys, lines, message):
     if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
         pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
-    p = _edited(tmp_path, TLEM_EXAMPLE, "reserves = 1.0", f"reserves = 1.0\n\n[study.lines]\n{lines}")
+    p = _appended(tmp_path, TLEM_EXAMPLE, f"\n[study.lines]\n{lines}\n")
     out = tmp_path / "o"
     assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
@@ -442,12 +488,11 @@ def test_explicit_line_counts_are_used(tmp_path):
     if not (shared_data_dir() / "gait2392").is_dir() or not (shared_data_dir() / "tlem2").is_dir():
         pytest.skip("gait2392 or tlem2 data not found (set MUSDISC_SHARED_DATA)")
     counts = [1, 6, 7, 9, 12]
-    p = _edited(
+    p = _appended(
         tmp_path,
         TLEM_EXAMPLE,
-        "reserves = 1.0",
-        'reserves = 1.0\nmuscles = ["adductor_magnus_mid", "gluteus_medius_anterior"]\n\n'
-        f"[study.lines]\nadductor_magnus_mid = {counts}",
+        'muscles = ["adductor_magnus_mid", "gluteus_medius_anterior"]\n\n'
+        f"[study.lines]\nadductor_magnus_mid = {counts}\n",
     )
     out = tmp_path / "o"
     assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 0
@@ -465,8 +510,101 @@ def test_explicit_line_counts_are_used(tmp_path):
 def test_a_window_given_as_the_cycle_is_kept(tmp_path):
     if not (shared_data_dir() / "gait2392").is_dir():
         pytest.skip("gait2392 data not found")
-    p = _edited(tmp_path, EXAMPLE, 'cycle = "heel-strike"', 'cycle = "window"')
+    p = _edited(tmp_path, EXAMPLE, 'cycles = "R"\n', "")
     cfg = load_study(p)
-    assert (cfg.t0, cfg.t1) == (0.5, 2.0) and cfg.cycle_s == (0.5, 2.0) and cfg.toe_off_s is None
-    with pytest.raises(InputError, match="cycle must be"):
-        load_study(_edited(tmp_path, EXAMPLE, 'cycle = "heel-strike"', 'cycle = "stride"'))
+    (a,) = cfg.analyses
+    assert (a.t0, a.t1) == (0.5, 2.0) and not a.heel_strike and a.toe_off_s is None
+    with pytest.raises(InputError, match="needs window"):
+        load_study(_edited(tmp_path, EXAMPLE, 'window = [0.5, 2.0]\ncycles = "R"\n', ""))
+
+
+REFERENCE = Path(__file__).with_name("chapter4_before_issue12.json")
+
+
+def _compare_with_before(res: dict, case: str) -> None:
+    """study.json against the numbers of the built-in cases before the generic study file (the
+    code of commit 8bb5428, `case = "gait2392"` / `case = "tlem2"`, run on the same data and
+    stored to 9 decimals): line counts, cycle, toe-off, every level's peaks and errors."""
+    ref = json.loads(REFERENCE.read_text())[case]
+    assert res["cycle_s"] == pytest.approx(ref["cycle_s"], abs=1e-12)
+    assert res["toe_off_percent"] == pytest.approx(ref["toe_off_percent"], abs=1e-9)
+    assert {m: v["levels"] for m, v in res["muscles"].items()} == ref["muscles"]
+    assert len(res["levels"]) == len(ref["levels"])
+    for row, want in zip(res["levels"], ref["levels"], strict=True):
+        assert row["total_lines"] == want["total_lines"], want["level"]
+        for kind, peaks in want["joints"].items():
+            for p, w in zip(row["joints"][kind], peaks, strict=True):
+                for key in ("peak_BW", "t_percent", "rel_error_pct"):
+                    assert p[key] == pytest.approx(w[key], abs=2e-9), (want["level"], kind, key)
+    if "without_wrapping" in ref:
+        for name, joints in ref["without_wrapping"].items():
+            for kind, peaks in joints.items():
+                got = [p["peak_BW"] for p in res["without_wrapping"][name][kind]]
+                assert got == pytest.approx(peaks, abs=2e-9), (name, kind)
+
+
+def test_gait2392_results_unchanged(study):
+    _compare_with_before(study[1], "gait2392")
+
+
+def test_tlem_results_unchanged(tlem_study):
+    _compare_with_before(tlem_study[1], "tlem2")
+
+
+def test_across_trials_statistics():
+    from musdisc.studies.chapter4 import across_trials
+
+    def peaks(v, e):
+        return {"ankle": [{"peak_BW": v, "t_percent": 40.0, "ref_t_percent": 41.0, "rel_error_pct": e}]}
+
+    got = across_trials([peaks(5.0, 1.0), peaks(6.0, -2.0), peaks(7.0, 4.0)])["ankle"][0]
+    assert got["peak_BW"] == 6.0 and got["peak_BW_sd"] == pytest.approx(1.0)
+    assert (got["peak_BW_min"], got["peak_BW_max"]) == (5.0, 7.0)
+    assert got["rel_error_pct"] == pytest.approx(1.0) and got["rel_error_pct_sd"] == pytest.approx(3.0)
+    assert got["n_trials"] == 3 and got["t_percent"] == 40.0
+    one = across_trials([peaks(5.0, 1.0)])["ankle"][0]
+    assert one["peak_BW_sd"] == 0.0 and one["peak_BW"] == 5.0
+
+
+def test_many_trials_keep_per_trial_peaks_and_their_spread(tmp_path):
+    """Two trials (the walk's right cycle found from the ground reactions, and a window a little
+    inside it): every level runs on both; the levels' peaks are the trials' mean, SD and range
+    (numpy on the per-trial values), the first trial alone equals the one-trial study."""
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    text = EXAMPLE.read_text()
+    second = (
+        '\n[[trial]]\nname = "walk1 window"\n'
+        'ik = "${MUSDISC_SHARED_DATA}/gait2392/subject01_walk1_ik.mot"\n'
+        'external_loads = "${MUSDISC_SHARED_DATA}/gait2392/subject01_walk1_grf.xml"\n'
+        "window = [0.63, 1.84]\n"
+    )
+    text = text.replace('cycles = "R"\n', 'cycles = "R"\n' + second, 1)
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "study.json").read_text())
+    assert res["n_trials"] == 2 and [t["label"] for t in res["trials"]] == ["walk1", "walk1 window"]
+    assert res["trials"][1]["window_s"] == [0.63, 1.84] and res["trials"][1]["cycle"] == "window"
+    _compare_with_before(
+        {**res, "levels": [{**r, "joints": r["trials"]["walk1"]} for r in res["levels"]]}, "gait2392"
+    )
+    for row in res["levels"]:
+        for kind, peaks in row["joints"].items():
+            for k, p in enumerate(peaks):
+                v = np.array([row["trials"][t][kind][k]["peak_BW"] for t in ("walk1", "walk1 window")])
+                e = np.array([row["trials"][t][kind][k]["rel_error_pct"] for t in ("walk1", "walk1 window")])
+                assert p["peak_BW"] == pytest.approx(v.mean()) and p["peak_BW_sd"] == pytest.approx(
+                    v.std(ddof=1)
+                )
+                assert (p["peak_BW_min"], p["peak_BW_max"]) == (v.min(), v.max())
+                assert p["rel_error_pct"] == pytest.approx(e.mean())
+                assert p["rel_error_pct_sd"] == pytest.approx(e.std(ddof=1))
+    grid = np.array(res["percent_grid"])
+    assert grid[0] == 0 and grid[-1] == 100
+    mean = np.array(res["mean_curves_BW"]["Mod5"])
+    per = [np.interp(grid, t["percent"], np.array(t["curves_BW"]["Mod5"])[:, 0]) for t in res["trials"]]
+    assert mean[:, 0] == pytest.approx(np.mean(per, axis=0))
+    html = (out / "report.html").read_text()
+    assert "walk1 window" in html and "Mean over the 2 trial cycles" in html and "trial_curves.png" in html

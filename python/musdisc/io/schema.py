@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from musdisc.errors import InputError
 
-__all__ = ["Manifest", "StudyFile", "check_manifest", "check_study"]
+__all__ = ["GroupTable", "Manifest", "StudyFile", "TrialTable", "check_manifest", "check_study"]
 
 Number = Annotated[float, Field(allow_inf_nan=False)]
 Text = str
@@ -132,37 +132,62 @@ class Manifest(_Table):
 
 
 class StudySection(_Table):
+    """``[study]`` of a Chapter 4 study file (format: :mod:`musdisc.studies.study_file`)."""
+
     name: Text | None = None
-    case: Text | None = None
     model: Text | None = None
-    ik: Text | None = None
-    external_loads: Text | None = None
     actuators: Text | None = None
-    t0: Number | None = None
-    t1: Number | None = None
-    cycle: Text | None = None
+    side: Text | None = None
+    joints: list[Text] | None = None
     lowpass: Number | None = None
     scheme: Text | None = None
     tolerance: Number | None = None
     levels: list[Number] | None = None
-    joints: list[Text] | None = None
-    sides: list[Text] | None = None
     reserves: Number | None = None
-    tlem: Text | None = None
+    physiology: bool | None = None
+    threshold_N: Number | None = None
     tension_N_per_mm2: Number | None = None
-    muscles: list[Text] | None = None
+    body_match: bool | None = None
     lines: dict[str, list[int]] | None = None
 
 
+class TrialTable(_Table):
+    """One ``[[trial]]`` of a study file: a walking trial of the study's model (shared with the
+    Monte Carlo study's trial shape: ``name``, ``ik``, ``external_loads``, ``window``, ``cycles``)."""
+
+    name: Text | None = None
+    ik: Text | None = None
+    external_loads: Text | None = None
+    window: list[Number] | None = None
+    cycles: Text | None = None
+
+
+class GroupTable(_Table):
+    """One ``[[group]]`` of a study file: muscles and their discretisation source."""
+
+    name: Text | None = None
+    source: Text | None = None
+    muscles: list[Text] | None = None
+    manifest: Text | None = None
+    frames: Text | None = None
+    bodies: dict[str, Text] | None = None
+    transform: dict[str, list[list[Number]]] | None = None
+    landmarks: dict[str, dict[str, Point]] | None = None
+    replaces: dict[str, list[Text]] | None = None
+
+
 class StudyFile(_Table):
-    """A Chapter 4 study file (format: :mod:`musdisc.studies.chapter4`)."""
+    """A Chapter 4 study file (format: :mod:`musdisc.studies.study_file`)."""
 
     study: StudySection | None = None
+    trial: list[TrialTable] | None = None
+    group: list[GroupTable] | None = None
 
 
 #: arrays of tables, named as the TOML sections that make them
 _ARRAYS = {"bodies": "[[bodies]]", "muscles": "[[muscles]]", "origin": "[[muscles.origin]]",
-           "insertion": "[[muscles.insertion]]", "via": "[[muscles.via]]"}
+           "insertion": "[[muscles.insertion]]", "via": "[[muscles.via]]", "trial": "[[trial]]",
+           "group": "[[group]]"}
 _SIDE_PREFIX = {"origin": "Ori", "insertion": "Ins", "via": "Via"}
 
 
@@ -224,6 +249,10 @@ def _manifest_where(doc: dict, loc: tuple) -> tuple[str, tuple]:
 def _study_where(doc: dict, loc: tuple) -> tuple[str, tuple]:
     if loc[:1] == ("study",) and len(loc) > 1:
         return "[study]", loc[1:]
+    if loc[:1] in (("trial",), ("group",)) and len(loc) > 2 and isinstance(loc[1], int):
+        name = _get(doc, loc[:2] + ("name",))
+        label = f" ({name!r})" if isinstance(name, str) else ""
+        return f"[[{loc[0]}]] {loc[1] + 1}{label}", loc[2:]
     return "", loc
 
 
@@ -305,4 +334,4 @@ def check_manifest(doc: object, path: object) -> None:
 
 def check_study(doc: object, path: object) -> None:
     """Raises InputError unless ``doc`` (a parsed study file) follows :class:`StudyFile`."""
-    _check(StudyFile, doc, path, _study_where, "musdisc.studies.chapter4")
+    _check(StudyFile, doc, path, _study_where, "musdisc.studies.study_file")

@@ -78,7 +78,7 @@ def thesis_comparison(res: dict) -> list[tuple[str, str, str, str]]:
     th = res["thesis"]
     mods = mod_levels(res)
     coarse = mods[:-1]
-    tlem = res["case"] == "tlem2"
+    tlem = "body_match" in res
     n_mus = len(mods[0]["lines_per_muscle"])
     redisc = len(res["muscles"])
     rows = []
@@ -271,10 +271,17 @@ def _peak_rows(res: dict) -> list[list]:
     """Per level: lines, each peak in BW with its error against Mod5, the solver statuses and
     (where the study has them) the largest reserve actuator moment."""
     rows = []
+    many = res.get("n_trials", 1) > 1
     for r in res["levels"]:
         row = [r["level"], r["total_lines"]]
         row += [
             f"{p['peak_BW']:.2f} ({p['rel_error_pct']:+.1f}%)"
+            + (
+                f" +/- {p['peak_BW_sd']:.2f} [{p['peak_BW_min']:.2f}-{p['peak_BW_max']:.2f}]"
+                f" (error +/- {p['rel_error_pct_sd']:.1f}%)"
+                if many
+                else ""
+            )
             for kind in ("hip", "knee", "ankle")
             for p in r["joints"].get(kind, [])
         ]
@@ -285,13 +292,40 @@ def _peak_rows(res: dict) -> list[list]:
     return rows
 
 
+def _trial_rows(res: dict) -> tuple[list[str], list[list]]:
+    """Per trial cycle: its window, toe-off, and per peak Mod1 and Mod5 (BW) with Mod1's error."""
+    trials = res.get("trials", [])
+    if len(trials) < 2:
+        return [], []
+    mods = mod_levels(res)
+    first, last = mods[0]["level"], mods[-1]["level"]
+    kinds = [(kind, k) for kind, peaks in mods[0]["joints"].items() for k in range(len(peaks))]
+    head = ["trial", "cycle (s)", "toe-off (%)"] + [
+        f"{kind} {k + 1}: Mod1 / Mod5 (error)" for kind, k in kinds
+    ]
+    rows = []
+    for t in trials:
+        lv = t["levels"]
+        toe = t.get("toe_off_percent")
+        row = [
+            t["label"],
+            f"{t['window_s'][0]:.3f}-{t['window_s'][1]:.3f}",
+            "" if toe is None else f"{toe:.0f}",
+        ]
+        for kind, k in kinds:
+            p1, p5 = lv[first]["joints"][kind][k], lv[last]["joints"][kind][k]
+            row.append(f"{p1['peak_BW']:.2f} / {p5['peak_BW']:.2f} ({p1['rel_error_pct']:+.1f}%)")
+        rows.append(row)
+    return head, rows
+
+
 def write_study_report(res: dict, out: Path) -> None:
     """Writes the tables, the figures and report.html into ``out`` (see the module docstring)."""
     out = Path(out)
     _tables(res, out)
     made = study_figures(res, out)
     mods = mod_levels(res)
-    bm = res["body_match"] if res["case"] == "tlem2" else None
+    bm = res.get("body_match")
     page = render_page(
         "study.html",
         title=f"musdisc study: {res['study']}",
@@ -307,6 +341,8 @@ def write_study_report(res: dict, out: Path) -> None:
         peak_head=["model", "lines", "hip 1", "hip 2", "knee 1", "knee 2", "ankle", "SO statuses"]
         + (["largest reserve (N m)"] if "reserve_peak_N_m" in res["levels"][0] else []),
         peak_rows=_peak_rows(res),
+        trial_head=_trial_rows(res)[0],
+        trial_rows=_trial_rows(res)[1],
         comparison=thesis_comparison(res),
         orthoload=res.get("orthoload_hip_pct_BW"),
         figures={f: f"figures/{f}.png" for f in made},

@@ -1,7 +1,9 @@
 """The study report's figures, from ``study.json`` (:func:`study_figures` draws them all into
 ``figures/``): ``contact_forces.png`` (hip, knee and ankle contact force of every model level and
-their mean +/- SD over Mod1-Mod5, BW vs % gait cycle), ``peak_errors.png`` (the chapter's Fig. 3),
-``lines_per_muscle.png`` (the chapter's Fig. 2: lines of action of the major muscles per level),
+their mean +/- SD over Mod1-Mod5, BW vs % gait cycle), ``peak_errors.png`` (the chapter's Fig. 3;
+SD error bars across trials), ``trial_curves.png`` (with several trials: each trial's Mod1 and
+Mod5 curves and their mean +/- SD across trials), ``lines_per_muscle.png`` (the chapter's Fig. 2:
+lines of action of the major muscles per level),
 ``lines_3d.png`` (Mod1 and Mod5 lines of the muscles with the most lines, reference pose) and
 ``hip_plausibility.png`` (hip peaks against OrthoLoad's in-vivo walking loads and OpenSim's
 gait2392 result)."""
@@ -39,6 +41,7 @@ def study_figures(res: dict, out: Path) -> list[str]:
     for name, draw in (
         ("contact_forces", _contact_forces),
         ("peak_errors", _peak_errors),
+        ("trial_curves", _trial_curves),
         ("lines_per_muscle", _lines_per_muscle),
         ("lines_3d", _lines_3d),
         ("hip_plausibility", _hip_plausibility),
@@ -73,6 +76,37 @@ def _contact_forces(res: dict, path: Path) -> bool:
     return True
 
 
+def _trial_curves(res: dict, path: Path) -> bool:
+    """Several trial cycles: per joint, each trial's Mod1 and Mod5 curves (thin) and their mean
+    +/- SD band across the trials (on 0-100% of the cycle)."""
+    trials = res.get("trials", [])
+    if len(trials) < 2:
+        return False
+    grid = np.array(res["percent_grid"])
+    mods = [n for n in res["mean_curves_BW"] if n.startswith("Mod")]
+    shown = (mods[0], mods[-1])
+    n = len(res["joints"])
+    with figure(figsize=(4.2 * n, 3.6), constrained_layout=True) as fig:
+        axes = fig.subplots(1, n, squeeze=False)
+        for jk, (ax, j) in enumerate(zip(axes[0], res["joints"], strict=True)):
+            for name, colour in zip(shown, ("tab:orange", "tab:blue"), strict=True):
+                mean = np.array(res["mean_curves_BW"][name])[:, jk]
+                sd = np.array(res["sd_curves_BW"][name])[:, jk]
+                ax.fill_between(grid, mean - sd, mean + sd, color=colour, alpha=0.2, lw=0)
+                ax.plot(grid, mean, color=colour, lw=2, label=f"{name} mean +/- SD")
+                for t in trials:
+                    ax.plot(
+                        t["percent"], np.array(t["curves_BW"][name])[:, jk], color=colour, lw=0.6, alpha=0.7
+                    )
+            ax.set_title(f"{j}: {len(trials)} trial cycles")
+            ax.set_xlabel("% gait cycle")
+            ax.set_ylabel("contact force (BW)")
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7)
+        save_atomic(fig, path, _DPI)
+    return True
+
+
 def _peak_errors(res: dict, path: Path) -> bool:
     with figure(figsize=(7, 3.6), constrained_layout=True) as fig:
         ax = fig.subplots()
@@ -83,7 +117,16 @@ def _peak_errors(res: dict, path: Path) -> bool:
         width = 0.8 / len(rows)
         for li, r in enumerate(rows):
             ys = [p["rel_error_pct"] for peaks in r["joints"].values() for p in peaks]
-            ax.bar(np.arange(len(kinds)) + li * width, ys, width, label=r["level"][:24])
+            # the spread across trials: SD error bars (none for one trial)
+            sd = [p.get("rel_error_pct_sd", 0.0) for peaks in r["joints"].values() for p in peaks]
+            ax.bar(
+                np.arange(len(kinds)) + li * width,
+                ys,
+                width,
+                yerr=sd if any(sd) else None,
+                capsize=2,
+                label=r["level"][:24],
+            )
         ax.set_xticks(np.arange(len(kinds)) + 0.4 - width / 2, kinds)
         ax.set_ylabel("(F_Mod5 - F_Modi) / F_Mod5 (%)")
         ax.axhline(0, color="k", lw=0.6)
@@ -106,11 +149,11 @@ def _lines_per_muscle(res: dict, path: Path) -> bool:
                 width,
                 label=r["level"],
             )
-        ax.set_xticks(np.arange(len(muscles)) + 0.4 - width / 2, muscles, rotation=35, ha="right",
-                      fontsize=7)
+        ax.set_xticks(np.arange(len(muscles)) + 0.4 - width / 2, muscles, rotation=35, ha="right", fontsize=7)
         ax.set_ylabel("lines of action")
-        shown = ("all" if len(muscles) == len(res["muscles"])
-                 else f"the {len(muscles)} with the most Mod5 lines")
+        shown = (
+            "all" if len(muscles) == len(res["muscles"]) else f"the {len(muscles)} with the most Mod5 lines"
+        )
         ax.set_title(f"lines of action per muscle and level ({shown}; the chapter's Fig. 2)", fontsize=9)
         ax.legend(fontsize=7, ncol=len(ml))
         save_atomic(fig, path, _DPI)

@@ -1,339 +1,339 @@
-"""Chapter 4: discretised models Mod1-Mod5 and their joint contact forces during walking.
+"""Chapter 4: discretised models Mod1-Mod5 and their joint contact forces during walking, on the
+user's own model and many trials.
 
-``musdisc study STUDY.toml --out DIR`` runs one case end to end:
+``musdisc study STUDY.toml --out DIR`` (the study file: :mod:`musdisc.studies.study_file`) runs:
 
-1. **Optimal discretisation** per muscle: the smallest number of lines for which the moments about
-   the centre of every joint the muscle spans converge (tolerance, default 5%) at the reference
-   pose (the model's default pose) and at the extreme poses of the walking range of motion (the
-   minimum and maximum over the analysed window of each hip, knee and ankle coordinate, one at a
-   time); the maximum over poses is the muscle's line count in **Mod5**. **Mod1**: one line per
-   muscle (centroid to centroid, via areas kept). **Mod2-Mod4**: 25%, 50% and 75% of the way from
-   Mod1 to Mod5 (rounded up to an admissible count, at least one more than the level below where
-   Mod5 allows).
-2. Every level is written as an OpenSim model (``DIR/Mod<k>.osim``) and run through inverse
-   dynamics, static optimisation (ideal force generators) and joint reaction
-   (:mod:`musdisc.gait.pipeline`); the hip, knee and ankle contact forces (resultant on the child body) are
-   normalised to body weight and % of the analysed window; their peaks (first and second for hip
-   and knee) and the relative errors (F_Mod5 - F_Modi) / F_Mod5 at them go to ``study.json``.
-   The model's own published discretisation is a further row.
+1. **The study's muscles** (:func:`study_muscles`), one per group member: ``merge`` groups merge
+   the model's bundles into one muscle whose origin, insertion and via areas are the bundles' k-th
+   points (every bundle must have the same path structure of fixed points on the same bodies); its
+   maximum isometric force is the bundles' sum. ``manifest`` groups take a dataset manifest's
+   attachment areas, on the manifest's own kinematic model (``frames = "manifest"``) or mapped onto
+   the study model's bodies (ground or body frames, given or landmark-fitted rigid transforms);
+   F0 = PCSA x tension. ``keep`` groups, and every muscle in no group, keep their own paths.
+2. **Optimal discretisation** per study muscle: the smallest number of lines for which the moments
+   about the centre of every joint the muscle spans converge (tolerance) at the reference pose
+   and at the extreme poses of the walking range of motion (the minimum and maximum, over every
+   analysed cycle of every trial, of each hip, knee and ankle coordinate, one at a time); the
+   maximum over poses is the muscle's count in **Mod5**. **Mod1**: one line (centroid to
+   centroid, via areas kept). **Mod2-Mod4**: the ``levels`` fractions of the way (rounded up to
+   an admissible count).
+3. Every level is written once as an OpenSim model (``DIR/Mod<k>.osim``) and run on **every
+   analysed cycle of every trial** (inverse dynamics, static optimisation, joint reaction:
+   :mod:`musdisc.gait.pipeline`; or, with ``body_match``, the manifest's model driven by the
+   trials through :mod:`musdisc.gait.body_match`); the contact forces (resultant on the child
+   body) in body weights over % of the cycle; their peaks (first and second for hip and knee) and
+   the relative errors (F_Mod5 - F_Modi) / F_Mod5 per trial, then per level and peak the mean, SD
+   (ddof 1) and range across the trials. The model's own discretisation is a further row.
 
-Case ``gait2392``: the model's muscle bundles (``glut_max1_r`` ... ``glut_max3_r``) are merged into
-one muscle each, whose origin and insertion areas are the bundles' points and whose via areas are
-the bundles' k-th via points (every bundle of a muscle has the same path structure in gait2392);
-the muscle's maximum isometric force is the sum of its bundles' (the model's PCSA x tension), shared
-over its lines; each line copies its first bundle's properties with the optimal fibre and tendon slack
-lengths scaled by the line's length over the bundle's (default pose), so that OpenSim can equilibrate
-every line (static optimisation itself uses ideal force generators and does not depend on them).
-Single-bundle muscles (one origin and one insertion point: rank(A) = 1) keep their original paths,
-with their conditional and moving points, at every level.
-
-Case ``tlem2``: the 55 muscle parts of TLEM 2.0 (:func:`musdisc.io.tlem.load_tlem_dataset`) on the
-landmark-built leg (:func:`musdisc.multibody.limb.tlem2_model`, written as ``DIR/tlem2_leg.osim`` by
-:mod:`musdisc.io.osim.model_writer`), driven by the volunteer's trial through :mod:`musdisc.gait.body_match`
-(joint angles by name; moments and intersegmental forces scaled by mass and leg length; contact
-force = scaled intersegmental force + the muscles' joint reaction). Each part's maximum isometric
-force is PCSA x ``tension_N_per_mm2`` (default 1), shared over its lines; static optimisation uses
-ideal force generators (activations 0 to 1). The lines of the parts Table 1 marks "WS" wrap over
-the Table A5 cylinder named for them (:data:`musdisc.studies.tlem_elements.WRAPS`); Mod1 and Mod5 are also
-run with straight lines (``study.json`` ``without_wrapping``) so that the report can say what the
-wrapping does. Lines keep TLEM's via points on their own segments
-(gastrocnemius' tibial vias on the tibia) and the part's mean Table A7 fibre and tendon slack
-lengths scaled to the line's length. The published row is TLEM's 166 elements
-(:mod:`musdisc.studies.tlem_elements`).
-
-Study file (``[study]``): ``name``, ``case`` ("gait2392" | "tlem2"), ``model`` (the model, or for
-tlem2 the volunteer's), ``ik``, ``external_loads``, ``actuators`` (gait2392), ``tlem`` (tlem2),
-``t0``/``t1`` (s) and ``cycle`` ("heel-strike": the cycle from the first to the second heel strike
-of the studied foot within t0-t1, found from the ground reactions; "window": t0-t1 as given),
-``lowpass`` (Hz), ``scheme``, ``tolerance``, ``levels`` (fractions for Mod2-Mod4), ``joints``
-(one hip, knee and/or ankle joint of one leg), ``reserves`` (N m), ``tension_N_per_mm2`` (tlem2),
-``muscles`` (a subset), and a ``[study.lines]`` table of explicit per-level counts
-(``muscle = [1, n2, n3, n4, n5]``; Mod2-Mod5 at least the muscle's minimum, the smallest admissible
-n whose A reaches rank(A)). Every check runs before any work; nothing partial is written.
+Each line keeps its template's properties (the first bundle or replaced muscle; TLEM: the part's
+Table A7 means) with the optimal fibre and tendon slack lengths scaled by the line's length over
+the template's, and the wrap objects of its bundle: a merged line takes the PathWraps of the
+bundle whose origin is nearest its own (bundles without wraps: straight lines through the via
+areas). The lines of TLEM's "WS" parts wrap over their Table A5 cylinder
+(:data:`musdisc.studies.tlem_elements.WRAPS`), and Mod1 and Mod5 are also run straight
+(``study.json`` ``without_wrapping``, first trial).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
 import re
-import sys
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from musdisc.errors import InputError, MalformedFileError, MissingFileError, ParameterError
+from musdisc.errors import InputError, MalformedFileError, ParameterError
 from musdisc.io.atomic import write_text
 from musdisc.io.run_output import run_output
-from musdisc.model import DEFAULT_SIGMA_PA, Area, Dataset, Muscle
+from musdisc.model import DEFAULT_SIGMA_PA, Area, Muscle
 from musdisc.multibody.dynamics import status_counts
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    # a dependency only below 3.11, so absent from a newer interpreter checking the 3.10 branch
-    import tomli as tomllib  # pyright: ignore[reportMissingImports]
-
-__all__ = ["StudyConfig", "load_study", "merge_bundles", "level_counts", "find_peaks", "run_study"]
+from musdisc.studies.study_file import Analysis, Group, StudyConfig, load_study
 
 LEG_COORDINATES = re.compile(r"^(hip_(flexion|adduction|rotation)|knee_angle|ankle_angle)_[rl]$")
-STUDY_KEYS = (
-    "name",
-    "case",
-    "model",
-    "ik",
-    "external_loads",
-    "actuators",
-    "t0",
-    "t1",
-    "lowpass",
-    "scheme",
-    "tolerance",
-    "levels",
-    "joints",
-    "sides",
-    "reserves",
-    "tlem",
-    "tension_N_per_mm2",
-    "muscles",
-    "cycle",
-    "lines",
-)
-CASES = ("gait2392", "tlem2")
+
+__all__ = [
+    "StudyConfig",
+    "StudyMuscle",
+    "load_study",
+    "merge_muscles",
+    "level_counts",
+    "find_peaks",
+    "peak_errors",
+    "across_trials",
+    "run_study",
+    "study_muscles",
+]
 
 
 @dataclass
-class StudyConfig:
-    name: str
-    case: str
-    model: Path
-    ik: Path
-    external_loads: Path
-    actuators: Path | None
-    t0: float
-    t1: float
-    lowpass: float | None
-    scheme: str = "equal-area"
-    tolerance: float = 0.05
-    levels: tuple[float, ...] = (0.25, 0.5, 0.75)
-    joints: tuple[str, ...] = ("hip_r", "knee_r", "ankle_r")
-    sides: tuple[str, ...] = ("r", "l")
-    source: str = ""
-    #: optimal force (N m) of reserve coordinate actuators added on every unlocked joint
-    #: coordinate but the pelvis's (None: none), so that coarse models stay feasible
-    reserves: float | None = None
-    #: case tlem2: the TLEM 2.0 folder (``model`` is then the volunteer's model)
-    tlem: Path | None = None
-    #: case tlem2: maximum isometric stress, Pa (PCSA x tension = maximum isometric force)
-    tension_Pa: float = 1e6
-    #: the muscles to re-discretise (None: all); the others keep one line (gait2392) or are
-    #: left out (tlem2)
-    muscles: tuple[str, ...] | None = None
-    #: "heel-strike": the analysed cycle runs from the first to the second heel strike of the
-    #: studied leg within t0-t1; "window": t0-t1 is taken as one cycle
-    cycle: str = "heel-strike"
-    #: (start, end) s of the gait cycle the curves are normalised to
-    cycle_s: tuple[float, float] | None = None
-    #: toe-off of the studied foot within the cycle, s (None: not found)
-    toe_off_s: float | None = None
-    #: explicit line counts per level (Mod1 .. Mod5) for some muscles, instead of the
-    #: convergence-derived ones ([study.lines] muscle = [1, 2, 4, 6, 8])
-    lines: dict[str, tuple[int, ...]] | None = None
+class StudyMuscle:
+    """One muscle the study re-discretises: its attachment areas (``muscle``, in the frame of
+    ``link``), the group it comes from, the model muscles it replaces (the first is the
+    template of its lines), its maximum isometric force (N), TLEM facts (or None), and for a
+    merge the bundles' origin points in ``link``'s frame with their PathWraps."""
+
+    muscle: Muscle
+    group: Group
+    link: Any  # musdisc.multibody.rom.KinematicLink
+    force_N: float
+    replaces: tuple[str, ...] = ()
+    facts: Any = None  # musdisc.studies.tlem_elements part facts
+    tlem_folder: str | None = None
+    bundle_origins: np.ndarray | None = None
+    bundle_wraps: tuple[bool, ...] = ()
+    template: dict = field(default_factory=dict)
 
 
-def load_study(path: str | Path) -> StudyConfig:
-    """Reads and checks a study file (every error before any work starts)."""
-    from musdisc.io.paths import expand_vars, is_file, read_text, user_path
+def _ground_link(model: dict, model_path: Path, bodies: dict | None = None, x_db: dict | None = None):
+    """A KinematicLink of the study model whose dataset frame is its ground at the default pose
+    (or the given ``x_db`` per body)."""
+    from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.multibody.rom import KinematicLink
 
-    path = Path(path)
-    if not is_file(path, "study file"):
-        raise MissingFileError(f"study file {path} does not exist")
-    try:
-        doc = tomllib.loads(read_text(path, "study file"))
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{path}: not valid TOML: {e}") from None
-    except UnicodeDecodeError as e:
-        raise MalformedFileError(f"{path}: not a UTF-8 text file ({e}); save it as UTF-8") from None
-    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
-        raise MalformedFileError(f"{path}: arrays or inline tables nested too deeply to parse") from None
-    t = doc.get("study")
-    if not isinstance(t, dict):
-        raise InputError(f"{path}: needs a [study] table (keys: {', '.join(STUDY_KEYS)})")
-    from musdisc.io.schema import check_study
-
-    check_study(doc, path)  # the declared schema: every key's type, unknown keys
-    unknown = sorted(set(t) - set(STUDY_KEYS))
-    if unknown:
-        raise InputError(
-            f"{path}: unknown key(s) {', '.join(unknown)} in [study]; allowed: {', '.join(STUDY_KEYS)}"
-        )
-
-    def optional_file(key: str) -> Path | None:
-        if key not in t:
-            return None
-        where = f"{path} [study] {key}"
-        p = user_path(expand_vars(str(t[key]), where), where)
-        p = p if p.is_absolute() else path.parent / p
-        if not is_file(p, where):
-            raise MissingFileError(f"{path}: [study] {key} = {t[key]!r}: {p} does not exist")
-        return p
-
-    def file(key: str) -> Path:
-        p = optional_file(key)
-        if p is None:
-            raise InputError(f'{path}: [study] needs {key} = "..."')
-        return p
-
-    case = t.get("case", "gait2392")
-    if case not in CASES:
-        raise InputError(
-            f'{path}: case {case!r} is not known; use case = "gait2392" (the model re-discretised on its '
-            'own trial) or case = "tlem2" (TLEM 2.0 driven by the trial, body-matched)'
-        )
-    tlem = None
-    if case == "tlem2":
-        from musdisc.io.paths import expand_vars
-        from musdisc.io.tlem import is_tlem_folder
-
-        if "tlem" not in t:
-            raise InputError(f'{path}: case "tlem2" needs tlem = "path/to/tlem2" (the TLEM 2.0 folder)')
-        tlem = user_path(expand_vars(str(t["tlem"]), f"{path} [study] tlem"), f"{path} [study] tlem")
-        tlem = tlem if tlem.is_absolute() else path.parent / tlem
-        if not is_tlem_folder(tlem):
-            raise MissingFileError(
-                f"{path}: [study] tlem = {t['tlem']!r}: {tlem} is not a TLEM 2.0 folder (tables_csv/ with "
-                "Table_1_Muscle_list.csv ...)"
-            )
-    elif "tlem" in t or "tension_N_per_mm2" in t:
-        raise InputError(
-            f'{path}: tlem and tension_N_per_mm2 apply to case = "tlem2" only (gait2392\'s maximum isometric '
-            "forces are its own; a merged muscle's is the sum of its bundles')"
-        )
-    cfg = StudyConfig(
-        name=str(t.get("name", path.stem)),
-        case=case,
-        model=file("model"),
-        ik=file("ik"),
-        external_loads=file("external_loads"),
-        actuators=optional_file("actuators"),
-        t0=float(t.get("t0", np.nan)),
-        t1=float(t.get("t1", np.nan)),
-        lowpass=None if t.get("lowpass") is None else float(t["lowpass"]),
-        scheme=str(t.get("scheme", "equal-area")),
-        tolerance=float(t.get("tolerance", 0.05)),
-        levels=tuple(float(x) for x in t.get("levels", (0.25, 0.5, 0.75))),
-        joints=tuple(t.get("joints", ("hip_r", "knee_r", "ankle_r"))),
-        sides=tuple(t.get("sides", ("r", "l"))),
-        source=str(path),
-        reserves=None if t.get("reserves") is None else float(t["reserves"]),
-        tlem=tlem,
-        tension_Pa=1e6 * float(t.get("tension_N_per_mm2", 1.0)),
-        muscles=None if t.get("muscles") is None else tuple(str(m) for m in t["muscles"]),
-        cycle=str(t.get("cycle", "heel-strike")),
+    km = KinematicModel(model, source=str(model_path))
+    x = km.body_transforms(km.default_pose)[0]
+    ground = {b: x[n] for n, b in enumerate(km.body_names)}
+    if x_db:
+        ground.update(x_db)
+    return KinematicLink(
+        km, dict(bodies or {}), ground, source=str(model_path), notes=list(model.get("notes", []))
     )
-    if cfg.cycle not in ("heel-strike", "window"):
-        raise InputError(f'{path}: cycle must be "heel-strike" or "window", got {cfg.cycle!r}')
-    if not (0.05e6 <= cfg.tension_Pa <= 5e6):
-        raise ParameterError(
-            f"{path}: tension_N_per_mm2 = {cfg.tension_Pa / 1e6:g} is not a plausible maximum muscle stress "
-            "(0.05 to 5 N/mm^2; the chapter uses 1 N/mm^2, often quoted 0.3-0.6); is it in N/cm^2?"
-        )
-    if cfg.reserves is not None and not cfg.reserves > 0:
-        raise ParameterError(f"{path}: reserves must be a positive optimal force (N m), got {cfg.reserves}")
-    if not (0 < cfg.tolerance < 1):
-        raise ParameterError(f"{path}: tolerance must be a fraction in (0, 1), got {cfg.tolerance}")
-    if list(cfg.levels) != sorted(cfg.levels) or not all(0 < f < 1 for f in cfg.levels):
-        raise ParameterError(f"{path}: levels must be increasing fractions in (0, 1), got {cfg.levels}")
-    from musdisc.io.motion import read_motion
-    from musdisc.io.osim.reader import read_osim
 
-    motion = read_motion(cfg.ik)
-    lo, hi = float(motion.time[0]), float(motion.time[-1])
-    if np.isnan(cfg.t0):
-        cfg.t0 = lo
-    if np.isnan(cfg.t1):
-        cfg.t1 = hi
-    if not (lo - 1e-9 <= cfg.t0 < cfg.t1 <= hi + 1e-9):
-        raise InputError(
-            f"{path}: the window {cfg.t0}-{cfg.t1} s is not inside the motion's {lo}-{hi} s ({cfg.ik}); "
-            "a gait cycle needs a window within the data"
+
+def merge_muscles(
+    model: dict, model_path: str | Path, name: str, bundles: list[dict], x: np.ndarray, where: str
+):
+    """The bundles (model muscle dicts) merged into one Muscle in the model's ground frame at the
+    default pose (``x`` (nb, 4, 4) the bodies' transforms): area j is the bundles' j-th points."""
+    from musdisc.multibody.frames import offset_transform
+
+    bnames = [b["name"] for b in model["bodies"]]
+    structure = {tuple(p["body"] for p in b["points"]) for b in bundles}
+    kinds = {p["type"] for b in bundles for p in b["points"]}
+    listed = ", ".join(b["name"] for b in bundles)
+    if len(structure) != 1:
+        ends = sorted({(bnames[s[0]], bnames[s[-1]]) for s in structure})
+        what = (
+            "different bodies (" + "; ".join(f"{o} to {i}" for o, i in ends) + ")"
+            if len(ends) > 1
+            else "paths of different structure ("
+            + "; ".join(" - ".join(bnames[j] for j in s) for s in sorted(structure))
+            + ")"
         )
-    kinds = [_joint_kind(j) for j in cfg.joints]
-    if None in kinds or len(set(kinds)) != len(kinds) or not kinds:
         raise InputError(
-            f"{path}: joints = {list(cfg.joints)}: give one hip, one knee and/or one ankle joint (names "
-            "starting "
-            "with hip, knee or ankle, e.g. hip_r, knee_r, ankle_r), each at most once"
+            f"{where}: the bundles {listed} run on {what}; a merge takes bundles with the same path "
+            "structure (split the group, or merge them by hand in a dataset manifest)"
         )
-    model = read_osim(cfg.model)
-    joints = {j["name"] for j in model["joints"]}
-    missing = [j for j in cfg.joints if j not in joints]
+    if kinds != {"fixed"}:
+        raise InputError(
+            f"{where}: the bundles {listed} have {', '.join(sorted(kinds - {'fixed'}))} path points; a merge "
+            'takes fixed points only (keep them with source = "keep", or merge them in a dataset manifest)'
+        )
+    bodies = next(iter(structure))
+
+    def ground(b: dict, j: int) -> np.ndarray:
+        p = b["points"][j]
+        off = p.get("frame_offset")
+        loc = np.append(np.asarray(p["location"], float), 1.0)
+        if off:
+            loc = offset_transform(off) @ loc
+        return (x[p["body"]] @ loc)[:3]
+
+    def area(j: int, label: str) -> Area:
+        return Area(
+            name=label,
+            points=np.array([ground(b, j) for b in bundles]),
+            body=bnames[bodies[j]],
+            source=f"{Path(model_path).name}: {listed} point {j + 1}",
+        )
+
+    last = len(bodies) - 1
+    f0 = sum(b["max_isometric_force"] for b in bundles)
+    return Muscle(
+        name=name,
+        origins=(area(0, "origin"),),
+        insertions=(area(last, "insertion"),),
+        vias=tuple(area(j, f"via{j}") for j in range(1, last)),
+        pcsa_m2=f0 / DEFAULT_SIGMA_PA,
+        notes=f"merged from {listed}; F0 = {f0:.0f} N (their sum)",
+    )
+
+
+def _fit_rigid(data: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """X (4, 4) with data ~= X @ body (least squares, Kabsch; points (k, 3))."""
+    cd, cb = data.mean(axis=0), body.mean(axis=0)
+    u, _, vt = np.linalg.svd((body - cb).T @ (data - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    x = np.eye(4)
+    x[:3, :3], x[:3, 3] = r, cd - r @ cb
+    return x
+
+
+def _manifest_link(cfg: StudyConfig, g: Group, ds, model: dict, where: str):
+    """The link of a manifest group: its own [kinematics] (frames "manifest") or the study model
+    with the data in its ground/body frames, per-body transforms or landmark fits."""
+    from musdisc.multibody.rom import link_dataset
+
+    if g.frames == "manifest":
+        link = link_dataset(ds)
+        if link is None:  # checked at load
+            raise InputError(f"{where}: {g.manifest} has no [kinematics] table")
+        return link
+    x_db: dict[str, np.ndarray] = {}
+    base = _ground_link(model, cfg.model)
+    for b, x in g.transform.items():
+        x_db[g.bodies.get(b, b)] = x
+    for b, pts in g.landmarks.items():
+        names = list(pts)
+        body_pts = np.array([pts[n] for n in names])
+        data_pts = np.array([ds.landmarks[n] for n in names])
+        if np.linalg.matrix_rank(body_pts - body_pts.mean(axis=0), tol=1e-6) < 2:
+            raise InputError(
+                f"{where} landmarks.{b}: the landmarks are collinear; a rigid fit needs 3 not in a line"
+            )
+        x_db[g.bodies.get(b, b)] = _fit_rigid(data_pts, body_pts)
+    if g.frames == "body":
+        x_db = {b: np.eye(4) for b in base.km.body_names} | x_db
+    return _ground_link(model, cfg.model, g.bodies, x_db)
+
+
+def study_muscles(cfg: StudyConfig, model: dict) -> list[StudyMuscle]:
+    """The study's re-discretised muscles, group by group (see the module docstring)."""
+    from musdisc.multibody.kinematics import KinematicModel
+
+    out: list[StudyMuscle] = []
+    by_name = {m["name"]: m for m in model["muscles"]}
+    km = KinematicModel(model, source=str(cfg.model))
+    x = km.body_transforms(km.default_pose)[0]
+    ground = None
+    lengths = None
+    for g in cfg.groups:
+        where = f"{cfg.source}: {g.where}"
+        if g.source == "keep":
+            continue
+        if g.source == "merge":
+            if ground is None:
+                ground = _ground_link(model, cfg.model)
+                lengths = ground.km.lengths_and_moment_arms(ground.km.default_pose)[0][0]
+            bundles = [by_name[n] for n in g.members]
+            m = merge_muscles(model, cfg.model, g.name, bundles, x, where)
+            origins = np.array([a for a in m.origins[0].points])
+            wraps = tuple(bool(b.get("wraps")) for b in bundles)
+            out.append(
+                StudyMuscle(
+                    muscle=m,
+                    group=g,
+                    link=ground,
+                    force_N=m.max_force_N,
+                    replaces=g.members,
+                    bundle_origins=origins,
+                    bundle_wraps=wraps,
+                    template=_template(model, bundles[0], lengths),
+                )
+            )
+            continue
+        out.extend(_manifest_muscles(cfg, g, model, where))
+    names = [s.muscle.name for s in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{cfg.source}: the muscles {', '.join(dup)} come from two groups; rename one group")
+    if not out:
+        raise InputError(
+            f'{cfg.source}: no muscle is re-discretised; add a [[group]] with source = "merge" or "manifest"'
+        )
+    return out
+
+
+def _template(model: dict, mu: dict, lengths) -> dict:
+    k = [m["name"] for m in model["muscles"]].index(mu["name"])
+    return {
+        "length": float(lengths[k]),
+        "optimal_fiber_length": mu["optimal_fiber_length"],
+        "tendon_slack_length": mu["tendon_slack_length"],
+    }
+
+
+def _manifest_muscles(cfg: StudyConfig, g: Group, model: dict, where: str) -> list[StudyMuscle]:
+    from musdisc.io.manifest import load_manifest as load_dataset
+
+    assert g.manifest is not None
+    ds = load_dataset(g.manifest)
+    link = _manifest_link(cfg, g, ds, model, where)
+    tlem = (
+        ds.kinematics.get("tlem")
+        if ds.kinematics.get("build") == "tlem2" and g.frames == "manifest"
+        else None
+    )
+    facts = None
+    if tlem is not None:
+        from musdisc.io.tlem import read_tlem
+        from musdisc.studies.tlem_elements import part_facts
+
+        facts = part_facts(read_tlem(tlem))
+    base = link.km.model
+    by_name = {m["name"]: m for m in base["muscles"]}
+    lengths = None
+    out = []
+    for m in ds.muscles:
+        if m.name not in g.members:
+            continue
+        link.muscle_bodies(m)  # every body of the muscle is in the model (an error naming it)
+        rep = g.replaces.get(m.name, ())
+        template: dict = {}
+        if facts is None:
+            if not rep:
+                raise InputError(
+                    f"{where}: the manifest muscle {m.name!r} replaces no model muscle, whose properties "
+                    "its lines "
+                    f'would copy; give replaces = {{ {m.name} = ["model_muscle", ...] }}'
+                )
+            missing = [r for r in rep if r not in by_name]
+            if missing:
+                raise InputError(f"{where} replaces.{m.name}: {', '.join(missing)} not in {link.km.source}")
+            if lengths is None:
+                lengths = link.km.lengths_and_moment_arms(link.km.default_pose)[0][0]
+            template = _template(base, by_name[rep[0]], lengths)
+        out.append(
+            StudyMuscle(
+                muscle=m,
+                group=g,
+                link=link,
+                force_N=m.pcsa * cfg.tension_Pa,
+                replaces=tuple(rep),
+                facts=facts[m.name] if facts is not None else None,
+                tlem_folder=str(tlem) if tlem is not None else None,
+                template=template,
+            )
+        )
+    return out
+
+
+def check_joints(cfg: StudyConfig, model: dict, path: Path) -> None:
+    """The reported joints exist in the model that runs (the manifest's with body_match)."""
+    km = run_model(cfg)
+    have = {j["name"] for j in km.model["joints"]} if km is not None else {j["name"] for j in model["joints"]}
+    missing = [j for j in cfg.joints if j not in have]
     if missing:
         raise InputError(
-            f"{path}: joints {', '.join(missing)} are not in {cfg.model}; it has {', '.join(sorted(joints))}"
+            f"{path}: [study] joints {', '.join(missing)} are not in "
+            f"{km.source if km is not None else cfg.model}; it has {', '.join(sorted(have))}"
         )
-    sides = {j.rsplit("_", 1)[-1] for j in cfg.joints}
-    if len(sides) != 1 or not sides <= {"r", "l"}:
-        raise InputError(f"{path}: joints {list(cfg.joints)} must all be of one leg (_r or _l)")
-    side = sides.pop()
-    if cfg.cycle == "heel-strike":
-        from musdisc.gait.inputs import foot_contacts
-        from musdisc.io.loads import read_external_loads
-
-        loads = read_external_loads(cfg.external_loads, model)
-        ankle = next((j for j in model["joints"] if j["name"] == f"ankle_{side}"), None)
-        if ankle is None:
-            raise InputError(
-                f"{path}: {cfg.model} has no joint ankle_{side}, whose child bodies make the foot"
-            )
-        from musdisc.multibody.kinematics import subtree_bodies
-
-        foot = {model["bodies"][b]["name"] for b in subtree_bodies(model, ankle["child"])}
-        hs, offs = foot_contacts(loads, model, foot)
-        inside = [h for h in hs if cfg.t0 - 1e-9 <= h <= cfg.t1 + 1e-9]
-        if len(inside) < 2:
-            raise InputError(
-                f"{path}: the window {cfg.t0}-{cfg.t1} s holds {len(inside)} heel strike(s) of the {side} "
-                "foot; a gait "
-                f"cycle needs two (heel strikes in {cfg.external_loads.name}: "
-                f'{", ".join(f"{h:.3f}" for h in hs) or "none"} s); widen t0-t1 or set cycle = "window"'
-            )
-        cfg.cycle_s = (float(inside[0]), float(inside[1]))
-        cfg.t0, cfg.t1 = cfg.cycle_s
-        off = [o for o in offs if cfg.t0 < o < cfg.t1]
-        cfg.toe_off_s = float(off[0]) if off else None
-    else:
-        cfg.cycle_s = (cfg.t0, cfg.t1)
-    ds, _ = study_dataset(cfg, model)
-    if cfg.case == "tlem2":
-        from musdisc.multibody.limb import tlem2_model
-
-        tj = {j["name"] for j in tlem2_model(folder=cfg.tlem).model["joints"]}
-        missing = [j for j in cfg.joints if j not in tj]
-        if missing:
-            raise InputError(
-                f"{path}: joints {', '.join(missing)} are not in the TLEM 2.0 leg model; it has "
-                f"{', '.join(sorted(tj))}"
-            )
-    _check_lines(cfg, t.get("lines"), ds, path)
-    if cfg.muscles is not None:
-        names = [m.name for m in ds.muscles]
-        absent = [m for m in cfg.muscles if m not in names]
-        if absent:
-            what = "merged muscles of " + str(cfg.model) if cfg.case == "gait2392" else f"parts of {cfg.tlem}"
-            raise InputError(
-                f"{path}: muscles {', '.join(absent)} are not among the {len(names)} {what}: "
-                f"{', '.join(names)}"
-            )
-        if not cfg.muscles:
-            raise InputError(f"{path}: muscles = [] selects no muscle; leave it out to take all")
-    return cfg
 
 
-def _check_lines(cfg: StudyConfig, table, ds: Dataset, path: Path) -> None:
+def run_model(cfg: StudyConfig):
+    """The KinematicModel the levels are built on with body_match (the manifest's), else None
+    (the study model)."""
+    if not cfg.body_match:
+        return None
+    return cfg.muscles[0].link.km
+
+
+def check_lines(cfg: StudyConfig, table, path: Path) -> None:
     """[study.lines]: muscle -> one count per level; Mod1 is one line (its definition), the other
     levels at least the muscle's minimum (the smallest admissible n whose A reaches rank(A)),
     admissible for the scheme and non-decreasing."""
@@ -341,20 +341,14 @@ def _check_lines(cfg: StudyConfig, table, ds: Dataset, path: Path) -> None:
         return
     from musdisc.discretise.lines import build as build_core
 
-    if not isinstance(table, dict):
-        raise InputError(f"{path}: [study] lines must be a table: muscle = [n_Mod1, ..., n_Mod5]")
-    names = {m.name: m for m in ds.muscles}
+    names = {s.muscle.name: s.muscle for s in cfg.muscles}
     n_levels = len(cfg.levels) + 2
     out = {}
     for name, counts in table.items():
         where = f"{path}: [study.lines] {name}"
         if name not in names:
             raise InputError(f"{where}: no such muscle; the study's muscles are {', '.join(names)}")
-        if (
-            not isinstance(counts, list)
-            or len(counts) != n_levels
-            or not all(isinstance(n, int) and not isinstance(n, bool) for n in counts)
-        ):
+        if len(counts) != n_levels:
             raise InputError(
                 f"{where}: give {n_levels} whole line counts (Mod1 .. Mod{n_levels}), got {counts!r}"
             )
@@ -382,106 +376,505 @@ def _check_lines(cfg: StudyConfig, table, ds: Dataset, path: Path) -> None:
     cfg.lines = out
 
 
-def study_dataset(cfg: StudyConfig, model: dict | None = None) -> tuple[Dataset, dict[str, list[str]]]:
-    """The muscles the study discretises, as a Dataset linked to the study's kinematic model, and
-    for gait2392 the bundles of each merged muscle (tlem2: the part's elements count)."""
-    if cfg.case == "tlem2":
-        from dataclasses import replace
+def _discretise(cfg: StudyConfig, km, poses, bar) -> tuple[dict, dict]:
+    """Per muscle: convergence of the moments about the centres of the (movable) joints it spans
+    at every pose; its level counts. Returns (per_muscle facts, cores)."""
+    from musdisc.discretise.lines import build as build_core
 
-        from musdisc.io.tlem import load_tlem_dataset
+    qs = np.array([p.q for p in poses])
+    jtype = {j["name"]: j.get("type", "") for j in km.model["joints"]}
+    per_muscle, cores = {}, {}
+    for s in cfg.muscles:
+        m, link = s.muscle, s.link
+        bar.set_postfix_str(m.name)
+        core = build_core(m)
+        cores[m.name] = core
+        # a weld (TLEM's patella on the tibia, the fixed subtalar joint) is not a joint a muscle moves
+        centres = [c for c in link.joint_centres(m) if not jtype.get(c.name, "").startswith("Weld")]
+        res = core.convergence(
+            s.force_N,
+            poses=link.transforms(m, qs),
+            refs=np.array([c.point for c in centres]).reshape(-1, 3),
+            ref_bodies=[c.side for c in centres],
+            tolerance=cfg.tolerance,
+            scheme=cfg.scheme,
+            about_refs=bool(centres),
+        )
+        conv = [r["n_converged"] if r["n_converged"] is not None else r["n_large"] for r in res]
+        n5 = max(conv)
+        explicit = bool(cfg.lines) and m.name in (cfg.lines or {})
+        per_muscle[m.name] = {
+            "group": s.group.name,
+            "source": s.group.source,
+            **({"bundles": list(s.replaces)} if s.group.source == "merge" else {}),
+            **({"replaces": list(s.replaces)} if s.group.source == "manifest" and s.replaces else {}),
+            "max_isometric_force_N": float(s.force_N),
+            "n_large": res[0]["n_large"],
+            "rank": res[0]["rank"],
+            "n_converged_per_pose": dict(zip([p.name for p in poses], conv, strict=True)),
+            "not_converged": [p.name for p, r in zip(poses, res, strict=True) if r["n_converged"] is None],
+            "levels": list((cfg.lines or {})[m.name])
+            if explicit
+            else level_counts(core, 1, n5, cfg.levels, cfg.scheme),
+            "levels_from": "study file" if explicit else "convergence",
+            "joint_centres": [c.name for c in centres],
+        }
+        bar.update(1)
+    return per_muscle, cores
 
-        if cfg.tlem is None:
-            raise ParameterError(f'study {cfg.name!r}: case "tlem2" needs cfg.tlem (the TLEM 2.0 folder)')
-        ds = load_tlem_dataset(cfg.tlem, meshes=False)
-        ds = replace(ds, kinematics={"build": "tlem2", "tlem": str(cfg.tlem), "frames": "ground"})
-        groups: dict[str, list[str]] = {}
+
+def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool = True) -> list:
+    """One study muscle at one level as DiscretisedMuscle(s): one, or for a merge whose bundles
+    wrap, one per bundle holding the lines whose origins are nearest that bundle's (each with
+    the bundle as template, so its PathWraps)."""
+    from musdisc.io.osim.writer import DiscretisedMuscle
+
+    m, link = s.muscle, s.link
+    pts = core.lines(n, cfg.scheme)
+    local, body_names = link.lines_in_body_frames(m, pts)
+    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
+    shares = np.asarray(core.line_shares(n, cfg.scheme), float)
+    props: dict = {}
+    line_wraps: tuple[str, ...] = ()
+    if s.facts is not None:
+        facts = s.facts
+        # TLEM: a via on a third segment (gastrocnemius' tibial vias) goes back on that segment
+        for k, seg in enumerate(facts.via_segments):
+            j = k + 1
+            if body_names[j] != seg:
+                x = np.linalg.inv(link.x_db[seg])
+                local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
+                body_names[j] = seg
+        ratios = length / facts.element_length_m
+        props = {"pennation_angle_at_optimal": facts.pennation_rad}
+        line_wraps = facts.wraps if wraps else ()
+        base = (facts.fibre_length_m, facts.tendon_slack_length_m)
     else:
-        from musdisc.io.osim.reader import read_osim
+        ratios = length / s.template["length"]
+        base = (s.template["optimal_fiber_length"], s.template["tendon_slack_length"])
+    line_props = tuple(
+        {"optimal_fiber_length": base[0] * r, "tendon_slack_length": base[1] * r} for r in ratios
+    )
+    template = s.replaces[0] if s.replaces else None
 
-        ds, groups = merge_bundles(model if model is not None else read_osim(cfg.model), cfg.model, cfg.sides)
-    if cfg.muscles is not None:
-        from dataclasses import replace
+    def one(name: str, sel: np.ndarray, tpl: str | None) -> DiscretisedMuscle:
+        sh = shares[sel]
+        return DiscretisedMuscle(
+            name=name,
+            lines=local[sel],
+            bodies=tuple(body_names),
+            max_isometric_force=s.force_N * float(sh.sum()) / n,
+            shares=sh / sh.mean(),
+            template=tpl,
+            replaces=tuple(s.replaces),
+            properties=props,
+            wraps=line_wraps,
+            line_properties=tuple(line_props[k] for k in np.flatnonzero(sel)),
+        )
 
-        keep = set(cfg.muscles)
-        ds = replace(ds, muscles=tuple(m for m in ds.muscles if m.name in keep))
-        groups = {g: v for g, v in groups.items() if g in keep}
-    return ds, groups
+    everything = np.ones(n, bool)
+    if s.bundle_origins is None or not any(s.bundle_wraps) or not wraps:
+        return [one(m.name, everything, template)]
+    nearest = np.argmin(np.linalg.norm(pts[:, :1, :] - s.bundle_origins[None], axis=2), axis=1)
+    return [
+        one(f"{m.name}_b{b + 1}", nearest == b, s.replaces[b])
+        for b in range(len(s.replaces))
+        if np.any(nearest == b)
+    ]
 
 
-_BUNDLE = re.compile(r"^(.*?)(\d+)_([rl])$")
+@dataclass
+class _Prepared:
+    """One analysis prepared: q (p, nc) for the poses, and the body match (or None)."""
+
+    analysis: Analysis
+    q: np.ndarray
+    match: Any = None  # musdisc.gait.body_match.BodyMatch
 
 
-def merge_bundles(
-    model: dict, model_path: str | Path, sides=("r", "l")
-) -> tuple[Dataset, dict[str, list[str]]]:
-    """The model's multi-bundle muscles merged into one muscle each, as a Dataset in the model's
-    ground frame at its default pose, with the [kinematics] link to the model; and the bundles of
-    each merged muscle."""
+def _prepare(cfg: StudyConfig, model: dict, km) -> list[_Prepared]:
+    from musdisc.gait.inputs import prepare_coordinates
+    from musdisc.io.motion import read_motion
+
+    out = []
+    for a in cfg.analyses:
+        if cfg.body_match:
+            from musdisc.gait.body_match import match_gait
+
+            s = cfg.side.lower()
+            match = match_gait(
+                cfg.model,
+                a.ik,
+                a.external_loads,
+                km,
+                t0=a.t0,
+                t1=a.t1,
+                lowpass=cfg.lowpass,
+                joints=tuple(cfg.joints),
+                leg=(f"hip_{s}", f"knee_{s}", f"ankle_{s}"),
+            )
+            out.append(_Prepared(a, match.q, match))
+        else:
+            _, q, _, _ = prepare_coordinates(
+                read_motion(a.ik), model, a.t0, a.t1, cfg.lowpass, tool="analyze"
+            )
+            out.append(_Prepared(a, q))
+    return out
+
+
+def _percent(a: Analysis, times) -> np.ndarray:
+    """% of the analysed cycle at ``times``."""
+    return 100 * (np.asarray(times) - a.t0) / (a.t1 - a.t0)
+
+
+def _published(cfg: StudyConfig, model: dict, tmp: Path, base: Path):
+    """The model's own discretisation: (label, path, counts), or None. With TLEM facts: the 166
+    elements; else the base model as it is."""
+    tlem = next((s for s in cfg.muscles if s.facts is not None), None)
+    if tlem is not None:
+        from musdisc.io.osim.writer import write_discretised_osim
+        from musdisc.io.tlem import read_tlem
+        from musdisc.studies.tlem_elements import element_lines
+
+        assert tlem.tlem_folder is not None
+        tables = read_tlem(tlem.tlem_folder)
+        elements, notes = element_lines(tables, cfg.tension_Pa)
+        selected = {s.muscle.name for s in cfg.muscles}
+        dm = [e for e in elements if e.name.rsplit("_e", 1)[0] in selected]
+        counts = {m: sum(1 for e in dm if e.name.rsplit("_e", 1)[0] == m) for m in selected}
+        path = tmp / "published.osim"
+        write_discretised_osim(base, path, dm, notes=f"musdisc study {cfg.name}: published")
+        return f"published (TLEM 2.0, {len(dm)} elements)", path, counts, notes
+    if cfg.body_match:
+        return None
+    counts = {mu["name"]: 1 for mu in model["muscles"]}
+    return f"published ({cfg.model.stem}, {len(counts)} muscles)", cfg.model, counts, []
+
+
+def _level_models(cfg: StudyConfig, per_muscle: dict, cores: dict, tmp: Path, base: Path, level_names):
+    """Writes Mod1..Mod5 on ``base``: [(name, path, counts)]."""
+    from musdisc.io.osim.writer import write_discretised_osim
+
+    kept = [] if cfg.body_match else [mu for mu in _base_muscles(cfg)]
+    out = []
+    for k, name in enumerate(level_names):
+        dm, counts = [], {}
+        for s in cfg.muscles:
+            n = per_muscle[s.muscle.name]["levels"][k]
+            dm.extend(_level_muscles(cfg, s, cores[s.muscle.name], n))
+            counts[s.muscle.name] = n
+        counts.update({m: 1 for m in kept})
+        path = tmp / f"{name}.osim"
+        write_discretised_osim(base, path, dm, notes=f"musdisc study {cfg.name}: {name}")
+        out.append((name, path, counts))
+    return out
+
+
+def _base_muscles(cfg: StudyConfig) -> list[str]:
+    """The model's muscles every level keeps as they are (in no merge group, replaced by no
+    manifest muscle)."""
+    from musdisc.io.osim.reader import read_osim
+
+    taken = {r for s in cfg.muscles for r in s.replaces}
+    return [mu["name"] for mu in read_osim(cfg.model)["muscles"] if mu["name"] not in taken]
+
+
+def _run_one(cfg: StudyConfig, path: Path, prep: _Prepared, actuators, wrapping=None) -> dict:
+    """One model on one analysis: contact curves (p, J) BW, times, status, residual, reserve peak."""
+    if cfg.body_match:
+        from musdisc.gait.body_match import run_matched
+
+        # ideal force generators from zero activation (the chapter's static optimisation): the 1%
+        # minimum activation OpenSim imposes on a Thelen muscle would add 1% of F0 on every line
+        r = run_matched(path, prep.match, reserves=cfg.reserves, lower_activation=0.0, wrapping="geodesic")
+        return {
+            "times": r.times,
+            "curves": r.contact_BW,
+            "status": status_counts(r.status),
+            "max_residual_N_m": float(np.max(r.residual)),
+            "reserve_peak_N_m": float(np.abs(r.forces[:, len(r.muscle_names) :]).max())
+            if r.actuator_names
+            else 0.0,
+        }
+    from musdisc.gait.pipeline import run_gait
+
+    a = prep.analysis
+    r = run_gait(
+        path,
+        a.ik,
+        a.external_loads,
+        actuators_xml=actuators,
+        t0=a.t0,
+        t1=a.t1,
+        lowpass=cfg.lowpass,
+        joints=list(cfg.joints),
+        physiology=cfg.physiology,
+    )
+    return {
+        "times": r.times,
+        "curves": np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_N,
+        "status": status_counts(r.status),
+    }
+
+
+def _joint_peaks(joints, curves: dict, ref: np.ndarray, pct: np.ndarray) -> dict:
+    """For every curve (p, J) of ``curves``: per joint kind, its peaks paired with those of the
+    reference curves ``ref`` (two for hip and knee, one for the ankle) with the relative errors
+    (:func:`peak_errors`)."""
+    idx = {}
+    for jk, j in enumerate(joints):
+        kind = _joint_kind(j)
+        idx[jk] = (kind, find_peaks(ref[:, jk], pct, 2 if kind in ("hip", "knee") else 1))
+    return {
+        name: {kind: peak_errors(c[:, jk], ref[:, jk], i, pct) for jk, (kind, i) in idx.items()}
+        for name, c in curves.items()
+    }
+
+
+def across_trials(per_trial: list[dict]) -> dict:
+    """Per joint kind and peak: the trials' peaks combined. ``per_trial``: one ``{kind: [peak,
+    ...]}`` per trial (:func:`peak_errors` dicts). Each peak gets ``peak_BW``, ``t_percent``,
+    ``ref_t_percent`` and ``rel_error_pct`` as the means over the trials, and for ``peak_BW`` and
+    ``rel_error_pct`` their SD (ddof 1; 0 for one trial), min and max, with ``n_trials``."""
+    out: dict = {}
+    for kind in per_trial[0]:
+        peaks = []
+        for k in range(len(per_trial[0][kind])):
+            vals = {key: np.array([t[kind][k][key] for t in per_trial]) for key in per_trial[0][kind][k]}
+            p = {key: float(v.mean()) for key, v in vals.items()}
+            for key in ("peak_BW", "rel_error_pct"):
+                v = vals[key]
+                p[f"{key}_sd"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+                p[f"{key}_min"], p[f"{key}_max"] = float(v.min()), float(v.max())
+            p["n_trials"] = len(per_trial)
+            peaks.append(p)
+        out[kind] = peaks
+    return out
+
+
+def run_study(
+    cfg: StudyConfig,
+    out_dir: str | Path,
+    *,
+    progress: bool = False,
+    report: Callable[[dict, Path], object] | None = None,
+) -> dict:
+    """Runs the study (see the module docstring); writes DIR/study.json and Mod1..Mod5.osim, and
+    calls ``report(result, folder)`` (for example :func:`musdisc.report.study.write_study_report`,
+    as ``musdisc study`` does) to add the tables, figures and report.html to the same run; returns
+    study.json's content. Nothing reaches DIR unless everything, the report included, succeeds."""
+    import time
+
+    from tqdm.auto import tqdm
+
+    from musdisc.io.osim.model_writer import write_model_osim
+    from musdisc.io.osim.reader import read_osim
     from musdisc.multibody.kinematics import KinematicModel
 
-    km = KinematicModel(model, source=str(model_path))
-    x = km.body_transforms(km.default_pose)[0]
-    names = km.body_names
-    groups: dict[str, list[dict]] = {}
-    for mu in model["muscles"]:
-        m = _BUNDLE.match(mu["name"])
-        if m and m.group(3) in sides:
-            groups.setdefault(f"{m.group(1)}_{m.group(3)}", []).append(mu)
-    groups = {k: v for k, v in groups.items() if len(v) > 1}
-    muscles = []
-    for g, bundles in groups.items():
-        structure = {tuple(p["body"] for p in b["points"]) for b in bundles}
-        kinds = {p["type"] for b in bundles for p in b["points"]}
-        if len(structure) != 1 or kinds != {"fixed"}:
-            raise InputError(
-                f"{model_path}: the bundles of {g} ({', '.join(b['name'] for b in bundles)}) do not share "
-                "one path structure of fixed points; merge them by hand in a dataset manifest"
-            )
-        bodies = next(iter(structure))
-
-        def ground(b: dict, j: int) -> np.ndarray:
-            p = b["points"][j]
-            off = p.get("frame_offset")
-            loc = np.append(np.asarray(p["location"], float), 1.0)
-            if off:
-                from musdisc.multibody.frames import offset_transform
-
-                loc = offset_transform(off) @ loc
-            return (x[p["body"]] @ loc)[:3]
-
-        def area(j: int, label: str, bundles=bundles, bodies=bodies) -> Area:
-            pts = np.array([ground(b, j) for b in bundles])
-            return Area(
-                name=label,
-                points=pts,
-                body=names[bodies[j]],
-                source=f"{Path(model_path).name}: {', '.join(b['name'] for b in bundles)} point {j + 1}",
-            )
-
-        last = len(bodies) - 1
-        f0 = sum(b["max_isometric_force"] for b in bundles)
-        muscles.append(
-            Muscle(
-                name=g,
-                origins=(area(0, "origin"),),
-                insertions=(area(last, "insertion"),),
-                vias=tuple(area(j, f"via{j}") for j in range(1, last)),
-                pcsa_m2=f0 / DEFAULT_SIGMA_PA,
-                notes=f"merged from {', '.join(b['name'] for b in bundles)}; F0 = {f0:.0f} N (their sum)",
+    t_start = time.perf_counter()
+    model = read_osim(cfg.model)
+    km = run_model(cfg) or KinematicModel(model, source=str(cfg.model))
+    preps = _prepare(cfg, model, km)
+    poses = _walking_poses(km, np.concatenate([p.q for p in preps]))
+    level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
+    n_models = len(level_names) + 1
+    bar = tqdm(
+        total=len(cfg.muscles) + n_models * len(preps), desc="study", unit="step", disable=not progress
+    )
+    per_muscle, cores = _discretise(cfg, km, poses, bar)
+    t_disc = time.perf_counter() - t_start
+    out = Path(out_dir)
+    timing: dict[str, float] = {}
+    with run_output(out) as tmp:
+        actuators = cfg.actuators
+        if cfg.body_match:
+            stem = Path(str(cfg.groups[0].manifest)).stem
+            base = write_model_osim(km.model, tmp / f"{stem}.osim", notes="musdisc study base model")
+        else:
+            base = cfg.model
+            if cfg.reserves is not None:
+                actuators = write_actuators_with_reserves(
+                    cfg.actuators, model, cfg.reserves, tmp / "study_actuators.xml"
+                )
+        t = time.perf_counter()
+        written = _level_models(cfg, per_muscle, cores, tmp, base, level_names)
+        published = _published(cfg, model, tmp, base)
+        extra_notes: list[str] = []
+        if published is not None:
+            written.append(("published", published[1], published[2]))
+            extra_notes = list(published[3])
+        timing["writing_models"] = time.perf_counter() - t
+        runs: dict[str, list[dict]] = {name: [] for name, _, _ in written}
+        for name, path, _ in written:
+            t = time.perf_counter()
+            for p in preps:
+                bar.set_postfix_str(f"{name} {p.analysis.label}")
+                runs[name].append(_run_one(cfg, path, p, actuators))
+                bar.update(1)
+            timing[f"gait_{name}"] = time.perf_counter() - t
+        bar.close()
+        result = _result(cfg, written, runs, preps, poses, per_muscle, level_names, published)
+        if any(s.facts is not None for s in cfg.muscles):
+            result.update(_tlem_extra(cfg, per_muscle, cores, base, preps[0], level_names, written))
+            result["body_match"]["notes"] += extra_notes
+        result["figure_lines"] = _figure_lines(cfg, per_muscle, cores, km)
+        result["actuators"] = (
+            None
+            if actuators is None
+            else (
+                str(out / "study_actuators.xml")
+                if cfg.reserves is not None and not cfg.body_match
+                else str(actuators)
             )
         )
-    ds = Dataset(
-        name=f"{model.get('name', '')} bundles merged",
-        muscles=tuple(muscles),
-        source=str(model_path),
-        provenance=f"muscle bundles of {model_path} merged by musdisc.studies.chapter4",
-        kinematics={
-            "model": str(model_path),
-            "frames": "ground",
-            "muscles": {g: [b["name"] for b in v] for g, v in groups.items()},
+        result["timing_s"] = {
+            "discretisation": t_disc,
+            "models_and_gait_runs": time.perf_counter() - t_start - t_disc,
+            **timing,
+        }
+        write_text(tmp / "study.json", json.dumps(result, indent=1))
+        if report is not None:
+            report(result, tmp)
+    return result
+
+
+def _grid_curves(pct: np.ndarray, curves: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(grid, pct, curves[:, j]) for j in range(curves.shape[1])])
+
+
+def _result(cfg, written, runs, preps, poses, per_muscle, level_names, published) -> dict:
+    """study.json (see the README): per trial the curves and peaks; per level the peaks' mean,
+    SD and range across the trials."""
+    mod5 = level_names[-1]
+    grid = np.linspace(0.0, 100.0, 101)
+    trials, per_level = [], {name: [] for name, _, _ in written}
+    for t, p in enumerate(preps):
+        a = p.analysis
+        pct = _percent(a, runs[mod5][t]["times"])
+        curves = {name: runs[name][t]["curves"] for name, _, _ in written}
+        peaks = _joint_peaks(cfg.joints, curves, curves[mod5], pct)
+        for name in curves:
+            per_level[name].append(peaks[name])
+        trials.append(
+            {
+                "label": a.label,
+                "trial": a.trial,
+                "window_s": [a.t0, a.t1],
+                "cycle": "heel-strike" if a.heel_strike else "window",
+                "toe_off_percent": None if a.toe_off_s is None else float(_percent(a, [a.toe_off_s])[0]),
+                "percent": pct.tolist(),
+                "curves_BW": {name: np.asarray(c).tolist() for name, c in curves.items()},
+                "levels": {
+                    name: {
+                        "joints": peaks[name],
+                        "status": runs[name][t]["status"],
+                        **{
+                            k: runs[name][t][k]
+                            for k in ("max_residual_N_m", "reserve_peak_N_m")
+                            if k in runs[name][t]
+                        },
+                    }
+                    for name in curves
+                },
+            }
+        )
+    rows = []
+    for name, _, counts in written:
+        status: dict[str, int] = {}
+        for r in runs[name]:
+            for k, v in r["status"].items():
+                status[k] = status.get(k, 0) + v
+        row = {
+            "level": name if name != "published" else published[0],
+            "total_lines": int(sum(counts.values())),
+            "lines_per_muscle": counts,
+            "status": status,
+            "joints": across_trials(per_level[name]),
+            "trials": {tr["label"]: tr["levels"][name]["joints"] for tr in trials},
+        }
+        for key in ("max_residual_N_m", "reserve_peak_N_m"):
+            if key in runs[name][0]:
+                row[key] = float(max(r[key] for r in runs[name]))
+        rows.append(row)
+    mean, sd = {}, {}
+    for name, _, _ in written:
+        stack = np.array(
+            [_grid_curves(np.array(tr["percent"]), np.array(tr["curves_BW"][name]), grid) for tr in trials]
+        )
+        mean[name] = stack.mean(axis=0).tolist()
+        sd[name] = (stack.std(axis=0, ddof=1) if len(trials) > 1 else np.zeros_like(stack[0])).tolist()
+    first = trials[0]
+    return {
+        "study": cfg.name,
+        "source": cfg.source,
+        "model": str(cfg.model),
+        "scheme": cfg.scheme,
+        "tolerance": cfg.tolerance,
+        "side": cfg.side,
+        "physiology": cfg.physiology,
+        "groups": [
+            {
+                "name": g.name,
+                "source": g.source,
+                "members": list(g.members),
+                "manifest": str(g.manifest or ""),
+            }
+            for g in cfg.groups
+        ],
+        "n_trials": len(trials),
+        "window_s": first["window_s"],
+        "cycle": first["cycle"],
+        "cycle_s": first["window_s"],
+        "toe_off_percent": first["toe_off_percent"],
+        "poses": [p.name for p in poses],
+        "muscles": per_muscle,
+        "levels": rows,
+        "percent": first["percent"],
+        "curves_BW": first["curves_BW"],
+        "trials": trials,
+        "percent_grid": grid.tolist(),
+        "mean_curves_BW": mean,
+        "sd_curves_BW": sd,
+        "joints": list(cfg.joints),
+        "reserves_N_m": cfg.reserves,
+        "thesis": {"Mod1_lines": 68, "Mod5_lines": 344, "max_error_hip_knee_pct": 14, "ankle_error_pct": 1},
+        "orthoload_hip_pct_BW": _orthoload(),
+    }
+
+
+def _tlem_extra(cfg, per_muscle, cores, base, prep, level_names, written) -> dict:
+    """The body match's scales, TLEM's hip-flexor moment arms, and Mod1 and Mod5 run straight on
+    the first trial (study.json ``without_wrapping``)."""
+    from musdisc.io.osim.writer import write_discretised_osim
+
+    match = prep.match
+    paths = {name: path for name, path, _ in written}
+    out = {
+        "body_match": {
+            **match.scale,
+            "volunteer_mass_kg": match.volunteer_mass_kg,
+            "cadaver_body_mass_kg": match.body_mass_kg,
+            "notes": list(match.notes),
         },
-    )
-    return ds, {g: [b["name"] for b in v] for g, v in groups.items()}
+        "hip_flexor_moment_arms_mm": _hip_flexor_arms(paths[level_names[0]]),
+        "tension_N_per_mm2": cfg.tension_Pa / 1e6,
+    }
+    nw, curves = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, k in ((level_names[0], 0), (level_names[-1], len(level_names) - 1)):
+            dm = []
+            for s in cfg.muscles:
+                n = per_muscle[s.muscle.name]["levels"][k]
+                dm.extend(_level_muscles(cfg, s, cores[s.muscle.name], n, wraps=False))
+            path = Path(tmp) / f"{name}.osim"
+            write_discretised_osim(base, path, dm, notes="no wrapping")
+            curves[name] = _run_one(cfg, path, prep, None)["curves"]
+            if k == 0:
+                nw["hip_flexor_moment_arms_mm"] = _hip_flexor_arms(path)
+    pct = _percent(prep.analysis, prep.match.times)
+    nw.update(_joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct))
+    out["without_wrapping"] = nw
+    return out
 
 
 def level_counts(core, n1: int, n5: int, fractions, scheme: str) -> list[int]:
@@ -555,155 +948,13 @@ def _walking_poses(km, q: np.ndarray) -> list:
     return poses
 
 
-def _discretise(cfg: StudyConfig, ds: Dataset, link, poses, bar, groups: dict) -> tuple[dict, dict]:
-    """Per muscle: convergence of the moments about the centres of the (movable) joints it spans
-    at every pose; its level counts. Returns (per_muscle facts, cores)."""
-    from musdisc.discretise.lines import build as build_core
-
-    qs = np.array([p.q for p in poses])
-    jtype = {j["name"]: j.get("type", "") for j in link.km.model["joints"]}
-    per_muscle, cores = {}, {}
-    for m in ds.muscles:
-        bar.set_postfix_str(m.name)
-        core = build_core(m)
-        cores[m.name] = core
-        # a weld (TLEM's patella on the tibia, the fixed subtalar joint) is not a joint a muscle moves
-        centres = [c for c in link.joint_centres(m) if not jtype.get(c.name, "").startswith("Weld")]
-        force = m.pcsa * cfg.tension_Pa if cfg.case == "tlem2" else m.max_force_N
-        res = core.convergence(
-            force,
-            poses=link.transforms(m, qs),
-            refs=np.array([c.point for c in centres]).reshape(-1, 3),
-            ref_bodies=[c.side for c in centres],
-            tolerance=cfg.tolerance,
-            scheme=cfg.scheme,
-            about_refs=bool(centres),
-        )
-        conv = [r["n_converged"] if r["n_converged"] is not None else r["n_large"] for r in res]
-        n5 = max(conv)
-        per_muscle[m.name] = {
-            **({"bundles": groups[m.name]} if m.name in groups else {}),
-            "max_isometric_force_N": float(force),
-            "n_large": res[0]["n_large"],
-            "rank": res[0]["rank"],
-            "n_converged_per_pose": dict(zip([p.name for p in poses], conv, strict=True)),
-            "not_converged": [p.name for p, r in zip(poses, res, strict=True) if r["n_converged"] is None],
-            "levels": list(cfg.lines[m.name])
-            if cfg.lines and m.name in cfg.lines
-            else level_counts(core, 1, n5, cfg.levels, cfg.scheme),
-            "levels_from": "study file" if cfg.lines and m.name in cfg.lines else "convergence",
-            "joint_centres": [c.name for c in centres],
-        }
-        bar.update(1)
-    return per_muscle, cores
-
-
-def run_study(
-    cfg: StudyConfig,
-    out_dir: str | Path,
-    *,
-    progress: bool = False,
-    report: Callable[[dict, Path], object] | None = None,
-) -> dict:
-    """Runs the study (see the module docstring); writes DIR/study.json and Mod1..Mod5.osim, and
-    calls ``report(result, folder)`` (for example :func:`musdisc.report.study.write_study_report`,
-    as ``musdisc study`` does) to add the tables, figures and report.html to the same run; returns
-    study.json's content. Nothing reaches DIR unless everything, the report included, succeeds."""
-    import time
-
-    from tqdm.auto import tqdm
-
-    from musdisc.io.osim.reader import read_osim
-    from musdisc.multibody.rom import link_dataset
-
-    t_start = time.perf_counter()
-    model = read_osim(cfg.model)
-    ds, groups = study_dataset(cfg, model)
-    link = link_dataset(ds)
-    if link is None:  # study_dataset links every dataset it returns
-        raise InputError(f"study {cfg.name!r}: the study's dataset has no kinematic model")
-    km = link.km
-    n_models = len(cfg.levels) + 3
-    if cfg.case == "tlem2":
-        from musdisc.gait.body_match import match_gait
-
-        match = match_gait(
-            cfg.model,
-            cfg.ik,
-            cfg.external_loads,
-            km,
-            t0=cfg.t0,
-            t1=cfg.t1,
-            lowpass=cfg.lowpass,
-            joints=tuple(cfg.joints),
-        )
-        q = match.q
-    else:
-        from musdisc.gait.inputs import prepare_coordinates
-        from musdisc.io.motion import read_motion
-
-        match = None
-        _, q, _, _ = prepare_coordinates(
-            read_motion(cfg.ik), model, cfg.t0, cfg.t1, cfg.lowpass, tool="analyze"
-        )
-    poses = _walking_poses(km, q)
-    bar = tqdm(total=len(ds.muscles) + n_models, desc="study", unit="step", disable=not progress)
-    per_muscle, cores = _discretise(cfg, ds, link, poses, bar, groups)
-    t_disc = time.perf_counter() - t_start
-    out = Path(out_dir)
-    actuators = cfg.actuators
-    # everything is made in a temporary folder beside DIR and swapped in at the end: a failure
-    # leaves DIR as it was (musdisc.io.run_output)
-    with run_output(out) as tmp_models, _restored_on_error(cfg, actuators):
-        if cfg.case == "tlem2":
-            rows, curves, models, pct, extra = _tlem_levels(
-                cfg, tmp_models, ds, link, cores, per_muscle, match, bar
-            )
-        else:
-            if cfg.reserves is not None:
-                cfg.actuators = write_actuators_with_reserves(
-                    cfg.actuators, model, cfg.reserves, tmp_models / "study_actuators.xml"
-                )
-            rows, curves, models, pct, extra = _gait2392_levels(
-                cfg, tmp_models, model, ds, groups, link, cores, per_muscle, bar
-            )
-        bar.close()
-        result = _result(cfg, rows, curves, models, pct, poses, per_muscle)
-        result.update(extra)
-        result["figure_lines"] = _figure_lines(cfg, per_muscle, cores, link)
-        if cfg.case == "gait2392" and cfg.reserves is not None:
-            result["actuators"] = str(out / "study_actuators.xml")
-        result["timing_s"] = {
-            "discretisation": t_disc,
-            "models_and_gait_runs": time.perf_counter() - t_start - t_disc,
-            **result.pop("timing_parts_s", {}),
-        }
-        write_text(tmp_models / "study.json", json.dumps(result, indent=1))
-        if report is not None:
-            report(result, tmp_models)
-    if result["actuators"] is not None and cfg.case == "gait2392" and cfg.reserves is not None:
-        cfg.actuators = out / "study_actuators.xml"
-    return result
-
-
-@contextlib.contextmanager
-def _restored_on_error(cfg, actuators):
-    """A failed run leaves ``cfg.actuators`` as it was (not the deleted temporary file)."""
-    try:
-        yield
-    except BaseException:
-        cfg.actuators = actuators
-        raise
-
-
-def _figure_lines(cfg, per_muscle, cores, link, count: int = 6) -> dict:
+def _figure_lines(cfg, per_muscle, cores, km, count: int = 6) -> dict:
     """For the report's 3-D figure: the Mod1 and Mod5 lines ((n, L, 3) m, reference pose, the
     study's dataset frame) of the ``count`` muscles with the most Mod5 lines, and the centres of
     the study's joints in that frame."""
     major = sorted(
         per_muscle, key=lambda m: (-per_muscle[m]["levels"][-1], -per_muscle[m]["max_isometric_force_N"])
     )[:count]
-    km = link.km
     sel = [k for k, j in enumerate(km.model["joints"]) if j["name"] in cfg.joints]
     origins = km.joint_origins(km.default_pose, sel)[0]
     centres = {km.model["joints"][k]["name"]: o.tolist() for k, o in zip(sel, origins, strict=True)}
@@ -719,242 +970,9 @@ def _figure_lines(cfg, per_muscle, cores, link, count: int = 6) -> dict:
     }
 
 
-def _level_muscle(cfg, m, core, n, link, facts=None, template=None, bundles=()):
-    """One muscle of one level as a DiscretisedMuscle."""
-    from musdisc.io.osim.writer import DiscretisedMuscle
-
-    pts = core.lines(n, cfg.scheme)
-    local, body_names = link.lines_in_body_frames(m, pts)
-    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
-    if facts is not None:
-        # TLEM: a via on a third segment (gastrocnemius' tibial vias) goes back on that segment
-        for k, seg in enumerate(facts.via_segments):
-            j = k + 1
-            if body_names[j] != seg:
-                x = np.linalg.inv(link.x_db[seg])
-                local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
-                body_names[j] = seg
-        ratios = length / facts.element_length_m
-        props = {"pennation_angle_at_optimal": facts.pennation_rad}
-        wraps = facts.wraps
-        base = (facts.fibre_length_m, facts.tendon_slack_length_m)
-        force = m.pcsa * cfg.tension_Pa
-    else:
-        if template is None:
-            raise ParameterError(f"muscle {m.name!r}: a level muscle needs TLEM facts or a template muscle")
-        ratios = length / template["length"]
-        props = {}
-        wraps = ()
-        base = (template["optimal_fiber_length"], template["tendon_slack_length"])
-        force = m.max_force_N
-    return DiscretisedMuscle(
-        name=m.name,
-        lines=local,
-        bodies=tuple(body_names),
-        max_isometric_force=force,
-        shares=np.asarray(core.line_shares(n, cfg.scheme)),
-        template=bundles[0] if bundles else None,
-        replaces=tuple(bundles),
-        properties=props,
-        wraps=wraps,
-        # every line keeps the template's fibre-to-tendon proportions: its optimal fibre and
-        # tendon slack lengths scale with its length over the template's
-        line_properties=tuple(
-            {"optimal_fiber_length": base[0] * r, "tendon_slack_length": base[1] * r} for r in ratios
-        ),
-    )
-
-
-def _gait2392_levels(cfg, tmp_models, model, ds, bundles, link, cores, per_muscle, bar):
-    from musdisc.gait.pipeline import run_gait
-    from musdisc.io.osim.writer import write_discretised_osim
-
-    level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
-    merged = {b for v in bundles.values() for b in v}
-    single = [mu["name"] for mu in model["muscles"] if mu["name"] not in merged]
-    lengths, _ = link.km.lengths_and_moment_arms(link.km.default_pose)
-    template_props = {
-        mu["name"]: {
-            "length": float(lengths[0, k]),
-            "optimal_fiber_length": mu["optimal_fiber_length"],
-            "tendon_slack_length": mu["tendon_slack_length"],
-        }
-        for k, mu in enumerate(model["muscles"])
-    }
-    rows, curves = [], {}
-    models = [(name, k) for k, name in enumerate(level_names)] + [("published", None)]
-    pct = None
-    for name, k in models:
-        bar.set_postfix_str(name)
-        counts = {}
-        if k is None:
-            path = cfg.model
-            counts = {mu["name"]: 1 for mu in model["muscles"]}
-        else:
-            dm = []
-            for m in ds.muscles:
-                n = per_muscle[m.name]["levels"][k]
-                tpl = template_props[bundles[m.name][0]]
-                dm.append(
-                    _level_muscle(cfg, m, cores[m.name], n, link, template=tpl, bundles=bundles[m.name])
-                )
-                counts[m.name] = n
-            counts.update({s: 1 for s in single})
-            path = tmp_models / f"{name}.osim"
-            write_discretised_osim(cfg.model, path, dm, notes=f"musdisc study {cfg.name}: {name}")
-        r = run_gait(
-            path,
-            cfg.ik,
-            cfg.external_loads,
-            actuators_xml=cfg.actuators,
-            t0=cfg.t0,
-            t1=cfg.t1,
-            lowpass=cfg.lowpass,
-            joints=list(cfg.joints),
-        )
-        pct = _percent(cfg, r.times)
-        curves[name] = np.linalg.norm(r.reactions[:, :, :3], axis=2) / r.body_weight_N
-        rows.append(
-            {
-                "level": name if k is not None else "published (gait2392, 43 per leg)",
-                "total_lines": int(sum(counts.values())),
-                "lines_per_muscle": counts,
-                "status": status_counts(r.status),
-            }
-        )
-        bar.update(1)
-    assert pct is not None  # models is never empty (the published row)
-    return rows, curves, models, pct, {}
-
-
-def _tlem_levels(cfg, tmp_models, ds, link, cores, per_muscle, match, bar):
-    """TLEM 2.0: every level written on the landmark-built leg (DIR/tlem2_leg.osim) and run with
-    the body-matched trial (:mod:`musdisc.gait.body_match`); the published row is the 166 elements."""
-    import time
-
-    from musdisc.gait.body_match import run_matched
-    from musdisc.io.osim.model_writer import write_model_osim
-    from musdisc.io.osim.writer import write_discretised_osim
-    from musdisc.io.tlem import read_tlem
-    from musdisc.studies.tlem_elements import element_lines, part_facts
-
-    tables = read_tlem(cfg.tlem)
-    facts = part_facts(tables)
-    base = write_model_osim(link.km.model, tmp_models / "tlem2_leg.osim", notes="musdisc study base model")
-    level_names = [f"Mod{k + 1}" for k in range(len(cfg.levels) + 2)]
-    models = [(name, k) for k, name in enumerate(level_names)] + [("published", None)]
-    rows, curves, gait_s = [], {}, {}
-    elements, element_notes = element_lines(tables, cfg.tension_Pa)
-    selected = {m.name for m in ds.muscles}
-    flexor_arms = None
-    for name, k in models:
-        bar.set_postfix_str(name)
-        if k is None:
-            dm = [e for e in elements if e.name.rsplit("_e", 1)[0] in selected]
-            counts = {m: sum(1 for e in dm if e.name.rsplit("_e", 1)[0] == m) for m in per_muscle}
-        else:
-            dm, counts = [], {}
-            for m in ds.muscles:
-                n = per_muscle[m.name]["levels"][k]
-                dm.append(_level_muscle(cfg, m, cores[m.name], n, link, facts=facts[m.name]))
-                counts[m.name] = n
-        path = tmp_models / f"{name}.osim"
-        write_discretised_osim(base, path, dm, notes=f"musdisc study {cfg.name}: {name}")
-        if k == 0:
-            flexor_arms = _hip_flexor_arms(path)
-        t = time.perf_counter()
-        # ideal force generators from zero activation (the chapter's static optimisation): the
-        # 1% minimum activation OpenSim imposes on a Thelen muscle would add 1% of PCSA x 1 N/mm^2
-        # on every line (about 1.5 body weights of TLEM's 68 kN in all)
-        r = run_matched(path, match, reserves=cfg.reserves, lower_activation=0.0, wrapping="geodesic")
-        gait_s[name] = time.perf_counter() - t
-        curves[name] = r.contact_BW
-        rows.append(
-            {
-                "level": name if k is not None else f"published (TLEM 2.0, {len(dm)} elements)",
-                "total_lines": int(sum(counts.values())),
-                "lines_per_muscle": counts,
-                "status": status_counts(r.status),
-                "max_residual_N_m": float(np.max(r.residual)),
-                "reserve_peak_N_m": float(np.abs(r.forces[:, len(r.muscle_names) :]).max())
-                if r.actuator_names
-                else 0.0,
-            }
-        )
-        bar.update(1)
-    assert flexor_arms is not None  # models starts with Mod1 (k == 0)
-    pct = _percent(cfg, match.times)
-    no_wrap = _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, level_names)
-    extra = {
-        "body_match": {
-            **match.scale,
-            "volunteer_mass_kg": match.volunteer_mass_kg,
-            "cadaver_body_mass_kg": match.body_mass_kg,
-            "notes": match.notes + element_notes,
-        },
-        "timing_parts_s": {f"gait_{k}": v for k, v in gait_s.items()},
-        "hip_flexor_moment_arms_mm": flexor_arms,
-        "without_wrapping": no_wrap,
-        "tension_N_per_mm2": cfg.tension_Pa / 1e6,
-    }
-    return rows, curves, models, pct, extra
-
-
-def _without_wraps(cfg, ds, link, cores, per_muscle, facts, base, match, pct, level_names) -> dict:
-    """Mod1 and Mod5 run again with straight lines (no Table A5 cylinders): their peaks, Mod1's
-    errors against that Mod5, and the Mod1 lines' hip-flexion moment arms, for the report to say
-    what the wrapping does."""
-    from dataclasses import replace
-
-    from musdisc.gait.body_match import run_matched
-    from musdisc.io.osim.writer import write_discretised_osim
-
-    out, curves = {}, {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, k in ((level_names[0], 0), (level_names[-1], len(level_names) - 1)):
-            dm = [
-                replace(
-                    _level_muscle(
-                        cfg, m, cores[m.name], per_muscle[m.name]["levels"][k], link, facts=facts[m.name]
-                    ),
-                    wraps=(),
-                )
-                for m in ds.muscles
-            ]
-            path = Path(tmp) / f"{name}.osim"
-            write_discretised_osim(base, path, dm, notes="no wrapping")
-            curves[name] = run_matched(
-                path, match, reserves=cfg.reserves, lower_activation=0.0, wrapping="geodesic"
-            ).contact_BW
-            if k == 0:
-                out["hip_flexor_moment_arms_mm"] = _hip_flexor_arms(path)
-    out.update(_joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct))
-    return out
-
-
 def _joint_kind(joint: str) -> str | None:
     """The kind of a joint named hip..., knee... or ankle... (hip_r ...): "hip", "knee", "ankle" or None."""
     return next((k for k in ("hip", "knee", "ankle") if joint.startswith(k)), None)
-
-
-def _joint_peaks(joints, curves: dict, ref: np.ndarray, pct: np.ndarray) -> dict:
-    """For every curve (p, J) of ``curves``: per joint kind, its peaks paired with those of the
-    reference curves ``ref`` (two for hip and knee, one for the ankle) with the relative errors
-    (:func:`peak_errors`)."""
-    idx = {}
-    for jk, j in enumerate(joints):
-        kind = _joint_kind(j)
-        idx[jk] = (kind, find_peaks(ref[:, jk], pct, 2 if kind in ("hip", "knee") else 1))
-    return {
-        name: {kind: peak_errors(c[:, jk], ref[:, jk], i, pct) for jk, (kind, i) in idx.items()}
-        for name, c in curves.items()
-    }
-
-
-def _percent(cfg, times) -> np.ndarray:
-    """% of the gait cycle (cfg.cycle_s) at ``times``."""
-    a, b = cfg.cycle_s if cfg.cycle_s is not None else (times[0], times[-1])
-    return 100 * (np.asarray(times) - a) / (b - a)
 
 
 def _hip_flexor_arms(path: Path) -> dict:
@@ -972,36 +990,6 @@ def _hip_flexor_arms(path: Path) -> dict:
         n: [float(1e3 * arms[0, k, c]), float(1e3 * arms[1, k, c])]
         for k, n in enumerate(km.muscle_names)
         if n.startswith(("iliacus", "psoas", "rectus_femoris"))
-    }
-
-
-def _result(cfg, rows, curves, models, pct, poses, per_muscle) -> dict:
-    """study.json: the peaks of Mod5 (first and second for hip and knee), every level's own local
-    maximum near each, and the relative errors against Mod5."""
-    level_names = [n for n, k in models if k is not None]
-    peaks = _joint_peaks(cfg.joints, curves, curves[level_names[-1]], pct)
-    for row, (name, _) in zip(rows, models, strict=True):
-        row["joints"] = peaks[name]
-    return {
-        "study": cfg.name,
-        "case": cfg.case,
-        "source": cfg.source,
-        "scheme": cfg.scheme,
-        "tolerance": cfg.tolerance,
-        "window_s": [cfg.t0, cfg.t1],
-        "cycle": cfg.cycle,
-        "cycle_s": list(cfg.cycle_s) if cfg.cycle_s is not None else None,
-        "toe_off_percent": None if cfg.toe_off_s is None else float(_percent(cfg, [cfg.toe_off_s])[0]),
-        "poses": [p.name for p in poses],
-        "muscles": per_muscle,
-        "levels": rows,
-        "percent": np.asarray(pct).tolist(),
-        "curves_BW": {name: np.asarray(curves[name]).tolist() for name, _ in models},
-        "joints": list(cfg.joints),
-        "actuators": None if cfg.actuators is None else str(cfg.actuators),
-        "reserves_N_m": cfg.reserves,
-        "thesis": {"Mod1_lines": 68, "Mod5_lines": 344, "max_error_hip_knee_pct": 14, "ankle_error_pct": 1},
-        "orthoload_hip_pct_BW": _orthoload(),
     }
 
 
