@@ -13,7 +13,10 @@ Options: ``--corpus DIR`` keeps the corpus between runs (default: a temporary fo
 ``--check-seeds`` reads each seed once and prints what it gives; other arguments go to libFuzzer
 (e.g. a crash file to replay it, ``-minimize_crash=1 -runs=20000 crash-file`` to minimise it).
 Without ``--workdir`` the run happens in a child process whose scratch folder is removed after it
-(libFuzzer ends the process without Python's clean-up).
+(libFuzzer ends the process without Python's clean-up). The scratch folder is in ``/dev/shm`` when
+there is one (``$FUZZ_SCRATCH`` overrides): every input is written to a file there before it is read,
+and rewriting a file on a disk file system costs milliseconds (ext4 flushes a truncated file),
+more than most readers take.
 """
 
 from __future__ import annotations
@@ -138,12 +141,19 @@ def _fuzz(args: argparse.Namespace, extra: list[str]) -> None:
     atheris.Fuzz()  # exits the process: 0 when the runs or the time are used up, non-zero on a crash
 
 
+def _scratch_root() -> str | None:
+    """Where the scratch folder goes: $FUZZ_SCRATCH, else /dev/shm (memory) if writable, else the
+    default temporary folder."""
+    root = os.environ.get("FUZZ_SCRATCH") or "/dev/shm"
+    return root if os.path.isdir(root) and os.access(root, os.W_OK) else None
+
+
 def main(argv: list[str]) -> int:
     args, extra = _parse(argv)
     if args.workdir is not None:
         _fuzz(args, extra)
         return 0
-    tmp = tempfile.mkdtemp(prefix=f"musdisc-fuzz-{args.target}-")
+    tmp = tempfile.mkdtemp(prefix=f"musdisc-fuzz-{args.target}-", dir=_scratch_root())
     try:
         cmd = [sys.executable, str(Path(__file__).resolve()), *argv, "--workdir", tmp]
         return subprocess.run(cmd, env=os.environ.copy()).returncode

@@ -70,7 +70,16 @@ def trim_osim(src: Path, keep: int = 3) -> bytes:
     for objects in tree.getroot().iterfind(".//ForceSet/objects"):
         for child in list(objects)[keep:]:
             objects.remove(child)
+    _strip_blank_text(tree.getroot())
     return b'<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(tree.getroot())
+
+
+def _strip_blank_text(root: ET.Element) -> None:
+    """Drop the indentation (whitespace-only text and tails): the readers ignore it, and it is a
+    third of a model's bytes, which every execution parses and libFuzzer mutates in vain."""
+    for e in root.iter():
+        e.tail = None if e.tail is None or not e.tail.strip() else e.tail
+        e.text = None if e.text is None or not e.text.strip() else e.text
 
 
 def trim_nms(src: Path, landmarks: int = 5) -> bytes:
@@ -86,9 +95,7 @@ def trim_nms(src: Path, landmarks: int = 5) -> bytes:
     for attributes in tree.getroot().iter("Attributes"):  # the editing history: most of the file
         for item in [i for i in attributes if i.get("Type") == "albaAttributeTraceability"]:
             attributes.remove(item)
-    for e in tree.getroot().iter():
-        e.tail = None if e.tail is None or not e.tail.strip() else e.tail
-        e.text = None if e.text is None or not e.text.strip() else e.text
+    _strip_blank_text(tree.getroot())
     return b'<?xml version="1.0" encoding="UTF-8" standalone="yes" ?>' + ET.tostring(tree.getroot())
 
 
@@ -367,10 +374,20 @@ def _loads_seeds() -> dict[str, bytes]:
     return out
 
 
+#: low-pass cut-offs of the loads target, Hz: one input in eight is read with one of these, the others
+#: unfiltered. The filter's input is the data file, which the fuzzed xml only chooses among the few
+#: in the work folder; filtering it at every execution cost 70 % of the time and found nothing new.
+LOADS_LOWPASS_HZ = (6.0, 1.0, 15.0, 50.0)
+
+
 def _read_loads(path: Path) -> object:
+    import zlib
+
     from musdisc.io.loads import read_external_loads
 
-    return read_external_loads(path, LOADS._state["model"], lowpass_Hz=6.0)
+    h = zlib.crc32(path.read_bytes())  # from the input, so that libFuzzer reaches each choice
+    lowpass = LOADS_LOWPASS_HZ[(h >> 3) & 3] if h & 7 == 0 else None
+    return read_external_loads(path, LOADS._state["model"], lowpass_Hz=lowpass)
 
 
 LOADS = Target("loads", ".xml", _loads_seeds, _read_loads, _loads_setup)
