@@ -894,3 +894,26 @@ CASES.update(STUDY_CASES)
 @pytest.mark.parametrize("name", sorted(STUDY_CASES))
 def test_bad_generic_study(name, tmp_path, capsys, monkeypatch):
     test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+# -- a huge count in a manifest: a mesh patch's samples (the issue's ``samples = 2e9``) -------------
+HUGE_CASES: dict[str, Case] = {
+    f"manifest: mesh_patch samples = {n}": Case(
+        CONV,
+        ("muscle 'disc_to_point'", expect),
+        {"bone.vtk": BOX_VTK},
+        manifest=(
+            (
+                'csv = "disc_to_point_origin.csv"',
+                f'mesh_patch = {{ mesh = "bone.vtk", faces = [0, 1], samples = {n} }}',
+            ),
+        ),
+    )
+    for n, expect in (("2000000000", "more than 1000000 points"), ("2e9", "samples must be an integer"))
+}
+CASES.update(HUGE_CASES)
+
+
+@pytest.mark.parametrize("name", sorted(HUGE_CASES))
+def test_huge_manifest_count(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)

@@ -115,7 +115,7 @@ Sub-area tables (``[[muscles.origin]]``, ``[[muscles.insertion]]``, ``[[muscles.
       agree with the declared units);
     * ``points = [[x, y, z], ...]``: inline coordinates;
     * ``mesh_patch = { mesh = "file" or "nms:<surface>", faces = [ids] or "faces.csv",
-      samples = 400, seed = 0 }``: ``samples`` points spread uniformly (area-weighted,
+      samples = 400, seed = 0 }``: ``samples`` points (at most 10^6) spread uniformly (area-weighted,
       stratified, deterministic for a given ``seed``) on the listed faces (0-based indices); or
       instead of ``faces``, ``within_mm = 5, around = [[x, y, z], ...]``: the faces whose
       centroid lies within that distance of any of the given points.
@@ -224,6 +224,8 @@ MUSCLE_KEYS = (
 AREA_SOURCES = ("nms_cloud", "csv", "points", "mesh_patch")
 AREA_KEYS = ("name", "body", *AREA_SOURCES, "units", "shape", "ordered")
 PATCH_KEYS = ("mesh", "faces", "within_mm", "around", "samples", "seed")
+#: points a mesh_patch may sample at most (about 100 bytes each through sampling and the fit)
+MAX_PATCH_SAMPLES = 1_000_000
 VOLUME_MESH_KEYS = ("mesh", "units")
 #: classification overrides: manifest key -> (Muscle.classify key, factor to SI)
 CLASSIFY_KEYS = {
@@ -733,6 +735,11 @@ class _Loader:
         for key, val, lo in (("samples", samples, 1), ("seed", seed, 0)):
             if not isinstance(val, int) or isinstance(val, bool) or val < lo:
                 raise InputError(f"{key} must be an integer >= {lo}, not {val!r}")
+        if samples > MAX_PATCH_SAMPLES:  # each is a point of the cloud: refused before allocating
+            raise InputError(
+                f"samples = {samples} is more than {MAX_PATCH_SAMPLES} points ({samples * 100 / 1e9:.3g} GB "
+                "to sample them); an attachment needs a few hundred (the default is 400)"
+            )
         pts = sample_surface(mesh, ids, samples, seed)
         return pts, f"{mesh.source}: {samples} samples on {how}"
 
