@@ -608,3 +608,154 @@ def test_many_trials_keep_per_trial_peaks_and_their_spread(tmp_path):
     assert mean[:, 0] == pytest.approx(np.mean(per, axis=0))
     html = (out / "report.html").read_text()
     assert "walk1 window" in html and "Mean over the 2 trial cycles" in html and "trial_curves.png" in html
+
+
+GC5_EXAMPLE = ROOT / "examples" / "gc5_walking.toml"
+
+
+@pytest.fixture(scope="module")
+def gc5_study(tmp_path_factory):
+    if not (shared_data_dir() / "gc5" / "GC5.osim").is_file():
+        pytest.skip("GC5 data not found (set MUSDISC_SHARED_DATA)")
+    out = tmp_path_factory.mktemp("gc5_study")
+    import warnings
+
+    with (
+        warnings.catch_warnings()
+    ):  # the shipped files' datafile and patella warnings (tests/gait/test_gc5.py)
+        warnings.simplefilter("ignore")
+        assert main(["study", str(GC5_EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "study.json").read_text())
+
+
+def test_gc5_study_per_trial_and_spread_at_the_left_leg(gc5_study):
+    from musdisc.io.osim.reader import read_osim
+
+    out, res = gc5_study
+    assert res["joints"] == ["hip_l", "walker_knee_l", "ankle_l"] and res["side"] == "L"
+    assert [t["label"] for t in res["trials"]] == ["ss1", "ss3"] and res["physiology"] is False
+    assert set(res["muscles"]) == {"glmax_l", "glmed_l", "glmin_l", "addmag_l"}
+    assert res["muscles"]["addmag_l"]["bundles"] == [
+        "addmagDist_l",
+        "addmagIsch_l",
+        "addmagMid_l",
+        "addmagProx_l",
+    ]
+    for row in res["levels"]:
+        assert row["status"] == {"solved": sum(len(t["percent"]) for t in res["trials"])}
+        assert set(row["joints"]) == {"hip", "knee", "ankle"} and set(row["trials"]) == {"ss1", "ss3"}
+        for kind, peaks in row["joints"].items():
+            for k, p in enumerate(peaks):
+                v = [row["trials"][t][kind][k]["peak_BW"] for t in ("ss1", "ss3")]
+                assert p["peak_BW"] == pytest.approx(np.mean(v)) and p["peak_BW_sd"] == pytest.approx(
+                    np.std(v, ddof=1)
+                )
+                assert 1.0 < p["peak_BW"] < 8.0, (row["level"], kind)
+    # the merged lines keep their nearest bundle's wrap cylinder; the bundles are gone; F0 is kept
+    base = read_osim(shared_data_dir() / "gc5" / "GC5.osim")
+    f0 = {m["name"]: m["max_isometric_force"] for m in base["muscles"]}
+    mod5 = read_osim(out / "Mod5.osim")
+    for g, v in res["muscles"].items():
+        lines = [m for m in mod5["muscles"] if m["name"].startswith(g + "_")]
+        assert len(lines) == v["levels"][-1], g
+        assert sum(m["max_isometric_force"] for m in lines) == pytest.approx(sum(f0[b] for b in v["bundles"]))
+        assert not any(m["name"] in v["bundles"] for m in mod5["muscles"])
+        for m in lines:
+            b = int(m["name"][len(g) + 2 :].split("_")[0]) - 1 if m["name"][len(g) + 1] == "b" else None
+            want = {
+                w["name"]
+                for w in next(x for x in base["muscles"] if x["name"] == v["bundles"][b or 0]).get("wraps")
+                or []
+            }
+            assert {w["name"] for w in m.get("wraps") or []} == want, m["name"]
+    html = (out / "report.html").read_text()
+    assert "ss3" in html and "physiology off" in html and "trial_curves.png" in html
+
+
+def test_gc5_has_no_full_left_cycle(tmp_path, capsys):
+    if not (shared_data_dir() / "gc5" / "GC5.osim").is_file():
+        pytest.skip("GC5 data not found (set MUSDISC_SHARED_DATA)")
+    import warnings
+
+    p = _edited(tmp_path, GC5_EXAMPLE, "window = [0.0, 1.09]", 'cycles = "L"')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["study", str(p), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "[[trial]] 1 ('ss1') cycles = 'L'" in err and "heel strikes of side L (GRF1): none" in err, err
+
+
+def _manifest_of_merged(tmp_path, name: str, bundles: list[str], x: np.ndarray | None = None) -> Path:
+    """A dataset manifest whose one muscle is the merge of ``bundles`` of gait2392 (its points in
+    ground at the default pose, moved by the rigid transform ``x`` if given), PCSA = F0 / 1 MPa."""
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.studies.chapter4 import merge_muscles
+
+    osim = shared_data_dir() / "gait2392" / "subject01_simbody.osim"
+    model = read_osim(osim)
+    km = KinematicModel(model, source=str(osim))
+    xg = km.body_transforms(km.default_pose)[0]
+    m = merge_muscles(model, osim, name, [mu for mu in model["muscles"] if mu["name"] in bundles], xg, "t")
+    x = np.eye(4) if x is None else x
+
+    def pts(a) -> str:
+        moved = a.points @ x[:3, :3].T + x[:3, 3]
+        return "[" + ", ".join("[" + ", ".join(repr(float(c)) for c in p) + "]" for p in moved) + "]"
+
+    f0 = sum(mu["max_isometric_force"] for mu in model["muscles"] if mu["name"] in bundles)
+    text = f'[dataset]\nunits = "m"\n\n[[muscles]]\nname = "{name}"\npcsa_m2 = {f0 / 1e6!r}\n'
+    for side, areas in (("origin", m.origins), ("insertion", m.insertions), ("via", m.vias)):
+        for a in areas:
+            text += f'  [[muscles.{side}]]\n  body = "{a.body}"\n  points = {pts(a)}\n'
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def test_a_manifest_mapped_onto_the_model_equals_the_merge(tmp_path):
+    """glut_med_r from a manifest holding the merged bundles' points (in a frame rotated and moved
+    against the model's ground, the transform given per body), F0 the bundles' sum: the same
+    line counts, models and peaks as the merge group."""
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    from scipy.spatial.transform import Rotation
+
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.multibody.kinematics import KinematicModel
+
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_euler("xyz", [20, -35, 50], degrees=True).as_matrix()
+    t[:3, 3] = [0.3, -1.2, 0.05]
+    bundles = ["glut_med1_r", "glut_med2_r", "glut_med3_r"]
+    manifest = _manifest_of_merged(tmp_path, "glut_med_r", bundles, t)
+    osim = shared_data_dir() / "gait2392" / "subject01_simbody.osim"
+    km = KinematicModel(read_osim(osim), source=str(osim))
+    xg = km.body_transforms(km.default_pose)[0]
+    xs = {b: (t @ xg[km.body_names.index(b)]).tolist() for b in ("pelvis", "femur_r")}
+    group = (
+        f'[[group]]\nname = "glut_med_r"\nsource = "manifest"\nmanifest = "{manifest}"\nframes = "ground"\n'
+        f"transform = {{ pelvis = {xs['pelvis']}, femur_r = {xs['femur_r']} }}\n"
+        'replaces = { glut_med_r = ["glut_med[1-3]_r"] }\n'
+    )
+    text = EXAMPLE.read_text()
+    merge = '[[group]]\nname = "glut_med_r"\nsource = "merge"\nmuscles = ["glut_med[1-3]_r"]\n'
+    assert merge in text
+    only = text.split("[[group]]")[0] + merge  # one group: the study stays small
+    a, b = tmp_path / "merge.toml", tmp_path / "manifest.toml"
+    a.write_text(only)
+    b.write_text(text.split("[[group]]")[0] + group)
+    ra, rb = (tmp_path / "ra", tmp_path / "rb")
+    assert main(["study", str(a), "--out", str(ra), "--no-progress"]) == 0
+    assert main(["study", str(b), "--out", str(rb), "--no-progress"]) == 0
+    sa, sb = (json.loads((r / "study.json").read_text()) for r in (ra, rb))
+    assert sa["muscles"]["glut_med_r"]["levels"] == sb["muscles"]["glut_med_r"]["levels"]
+    assert sb["muscles"]["glut_med_r"]["source"] == "manifest"
+    assert sb["muscles"]["glut_med_r"]["max_isometric_force_N"] == pytest.approx(
+        sa["muscles"]["glut_med_r"]["max_isometric_force_N"]
+    )
+    for la, lb in zip(sa["levels"], sb["levels"], strict=True):
+        assert la["total_lines"] == lb["total_lines"]
+        for kind in la["joints"]:
+            for pa, pb in zip(la["joints"][kind], lb["joints"][kind], strict=True):
+                assert pb["peak_BW"] == pytest.approx(pa["peak_BW"], rel=1e-7, abs=1e-9), (la["level"], kind)

@@ -86,6 +86,8 @@ class StudyMuscle:
     bundle_origins: np.ndarray | None = None
     bundle_wraps: tuple[bool, ...] = ()
     template: dict = field(default_factory=dict)
+    #: a merge: each bundle's template (length at the default pose, fibre and tendon slack lengths)
+    bundle_templates: tuple[dict, ...] = ()
 
 
 def _ground_link(model: dict, model_path: Path, bodies: dict | None = None, x_db: dict | None = None):
@@ -234,6 +236,7 @@ def study_muscles(cfg: StudyConfig, model: dict) -> list[StudyMuscle]:
                     bundle_origins=origins,
                     bundle_wraps=wraps,
                     template=_template(model, bundles[0], lengths),
+                    bundle_templates=tuple(_template(model, b, lengths) for b in bundles),
                 )
             )
             continue
@@ -436,6 +439,7 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
     shares = np.asarray(core.line_shares(n, cfg.scheme), float)
     props: dict = {}
     line_wraps: tuple[str, ...] = ()
+    ratios, base = length, (0.0, 0.0)
     if s.facts is not None:
         facts = s.facts
         # TLEM: a via on a third segment (gastrocnemius' tibial vias) goes back on that segment
@@ -449,15 +453,18 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
         props = {"pennation_angle_at_optimal": facts.pennation_rad}
         line_wraps = facts.wraps if wraps else ()
         base = (facts.fibre_length_m, facts.tendon_slack_length_m)
-    else:
-        ratios = length / s.template["length"]
-        base = (s.template["optimal_fiber_length"], s.template["tendon_slack_length"])
-    line_props = tuple(
-        {"optimal_fiber_length": base[0] * r, "tendon_slack_length": base[1] * r} for r in ratios
-    )
     template = s.replaces[0] if s.replaces else None
 
-    def one(name: str, sel: np.ndarray, tpl: str | None) -> DiscretisedMuscle:
+    def props_of(tpl: dict, sel: np.ndarray) -> tuple[dict, ...]:
+        """Each line's fibre and tendon slack lengths: the template's scaled by the line's length
+        over the template's (TLEM: the part's means over its mean element length)."""
+        if s.facts is not None:
+            r, b = ratios[sel], base
+        else:
+            r, b = length[sel] / tpl["length"], (tpl["optimal_fiber_length"], tpl["tendon_slack_length"])
+        return tuple({"optimal_fiber_length": b[0] * x, "tendon_slack_length": b[1] * x} for x in r)
+
+    def one(name: str, sel: np.ndarray, tpl: str | None, tpl_props: dict, replaces: tuple[str, ...]):
         sh = shares[sel]
         return DiscretisedMuscle(
             name=name,
@@ -466,21 +473,24 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
             max_isometric_force=s.force_N * float(sh.sum()) / n,
             shares=sh / sh.mean(),
             template=tpl,
-            replaces=tuple(s.replaces),
+            replaces=replaces,
             properties=props,
             wraps=line_wraps,
-            line_properties=tuple(line_props[k] for k in np.flatnonzero(sel)),
+            line_properties=props_of(tpl_props, sel),
         )
 
     everything = np.ones(n, bool)
     if s.bundle_origins is None or not any(s.bundle_wraps) or not wraps:
-        return [one(m.name, everything, template)]
-    nearest = np.argmin(np.linalg.norm(pts[:, :1, :] - s.bundle_origins[None], axis=2), axis=1)
-    return [
-        one(f"{m.name}_b{b + 1}", nearest == b, s.replaces[b])
-        for b in range(len(s.replaces))
-        if np.any(nearest == b)
-    ]
+        return [one(m.name, everything, template, s.template, tuple(s.replaces))]
+    # each line in the sub-muscle of the bundle whose origin is nearest its own; the first
+    # sub-muscle removes the bundles from the model
+    nearest = np.argmin(np.linalg.norm(pts[:, 0, None, :] - s.bundle_origins[None], axis=2), axis=1)
+    out = []
+    for b in range(len(s.replaces)):
+        if np.any(nearest == b):
+            rep = tuple(s.replaces) if not out else ()
+            out.append(one(f"{m.name}_b{b + 1}", nearest == b, s.replaces[b], s.bundle_templates[b], rep))
+    return out
 
 
 @dataclass
@@ -971,8 +981,10 @@ def _figure_lines(cfg, per_muscle, cores, km, count: int = 6) -> dict:
 
 
 def _joint_kind(joint: str) -> str | None:
-    """The kind of a joint named hip..., knee... or ankle... (hip_r ...): "hip", "knee", "ankle" or None."""
-    return next((k for k in ("hip", "knee", "ankle") if joint.startswith(k)), None)
+    """The kind of a joint whose name holds the word hip, knee or ankle (``hip_r``,
+    ``walker_knee_l``, ``ankle_r``): "hip", "knee", "ankle" or None."""
+    words = joint.lower().split("_")
+    return next((k for k in ("hip", "knee", "ankle") if k in words), None)
 
 
 def _hip_flexor_arms(path: Path) -> dict:

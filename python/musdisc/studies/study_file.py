@@ -242,12 +242,15 @@ def load_study(path: str | Path) -> StudyConfig:
     bad = [
         j
         for j in joints
-        if not (j.startswith(("hip", "knee", "ankle")) and j.lower().endswith("_" + side.lower()))
+        if not (
+            {"hip", "knee", "ankle"} & set(j.lower().split("_")) and j.lower().endswith("_" + side.lower())
+        )
     ]
     if bad:
         raise InputError(
             f"{path}: [study] joints {', '.join(bad)} are not a hip, knee or ankle joint of side {side} "
-            f"(names hip..._{side.lower()}, knee..._{side.lower()}, ankle..._{side.lower()})"
+            f"(names holding the word hip, knee or ankle and ending in _{side.lower()}, e.g. "
+            f"hip_{side.lower()}, walker_knee_{side.lower()})"
         )
     cfg = StudyConfig(
         name=str(t.get("name", path.stem)),
