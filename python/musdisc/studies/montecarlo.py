@@ -382,6 +382,8 @@ class MonteCarloConfig:
     tension_Pa: float = 1.0e6
     reserves: float | None = None
     joint_axes: str = "table"
+    #: where N came from, for messages: "[sampling] samples" or "--samples"
+    samples_key: str = "[sampling] samples"
 
     def fingerprint(self) -> str:
         """What makes a run's numbers: the model, trials, outputs, inputs, N and the seed (not the
@@ -835,6 +837,7 @@ def load_montecarlo(
         tension_Pa=float(st.tension_N_per_mm2 or 1.0) * 1e6,
         reserves=None if st.reserves is None else float(st.reserves),
         joint_axes=st.joint_axes or "table",
+        samples_key=key,
     )
 
 
@@ -1037,7 +1040,7 @@ def prepare(cfg: MonteCarloConfig) -> Context:
     patterns (an InputError names a pattern that matches no muscle, or a muscle two inputs of one
     kind claim), the joints and the sampled columns; checks N >= 2 x columns."""
     ctx = _prepare_osim(cfg) if cfg.case == "osim" else _prepare_tlem(cfg)
-    _check_samples(cfg.path, cfg.samples, len(ctx.columns), len(cfg.inputs), "samples")
+    _check_samples(cfg.path, cfg.samples, len(ctx.columns), len(cfg.inputs), cfg.samples_key)
     return ctx
 
 
