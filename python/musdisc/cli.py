@@ -9,7 +9,7 @@
     musdisc momentarms MODEL.osim --motion POSES.mot --out MA.csv
     musdisc build DATASET (--lines N | --density D | --converged) --osim OUT.osim
     musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml --actuators ACT.xml --out DIR
-    musdisc study examples/gait2392_walking.toml --out DIR   (or examples/tlem2_walking.toml)
+    musdisc study examples/gait2392_walking.toml --out DIR   (or tlem2_walking.toml, gc5_walking.toml)
     musdisc montecarlo examples/abductor_weakness.toml --out DIR [--samples N] [--resume]
 
 DATASET is a TOML manifest (see ``musdisc.io.manifest``) or an NMSBuilder ``.nms`` file.
@@ -302,6 +302,8 @@ def cmd_study(args) -> int:
             f"{k} " + "/".join(f"{p['peak_BW']:.2f}" for p in v) for k, v in row["joints"].items()
         )
         print(f"{row['level'][:34]:34} {row['total_lines']:4d} lines  {peaks}")
+    if res.get("n_trials", 1) > 1:
+        print(f"(peaks in BW: the mean over {res['n_trials']} trial cycles; per trial and SD in study.json)")
     print(f"wrote {Path(args.out) / 'study.json'} and report.html", file=sys.stderr)
     return 0
 
@@ -566,7 +568,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument(
         "study",
         type=opt.input_path("study"),
-        help="study file (TOML), e.g. examples/gait2392_walking.toml or examples/tlem2_walking.toml",
+        help="study file (TOML: [study] model, [[trial]] tables, [[group]] tables; format in "
+        "musdisc.studies.study_file), e.g. examples/gait2392_walking.toml or examples/gc5_walking.toml",
     )
     s.add_argument(
         "--out",
