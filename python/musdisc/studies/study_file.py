@@ -428,7 +428,7 @@ def _groups(path: Path, doc: dict, model: dict, cfg: StudyConfig) -> tuple[Group
             if extra:
                 raise InputError(
                     f'{path}: {where}: {", ".join(extra)} apply to source = "manifest" only; a '
-                    f'{source} group '
+                    f"{source} group "
                     "takes name, source and muscles"
                 )
         g = Group(index=k, name=str(label), source=source, patterns=patterns)
@@ -527,7 +527,7 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
                     f'map it with bodies = {{ {b} = "..." }}'
                 )
         for b, x in dict(gt.get("transform", {})).items():
-            a = np.asarray(x, float)
+            a = np.asarray(x, float) if all(len(r) == 4 for r in x) else np.zeros((0, 0))
             if (
                 a.shape != (4, 4)
                 or not np.allclose(a[3], [0, 0, 0, 1])
@@ -550,6 +550,12 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
             if len(pts) < 3:
                 raise InputError(
                     f"{path}: {where} landmarks.{b}: a rigid fit needs at least 3 landmarks, got {len(pts)}"
+                )
+            short = [n for n, v in pts.items() if len(v) != 3]
+            if short:
+                raise InputError(
+                    f"{path}: {where} landmarks.{b}: {', '.join(short)} must be [x, y, z] in the model "
+                    "body's frame (m)"
                 )
             g.landmarks[b] = {n: np.asarray(v, float) for n, v in pts.items()}
     elif any(k in gt for k in ("bodies", "transform", "landmarks")):
