@@ -171,3 +171,14 @@ class Kinematics:
 
 def qp_min_norm(a: Array, tau: Array, lb: Array, ub: Array) -> tuple[Array, str, float, int]:
     """min sum x^2 s.t. a x = tau, lb <= x <= ub; a (m, n): (x (n,), status, residual, iterations)."""
+
+class TriangleMesh:
+    """A triangle surface in a bounding-volume hierarchy (immutable, thread-safe)."""
+
+    def __init__(self, vertices: Array, faces: npt.NDArray[np.int64]) -> None:
+        """vertices (n, 3) m float64, faces (m, 3) int64 vertex indices."""
+    @property
+    def n_triangles(self) -> int: ...
+    def segment_hits(self, a: Array, b: Array) -> tuple[list[int], Array]:
+        """Segments a[k] -> b[k] ((s, 3) m each): (hits per segment (s,), their sorted parameters
+        t in [0, 1] segment after segment (sum of the counts,)); meetings within 1e-9 m merged."""

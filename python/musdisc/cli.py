@@ -189,10 +189,13 @@ def cmd_convergence(args) -> int:
         erm, erf = p["e_r_moment_pct"], p["e_r_force_pct"]
         erm = "n/a" if erm is None else f"{erm:.1f}%"
         erf = "n/a" if erf is None else f"{erf:.2f}%"
+        # the share of the force on lines through bone (datasets with bone meshes), worst pose
+        through = [q["crossing"]["large"]["pct"] for q in m["poses"] if q.get("crossing")]
+        bone = f", through bone {max(through):.0f}% of the force" if through else ""
         print(
             f"{m['name']:24} {'/'.join(m['origin_shapes'])}-{'/'.join(m['insertion_shapes'])}: "
             f"rank {m['rank']}, reduced n={p['n_reduced']}, large n={p['n_large']}, converged {dc}, "
-            f"e_r moment {erm}, e_r force {erf}"
+            f"e_r moment {erm}, e_r force {erf}{bone}"
         )
     print(f"wrote {Path(args.out) / 'convergence.json'}", file=sys.stderr)
     return 0

@@ -90,6 +90,24 @@ def rank_note(origin_shapes: list[str], insertion_shapes: list[str], rank: int, 
     return "; ".join(parts) + "."
 
 
+def _crossing(core, muscle: Muscle, scheme: str, pc: dict, bones, bone_poses, poses, p: int) -> dict:
+    """The bone-crossing check of the large and reduced lines in pose ``p``."""
+    from musdisc.discretise.crossing import crossings, lines_in_pose, summary
+    from musdisc.discretise.lines import via_bodies
+
+    sides = ["origin", *via_bodies(muscle), "insertion"]
+    if bone_poses is None:
+        xs: list[np.ndarray | None] = [np.eye(4)] * len(bones)
+    else:
+        xs = [None if bp is None else np.asarray(bp)[p] for bp in bone_poses]
+    out = {}
+    for what in ("large", "reduced"):
+        n = pc[f"n_{what}"]
+        lines = lines_in_pose(core.lines(n, scheme), sides, None if poses is None else poses[p])
+        out[what] = summary(crossings(lines, bones, xs, np.asarray(core.line_shares(n, scheme))))
+    return out
+
+
 def _fit_rows(muscle: Muscle, core) -> list[dict]:
     areas = {"origin": muscle.origins, "insertion": muscle.insertions, "via": muscle.vias}
     rows = []
@@ -137,12 +155,17 @@ def analyse_muscle(
     refs: tuple[list[str], np.ndarray | None, list[str]] | None = None,
     about_refs: bool = False,
     table1: dict | None = None,
+    bones: tuple | None = None,
+    bone_poses: list[np.ndarray | None] | None = None,
 ) -> tuple[dict, dict]:
     """Analyses one muscle under both schemes. Returns (JSON entry, geometry arrays).
 
     poses : (p, 4, 4) rigid transforms of the insertion side (default: the dataset's pose);
     refs : (names, (k, 3) points in metres, bodies 'origin'|'insertion') for extra moments
-    (default: the dataset's reference points); about_refs : judge them instead of the centroids.
+    (default: the dataset's reference points); about_refs : judge them instead of the centroids;
+    bones : :class:`musdisc.discretise.crossing.Bone` meshes to check the large and reduced lines
+    against in every pose (each pose entry gets ``crossing``), with ``bone_poses`` for each bone
+    its (p, 4, 4) transforms into the poses or None where its motion is unknown (default: fixed).
     """
     core = build(muscle)
     force = muscle.max_force_N
@@ -205,6 +228,8 @@ def analyse_muscle(
                 "e_r_force_pct": q["errors"]["e_r_force_pct"],
                 "sweep": _sweep(q),
             }
+        if bones:
+            entry["crossing"] = _crossing(core, muscle, scheme, pc, bones, bone_poses, poses, p)
         poses_out.append(entry)
     ref0 = main[0]
     result = {

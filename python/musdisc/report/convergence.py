@@ -19,6 +19,8 @@
 * with ``classification_agreement`` (TLEM 2.0), the automatic shapes against the expert labels;
 * with ``settings.about == "joint"``, moments and errors about the joint centres (Chapter 4
   style) instead of the attachment centroids, said in the header and in "How to read this".
+* with bone meshes, the share of each muscle's force on lines that pass through a bone, per
+  pose (:mod:`~musdisc.report.crossing_tables`);
 * Fig. 2 analogues: the fitted areas, the attachment points and the lines on the bones.
 
 This module draws the figures (:mod:`~musdisc.report.convergence_figures`,
@@ -40,6 +42,7 @@ from musdisc.io.run_output import run_output
 from musdisc.report import convergence_figures as figs
 from musdisc.report import convergence_tables as tables
 from musdisc.report import geometry_figure, rom_tables
+from musdisc.report.crossing_tables import crossing_section
 from musdisc.report.figures import DPI
 from musdisc.report.geometry_figure import MAX_MESH_FACES
 from musdisc.report.layout import number, render_page
@@ -224,6 +227,7 @@ def _context(conv: dict, mgs: dict[str, dict], *, fig2: dict[str, str], fig3: di
             "chapter": tables.chapter_errors(conv),
         },
         "rom": rom,
+        "crossing": crossing_section(conv),
         "geometry": {
             "max_large_lines": geometry_figure.MAX_LARGE_LINES_DRAWN,
             "figures": [(m["name"], fig2[m["name"]]) for m in muscles if m["name"] in fig2],

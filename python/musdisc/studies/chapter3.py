@@ -21,6 +21,7 @@ import numpy as np
 
 from musdisc import __version__
 from musdisc.discretise.convergence import DEFAULT_DENSITIES, analyse_muscle
+from musdisc.discretise.crossing import END_MARGIN_M
 from musdisc.discretise.lines import SCHEMES, named
 from musdisc.io.atomic import write_text
 from musdisc.io.run_output import run_output
@@ -124,6 +125,47 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
+#: what the crossing columns count (convergence.json settings.crossing.definition)
+CROSSING_DEFINITION = (
+    "share of the muscle's force on lines that enter and leave a bone mesh away from their ends "
+    "(two or more surface meetings beyond the end margins); touching: any meeting beyond the "
+    "margins, which also counts lines ending inside a bone"
+)
+
+
+def _get(d: dict, *keys: str) -> object:
+    for k in keys:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def _bone_poses(link, m, bones, qs: np.ndarray, notes: list[str]) -> list[np.ndarray | None]:
+    """For each bone, its (p, 4, 4) transforms into the poses ``qs`` in the frame of the
+    muscle's origin body (the dataset frame), or None when its body is not in the kinematic model
+    (noted once)."""
+    o, _ = link.muscle_bodies(m)
+    names = link.km.body_names
+    x = link.km.body_transforms(qs)
+    x_o = x[:, names.index(o)]
+    out: list[np.ndarray | None] = []
+    for b in bones:
+        mb = link.body_map.get(b.body, b.body)
+        if mb not in names:
+            note = (
+                f"bone mesh {b.name} (body {b.body}): the body is not in the kinematic model "
+                f"{link.km.source}, so it is not checked over the range of motion"
+            )
+            if note not in notes:
+                notes.append(note)
+            out.append(None)
+            continue
+        x_ob = np.linalg.inv(x_o) @ x[:, names.index(mb)]
+        out.append(link.x_db[o] @ x_ob @ np.linalg.inv(link.x_db[mb]))
+    return out
+
+
 def run_dataset(
     dataset: Dataset,
     out_dir: str | Path,
@@ -170,6 +212,10 @@ def run_dataset(
     selected = [dataset.muscle(m) for m in muscles] if muscles else list(dataset.muscles)
     from tqdm.auto import tqdm
 
+    from musdisc.discretise.crossing import bone_meshes
+
+    bones = bone_meshes(dataset) if dataset.meshes else ()
+    crossing_notes: list[str] = []
     entries, geometry = [], {}
     bar = tqdm(selected, desc="convergence", unit="muscle", disable=not progress, leave=False)
     for m in bar:
@@ -196,10 +242,13 @@ def run_dataset(
                 [c.side for c in centres],
             )
             kw["about_refs"] = True
+        if bones and rom is not None:
+            assert link is not None
+            kw["bone_poses"] = _bone_poses(link, m, bones, np.array([p.q for p in rom]), crossing_notes)
         with named(m):  # a zero-length line names the muscle, its areas and their files
             entry, geo = analyse_muscle(
                 dataset, m, scheme=scheme, densities=dens, tolerance=tolerance,
-                large_density=large_density, table1=table1_row(m.name), **kw
+                large_density=large_density, table1=table1_row(m.name), bones=bones, **kw
             )
         entries.append(entry)
         geometry.update(geo)
@@ -228,6 +277,12 @@ def run_dataset(
             "about": about,
             "kinematic_model": link.km.source if link is not None else None,
             "kinematics_notes": list(link.notes) if link is not None else [],
+            "crossing": {
+                "bones": [b.name for b in bones],
+                "end_margin_mm": 1e3 * END_MARGIN_M,
+                "definition": CROSSING_DEFINITION,
+                "notes": crossing_notes,
+            },
         },
         "reference_points": {
             name: {"body": body, "point_m": np.asarray(p)}
@@ -260,6 +315,9 @@ def run_dataset(
                     "e_a_moment_Nm": p["e_a_moment_Nm"],
                     "e_r_moment_pct": p["e_r_moment_pct"],
                     "e_r_force_pct": p["e_r_force_pct"],
+                    "crossing_large_pct": _get(p, "crossing", "large", "pct"),
+                    "crossing_reduced_pct": _get(p, "crossing", "reduced", "pct"),
+                    "touching_large_pct": _get(p, "crossing", "large", "touch_pct"),
                 }
             )
             for s, q in p["schemes"].items():

@@ -10,6 +10,7 @@
 use pyo3::prelude::*;
 
 mod convert;
+mod crossing;
 mod discretise;
 mod errors;
 mod gait;
@@ -21,6 +22,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<discretise::Muscle>()?;
     m.add_class::<multibody::Kinematics>()?;
+    m.add_class::<crossing::TriangleMesh>()?;
     m.add_function(wrap_pyfunction!(discretise::fit_point, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_line, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_plane, m)?)?;

@@ -8,9 +8,11 @@
 //!   is the immutable fitted muscle);
 //! * [`effect`]: the generalised force vector Y_n = A_n U_n and rank(A);
 //! * [`convergence`]: density sweeps, the converged density, large-vs-reduced errors;
-//! * [`batch`]: many muscles x poses x line counts in parallel.
+//! * [`batch`]: many muscles x poses x line counts in parallel;
+//! * [`crossing`]: where line segments meet a bone surface (a bounding-volume hierarchy).
 pub mod batch;
 pub mod convergence;
+pub mod crossing;
 pub mod effect;
 pub mod fit;
 pub mod lines;
