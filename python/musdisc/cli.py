@@ -246,6 +246,28 @@ def cmd_build(args) -> int:
     return 0
 
 
+def cmd_validate(args) -> int:
+    from musdisc.report.validation import write_validation_report
+    from musdisc.studies.validation import run_validation, write_validation
+
+    ds = _load(args.dataset)
+    v = run_validation(
+        ds, args.fibres, scheme=args.scheme, muscles=args.muscle, literature_dir=args.literature
+    )
+    doc = write_validation(v, args.out, report=write_validation_report)
+    for r in doc["scores"]:
+        bundles = "" if r["rmse_bundles_mm"] is None else f", bundles {r['rmse_bundles_mm']:.1f} mm"
+        cross = r["crossing_large_max_pct"]
+        cross = "" if cross is None else f", through bone up to {cross:.0f}%"
+        print(
+            f"{r['muscle']:18} {r['coordinate']:16} RMSE large {r['rmse_large_mm']:.1f} mm, reduced "
+            f"{r['rmse_reduced_mm']:.1f} mm{bundles}; in the fibres' 5-95% band "
+            f"{100 * r['in_band_large']:.0f}%{cross}"
+        )
+    print(f"wrote {Path(args.out) / 'report.html'}", file=sys.stderr)
+    return 0
+
+
 def cmd_gait(args) -> int:
     from tqdm.auto import tqdm
 
@@ -504,6 +526,33 @@ def parser() -> argparse.ArgumentParser:
         type=opt.output_file("--osim", "model.osim"),
         required=True,
         help="OpenSim model to write (needs [kinematics] model)",
+    )
+    muscles(s)
+    scheme(s)
+
+    s = add(
+        "validate",
+        "hip moment arms of the dataset's lines against a many-fibre muscle model, the dataset model's "
+        "bundles and published curves (RMSE table, report.html)",
+        cmd_validate,
+    )
+    dataset(s)
+    s.add_argument(
+        "--fibres",
+        type=opt.input_path("--fibres"),
+        required=True,
+        help="folder of the fibre model's Results_*_hip_<motion>.mat files (LHDL: reference/fibre_models)",
+    )
+    s.add_argument(
+        "--literature",
+        type=opt.input_path("--literature"),
+        help="folder of published curves (default: literature/ beside the fibre folder, if present)",
+    )
+    s.add_argument(
+        "--out",
+        type=opt.output_dir("--out"),
+        required=True,
+        help="output folder (validation.json, moment_arms.csv, report.html)",
     )
     muscles(s)
     scheme(s)

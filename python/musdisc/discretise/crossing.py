@@ -22,13 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from musdisc import _core
-from musdisc.model import Dataset
+from musdisc.model import Dataset, Muscle
 
 __all__ = [
     "END_MARGIN_M",
     "Bone",
     "Crossings",
     "bone_meshes",
+    "bone_transforms",
     "crossings",
     "lines_in_pose",
     "summary",
@@ -179,3 +180,31 @@ def summary(c: Crossings) -> dict:
         "by_bone_pct": {k: round(100.0 * v, 9) for k, v in c.by_bone.items()},
         "unchecked": list(c.unchecked),
     }
+
+
+def bone_transforms(
+    link, m: Muscle, bones, qs: np.ndarray, notes: list[str] | None = None
+) -> list[np.ndarray | None]:
+    """For each bone, its (p, 4, 4) transforms into the model poses ``qs`` (p, n_coordinates) in
+    the frame of the muscle's origin body (the dataset frame), or None when its body is not in
+    the kinematic model (noted once in ``notes``). ``link``: a
+    :class:`musdisc.multibody.rom.KinematicLink`."""
+    o, _ = link.muscle_bodies(m)
+    names = link.km.body_names
+    x = link.km.body_transforms(np.atleast_2d(qs))
+    x_o = x[:, names.index(o)]
+    out: list[np.ndarray | None] = []
+    for b in bones:
+        mb = link.body_map.get(b.body, b.body)
+        if mb not in names:
+            note = (
+                f"bone mesh {b.name} (body {b.body}): the body is not in the kinematic model "
+                f"{link.km.source}, so it is not checked over the range of motion"
+            )
+            if notes is not None and note not in notes:
+                notes.append(note)
+            out.append(None)
+            continue
+        x_ob = np.linalg.inv(x_o) @ x[:, names.index(mb)]
+        out.append(link.x_db[o] @ x_ob @ np.linalg.inv(link.x_db[mb]))
+    return out

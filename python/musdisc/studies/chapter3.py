@@ -141,31 +141,6 @@ def _get(d: dict, *keys: str) -> object:
     return d
 
 
-def _bone_poses(link, m, bones, qs: np.ndarray, notes: list[str]) -> list[np.ndarray | None]:
-    """For each bone, its (p, 4, 4) transforms into the poses ``qs`` in the frame of the
-    muscle's origin body (the dataset frame), or None when its body is not in the kinematic model
-    (noted once)."""
-    o, _ = link.muscle_bodies(m)
-    names = link.km.body_names
-    x = link.km.body_transforms(qs)
-    x_o = x[:, names.index(o)]
-    out: list[np.ndarray | None] = []
-    for b in bones:
-        mb = link.body_map.get(b.body, b.body)
-        if mb not in names:
-            note = (
-                f"bone mesh {b.name} (body {b.body}): the body is not in the kinematic model "
-                f"{link.km.source}, so it is not checked over the range of motion"
-            )
-            if note not in notes:
-                notes.append(note)
-            out.append(None)
-            continue
-        x_ob = np.linalg.inv(x_o) @ x[:, names.index(mb)]
-        out.append(link.x_db[o] @ x_ob @ np.linalg.inv(link.x_db[mb]))
-    return out
-
-
 def run_dataset(
     dataset: Dataset,
     out_dir: str | Path,
@@ -212,7 +187,7 @@ def run_dataset(
     selected = [dataset.muscle(m) for m in muscles] if muscles else list(dataset.muscles)
     from tqdm.auto import tqdm
 
-    from musdisc.discretise.crossing import bone_meshes
+    from musdisc.discretise.crossing import bone_meshes, bone_transforms
 
     bones = bone_meshes(dataset) if dataset.meshes else ()
     crossing_notes: list[str] = []
@@ -244,7 +219,7 @@ def run_dataset(
             kw["about_refs"] = True
         if bones and rom is not None:
             assert link is not None
-            kw["bone_poses"] = _bone_poses(link, m, bones, np.array([p.q for p in rom]), crossing_notes)
+            kw["bone_poses"] = bone_transforms(link, m, bones, np.array([p.q for p in rom]), crossing_notes)
         with named(m):  # a zero-length line names the muscle, its areas and their files
             entry, geo = analyse_muscle(
                 dataset, m, scheme=scheme, densities=dens, tolerance=tolerance,

@@ -1,0 +1,403 @@
+"""Validation of a dataset's lines of action against a many-fibre muscle model: the hip moment
+arms of the LHDL hip's discretised muscles beside the 100 fibres per muscle of Modenese & Kohout
+(2020), the LHDL OpenSim model's own bundles and published curves.
+
+``musdisc validate examples/lhdl_hip.toml --fibres .../reference/fibre_models --out DIR``
+
+For every dataset muscle with a fibre model and every hip motion of the fibre files (one
+coordinate moving, the others at zero, as the fibre model's motions), over the fibre model's
+angles:
+
+* **ours**: the large (1 line/mm) and the reduced (rank(A)) representations, written into the
+  dataset's ``[kinematics]`` OpenSim model as one muscle per line (the ``musdisc build``
+  writer), their moment arms computed as OpenSim computes them (the Rust kinematics:
+  r = -dL/dq through the analytic path Jacobian); the muscle's curve is the force-weighted mean
+  of its lines' moment arms (each line's share of PCSA x sigma);
+* **fibres**: the fibre model's moment arms (``mom_arm_mat``, 100 fibres) with their mean and
+  5-95% band. The fibre files store +dL/dq, the opposite sign of OpenSim's: they are negated
+  here, so every curve is in OpenSim's convention (positive: the muscle's tension turns the
+  coordinate positive: flexion, adduction, internal rotation of the right hip). The files give
+  one row per interval of their angle grid; the rows are placed at the intervals' midpoints;
+* **bundles**: the muscles of the ``[kinematics]`` model that the dataset muscle replaces (the
+  LHDL model's hand-made bundles with via points), force-weighted by their maximum isometric
+  forces;
+* **literature** (``reference/literature`` beside the fibre folder, if present): Nemeth & Ohlsen
+  1985 (gluteus maximus, mm, extension positive: negated), Dostal et al. 1986 (gluteus medius,
+  cm, its flexion column) and Arnold et al. 2000 (psoas, cm, the mean of its three subjects),
+  all over hip flexion; other subjects, drawn for orientation and not scored.
+
+Scores per muscle and motion: the RMSE of the force-weighted curve against the fibres' mean, and
+the share of the angles at which it lies inside the fibres' 5-95% band; and the share of the
+force on lines through bone (:mod:`musdisc.discretise.crossing`) at each angle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from musdisc.errors import InputError, MissingFileError
+from musdisc.model import Dataset, Muscle
+
+__all__ = [
+    "FibreCurves",
+    "MotionResult",
+    "LiteratureCurve",
+    "Validation",
+    "line_moment_arms",
+    "read_fibre_models",
+    "read_literature",
+    "run_validation",
+]
+
+#: the fibre files' motions: file suffix -> coordinate
+MOTIONS = {"flexion": "hip_flexion_r", "adduction": "hip_adduction_r", "rotation": "hip_rotation_r"}
+#: targets of issue 15 (the validation report says whether each is met)
+TARGET_RMSE_MM = 8.0
+TARGET_IN_BAND = 0.90
+
+
+@dataclass(frozen=True)
+class FibreCurves:
+    """One muscle's fibres over one motion: ``angles_rad`` (k,), ``arms_m`` (k, fibres) in
+    OpenSim's sign (the file's sign negated)."""
+
+    muscle: str
+    coordinate: str
+    angles_rad: np.ndarray
+    arms_m: np.ndarray
+    source: str
+
+    @property
+    def mean_m(self) -> np.ndarray:
+        return self.arms_m.mean(axis=1)
+
+    def percentile_m(self, q: float) -> np.ndarray:
+        return np.percentile(self.arms_m, q, axis=1)
+
+
+@dataclass(frozen=True)
+class LiteratureCurve:
+    """A published moment-arm curve over ``coordinate``: ``angles_rad`` (k,), ``arms_m`` (k,),
+    OpenSim's sign."""
+
+    muscle: str
+    coordinate: str
+    label: str
+    angles_rad: np.ndarray
+    arms_m: np.ndarray
+
+
+@dataclass
+class MotionResult:
+    """One muscle over one motion (arrays over the fibre model's angles, metres)."""
+
+    muscle: str
+    coordinate: str
+    angles_rad: np.ndarray
+    fibre_mean_m: np.ndarray
+    fibre_p5_m: np.ndarray
+    fibre_p95_m: np.ndarray
+    large_m: np.ndarray
+    reduced_m: np.ndarray
+    bundles_m: np.ndarray | None
+    crossing_large_pct: np.ndarray
+    n_large: int
+    n_reduced: int
+
+    def rmse_mm(self, which: str) -> float | None:
+        y = getattr(self, f"{which}_m")
+        if y is None:
+            return None
+        return float(1e3 * np.sqrt(np.mean((y - self.fibre_mean_m) ** 2)))
+
+    def in_band(self, which: str) -> float | None:
+        y = getattr(self, f"{which}_m")
+        if y is None:
+            return None
+        return float(np.mean((y >= self.fibre_p5_m) & (y <= self.fibre_p95_m)))
+
+
+@dataclass
+class Validation:
+    dataset: str
+    routing: str
+    results: list[MotionResult]
+    literature: list[LiteratureCurve]
+    fibre_source: str
+    notes: list[str] = field(default_factory=list)
+
+
+def _mat(path: Path, key: str):
+    import scipy.io
+
+    try:
+        return scipy.io.loadmat(str(path), squeeze_me=True, struct_as_record=False)[key]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        from musdisc.errors import MalformedFileError
+
+        raise MalformedFileError(f"{path}: not a MATLAB file with {key!r} ({type(e).__name__}: {e})") from e
+
+
+def read_fibre_models(folder: str | Path) -> dict[tuple[str, str], FibreCurves]:
+    """The fibre files ``Results_LHDL_hip_<motion>.mat`` of ``folder``: (muscle, coordinate) ->
+    curves; muscles as named in the files without their side prefix (``gluteus_maximus``)."""
+    folder = Path(folder)
+    files = sorted(folder.glob("Results_*_hip_*.mat")) if folder.is_dir() else []
+    if not files:
+        raise MissingFileError(
+            f"{folder}: no fibre-model files (Results_*_hip_<motion>.mat); give --fibres the folder "
+            "reference/fibre_models of the LHDL data"
+        )
+    out = {}
+    for f in files:
+        summary = _mat(f, "ResultsSummary")
+        for name in summary._fieldnames:
+            s = getattr(summary, name)
+            q = np.asarray(s.ind_coord, dtype=float)
+            arms = -np.asarray(s.mom_arm_mat, dtype=float)  # the files store +dL/dq
+            if arms.shape[0] == len(q) - 1:
+                q = 0.5 * (q[1:] + q[:-1])
+            muscle = name.removeprefix("r_").removeprefix("l_")
+            out[(muscle, str(s.ind_coord_name))] = FibreCurves(muscle, str(s.ind_coord_name), q, arms, str(f))
+    return out
+
+
+def read_literature(folder: str | Path) -> list[LiteratureCurve]:
+    """The published curves of ``folder`` (Nemeth1985.mat, Dostal1986.mat, Arnold2000.mat; those
+    present), over hip flexion, in OpenSim's sign and metres."""
+    folder = Path(folder)
+    out = []
+    specs = (
+        ("Nemeth1985", "gluteus_maximus", "Nemeth & Ohlsen 1985", [1], -1e-3),
+        ("Dostal1986", "gluteus_medius", "Dostal et al. 1986", [1], 1e-2),
+        ("Arnold2000", "psoas", "Arnold et al. 2000 (mean of 3)", [1, 2, 3], 1e-2),
+    )
+    for stem, muscle, label, cols, scale in specs:
+        f = folder / f"{stem}.mat"
+        if not f.is_file():
+            continue
+        d = np.asarray(_mat(f, stem).data, dtype=float)
+        out.append(
+            LiteratureCurve(
+                muscle, "hip_flexion_r", label, np.radians(d[:, 0]), scale * d[:, cols].mean(axis=1)
+            )
+        )
+    return out
+
+
+def _fibre_name(fibres: dict, muscle: str) -> str | None:
+    names = {m for m, _ in fibres}
+    if muscle in names:
+        return muscle
+    cand = [n for n in names if muscle.startswith(n) or n.startswith(muscle)]
+    return cand[0] if len(cand) == 1 else None
+
+
+def line_moment_arms(osim: str | Path, line_names: list[str], q: np.ndarray, coordinate: str) -> np.ndarray:
+    """Moment arms (p, len(line_names)) metres about ``coordinate`` of muscles of an OpenSim
+    model at poses ``q`` (p, n_coordinates), as OpenSim computes them."""
+    from musdisc.multibody.kinematics import KinematicModel
+
+    km = KinematicModel.from_osim(osim)
+    c = km.coordinate_index(coordinate)
+    _, r = km.lengths_and_moment_arms(q)
+    idx = [km.muscle_index(n) for n in line_names]
+    return r[:, idx, c]
+
+
+def _weighted(r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return (r * w).sum(axis=1) / w.sum()
+
+
+def run_validation(
+    dataset: Dataset,
+    fibres_dir: str | Path,
+    *,
+    scheme: str = "equal-area",
+    literature_dir: str | Path | None = None,
+    muscles: list[str] | None = None,
+) -> Validation:
+    """Computes every curve and score (see the module docstring); nothing is written."""
+    from musdisc.discretise.crossing import bone_meshes, bone_transforms, crossings, lines_in_pose
+    from musdisc.discretise.lines import build, named, via_bodies
+    from musdisc.io.osim.writer import DiscretisedMuscle, write_discretised_osim
+    from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.multibody.rom import link_dataset
+
+    fibres = read_fibre_models(fibres_dir)
+    lit_dir = Path(literature_dir) if literature_dir else Path(fibres_dir).parent / "literature"
+    literature = read_literature(lit_dir) if lit_dir.is_dir() else []
+    link = link_dataset(dataset)
+    if link is None or "model" not in dataset.kinematics:
+        raise InputError(
+            f'{dataset.source}: `musdisc validate` needs [kinematics] model = "base.osim" in the manifest '
+            "(the model the lines are written into and moved with)"
+        )
+    base = dataset.kinematics["model"]
+    mapping = dict(dataset.kinematics.get("muscles", {}))
+    notes: list[str] = []
+    selected = [dataset.muscle(m) for m in muscles] if muscles else list(dataset.muscles)
+    pairs: list[tuple[Muscle, str]] = []
+    for m in selected:
+        f = _fibre_name(fibres, m.name)
+        if f is None:
+            notes.append(f"{m.name}: no fibre model in {fibres_dir}; not validated")
+        else:
+            pairs.append((m, f))
+    if not pairs:
+        raise InputError(
+            f"{fibres_dir}: none of the dataset's muscles ({', '.join(m.name for m in selected)}) has a "
+            f"fibre model there (it has {', '.join(sorted({m for m, _ in fibres}))})"
+        )
+    bones = bone_meshes(dataset) if dataset.meshes else ()
+    spec, counts, info = [], {}, {}
+    for m, _ in pairs:
+        core = build(m)
+        with named(m):
+            res = core.convergence(m.max_force_N, scheme=scheme)[0]
+        for what, n in (("large", int(res["n_large"])), ("reduced", int(res["n_reduced"]))):
+            name = f"{m.name}__{what}"
+            with named(m):
+                lines = core.lines(n, scheme)
+            local, bodies = link.lines_in_body_frames(m, lines)
+            shares = np.asarray(core.line_shares(n, scheme))
+            spec.append(DiscretisedMuscle(name, local, tuple(bodies), m.max_force_N, shares=shares))
+            info[(m.name, what)] = (name, n, shares, lines)
+        counts[m.name] = (int(res["n_large"]), int(res["n_reduced"]))
+    km0 = KinematicModel.from_osim(base)
+    with tempfile.TemporaryDirectory(prefix="musdisc-validate-") as tmp:
+        osim = Path(tmp) / "lines.osim"
+        write_discretised_osim(base, osim, spec, notes="musdisc validate: straight lines")
+        km = KinematicModel.from_osim(osim)
+    results = []
+    for m, fname in pairs:
+        sides = ["origin", *via_bodies(m), "insertion"]
+        for coord in MOTIONS.values():
+            fc = fibres.get((fname, coord))
+            if fc is None:
+                continue
+            c = km.coordinate_index(coord)
+            q = np.tile(km.default_pose, (len(fc.angles_rad), 1))
+            q[:, c] = fc.angles_rad
+            _, r = km.lengths_and_moment_arms(q)
+            curves = {}
+            for what in ("large", "reduced"):
+                name, n, shares, _ = info[(m.name, what)]
+                idx = [km.muscle_index(f"{name}_{k + 1}") for k in range(n)]
+                curves[what] = _weighted(r[:, idx, c], shares)
+            bundles = None
+            if mapping.get(m.name):
+                q0 = np.tile(km0.default_pose, (len(fc.angles_rad), 1))
+                q0[:, km0.coordinate_index(coord)] = fc.angles_rad
+                _, r0 = km0.lengths_and_moment_arms(q0)
+                idx = [km0.muscle_index(b) for b in mapping[m.name]]
+                w = np.array([km0.model["muscles"][i]["max_isometric_force"] for i in idx], dtype=float)
+                bundles = _weighted(r0[:, idx, km0.coordinate_index(coord)], w)
+            cross = np.full(len(fc.angles_rad), math.nan)
+            if bones:
+                _, n, shares, lines = info[(m.name, "large")]
+                poses = link.transforms(m, q)
+                xb = bone_transforms(link, m, bones, q)
+                for k in range(len(q)):
+                    xk = [None if x is None else x[k] for x in xb]
+                    cross[k] = crossings(lines_in_pose(lines, sides, poses[k]), bones, xk, shares).share_pct
+            results.append(
+                MotionResult(
+                    muscle=m.name,
+                    coordinate=coord,
+                    angles_rad=fc.angles_rad,
+                    fibre_mean_m=fc.mean_m,
+                    fibre_p5_m=fc.percentile_m(5),
+                    fibre_p95_m=fc.percentile_m(95),
+                    large_m=curves["large"],
+                    reduced_m=curves["reduced"],
+                    bundles_m=bundles,
+                    crossing_large_pct=cross,
+                    n_large=counts[m.name][0],
+                    n_reduced=counts[m.name][1],
+                )
+            )
+    lit = [
+        LiteratureCurve(m.name, c.coordinate, c.label, c.angles_rad, c.arms_m)
+        for c in literature
+        for m, f in pairs
+        if f == c.muscle
+    ]
+    return Validation(dataset.name, "straight", results, lit, str(fibres_dir), notes)
+
+
+def to_json(v: Validation) -> dict:
+    """validation.json: settings, the scores per muscle and motion, the targets."""
+    rows = []
+    for r in v.results:
+        rows.append(
+            {
+                "muscle": r.muscle,
+                "coordinate": r.coordinate,
+                "n_large": r.n_large,
+                "n_reduced": r.n_reduced,
+                "rmse_large_mm": r.rmse_mm("large"),
+                "rmse_reduced_mm": r.rmse_mm("reduced"),
+                "rmse_bundles_mm": r.rmse_mm("bundles"),
+                "in_band_large": r.in_band("large"),
+                "in_band_reduced": r.in_band("reduced"),
+                "in_band_bundles": r.in_band("bundles"),
+                "crossing_large_max_pct": None
+                if np.isnan(r.crossing_large_pct).all()
+                else float(np.nanmax(r.crossing_large_pct)),
+                "crossing_large_mean_pct": None
+                if np.isnan(r.crossing_large_pct).all()
+                else float(np.nanmean(r.crossing_large_pct)),
+            }
+        )
+    return {
+        "dataset": v.dataset,
+        "routing": v.routing,
+        "fibres": v.fibre_source,
+        "sign_convention": (
+            "OpenSim's: r = -dL/dq, positive when the muscle's tension turns the coordinate positive "
+            "(flexion, adduction, internal rotation); the fibre files store +dL/dq and are negated"
+        ),
+        "targets": {"rmse_mm": TARGET_RMSE_MM, "in_band": TARGET_IN_BAND, "crossing_pct": 0.0},
+        "scores": rows,
+        "notes": v.notes,
+    }
+
+
+def curves_csv(v: Validation) -> str:
+    """moment_arms.csv: one row per muscle, motion and angle (metres, degrees)."""
+    lines = [
+        "muscle,coordinate,angle_deg,fibre_mean_m,fibre_p5_m,fibre_p95_m,large_m,reduced_m,bundles_m,"
+        "crossing_large_pct"
+    ]
+    for r in v.results:
+        for k, a in enumerate(r.angles_rad):
+            b = "" if r.bundles_m is None else repr(float(r.bundles_m[k]))
+            c = "" if math.isnan(r.crossing_large_pct[k]) else repr(float(r.crossing_large_pct[k]))
+            lines.append(
+                f"{r.muscle},{r.coordinate},{math.degrees(a)!r},{float(r.fibre_mean_m[k])!r},"
+                f"{float(r.fibre_p5_m[k])!r},{float(r.fibre_p95_m[k])!r},{float(r.large_m[k])!r},"
+                f"{float(r.reduced_m[k])!r},{b},{c}"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_validation(v: Validation, out_dir: str | Path, report=None) -> dict:
+    """Writes validation.json and moment_arms.csv (and the report, ``report(v, folder)``, when
+    given) into ``out_dir``, all swapped in at the end; returns validation.json's content."""
+    from musdisc.io.atomic import write_text
+    from musdisc.io.run_output import run_output
+
+    doc = to_json(v)
+    with run_output(out_dir) as out:
+        write_text(out / "validation.json", json.dumps(doc, indent=1))
+        write_text(out / "moment_arms.csv", curves_csv(v))
+        if report is not None:
+            report(v, out)
+    return doc
