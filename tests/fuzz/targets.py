@@ -207,6 +207,47 @@ def _read_manifest(path: Path) -> object:
     return load_dataset(path)
 
 
+def _cache_named_files(work: Path, suffix: str) -> None:
+    """Read each model and motion a fuzzed study file names once, not at every execution.
+
+    The study file names a model and motions (fixed files of the work folder, or any file the
+    mutated path reaches); reading them anew at each execution was 75 % of the study target's time,
+    and their readers have targets of their own. Cached by path, size and modification time
+    (deep copies returned, so a caller's changes stay its own); the fuzzed input itself and every
+    read that raises are read anew each time.
+    """
+    import copy
+
+    import musdisc.io.motion
+    import musdisc.io.osim.reader
+
+    fuzzed = (work / f"input{suffix}").resolve()
+    for module, name in ((musdisc.io.osim.reader, "read_osim"), (musdisc.io.motion, "read_motion")):
+        real = getattr(module, name)
+        cache: dict[tuple, object] = {}
+
+        def read(path, *args, _real=real, _cache=cache, **kw):
+            try:
+                p = Path(path)
+                st = os.stat(p)
+                same = p.resolve() == fuzzed
+            except (OSError, ValueError, RuntimeError):
+                return _real(path, *args, **kw)
+            if same:
+                return _real(path, *args, **kw)
+            key = (str(p), st.st_size, st.st_mtime_ns, args, tuple(sorted(kw.items())))
+            if key not in _cache:
+                _cache[key] = _real(path, *args, **kw)
+            return copy.deepcopy(_cache[key])
+
+        setattr(module, name, read)
+
+
+def _study_setup(work: Path) -> None:
+    _manifest_setup(work)
+    _cache_named_files(work, ".toml")
+
+
 def _study_seeds() -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(EXAMPLES.glob("*.toml")) if b"[study]" in p.read_bytes()}
 
@@ -396,7 +437,7 @@ TARGETS: dict[str, Target] = {
     t.name: t
     for t in (
         Target("manifest", ".toml", _manifest_seeds, _read_manifest, _manifest_setup),
-        Target("study", ".toml", _study_seeds, _read_study, lambda w: _manifest_setup(w)),
+        Target("study", ".toml", _study_seeds, _read_study, _study_setup),
         Target("points", ".csv", _points_seeds, _read_points),
         Target("nms", ".nms", _nms_seeds, _read_nms, max_len=1 << 17),
         Target("vtk", ".vtk", _vtk_seeds, _read_mesh),
