@@ -193,6 +193,14 @@ def _manifest_setup(work: Path) -> None:
     os.environ["MUSDISC_SHARED_DATA"] = str(_fake_shared(work))
 
 
+def _manifest_target_setup(work: Path) -> None:
+    import musdisc.io.manifest as m
+
+    _manifest_setup(work)
+    names = ("read_points_csv", "read_index_csv", "read_mesh", "read_nms")
+    _cache_named_files(work, ".toml", [(m, name) for name in names])
+
+
 def _manifest_seeds() -> dict[str, bytes]:
     out = {"synthetic.toml": (SYNTHETIC / "synthetic.toml").read_bytes()}
     for p in sorted(EXAMPLES.glob("*.toml")):
@@ -207,22 +215,20 @@ def _read_manifest(path: Path) -> object:
     return load_dataset(path)
 
 
-def _cache_named_files(work: Path, suffix: str) -> None:
-    """Read each model and motion a fuzzed study file names once, not at every execution.
+def _cache_named_files(work: Path, suffix: str, readers: list[tuple[ModuleType, str]]) -> None:
+    """Read each file a fuzzed study file or manifest names once, not at every execution.
 
-    The study file names a model and motions (fixed files of the work folder, or any file the
-    mutated path reaches); reading them anew at each execution was 75 % of the study target's time,
-    and their readers have targets of their own. Cached by path, size and modification time
-    (deep copies returned, so a caller's changes stay its own); the fuzzed input itself and every
-    read that raises are read anew each time.
+    A study file names a model and motions, a manifest points files, meshes and an .nms file
+    (fixed files of the work folder, or any file a mutated path reaches); reading them anew at each
+    execution was 70-75 % of those targets' time, and their readers have targets of their own. Each
+    ``(module, function)`` of ``readers`` is replaced by one that caches by path, size, modification
+    time and arguments (deep copies returned, so a caller's changes stay its own); the fuzzed input
+    itself and every read that raises are read anew each time.
     """
     import copy
 
-    import musdisc.io.motion
-    import musdisc.io.osim.reader
-
     fuzzed = (work / f"input{suffix}").resolve()
-    for module, name in ((musdisc.io.osim.reader, "read_osim"), (musdisc.io.motion, "read_motion")):
+    for module, name in readers:
         real = getattr(module, name)
         cache: dict[tuple, object] = {}
 
@@ -244,8 +250,12 @@ def _cache_named_files(work: Path, suffix: str) -> None:
 
 
 def _study_setup(work: Path) -> None:
+    import musdisc.io.motion
+    import musdisc.io.osim.reader
+
     _manifest_setup(work)
-    _cache_named_files(work, ".toml")
+    readers = [(musdisc.io.osim.reader, "read_osim"), (musdisc.io.motion, "read_motion")]
+    _cache_named_files(work, ".toml", readers)
 
 
 def _study_seeds() -> dict[str, bytes]:
@@ -436,7 +446,7 @@ LOADS = Target("loads", ".xml", _loads_seeds, _read_loads, _loads_setup)
 TARGETS: dict[str, Target] = {
     t.name: t
     for t in (
-        Target("manifest", ".toml", _manifest_seeds, _read_manifest, _manifest_setup),
+        Target("manifest", ".toml", _manifest_seeds, _read_manifest, _manifest_target_setup),
         Target("study", ".toml", _study_seeds, _read_study, _study_setup),
         Target("points", ".csv", _points_seeds, _read_points),
         Target("nms", ".nms", _nms_seeds, _read_nms, max_len=1 << 17),
