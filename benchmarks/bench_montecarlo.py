@@ -142,10 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     mc.prepare(cfg)
     prepare_s = time.perf_counter() - t
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         serial = _one(cfg, Path(tmp) / "serial", workers=0)
+        one = _one(cfg, Path(tmp) / "one", workers=1)
         dask = _one(cfg, Path(tmp) / "dask", workers=a.workers)
-    same = bool(np.array_equal(serial.pop("curves"), dask.pop("curves"), equal_nan=True))
+    load_after = os.getloadavg()
+    curves = [r.pop("curves") for r in (serial, one, dask)]
+    same = all(bool(np.array_equal(curves[0], c, equal_nan=True)) for c in curves[1:])
     res = {
         "benchmark": "montecarlo abductor weakness (gait2392, 67 frames, 7 inputs)",
         "samples": a.samples,
@@ -154,27 +158,32 @@ def main(argv: list[str] | None = None) -> int:
             "cpus": os.cpu_count(),
             "python": platform.python_version(),
             "platform": platform.platform(),
+            # the 1-minute load average before and after the three runs: other processes' share
+            # of the cores, which the cluster's speed-up depends on
+            "load_average_1min": [round(load_before[0], 2), round(load_after[0], 2)],
         },
         "prepare_once_s": round(prepare_s, 3),
         "in_process": serial,
+        "local_cluster_1_worker": one,
         "local_cluster": dask,
         "speedup_local_cluster": round(serial["wall_s"] / dask["wall_s"], 2),
         "identical_results": same,
         "targets": {"local_cluster_wall_s": 60.0, "dask_vs_in_process_max_pct": 20.0},
     }
-    # Dask overhead: the cluster's total worker time against the in-process run's (the wall times
-    # also differ by the cluster's parallelism, which is reported beside)
-    busy = dask["in_worker_per_sample_ms"]["mean"] * a.samples / 1e3
+    # Dask's own overhead: the same samples through a cluster of one worker process (one sample at
+    # a time, as in this process) against this process; the N-worker run adds the parallelism
     res["dask_overhead"] = {
-        "in_process_wall_s": serial["wall_s"],
-        "local_cluster_worker_busy_s": round(busy, 3),
-        "local_cluster_wall_x_workers_s": round(dask["wall_s"] * a.workers, 3),
-        "overhead_pct": round(100 * (dask["wall_s"] * a.workers - serial["wall_s"]) / serial["wall_s"], 1),
+        "wall_pct": round(100 * (one["wall_s"] - serial["wall_s"]) / serial["wall_s"], 1),
+        "per_sample_in_worker_pct": round(
+            100
+            * (one["in_worker_per_sample_ms"]["mean"] - serial["in_worker_per_sample_ms"]["mean"])
+            / serial["in_worker_per_sample_ms"]["mean"],
+            1,
+        ),
     }
     res["meets_targets"] = {
         "local_cluster_wall_s": dask["wall_s"] <= 60.0,
-        # the cluster no more than 20% slower than the same samples in this process
-        "dask_vs_in_process": dask["wall_s"] < 1.2 * serial["wall_s"],
+        "dask_vs_in_process": abs(one["wall_s"] - serial["wall_s"]) < 0.2 * serial["wall_s"],
     }
     if not a.no_opensim:
         os_ = _opensim(cfg)

@@ -116,6 +116,13 @@ point is re-fitted with its area's baseline shape (noise does not turn a line in
 the muscle re-discretised; a line count that the muscle cannot take (a plane with ``strips`` takes
 even counts) is raised to the next admissible one. A muscle at 0 x F0 is left out of the model.
 
+Reproducibility: a sample's numbers depend only on its inputs, and are bit-identical wherever the
+Rust core runs with the same number of threads (``RAYON_NUM_THREADS``, default the number of
+cores): static optimisation warm-starts frame to frame within chunks sized by that number. On a
+cluster of machines with other core counts, solved frames agree to the solver's tolerance (about
+1e-10 BW, measured), while a frame it cannot solve (excluded from the statistics) may end
+elsewhere; set ``RAYON_NUM_THREADS`` alike on the driver and every worker for identical files.
+
 A sample whose static optimisation leaves frames unsolved is kept, with its frame statuses; its
 outputs at an unsolved frame are excluded from that output's statistics (counted), as the thesis
 excluded its untracked simulations. A sample that raises (for example a degenerate joint axis)
@@ -1997,7 +2004,10 @@ def _dask_client(scheduler: str | None, workers: int | None):
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    # no dashboard (None: typed as str in distributed's signature), worker logs above ERROR only
+    # no dashboard (None: typed as str in distributed's signature), worker logs above ERROR only.
+    # The workers keep the core's default thread pool (as many threads as cores, like this
+    # process): static optimisation warm-starts within chunks of frames sized by the thread count,
+    # so the same count everywhere gives bit-identical numbers (see the module docstring)
     quiet: dict[str, Any] = {"dashboard_address": None, "silence_logs": logging.ERROR}
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, **quiet)
     try:
