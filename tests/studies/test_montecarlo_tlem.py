@@ -351,3 +351,23 @@ def test_the_landmark_example_through_a_scheduler(scheduler, tmp_path):
     assert knee["sensitivity"][0]["input"] in ("ME_ap_x_mm", "LE_ap_x_mm")
     assert 0 < knee["sd_BW"] < 0.5  # the thesis: joint forces vary by up to 0.30 BW
     assert s["samples"]["lines_of_action"] == {"min": 55, "max": 55, "mean": 55.0}
+
+
+def test_the_body_match_follows_the_samples_leg_length(ctx):
+    """musdisc.gait.body_match.rescaled: the same leg gives the same moments; a moved hip centre
+    changes the leg length, hence the length ratio and the moments, not the forces."""
+    from musdisc.gait.body_match import rescaled
+
+    m = ctx.matches[0]
+    same = rescaled(m, KinematicModel(ctx.leg))
+    assert np.allclose(same.tau, m.tau, rtol=1e-12, atol=0) and np.array_equal(same.interseg, m.interseg)
+    km = KinematicModel(mc.leg_for_sample(ctx, _x(ctx, HC_y_mm=0.4, HC_x_mm=-0.3)))
+    r = rescaled(m, km)
+    names = [j["name"] for j in km.model["joints"]]
+    c = km.joint_origins(km.default_pose, [names.index(j) for j in ("hip_r", "knee_r", "ankle_r")])[0]
+    length = np.linalg.norm(c[1] - c[0]) + np.linalg.norm(c[2] - c[1])
+    s = m.scale
+    ratio = length / (s["volunteer_thigh_m"] + s["volunteer_shank_m"])
+    assert r.scale["length_ratio"] == pytest.approx(ratio, rel=1e-12) and ratio != s["length_ratio"]
+    assert np.allclose(r.tau, m.volunteer_tau * s["mass_ratio"] * ratio, rtol=1e-12, atol=0)
+    assert np.array_equal(r.interseg, m.interseg) and r.body_weight_N == m.body_weight_N
