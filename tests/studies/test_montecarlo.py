@@ -183,7 +183,8 @@ def test_cli_through_a_scheduler_address(study, reference, tmp_path, capsys):
     assert (out / "report.html").read_text().count("<tr>") >= 20
     for fig in ("contact_curves_walk1", "muscle_curves_walk1", "convergence"):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000, fig
-    assert "Sensitivity" in (out / "report.html").read_text()
+    html = (out / "report.html").read_text()
+    assert "Sensitivity" in html and "<th>unsolved frames</th>" in html
     assert "hip_r_peak1_F_BW" in capsys.readouterr().out
 
 

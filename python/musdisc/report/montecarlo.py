@@ -171,6 +171,16 @@ def _sensitivity_table(summary: dict, top: int = 8) -> str:
     return f"<table><tr><th>output</th>{head}</tr>{''.join(rows)}</table>"
 
 
+def _infeasible_table(per_sample: list[int]) -> str:
+    """Samples by the number of frames static optimisation left unsolved (-1: the sample failed)."""
+    bins = [("0", 0, 0), ("1", 1, 1), ("2-5", 2, 5), ("6-20", 6, 20), ("&gt; 20", 21, 10**9)]
+    cells = [(label, sum(lo <= v <= hi for v in per_sample)) for label, lo, hi in bins]
+    cells.append(("failed", sum(v < 0 for v in per_sample)))
+    head = "".join(f"<th>{label}</th>" for label, _ in cells)
+    row = "".join(f"<td class=num>{n}</td>" for _, n in cells)
+    return f"<table><tr><th>unsolved frames</th>{head}</tr><tr><td>samples</td>{row}</tr></table>"
+
+
 def write_montecarlo_report(out_dir: str | Path, summary: dict | None = None) -> Path:
     """Writes ``out_dir/report.html`` and its figures; ``summary`` defaults to summary.json's."""
     out = Path(out_dir)
@@ -238,6 +248,7 @@ from {len(summary["inputs"])} inputs, over {len(summary["trials"])} trial(s); {s
 {s["n_with_infeasible_frames"]} with frames static optimisation did not solve
 ({s["infeasible_frames_total"]} frames{most}; excluded from the outputs at those frames).{lines_text}
 Execution: {escape(str(ex.get("mode", "")))}, {_n(ex.get("samples_per_s"), ".1f")} samples/s.</p>
+{_infeasible_table(s.get("infeasible_frames_per_sample", []))}
 <h2>Inputs</h2>
 <table><tr><th>input</th><th>kind</th><th>acts on</th><th>distribution</th><th>sampled columns</th></tr>
 {_input_rows(summary)}</table>
