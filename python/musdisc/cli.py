@@ -633,12 +633,14 @@ def parser() -> argparse.ArgumentParser:
 
     s = add(
         "montecarlo",
-        "Chapter 5: Latin-hypercube Monte Carlo of muscle strength (F0) over a walking trial, on Dask",
+        "Chapters 5-6: Latin-hypercube Monte Carlo of uncertain inputs (F0, joint landmarks, attachment "
+        "points, line counts) over walking trials, on Dask",
         cmd_montecarlo,
     )
     s.add_argument(
         "study", type=opt.input_path("study"),
-        help="Monte Carlo study file (TOML), e.g. examples/abductor_weakness.toml",
+        help="Monte Carlo study file (TOML), e.g. examples/abductor_weakness.toml, "
+        "examples/landmark_uncertainty.toml, examples/discretisation_uncertainty.toml",
     )
     s.add_argument("--out", type=opt.output_dir("--out"), required=True,
                    help="run folder (samples.csv, batches/, summary.json, outputs.csv, report.html)")
