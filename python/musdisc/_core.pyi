@@ -150,10 +150,15 @@ class Kinematics:
         muscle_lower: list[float] | None = None,
         muscle_upper: list[float] | None = None,
         tau: Array | None = None,
+        muscle_strength: Array | None = None,
+        physiology_json: str | None = None,
     ) -> dict[str, Any]:
-        """min sum a^2 (ideal force generators) matching the generalised force of ``rows`` (the
-        model's inverse dynamics, or ``tau`` (p, n_coordinates) when given): controls (p, m + k),
-        forces (p, m + k) N or N m, tau, status (p,) str, residual (p,) N m, iterations (p,)."""
+        """min sum a^2 (ideal force generators, or muscle forces a x strength: muscle_strength (p,
+        m) N per frame, or from the muscles' rigid-tendon physiology of physiology_json
+        (MusclePhysiology.core_json) at each frame) matching the generalised force of ``rows``
+        (the model's inverse dynamics, or ``tau`` (p, n_coordinates) when given): controls (p, m +
+        k), forces (p, m + k) N or N m, strength (p, m) N, tau, status (p,) str, residual (p,)
+        N m, iterations (p,)."""
     def joint_reactions(
         self,
         q: Array,

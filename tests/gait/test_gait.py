@@ -127,7 +127,6 @@ def test_without_reserves_frames_are_infeasible_not_errors(tmp_path):
     [
         (["--t0", "0.1"], "0.1"),
         (["--ik", "missing.mot"], "missing.mot"),
-        (["--physiology", "on"], "not implemented"),
     ],
 )
 def test_bad_input(tmp_path, change, message, capsys):

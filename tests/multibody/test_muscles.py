@@ -315,3 +315,27 @@ def test_strengths_equal_opensims_inextensible_tendon_active_fiber_force(case):
     assert (np.abs(mine - rf)[:, ~multi] <= 1e-9 * f0[~multi]).all()
     assert (np.abs(mine - rf)[:, multi] <= 0.03 * f0[multi]).all()
     assert (rf > 0).mean() > 0.9  # the muscles are in their working range, not all clamped to 0
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_cores_strengths_equal_these(case):
+    """The Rust core's static optimisation computes each muscle's strength at each frame itself
+    (from its path length and the lengthening speed of its moment arms): equal to
+    fiber_capacities(lengths_and_speeds(...)) to 1e-9 of F0, and its forces are a x strength."""
+    from musdisc.multibody.dynamics import static_optimization
+
+    path, ik, window = CASES[case]
+    _need(path)
+    model, km, q, qd = _trial_states(path, ik, window, every=9)
+    phys = mu.muscle_physiology(model, str(path))
+    rows = [i for i in range(len(km.coordinate_names)) if i not in set(km.dependent_coordinates)]
+    acts = [{"type": "CoordinateActuator", "name": f"r{i}", "coordinate": i, "optimal_force": 1000.0,
+             "min_control": -1e12, "max_control": 1e12} for i in rows]
+    so = static_optimization(km, q, qd, np.zeros_like(q), acts, rows, physiology=phys)
+    expected = mu.fiber_capacities(phys, *mu.lengths_and_speeds(km, q, qd))
+    assert np.abs(so.strength - expected).max() < 1e-9 * phys.max_isometric_force.max()
+    nm = len(km.muscle_names)
+    np.testing.assert_allclose(so.forces[:, :nm], so.controls[:, :nm] * so.strength, rtol=1e-12, atol=1e-9)
+    ideal = static_optimization(km, q, qd, np.zeros_like(q), acts, rows)
+    f0 = np.broadcast_to(phys.max_isometric_force, ideal.strength.shape)
+    np.testing.assert_allclose(ideal.strength, f0)

@@ -36,6 +36,15 @@ What
                                  _force.sto keeps the actuators' columns (not the external loads')
       gc5_ss1_jr                 JointReaction of hip, walker_knee and ankle, right and left, on
                                  the child, in ground, from gc5_ss1_so's forces
+      gc5_ss1_so_physiology      StaticOptimization as gc5_ss1_so with use_muscle_physiology = true
+                                 (activations at every 5th frame, 5 decimals) and the JointReaction
+                                 of GC5_JOINTS from its forces as contact-force resultants (N, every
+                                 frame, 1 mN): _activation.sto, _contact.sto
+    and, on the gait2392 trial:
+      gait2392_so_physiology     StaticOptimization as gait2392_so with use_muscle_physiology = true
+                                 (activations at every 3rd frame, 5 decimals) and the JointReaction
+                                 of hip_r, knee_r, ankle_r on the child from its forces as resultants
+                                 (every frame, 1 mN)
     Tool outputs are copied as OpenSim wrote them (8 decimals); API values exactly (``repr``) where
     a test compares to 1e-12 or tighter, else rounded: 12 significant digits for lengths,
     transforms and path points (compared to 1e-9 m), 10 for moment arms (compared to 1e-6 m).
@@ -225,6 +234,48 @@ def _gc5_entries(trial: str) -> list[Entry]:
     ]
 
 
+def _physiology(activations: runs.Table, jr: runs.Table, joints: list[tuple[str, str]], every: int,
+                name: str) -> dict[str, runs.Table]:
+    """The small files of a static optimisation with muscle physiology: its activations at every
+    ``every``-th frame to 5 decimals, and the resultant contact force (N, to 1 mN) of each (joint,
+    child) of ``jr`` at every frame (columns ``<joint>_on_<child>``)."""
+    a = runs.Table(activations.times[::every], activations.columns, np.round(activations.data[::every], 5))
+    contact = np.stack([runs.reaction_resultant(jr, j, b) for j, b in joints], axis=1)
+    c = runs.Table(jr.times, [f"{j}_on_{b}" for j, b in joints], np.round(contact, 3))
+    return {f"{name}_activation.sto": a, f"{name}_contact.sto": c}
+
+
+def _gait2392_physiology() -> Made:
+    so = runs.run_static_optimization(shared(MODEL), shared(IK), shared(GRF_XML), shared(ACTUATORS), *WINDOW,
+                                      LOWPASS, p=2.0, use_muscle_physiology=True, cache=False)
+    joints = [("hip_r", "femur_r"), ("knee_r", "tibia_r"), ("ankle_r", "talus_r")]
+    jr = runs.run_joint_reaction(shared(MODEL), shared(IK), shared(GRF_XML), so.forces, *WINDOW,
+                                 [j for j, _ in joints], ["child"], ["ground"], lowpass=LOWPASS,
+                                 actuators_xml=shared(ACTUATORS), cache=False)
+    return Made(_physiology(so.activations, jr.table, joints, 3, "gait2392_so_physiology"), so.seconds)
+
+
+GC5_CHILDREN = ["femur_r", "tibia_r", "talus_r", "femur_l", "tibia_l", "talus_l"]
+
+
+def _gc5_physiology(trial: str) -> Callable[[], Made]:
+    def make() -> Made:
+        import tempfile
+
+        model, ik, xml, _ = (shared(rel) for rel in gc5_trial(trial))
+        with tempfile.TemporaryDirectory(prefix="musdisc-gc5-") as tmp:
+            coords, loads = runs.opensim_trial_inputs(model, ik, xml, tmp)
+            so = runs.run_static_optimization(model, coords, loads, None, *GC5_WINDOW, LOWPASS, p=2.0,
+                                              use_muscle_physiology=True, cache=False)
+            jr = runs.run_joint_reaction(model, coords, loads, so.forces, *GC5_WINDOW, GC5_JOINTS, ["child"],
+                                         ["ground"], lowpass=LOWPASS, cache=False)
+        joints = list(zip(GC5_JOINTS, GC5_CHILDREN, strict=True))
+        files = _physiology(so.activations, jr.table, joints, 5, f"gc5_{trial}_so_physiology")
+        return Made(files, so.seconds)
+
+    return make
+
+
 # --------------------------------------------------------------------------- the API values
 
 
@@ -402,6 +453,19 @@ ENTRIES: dict[str, Entry] = {e.name: e for e in [
           "hip_r, knee_r, ankle_r, hip_l, back at 3 (every force disabled)", (MODEL,), _dynamics,
           {"id_seed": 1, "jr_seed": 2}, rtol=1e-10, atol=1e-10),
     *_gc5_entries("ss1"),
+    Entry("gait2392_so_physiology", "StaticOptimization 0.5-1.6 s, 6 Hz, residual actuators, p = 2, muscle "
+          "physiology on: activations at every 3rd frame (5 decimals); JointReaction of hip_r, knee_r, "
+          "ankle_r on the child from its forces: contact resultants (N, 1 mN)", (*TRIAL, ACTUATORS),
+          _gait2392_physiology,
+          {"t0": WINDOW[0], "t1": WINDOW[1], "lowpass": LOWPASS, "p": 2.0, "use_muscle_physiology": True,
+           "convergence": 1e-4, "max_iterations": 100, "activations_every": 3}, rtol=1e-6, atol=2e-5),
+    Entry("gc5_ss1_so_physiology", "StaticOptimization, GC5 ss1 as shipped, the model's actuators, 0-1.09 s, "
+          "6 Hz, p = 2, muscle physiology on: activations at every 5th frame (5 decimals); JointReaction of "
+          f"{', '.join(GC5_JOINTS)} on the child from its forces: contact resultants (N, 1 mN)",
+          gc5_trial("ss1"), _gc5_physiology("ss1"),
+          {"t0": GC5_WINDOW[0], "t1": GC5_WINDOW[1], "lowpass": LOWPASS,
+           "inputs": "opensim_runs.opensim_trial_inputs", "p": 2.0, "use_muscle_physiology": True,
+           "convergence": 1e-4, "max_iterations": 100, "activations_every": 5}, rtol=1e-6, atol=2e-5),
 ]}
 
 

@@ -12,12 +12,18 @@ child, as OpenSim's JointReaction reports it) and ``summary.json`` (per joint th
 contact force in N and body weights and its time, the per-frame solver statuses, timing, notes);
 :mod:`musdisc.report.gait` adds ``figures/joint_contact.png`` and ``gait.html``.
 
-Static optimisation minimises sum a^2 over muscles (ideal force generators F = a F0, 0 <= a <= 1,
-OpenSim's ``use_muscle_physiology = false``) and the actuators (within their control limits),
-matching the inverse-dynamics generalised force of every unconstrained coordinate; a frame the
-actuators cannot balance comes back with status "infeasible" and its residual (N m), not as an
-error. The physiological mode (force-length-velocity with a rigid tendon) is not implemented yet:
-``physiology=True`` raises a ParameterError.
+Static optimisation minimises sum a^2 over muscles and the actuators (within their control
+limits), matching the inverse-dynamics generalised force of every unconstrained coordinate; a frame
+the actuators cannot balance comes back with status "infeasible" and its residual (N m), not as an
+error. Muscles are ideal force generators F = a F0 (``physiology=False``, OpenSim's
+``use_muscle_physiology = false``) or, with ``physiology=True`` (OpenSim's
+``use_muscle_physiology = true``), F = a x strength where each muscle's strength at a frame is its
+active fibre force at activation 1 with a rigid tendon at the frame's path length and lengthening
+speed (force-length, force-velocity, pennation; Thelen2003, Millard2012 and DeGrooteFregly2016
+muscles with the curves read from the model: :mod:`musdisc.multibody.muscles`); passive fibre
+force does not enter, as in OpenSim, whose static optimisation overrides every actuator's force. A
+muscle of another class is an error before any work. The path speeds are those of the speeds the
+AnalyzeTool gives its analyses (the second spline, as the accelerations).
 
 The actuators are, as OpenSim's AnalyzeTool with ``replace_force_set = false`` has them, the
 model's own CoordinateActuators, PointActuators and TorqueActuators (enabled ones, with their
@@ -70,6 +76,7 @@ from musdisc.multibody.dynamics import (
     status_counts,
 )
 from musdisc.multibody.kinematics import KinematicModel
+from musdisc.multibody.muscles import MusclePhysiology, muscle_physiology
 
 __all__ = [
     "GaitResult",
@@ -105,6 +112,12 @@ class GaitResult:
     joint_bodies: list[tuple[int, int]] = field(default_factory=list)  # (child, parent) indices
     #: model components the results do not represent (allowed by the caller); empty normally
     unrepresented: list[str] = field(default_factory=list)
+    #: static optimisation with muscle physiology (OpenSim's use_muscle_physiology)
+    physiology: bool = False
+    #: the muscle model static optimisation used, in words (summary.json's "muscle_model")
+    muscle_model: str = "ideal force generators F = a max_isometric_force"
+    #: (p, m) N each muscle's strength (force at activation 1) per frame with physiology, else None
+    muscle_strength: np.ndarray | None = None
 
     def reaction(
         self, k: int, on: str = "child", frame: str = "ground"
@@ -270,15 +283,12 @@ def run_gait(
     from musdisc.io.motion import read_motion
     from musdisc.io.osim.reader import read_osim
 
-    if physiology:
-        raise ParameterError(
-            "static optimisation with muscle physiology (force-length-velocity) is not implemented yet; "
-            "use --physiology off (ideal force generators, as the thesis)"
-        )
     timing = {}
     t = time.perf_counter()
     model = model if model is not None else read_osim(model_path, allow_unrepresented=allow_unrepresented)
     _check_dynamics_components(model, str(model_path), allow_unrepresented)
+    # every muscle's class and curves checked before any work
+    phys: MusclePhysiology | None = muscle_physiology(model, str(model_path)) if physiology else None
     km = KinematicModel(model, source=str(model_path))
     motion = read_motion(ik_path)
     known = {c["name"] for c in model["coordinates"]}
@@ -322,8 +332,17 @@ def run_gait(
     ]
     t = time.perf_counter()
     lower, upper = muscle_control_bounds(model)
-    so = static_optimization(km, q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper)
+    so = static_optimization(km, q2, qd2, qdd2, rust_acts, rows, lg2, lb, lower, upper, physiology=phys)
     timing["static_optimization_s"] = time.perf_counter() - t
+    if phys is not None:
+        muscle_model = (
+            f"{phys.describe()}: strength per frame = rigid-tendon active fibre force at activation 1 "
+            "(force-length, force-velocity, pennation; OpenSim's use_muscle_physiology = true)"
+        )
+    else:
+        muscle_model = (
+            "ideal force generators F = a max_isometric_force (OpenSim's use_muscle_physiology = false)"
+        )
 
     jnames = [j["name"] for j in model["joints"]]
     sel = list(range(len(jnames))) if joints is None else [jnames.index(j) for j in joints]
@@ -361,6 +380,9 @@ def run_gait(
         parent_points=km.joint_origins(q2, sel, "parent", transforms=x),
         joint_bodies=[(model["joints"][j]["child"], model["joints"][j]["parent"]) for j in sel],
         unrepresented=list(model.get("unrepresented", [])),
+        physiology=phys is not None,
+        muscle_model=muscle_model,
+        muscle_strength=so.strength if phys is not None else None,
     )
 
 
@@ -437,6 +459,8 @@ def write_gait(
         "per_frame_ms": {
             k.replace("_s", ""): 1e3 * v / max(n, 1) for k, v in r.timing_s.items() if k != "inputs_s"
         },
+        "physiology": "on" if r.physiology else "off",
+        "muscle_model": r.muscle_model,
         "notes": r.notes,
         "unrepresented": r.unrepresented,
     }

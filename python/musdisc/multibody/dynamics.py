@@ -17,6 +17,7 @@ from enum import Enum
 import numpy as np
 
 from musdisc.multibody.kinematics import KinematicModel
+from musdisc.multibody.muscles import MusclePhysiology
 
 __all__ = [
     "SolverStatus",
@@ -50,6 +51,8 @@ class StaticOptimization:
     status : (p,) :class:`SolverStatus` per frame
     residual : (p,) ||A a - tau|| per frame, in the units of tau
     iterations : (p,) Newton iterations per frame
+    strength : (p, m) each muscle's force at activation 1 per frame, N (F0, or with muscle
+        physiology its rigid-tendon active fibre force)
     """
 
     controls: np.ndarray
@@ -58,6 +61,7 @@ class StaticOptimization:
     status: tuple[SolverStatus, ...]
     residual: np.ndarray
     iterations: np.ndarray
+    strength: np.ndarray
 
     def status_counts(self) -> dict[str, int]:
         """Frames per status, e.g. ``{"solved": 67}`` (sorted by status text)."""
@@ -96,11 +100,18 @@ def static_optimization(
     muscle_lower: Sequence[float] | None = None,
     muscle_upper: Sequence[float] | None = None,
     tau: np.ndarray | None = None,
+    muscle_strength: np.ndarray | None = None,
+    physiology: MusclePhysiology | None = None,
 ) -> StaticOptimization:
-    """Minimises the sum of squared activations and controls (ideal force generators) matching the
-    generalised forces of the coordinates ``rows`` at every frame (the inverse dynamics of the
-    motion, or ``tau`` (p, n_coordinates) when given); ``actuators`` as
-    :func:`musdisc.gait.pipeline.actuator_spec` describes them."""
+    """Minimises the sum of squared activations and controls matching the generalised forces of the
+    coordinates ``rows`` at every frame (the inverse dynamics of the motion, or ``tau`` (p,
+    n_coordinates) when given); ``actuators`` as :func:`musdisc.gait.pipeline.actuator_spec`
+    describes them. Muscles are ideal force generators (F = a F0) unless ``muscle_strength``
+    (p, m) N gives each muscle's force at activation 1 per frame, or ``physiology``
+    (:func:`musdisc.multibody.muscles.muscle_physiology`) has the core compute it at each frame
+    from the path length and lengthening speed (OpenSim's use_muscle_physiology = true; equal to
+    :func:`musdisc.multibody.muscles.fiber_capacities` of
+    :func:`musdisc.multibody.muscles.lengths_and_speeds`); then F = a x strength."""
     so = km.core.static_optimization(
         q,
         qd,
@@ -112,6 +123,8 @@ def static_optimization(
         None if muscle_lower is None else list(muscle_lower),
         None if muscle_upper is None else list(muscle_upper),
         tau,
+        None if muscle_strength is None else np.ascontiguousarray(muscle_strength, dtype=np.float64),
+        None if physiology is None else physiology.core_json(),
     )
     return StaticOptimization(
         controls=np.asarray(so["controls"]),
@@ -120,6 +133,7 @@ def static_optimization(
         status=tuple(SolverStatus(s) for s in so["status"]),
         residual=np.asarray(so["residual"], dtype=np.float64),
         iterations=np.asarray(so["iterations"]),
+        strength=np.asarray(so["strength"]),
     )
 
 

@@ -49,6 +49,7 @@ Arrays are float64: lengths in m, speeds in m/s, forces in N; ``(p, m)`` is fram
 from __future__ import annotations
 
 import difflib
+import json
 import math
 from dataclasses import dataclass
 from enum import Enum
@@ -514,9 +515,43 @@ class MusclePhysiology:
             out[c.value] = out.get(c.value, 0) + 1
         return dict(sorted(out.items()))
 
+    def core_json(self) -> str:
+        """The muscles as the Rust core's static optimisation takes them (a JSON list, the model's
+        order: the common parameters, the class and its parameters, a Millard muscle's adjusted
+        curves as control points)."""
+        out = []
+        for j, c in enumerate(self.classes):
+            p = self.params[j]
+            d: dict = {
+                "max_isometric_force": float(self.max_isometric_force[j]),
+                "optimal_fiber_length": float(self.optimal_fiber_length[j]),
+                "tendon_slack_length": float(self.tendon_slack_length[j]),
+                "pennation_angle": float(self.pennation_angle[j]),
+                "max_contraction_velocity": float(self.max_contraction_velocity[j]),
+                "max_pennation_angle": float(self.max_pennation_angle[j]),
+                "class": c.value,
+            }
+            if c is MuscleClass.THELEN2003:
+                d.update(kshape_active=p["KshapeActive"], af=p["Af"], flen=p["Flen"],
+                         fv_linear_extrap_threshold=p["fv_linear_extrap_threshold"],
+                         minimum_activation=p["minimum_activation"])
+            elif c is MuscleClass.MILLARD2012:
+                d.update(active_force_length=_curve_json(p["active_force_length"]),
+                         force_velocity=_curve_json(p["force_velocity"]),
+                         min_fiber_length=p["min_fiber_length"], minimum_activation=p["minimum_activation"])
+            else:
+                d.update(active_force_width_scale=p["active_force_width_scale"])
+            out.append(d)
+        return json.dumps(out)
+
     def describe(self) -> str:
         """One phrase naming the muscle model(s), e.g. "92 Thelen2003Muscle"."""
         return ", ".join(f"{n} {c}" for c, n in self.class_counts().items())
+
+
+def _curve_json(c: QuinticBezierCurve) -> dict:
+    return {"ctrl_x": c.ctrl_x.tolist(), "ctrl_y": c.ctrl_y.tolist(), "x0": c.x0, "x1": c.x1, "y0": c.y0,
+            "y1": c.y1, "dydx0": c.dydx0, "dydx1": c.dydx1}
 
 
 def _bool(v, default: bool) -> bool:

@@ -4,8 +4,9 @@
 //! block), which only forward their arguments here.
 use crate::convert::{arr, loads_of, poses_array, states_of};
 use crate::errors::{run, shape_err, ModelError};
-use musdisc_core::gait::ActuatorSpec;
+use musdisc_core::gait::{ActuatorSpec, Strength};
 use musdisc_core::multibody::model::Model;
+use musdisc_core::multibody::muscles::MuscleStrength;
 use numpy::{PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -30,6 +31,8 @@ pub(crate) fn static_optimization<'py>(
     muscle_lower: Option<Vec<f64>>,
     muscle_upper: Option<Vec<f64>>,
     tau: Option<PyReadonlyArray2<'py, f64>>,
+    muscle_strength: Option<PyReadonlyArray2<'py, f64>>,
+    physiology_json: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let nmus = model.n_muscles();
     let lower = muscle_lower.unwrap_or_else(|| vec![0.0; nmus]);
@@ -62,8 +65,47 @@ pub(crate) fn static_optimization<'py>(
             Some(t)
         }
     };
+    let strength = match muscle_strength {
+        None => None,
+        Some(f) => {
+            let (nf, f) = poses_array(&f, nmus)?;
+            if nf != np {
+                return Err(shape_err(
+                    "muscle_strength",
+                    &format!("({np}, {nmus}): frames x muscles"),
+                    &[nf, nmus],
+                ));
+            }
+            Some(f)
+        }
+    };
+    let physiology: Option<Vec<MuscleStrength>> = match physiology_json {
+        None => None,
+        Some(j) => {
+            let v: Vec<MuscleStrength> = serde_json::from_str(&j)
+                .map_err(|e| ModelError::new_err(format!("muscle physiology: {e}")))?;
+            if v.len() != nmus {
+                return Err(shape_err(
+                    "muscle physiology",
+                    &format!("({nmus},)"),
+                    &[v.len()],
+                ));
+            }
+            Some(v)
+        }
+    };
+    if strength.is_some() && physiology.is_some() {
+        return Err(ModelError::new_err(
+            "give muscle_strength or physiology_json, not both",
+        ));
+    }
     let m = model.clone();
     let frames = run(py, move || {
+        let s = match (&strength, &physiology) {
+            (Some(f), _) => Strength::PerFrame(f),
+            (_, Some(p)) => Strength::Physiology(p),
+            _ => Strength::Ideal,
+        };
         musdisc_core::gait::static_optimization(
             &m,
             &q,
@@ -74,6 +116,7 @@ pub(crate) fn static_optimization<'py>(
             (&lower, &upper),
             &rows,
             tau.as_deref(),
+            s,
         )
     })?;
     let n = frames.first().map(|f| f.controls.len()).unwrap_or(0);
@@ -92,6 +135,14 @@ pub(crate) fn static_optimization<'py>(
             py,
             &[np, n],
             frames.iter().flat_map(|f| f.forces.clone()).collect(),
+        ),
+    )?;
+    d.set_item(
+        "strength",
+        arr(
+            py,
+            &[np, nmus],
+            frames.iter().flat_map(|f| f.strength.clone()).collect(),
         ),
     )?;
     d.set_item(

@@ -117,8 +117,13 @@ impl Kinematics {
     /// (muscles then actuators), forces (p, m + k) (N or N m), tau (p, n_coordinates), status
     /// (p,) str, residual (p,), iterations (p,). actuators_json: list of actuator dicts; rows:
     /// the coordinate indices whose generalised force is matched; tau (p, n_coordinates) N m or
-    /// N, when given, replaces the model's own inverse dynamics as the force to match.
-    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_lower=None, muscle_upper=None, tau=None))]
+    /// N, when given, replaces the model's own inverse dynamics as the force to match;
+    /// muscle_strength (p, m) N, when given, is each muscle's force at activation 1 per frame
+    /// instead of its max_isometric_force; physiology_json (a list of muscle dicts, as
+    /// MusclePhysiology.core_json writes it), when given, computes it from the muscles'
+    /// rigid-tendon physiology at each frame (OpenSim's use_muscle_physiology = true); the
+    /// result's strength (p, m) N is the one used.
+    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_lower=None, muscle_upper=None, tau=None, muscle_strength=None, physiology_json=None))]
     #[allow(clippy::too_many_arguments)]
     fn static_optimization<'py>(
         &self,
@@ -133,6 +138,8 @@ impl Kinematics {
         muscle_lower: Option<Vec<f64>>,
         muscle_upper: Option<Vec<f64>>,
         tau: Option<PyReadonlyArray2<'py, f64>>,
+        muscle_strength: Option<PyReadonlyArray2<'py, f64>>,
+        physiology_json: Option<String>,
     ) -> PyResult<Bound<'py, PyDict>> {
         gait::static_optimization(
             py,
@@ -147,6 +154,8 @@ impl Kinematics {
             muscle_lower,
             muscle_upper,
             tau,
+            muscle_strength,
+            physiology_json,
         )
     }
 
@@ -194,6 +203,29 @@ impl Kinematics {
         let (nm, nc) = (m.n_muscles(), m.n_coordinates());
         let (l, r) = run(py, move || kinematics::lengths_and_moment_arms(&m, &q))?;
         Ok((arr(py, &[np, nm], l), arr(py, &[np, nm, nc], r)))
+    }
+
+    /// (lengths (p, n_muscles) m, moment arms (p, n_pairs) m = -dL/dq of the spanned pairs
+    /// only, in the order of `spanned_pairs`).
+    fn lengths_and_spanned_moment_arms<'py>(
+        &self,
+        py: Python<'py>,
+        poses: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let (np, q) = poses_array(&poses, self.inner.n_coordinates())?;
+        let m = self.inner.clone();
+        let (nm, npairs) = (m.n_muscles(), m.pairs().len());
+        let (l, r) = run(py, move || {
+            kinematics::lengths_and_spanned_moment_arms(&m, &q)
+        })?;
+        Ok((arr(py, &[np, nm], l), arr(py, &[np, npairs], r)))
+    }
+
+    /// Every (muscle, spanned coordinate) pair, muscle by muscle in the order of `spanned`: the
+    /// muscle indices and the coordinate indices, each (n_pairs,).
+    #[getter]
+    fn spanned_pairs(&self) -> (Vec<usize>, Vec<usize>) {
+        self.inner.pairs().iter().copied().unzip()
     }
 
     /// The current path of muscle `muscle` at pose `q` (n_coordinates,): the body of each point

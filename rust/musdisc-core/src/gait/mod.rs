@@ -11,6 +11,7 @@ use crate::multibody::dynamics::{
 };
 use crate::multibody::kinematics::Workspace;
 use crate::multibody::model::{frame_matrix, Model};
+use crate::multibody::muscles::MuscleStrength;
 use crate::solvers::qp::{solve, Status};
 use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
 use rayon::prelude::*;
@@ -204,13 +205,28 @@ fn actuator_column(
     project(model, &ws.q, col);
 }
 
+/// Each muscle's force at activation 1 in static optimisation.
+#[derive(Debug, Clone, Copy)]
+pub enum Strength<'a> {
+    /// ideal force generators: max_isometric_force (OpenSim's use_muscle_physiology = false)
+    Ideal,
+    /// given per frame, (p, m) N row-major
+    PerFrame(&'a [f64]),
+    /// OpenSim's use_muscle_physiology = true: each muscle's rigid-tendon active fibre force at
+    /// activation 1 at the frame's path length and lengthening speed
+    Physiology(&'a [MuscleStrength]),
+}
+
 /// Per-frame static optimisation results.
 #[derive(Debug, Clone)]
 pub struct SoFrame {
     /// controls: muscles first (activations), then the actuators
     pub controls: Vec<f64>,
-    /// forces: muscles a F0 (N); actuators control x optimal force (N or N m)
+    /// forces: muscles a x strength (N); actuators control x optimal force (N or N m)
     pub forces: Vec<f64>,
+    /// each muscle's force at activation 1 at this frame (N): F0, or with physiology its
+    /// rigid-tendon active fibre force
+    pub strength: Vec<f64>,
     pub status: Status,
     pub residual: f64,
     pub iterations: usize,
@@ -224,7 +240,8 @@ pub struct SoFrame {
 /// forces eliminated, as OpenSim's constrained forward dynamics does), muscles' moment arms and
 /// actuators' columns likewise. `tau` (p, nc), when given, is the generalised force to match
 /// instead of the model's own (projected) inverse dynamics (for a model driven by another
-/// body's net joint moments, as the body-matched study does).
+/// body's net joint moments, as the body-matched study does). `strength` says each muscle's
+/// force at activation 1 per frame ([`Strength`]); the muscle forces are a x strength.
 #[allow(clippy::too_many_arguments)]
 pub fn static_optimization(
     model: &Model,
@@ -236,6 +253,7 @@ pub fn static_optimization(
     muscle_bounds: (&[f64], &[f64]),
     rows: &[usize],
     tau: Option<&[f64]>,
+    strength: Strength<'_>,
 ) -> Result<Vec<SoFrame>, Error> {
     let np = check_states(model, q, qd, qdd)?;
     let (nc, nm, na) = (model.n_coordinates(), model.n_muscles(), actuators.len());
@@ -275,6 +293,26 @@ pub fn static_optimization(
         }
         .into());
     }
+    match strength {
+        Strength::PerFrame(f)
+            if f.len() != np * nm || f.iter().any(|v| !v.is_finite() || *v < 0.0) =>
+        {
+            return Err(KinematicsError::PoseShape {
+                expected: np * nm,
+                got: f.len(),
+            }
+            .into());
+        }
+        Strength::Physiology(m) if m.len() != nm => {
+            return Err(KinematicsError::PoseShape {
+                expected: nm,
+                got: m.len(),
+            }
+            .into());
+        }
+        _ => {}
+    }
+    let independent: Vec<usize> = (0..nc).filter(|&c| !model.is_dependent(c)).collect();
     let n = nm + na;
     let f0: Vec<f64> = model
         .spec
@@ -327,11 +365,22 @@ pub fn static_optimization(
                 // workspace is at q (coupled): muscle moment arms (about an independent coordinate
                 // its dependents' shares included) and actuator columns
                 let d = own_derivatives(model, &ws);
+                let mut fm: Vec<f64> = match strength {
+                    Strength::PerFrame(f) => f[p * nm..(p + 1) * nm].to_vec(),
+                    _ => f0.clone(),
+                };
+                let qdp = &qd[r.clone()];
                 let mut a = DMatrix::zeros(rows.len(), n);
                 for m in 0..nm {
-                    model.length_and_moment_arms(m, &mut ws, &mut ma);
+                    let length = model.length_and_moment_arms(m, &mut ws, &mut ma);
+                    if let Strength::Physiology(phys) = strength {
+                        // the path's lengthening speed: -sum r_c q'_c over the independent
+                        // coordinates (their moment arms include the dependents' shares)
+                        let speed: f64 = -independent.iter().map(|&c| ma[c] * qdp[c]).sum::<f64>();
+                        fm[m] = phys[m].active_force(length, speed, 1.0);
+                    }
                     for (i, &c) in rows.iter().enumerate() {
-                        a[(i, m)] = ma[c] * f0[m];
+                        a[(i, m)] = ma[c] * fm[m];
                     }
                 }
                 for (k, act) in actuators.iter().enumerate() {
@@ -345,13 +394,14 @@ pub fn static_optimization(
                 if sol.status == Status::Solved {
                     warm = Some(sol.lambda.clone());
                 }
-                let mut forces: Vec<f64> = (0..nm).map(|m| sol.a[m] * f0[m]).collect();
+                let mut forces: Vec<f64> = (0..nm).map(|m| sol.a[m] * fm[m]).collect();
                 for (k, act) in actuators.iter().enumerate() {
                     forces.push(sol.a[nm + k] * optimal_force(act));
                 }
                 frames.push(SoFrame {
                     controls: sol.a,
                     forces,
+                    strength: fm,
                     status: sol.status,
                     residual: sol.residual,
                     iterations: sol.iterations,

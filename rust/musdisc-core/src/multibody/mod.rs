@@ -5,11 +5,13 @@
 //! * [`kinematics`]: forward kinematics, path lengths and moment arms from the analytic path
 //!   Jacobian, batched over poses (with a per-thread [`kinematics::Workspace`]);
 //! * [`wrap`]: wrapping surfaces (OpenSim's algorithms, and the exact geodesic over a cylinder);
-//! * [`dynamics`]: inverse dynamics under gravity and external loads.
+//! * [`dynamics`]: inverse dynamics under gravity and external loads;
+//! * [`muscles`]: muscle strength with a rigid tendon (static optimisation with physiology).
 pub mod dynamics;
 pub mod functions;
 pub mod kinematics;
 pub mod model;
+pub mod muscles;
 pub mod wrap;
 
 pub use kinematics::Workspace;
