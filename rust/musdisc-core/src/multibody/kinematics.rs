@@ -1,6 +1,14 @@
 //! Kinematics of a [`Model`]: forward kinematics of its tree of bodies, muscle path lengths and
 //! moment arms r = -dL/dq from the analytic path Jacobian, batched over poses.
 //!
+//! Moment arms are generalised forces of a unit tension: each coordinate's motion at its joint
+//! is a twist in ground (omega, v) (every point p below the joint moves at omega x p + v per unit
+//! of the coordinate), so the moment arm about a coordinate is the sum over the path bodies below
+//! its joint of omega . M + v . F, with (M, F) the unit tension's wrench on that body (the
+//! tension's directions at its points and their moments about the origin of ground). The
+//! wrenches are formed once per muscle and pose, the twists once per pose; the structure of
+//! which twist moves which path bodies is precomputed in the model ([`super::model`]).
+//!
 //! Every joint's transform is
 //! `X_GB = X_G,parent * X_parent_offset * X_FM(q) * X_child_offset^-1`, with
 //! `X_FM = [R1 R2 R3, t]`: rotations about the rotation axes by f_i(q) applied in sequence
@@ -12,7 +20,7 @@ use super::model::{Joint, Model, PointKind, Wrap, Wrapping};
 use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
 use crate::geom::{homogeneous, rigid_inverse, skew, P3};
-use nalgebra::{Matrix3, Matrix4, Rotation3, Unit};
+use nalgebra::{Matrix3, Matrix4, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
 
 /// Tolerance of OpenSim's ConditionalPathPoint range test.
@@ -23,16 +31,25 @@ const CONDITIONAL_TOL: f64 = 1e-5;
 pub struct Workspace {
     pub(crate) xg: Vec<Matrix4<f64>>,
     /// dxg[b * nc + c]: derivative of body b's transform in ground with respect to coordinate c
+    /// (filled by `forward`, for the dynamics; the moment arms use the twists)
     pub(crate) dxg: Vec<Matrix4<f64>>,
+    /// ground twist (omega, v) of each joint coordinate ([`Model`]'s twist indices): the
+    /// derivative of a point p fixed below the joint is omega x p + v
+    twists: Vec<(P3, P3)>,
+    /// the slope d dependent / d independent of each coupler at the pose
+    slopes: Vec<f64>,
+    /// scratch of the joint transforms: the axes' rotations and the coordinates' joint twists
+    rots: Vec<(Matrix3<f64>, usize, P3, f64)>,
+    joint_twists: Vec<(P3, P3)>,
     pts: Vec<P3>,
-    /// derivatives of the points with respect to the path's spanned coordinates:
-    /// `dpts[k * ns + s]` for point k and `spanned[s]`
-    dpts: Vec<P3>,
     /// body of each active point (tangent points of wraps included)
     bodies: Vec<usize>,
     /// for each active point, its index among the path's points, or `NOT_A_PATH_POINT` for a
     /// wrap's tangent point
     orig: Vec<usize>,
+    /// for each of the path's points that moves with coordinates (a moving point inside its
+    /// coordinates' ranges): (coordinate, derivative of its location in ground) per component
+    dloc: Vec<[Option<(usize, P3)>; 3]>,
     /// for each active point, the index of the path's wrap it is a tangent point of, or `NO_WRAP`
     wrap_of: Vec<usize>,
     /// length over the surface of each wrap of the path (m), for its inserted tangent points
@@ -40,14 +57,30 @@ pub struct Workspace {
     /// the position of each active point in ground as OpenSim's length and force directions see
     /// it: a wrap's tangent point at the place it had when first looked at during this pose's path
     /// computation (OpenSim caches a point's location in ground once per realisation, and moves
-    /// tangent points without refreshing that cache); the other points where they are
+    /// tangent points without refreshing that cache); the other points where they are. Empty
+    /// when the path has no wraps (then `pts`).
     seen: Vec<P3>,
     /// first-seen positions of each wrap's two tangent points during this pose's computation
     seen_tangent: Vec<[Option<P3>; 2]>,
     /// path length beyond the sum of the point-to-point distances (arcs minus chords)
     extra: f64,
+    /// the unit tension's moment and force on each path body (by body slot)
+    wm: Vec<P3>,
+    wf: Vec<P3>,
+    /// moment arms about the spanned coordinates of one muscle
+    arms: Vec<f64>,
     /// the pose with the couplers applied
     pub(crate) q: Vec<f64>,
+}
+
+/// `x` applied to the point `p` (x a rigid transform).
+#[inline]
+fn apply(x: &Matrix4<f64>, p: &P3) -> P3 {
+    Vector3::new(
+        x[(0, 0)] * p.x + x[(0, 1)] * p.y + x[(0, 2)] * p.z + x[(0, 3)],
+        x[(1, 0)] * p.x + x[(1, 1)] * p.y + x[(1, 2)] * p.z + x[(1, 3)],
+        x[(2, 0)] * p.x + x[(2, 1)] * p.y + x[(2, 2)] * p.z + x[(2, 3)],
+    )
 }
 
 const NOT_A_PATH_POINT: usize = usize::MAX;
@@ -57,94 +90,133 @@ const NO_WRAP: usize = usize::MAX;
 const WRAP_LENGTH_TOLERANCE: f64 = 0.0005;
 
 impl Model {
-    /// Joint transform X_FM and its derivatives with respect to its coordinates.
+    /// Joint transform X_FM, the twist (omega_F, v_F) of each of its coordinates in the F frame
+    /// (`ws.joint_twists`, in the order of `j.coords`: d X_FM / dq X_FM^-1 = [omega_F x, v_F]),
+    /// and, with `derivatives`, the derivatives d X_FM / dq into `d`.
     fn joint_transform(
         &self,
         j: &Joint,
         q: &[f64],
+        ws: &mut Workspace,
+        derivatives: bool,
         d: &mut Vec<(usize, Matrix4<f64>)>,
     ) -> Matrix4<f64> {
         d.clear();
-        let mut rots: Vec<(Matrix3<f64>, Matrix3<f64>, Option<usize>)> = Vec::with_capacity(3);
+        ws.rots.clear();
+        ws.joint_twists.clear();
+        ws.joint_twists
+            .resize(j.coords.len(), (P3::zeros(), P3::zeros()));
         let mut t = P3::zeros();
-        let mut dt: Vec<(usize, P3)> = Vec::new();
         for a in &j.axes {
             let x = a.coord.map(|c| q[c]).unwrap_or(0.0);
             let (v, dv) = a.f.eval(x);
             if a.rotation {
                 let r = *Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix();
-                rots.push((r, skew(&a.axis) * r * dv, a.coord));
+                ws.rots.push((r, a.slot, a.axis, dv));
             } else {
                 t += a.axis * v;
-                if let Some(c) = a.coord {
-                    dt.push((c, a.axis * dv));
+                if a.slot != usize::MAX {
+                    ws.joint_twists[a.slot].1 += a.axis * dv;
                 }
             }
         }
+        if derivatives {
+            for (i, &c) in j.coords.iter().enumerate() {
+                let mut dr = Matrix3::zeros();
+                for (k, (_, ck, axis, dv)) in ws.rots.iter().enumerate() {
+                    if *ck != i {
+                        continue;
+                    }
+                    let mut prod = Matrix3::identity();
+                    for (n, (ri, _, _, _)) in ws.rots.iter().enumerate() {
+                        prod *= if n == k { skew(axis) * ri * *dv } else { *ri };
+                    }
+                    dr += prod;
+                }
+                let mut m = Matrix4::zeros();
+                m.fixed_view_mut::<3, 3>(0, 0).copy_from(&dr);
+                m.fixed_view_mut::<3, 1>(0, 3)
+                    .copy_from(&ws.joint_twists[i].1);
+                d.push((c, m));
+            }
+        }
+        // omega_F of a coordinate: sum over its rotation axes k of dv_k (R_1 ... R_k-1) a_k;
+        // v_F = dt/dq - omega_F x t
         let mut r = Matrix3::identity();
-        for (ri, _, _) in &rots {
+        for (ri, slot, axis, dv) in &ws.rots {
+            if *slot != usize::MAX {
+                ws.joint_twists[*slot].0 += (r * axis) * *dv;
+            }
             r *= ri;
         }
-        for &c in &j.coords {
-            let mut dr = Matrix3::zeros();
-            for (k, (_, dri, ck)) in rots.iter().enumerate() {
-                if *ck != Some(c) {
-                    continue;
-                }
-                let mut prod = Matrix3::identity();
-                for (i, (ri, _, _)) in rots.iter().enumerate() {
-                    prod *= if i == k { dri } else { ri };
-                }
-                dr += prod;
-            }
-            let mut dp = P3::zeros();
-            for (cc, v) in &dt {
-                if *cc == c {
-                    dp += v;
-                }
-            }
-            let mut m = Matrix4::zeros();
-            m.fixed_view_mut::<3, 3>(0, 0).copy_from(&dr);
-            m.fixed_view_mut::<3, 1>(0, 3).copy_from(&dp);
-            d.push((c, m));
+        for (w, v) in ws.joint_twists.iter_mut() {
+            *v -= w.cross(&t);
         }
         homogeneous(&r, &t)
     }
 
-    /// Forward kinematics with derivatives into the workspace.
+    /// Forward kinematics with derivatives into the workspace: body transforms, coordinate
+    /// twists, coupler slopes and the dense transform derivatives (for the dynamics).
     pub(crate) fn forward(&self, q: &[f64], ws: &mut Workspace) {
+        self.forward_with(q, ws, true);
+    }
+
+    /// Forward kinematics for paths and moment arms: body transforms, twists and slopes only.
+    pub(crate) fn forward_positions(&self, q: &[f64], ws: &mut Workspace) {
+        self.forward_with(q, ws, false);
+    }
+
+    fn forward_with(&self, q: &[f64], ws: &mut Workspace, derivatives: bool) {
         let (nb, nc) = (self.n_bodies(), self.n_coordinates());
         ws.q.clear();
         ws.q.extend_from_slice(q);
         self.couple(&mut ws.q);
-        let q = &ws.q;
+        ws.slopes.clear();
+        for c in &self.couplers {
+            ws.slopes.push(c.scale * c.f.eval(ws.q[c.independent]).1);
+        }
+        let q = std::mem::take(&mut ws.q);
         ws.xg.clear();
         ws.xg.resize(nb, Matrix4::identity());
-        ws.dxg.clear();
-        ws.dxg.resize(nb * nc, Matrix4::zeros());
+        ws.twists.clear();
+        ws.twists.resize(self.n_twists, (P3::zeros(), P3::zeros()));
+        if derivatives {
+            ws.dxg.clear();
+            ws.dxg.resize(nb * nc, Matrix4::zeros());
+        }
         let mut d = Vec::new();
-        // a coupler's dependent coordinate moves with its independent one: the derivative of a
-        // transform with respect to the independent coordinate includes the dependent's share
-        let slopes = self.coupler_slopes(q);
         for j in &self.joints {
-            let xfm = self.joint_transform(j, q, &mut d);
+            let xfm = self.joint_transform(j, &q, ws, derivatives, &mut d);
             let tail = j.x_po * xfm * j.x_co_inv; // parent body -> child body
             let xp = ws.xg[j.parent];
             ws.xg[j.child] = xp * tail;
+            let head = xp * j.x_po;
+            // the coordinates' twists in ground: conjugated by head = X_G,F
+            let rh = head.fixed_view::<3, 3>(0, 0).into_owned();
+            let th = P3::new(head[(0, 3)], head[(1, 3)], head[(2, 3)]);
+            for (i, (w, v)) in ws.joint_twists.iter().enumerate() {
+                let wg = rh * w;
+                ws.twists[j.twist0 + i] = (wg, rh * v + th.cross(&wg));
+            }
+            if !derivatives {
+                continue;
+            }
             for &c in &self.body_deps[j.parent] {
                 ws.dxg[j.child * nc + c] = ws.dxg[j.parent * nc + c] * tail;
             }
-            let head = xp * j.x_po;
+            // a coupler's dependent coordinate moves with its independent one: the derivative of
+            // a transform with respect to the independent coordinate includes the dependent's share
             for (c, dm) in &d {
                 let dx = head * dm * j.x_co_inv;
                 ws.dxg[j.child * nc + c] += dx;
-                for &(dep, ind, slope) in &slopes {
-                    if dep == *c {
-                        ws.dxg[j.child * nc + ind] += dx * slope;
+                for (k, cp) in self.couplers.iter().enumerate() {
+                    if cp.dependent == *c {
+                        ws.dxg[j.child * nc + cp.independent] += dx * ws.slopes[k];
                     }
                 }
             }
         }
+        ws.q = q;
     }
 
     /// Transforms of every body in ground for pose q: nb 4x4 matrices.
@@ -153,24 +225,32 @@ impl Model {
         ws.xg.clone()
     }
 
-    /// Active path points of muscle m in ground, and their derivatives (dense over coordinates),
-    /// wrapped over the path's wrap objects; forward kinematics already in the workspace.
+    /// Active path points of muscle m in ground with their bodies, wrapped over the path's wrap
+    /// objects, and the location derivatives of its moving points; forward kinematics already in
+    /// the workspace.
     fn path_points(&self, m: usize, ws: &mut Workspace) {
-        let nc = self.n_coordinates();
+        let path = &self.paths[m];
         ws.pts.clear();
-        ws.dpts.clear();
         ws.bodies.clear();
         ws.orig.clear();
         ws.wrap_of.clear();
+        ws.seen.clear();
         ws.extra = 0.0;
-        let slopes = self.coupler_slopes(&ws.q);
-        let slot = &self.paths[m].slot;
-        let ns = self.paths[m].spanned.len();
-        for (index, p) in self.paths[m].points.iter().enumerate() {
+        if path.has_moving {
+            ws.dloc.clear();
+            ws.dloc.resize(path.points.len(), [None, None, None]);
+        }
+        for (index, p) in path.points.iter().enumerate() {
             let mut loc = p.location;
             let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
             match &p.kind {
-                PointKind::Fixed => {}
+                PointKind::Fixed => {
+                    ws.pts.push(apply(&ws.xg[p.body], &p.local));
+                    ws.bodies.push(p.body);
+                    ws.orig.push(index);
+                    ws.wrap_of.push(NO_WRAP);
+                    continue;
+                }
                 PointKind::Conditional { coord, range } => {
                     // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
                     let v = ws.q[*coord];
@@ -199,52 +279,34 @@ impl Model {
                 }
             }
             let xb = ws.xg[p.body] * p.offset;
-            let h = loc.push(1.0);
-            let pg = (xb * h).xyz();
-            ws.pts.push(pg);
+            ws.pts.push((xb * loc.push(1.0)).xyz());
             ws.bodies.push(p.body);
             ws.orig.push(index);
             ws.wrap_of.push(NO_WRAP);
-            let base = ws.dpts.len();
-            ws.dpts.resize(base + ns, P3::zeros());
-            let xo = p.offset * h;
-            for &c in &self.body_deps[p.body] {
-                if let Some(&s) = slot.get(c).filter(|s| **s != usize::MAX) {
-                    ws.dpts[base + s] = (ws.dxg[p.body * nc + c] * xo).xyz();
-                }
-            }
-            let r = xb.fixed_view::<3, 3>(0, 0).into_owned();
-            for (k, dl) in dloc.iter().enumerate() {
-                if let Some((c, dv)) = dl {
-                    if slot[*c] != usize::MAX {
-                        ws.dpts[base + slot[*c]] += r.column(k) * *dv;
-                    }
-                    for &(dep, ind, slope) in &slopes {
-                        if dep == *c && slot[ind] != usize::MAX {
-                            ws.dpts[base + slot[ind]] += r.column(k) * (*dv * slope);
-                        }
+            if path.has_moving {
+                let r = xb.fixed_view::<3, 3>(0, 0);
+                for (k, dl) in dloc.iter().enumerate() {
+                    if let Some((c, dv)) = dl {
+                        ws.dloc[index][k] = Some((*c, r.column(k) * *dv));
                     }
                 }
             }
         }
         match self.wrapping {
-            Wrapping::OpenSim if !self.paths[m].wraps.is_empty() => self.apply_wraps(m, ws),
-            Wrapping::OpenSim => ws.seen.clone_from(&ws.pts),
+            Wrapping::OpenSim if !path.wraps.is_empty() => self.apply_wraps(m, ws),
+            Wrapping::OpenSim => {}
             Wrapping::Geodesic => {
-                for w in &self.paths[m].wraps {
-                    self.apply_geodesic(m, w, ws);
+                for w in &path.wraps {
+                    self.apply_geodesic(w, ws);
                 }
-                ws.seen.clone_from(&ws.pts);
             }
         }
     }
 
     /// Inserts the tangent points r1, r2 (in the wrap body's frame) of wrap `k` of the path
     /// before point `at`, as points fixed to the wrap's body, with `length` over the surface.
-    #[allow(clippy::too_many_arguments)]
     fn insert_tangent_points(
         &self,
-        m: usize,
         w: &Wrap,
         k: usize,
         at: usize,
@@ -252,36 +314,22 @@ impl Model {
         length: f64,
         ws: &mut Workspace,
     ) {
-        let nc = self.n_coordinates();
-        let (slot, ns) = (&self.paths[m].slot, self.paths[m].spanned.len());
-        let xb = ws.xg[w.body];
-        let (h1, h2) = (r[0].push(1.0), r[1].push(1.0));
-        let mut d = vec![P3::zeros(); 2 * ns];
-        for &c in &self.body_deps[w.body] {
-            let s = slot[c];
-            if s != usize::MAX {
-                let dx = ws.dxg[w.body * nc + c];
-                d[s] = (dx * h1).xyz();
-                d[ns + s] = (dx * h2).xyz();
-            }
-        }
-        ws.pts.splice(at..at, [(xb * h1).xyz(), (xb * h2).xyz()]);
+        let xb = &ws.xg[w.body];
+        let (g1, g2) = (apply(xb, &r[0]), apply(xb, &r[1]));
+        ws.pts.splice(at..at, [g1, g2]);
         ws.bodies.splice(at..at, [w.body, w.body]);
         ws.orig.splice(at..at, [NOT_A_PATH_POINT, NOT_A_PATH_POINT]);
         ws.wrap_of.splice(at..at, [k, k]);
-        ws.dpts.splice(at * ns..at * ns, d);
         ws.wrap_len[k] = length;
     }
 
     /// Removes the tangent points of wrap `k` from the current path, if it has them.
-    fn remove_tangent_points(&self, m: usize, k: usize, ws: &mut Workspace) {
-        let ns = self.paths[m].spanned.len();
+    fn remove_tangent_points(&self, k: usize, ws: &mut Workspace) {
         if let Some(at) = ws.wrap_of.iter().position(|&w| w == k) {
             ws.pts.drain(at..at + 2);
             ws.bodies.drain(at..at + 2);
             ws.orig.drain(at..at + 2);
             ws.wrap_of.drain(at..at + 2);
-            ws.dpts.drain(at * ns..(at + 2) * ns);
         }
     }
 
@@ -343,7 +391,7 @@ impl Model {
                 let k = order[i];
                 let w = &wraps[k];
                 results[i] = Action::NoWrap;
-                self.remove_tangent_points(m, k, ws);
+                self.remove_tangent_points(k, ws);
                 if !w.active {
                     continue;
                 }
@@ -368,8 +416,14 @@ impl Model {
                         continue; // both tangent points of one wrap object
                     }
                     let (p1, p2) = (local(&ws.pts[pt1]), local(&ws.pts[pt2]));
-                    let (action, res, flag) =
-                        wrap::wrap_line(&w.object, w.method, &p1, &p2, &previous[k], n == 1);
+                    let (action, res, flag) = wrap::wrap_line_for_path(
+                        &w.object,
+                        w.method,
+                        &p1,
+                        &p2,
+                        &previous[k],
+                        n == 1,
+                    );
                     results[i] = action;
                     if !matches!(action, Action::Wrapped | Action::MandatoryWrap) {
                         continue;
@@ -404,7 +458,7 @@ impl Model {
                 // a wrap without surface points (a torus whose tube cylinder missed) is no wrap
                 match best {
                     Some((at, r, length, true)) => {
-                        self.insert_tangent_points(m, w, k, at, r, length, ws)
+                        self.insert_tangent_points(w, k, at, r, length, ws)
                     }
                     _ => previous[k] = WrapResult::reset(),
                 }
@@ -420,7 +474,7 @@ impl Model {
                 && results[1] == Action::InsideRadius
             {
                 order.swap(0, 1);
-                self.remove_tangent_points(m, 0, ws);
+                self.remove_tangent_points(0, ws);
             }
         }
         self.finish_wraps(m, ws);
@@ -430,7 +484,11 @@ impl Model {
     /// lengths of the inserted wraps beyond the chords between them to `ws.extra`.
     fn finish_wraps(&self, m: usize, ws: &mut Workspace) {
         let length = self.current_length(m, ws);
-        ws.seen = (0..ws.pts.len()).map(|i| self.seen_point(i, ws)).collect();
+        ws.seen.clear();
+        for i in 0..ws.pts.len() {
+            let p = self.seen_point(i, ws);
+            ws.seen.push(p);
+        }
         let chords: f64 = (1..ws.seen.len())
             .map(|k| (ws.seen[k] - ws.seen[k - 1]).norm())
             .sum();
@@ -443,7 +501,7 @@ impl Model {
     /// theorem, the first derivative of the shortest path is that of the path with its tangent
     /// points held fixed on the surface), and the helical arc minus its chord goes to `ws.extra`.
     /// Wrap objects other than cylinders are ignored in this mode.
-    fn apply_geodesic(&self, m: usize, w: &Wrap, ws: &mut Workspace) {
+    fn apply_geodesic(&self, w: &Wrap, ws: &mut Workspace) {
         let wrap::Surface::Cylinder { radius, .. } = w.object.surface else {
             return;
         };
@@ -462,7 +520,7 @@ impl Model {
             let before = ws.extra;
             ws.wrap_len.clear();
             ws.wrap_len.push(0.0);
-            self.insert_tangent_points(m, w, 0, k, [r1, r2], wr.arc, ws);
+            self.insert_tangent_points(w, 0, k, [r1, r2], wr.arc, ws);
             // geodesic wraps are not tracked for removal: each wraps once, in order
             ws.wrap_of[k] = NO_WRAP;
             ws.wrap_of[k + 1] = NO_WRAP;
@@ -482,36 +540,101 @@ impl Model {
             .collect()
     }
 
-    /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc), as
-    /// OpenSim's `computeMomentArm` defines it with coupled coordinates: about an independent
-    /// coordinate the dependent ones move with it; about a dependent coordinate, its independent
-    /// one moves by 1 / slope (Simbody's projection of a unit speed onto the constraint). At the
-    /// pose whose forward kinematics the workspace holds.
-    pub fn length_and_moment_arms(&self, m: usize, ws: &mut Workspace, ma: &mut [f64]) -> f64 {
+    /// Path length (m) of muscle m, and -dL/dq about its spanned coordinates into `ws.arms` (in
+    /// the order of [`Model::spanned`]), as OpenSim's `computeMomentArm` defines it with coupled
+    /// coordinates: about an independent coordinate the dependent ones move with it; about a
+    /// dependent coordinate, its independent one moves by 1 / slope (Simbody's projection of a
+    /// unit speed onto the constraint). At the pose whose forward kinematics the workspace holds.
+    fn spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
         self.path_points(m, ws);
-        ma.iter_mut().for_each(|v| *v = 0.0);
+        let path = &self.paths[m];
+        let ns = path.spanned.len();
+        ws.arms.clear();
+        ws.arms.resize(ns, 0.0);
+        ws.wm.clear();
+        ws.wm.resize(path.n_body_slots, P3::zeros());
+        ws.wf.clear();
+        ws.wf.resize(path.n_body_slots, P3::zeros());
         // the tension acts along each segment between points on different bodies, in the
         // direction OpenSim sees (GeometryPath::produceForces); a segment within one body moves
         // rigidly with it and carries no force to the bones
+        let seen = if ws.seen.is_empty() {
+            &ws.pts
+        } else {
+            &ws.seen
+        };
         let mut len = ws.extra;
         for k in 1..ws.pts.len() {
-            let seg = ws.seen[k] - ws.seen[k - 1];
+            let seg = seen[k] - seen[k - 1];
             let l = seg.norm();
             len += l;
-            if l <= 0.0 || ws.bodies[k] == ws.bodies[k - 1] {
+            let (b0, b1) = (ws.bodies[k - 1], ws.bodies[k]);
+            if l <= 0.0 || b0 == b1 {
                 continue;
             }
             let e = seg / l;
-            let ns = self.paths[m].spanned.len();
-            for (s, &c) in self.paths[m].spanned.iter().enumerate() {
-                ma[c] -= e.dot(&(ws.dpts[k * ns + s] - ws.dpts[(k - 1) * ns + s]));
+            // -e . (dp_k - dp_k-1): the start point pulled along +e, the end point along -e
+            let (s0, s1) = (path.body_slot[b0], path.body_slot[b1]);
+            ws.wm[s0] += ws.pts[k - 1].cross(&e);
+            ws.wf[s0] += e;
+            ws.wm[s1] -= ws.pts[k].cross(&e);
+            ws.wf[s1] -= e;
+            if path.has_moving {
+                for (i, sign) in [(k - 1, 1.0), (k, -1.0)] {
+                    let o = ws.orig[i];
+                    if o == NOT_A_PATH_POINT {
+                        continue;
+                    }
+                    for (c, dir) in ws.dloc[o].iter().flatten() {
+                        let g = sign * e.dot(dir);
+                        if path.slot[*c] != usize::MAX {
+                            ws.arms[path.slot[*c]] += g;
+                        }
+                        for (kk, cp) in self.couplers.iter().enumerate() {
+                            if cp.dependent == *c && path.slot[cp.independent] != usize::MAX {
+                                ws.arms[path.slot[cp.independent]] += g * ws.slopes[kk];
+                            }
+                        }
+                    }
+                }
             }
         }
-        let spanned = &self.paths[m].spanned;
-        for (dep, ind, slope) in self.coupler_slopes(&ws.q) {
-            if spanned.contains(&dep) {
-                ma[dep] = ma[ind] / slope;
+        for t in &path.terms {
+            let (mut msum, mut fsum) = (P3::zeros(), P3::zeros());
+            let mut bits = t.mask;
+            while bits != 0 {
+                let b = bits.trailing_zeros() as usize;
+                msum += ws.wm[b];
+                fsum += ws.wf[b];
+                bits &= bits - 1;
             }
+            let (w, v) = &ws.twists[t.twist];
+            let share = w.dot(&msum) + v.dot(&fsum);
+            ws.arms[t.s] += if t.coupler == usize::MAX {
+                share
+            } else {
+                share * ws.slopes[t.coupler]
+            };
+        }
+        for (k, cp) in self.couplers.iter().enumerate() {
+            let sd = path.slot[cp.dependent];
+            if sd != usize::MAX {
+                let si = path.slot[cp.independent];
+                let ind = if si == usize::MAX { 0.0 } else { ws.arms[si] };
+                ws.arms[sd] = ind / ws.slopes[k];
+            }
+        }
+        len
+    }
+
+    /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc; zero for
+    /// the coordinates it does not span), as [`Model::spanned_arms`]. At the pose whose forward
+    /// kinematics the workspace holds.
+    pub fn length_and_moment_arms(&self, m: usize, ws: &mut Workspace, ma: &mut [f64]) -> f64 {
+        let len = self.spanned_arms(m, ws);
+        ma.iter_mut().for_each(|v| *v = 0.0);
+        for (s, &c) in self.paths[m].spanned.iter().enumerate() {
+            ma[c] = ws.arms[s];
         }
         len
     }
@@ -533,25 +656,62 @@ pub(crate) fn check_poses(model: &Model, q: &[f64]) -> Result<usize, Error> {
 pub fn lengths_and_moment_arms(model: &Model, q: &[f64]) -> Result<(Vec<f64>, Vec<f64>), Error> {
     let np = check_poses(model, q)?;
     let (nc, nm) = (model.n_coordinates(), model.n_muscles());
-    let rows: Vec<(Vec<f64>, Vec<f64>)> = (0..np)
-        .into_par_iter()
-        .map_init(Workspace::default, |ws, p| {
-            let qp = &q[p * nc..(p + 1) * nc];
-            model.forward(qp, ws);
-            let mut lens = vec![0.0; nm];
-            let mut mas = vec![0.0; nm * nc];
-            for m in 0..nm {
-                lens[m] = model.length_and_moment_arms(m, ws, &mut mas[m * nc..(m + 1) * nc]);
-            }
-            (lens, mas)
-        })
-        .collect();
-    let mut l = Vec::with_capacity(np * nm);
-    let mut r = Vec::with_capacity(np * nm * nc);
-    for (a, b) in rows {
-        l.extend(a);
-        r.extend(b);
+    let mut l = vec![0.0; np * nm];
+    let mut r = vec![0.0; np * nm * nc];
+    if nm == 0 || nc == 0 {
+        return Ok((l, r));
     }
+    l.par_chunks_mut(nm)
+        .zip(r.par_chunks_mut(nm * nc))
+        .enumerate()
+        .for_each_init(Workspace::default, |ws, (p, (lens, mas))| {
+            model.forward_positions(&q[p * nc..(p + 1) * nc], ws);
+            for m in 0..nm {
+                lens[m] = model.spanned_arms(m, ws);
+                let row = &mut mas[m * nc..(m + 1) * nc];
+                for (s, &c) in model.paths[m].spanned.iter().enumerate() {
+                    row[c] = ws.arms[s];
+                }
+            }
+        });
+    Ok((l, r))
+}
+
+/// Lengths (p, muscles) and the moment arms of the spanned pairs only (p, pairs), row-major, the
+/// pairs (muscle, coordinate) those of [`Model::pairs`], for poses q (p, nc).
+pub fn lengths_and_spanned_moment_arms(
+    model: &Model,
+    q: &[f64],
+) -> Result<(Vec<f64>, Vec<f64>), Error> {
+    let np = check_poses(model, q)?;
+    let (nc, nm, npairs) = (model.n_coordinates(), model.n_muscles(), model.pairs.len());
+    let mut l = vec![0.0; np * nm];
+    let mut r = vec![0.0; np * npairs];
+    if nm == 0 {
+        return Ok((l, r));
+    }
+    if npairs == 0 {
+        l.par_chunks_mut(nm)
+            .enumerate()
+            .for_each_init(Workspace::default, |ws, (p, lens)| {
+                model.forward_positions(&q[p * nc..(p + 1) * nc], ws);
+                for (m, len) in lens.iter_mut().enumerate() {
+                    *len = model.spanned_arms(m, ws);
+                }
+            });
+        return Ok((l, r));
+    }
+    l.par_chunks_mut(nm)
+        .zip(r.par_chunks_mut(npairs))
+        .enumerate()
+        .for_each_init(Workspace::default, |ws, (p, (lens, mas))| {
+            model.forward_positions(&q[p * nc..(p + 1) * nc], ws);
+            for (m, len) in lens.iter_mut().enumerate() {
+                *len = model.spanned_arms(m, ws);
+                let start = model.pair_start[m];
+                mas[start..start + ws.arms.len()].copy_from_slice(&ws.arms);
+            }
+        });
     Ok((l, r))
 }
 

@@ -230,6 +230,8 @@ pub(super) struct Axis {
     pub(super) rotation: bool,
     pub(super) axis: P3,
     pub(super) coord: Option<usize>,
+    /// the index of `coord` in its joint's `coords` (`usize::MAX` without a coordinate)
+    pub(super) slot: usize,
     pub(super) f: Function,
 }
 
@@ -244,6 +246,8 @@ pub(super) struct Joint {
     pub(super) coords: Vec<usize>,
     /// an OpenSim CustomJoint (a Simbody FunctionBased mobilizer)
     pub(super) custom: bool,
+    /// index of the ground twist of `coords[0]` at this joint (`coords[i]`: `twist0 + i`)
+    pub(super) twist0: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -264,6 +268,8 @@ pub(super) struct Point {
     /// location in the body frame (through the point's offset frame); moving components replaced
     pub(super) offset: Matrix4<f64>,
     pub(super) location: P3,
+    /// the location in the body frame (through the offset frame), for fixed points
+    pub(super) local: P3,
     pub(super) kind: PointKind,
 }
 
@@ -305,6 +311,28 @@ pub(super) struct Path {
     /// for each coordinate, its index in `spanned` (the derivative slot of the path's points),
     /// or `usize::MAX` when the muscle does not span it
     pub(super) slot: Vec<usize>,
+    /// for each body, its index among the bodies the path's points and wraps are fixed to, or
+    /// `usize::MAX`
+    pub(super) body_slot: Vec<usize>,
+    /// number of bodies the path's points and wraps are fixed to
+    pub(super) n_body_slots: usize,
+    /// how each spanned coordinate moves the path's bodies (see [`ArmTerm`])
+    pub(super) terms: Vec<ArmTerm>,
+    /// whether the path has moving points
+    pub(super) has_moving: bool,
+}
+
+/// One share of a spanned coordinate's moment arm: the ground twist `twist` (one coordinate's
+/// motion at one joint) moves the path bodies of `mask` (bits of their body slots); the
+/// moment arm of spanned coordinate `s` gains `coef x (omega . M + v . F)` with (M, F) the
+/// path's unit-tension wrench on those bodies; `coef` is 1, or the slope of coupler `coupler`
+/// (the twist is then the dependent coordinate's, moving with the independent `spanned[s]`).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ArmTerm {
+    pub(super) s: usize,
+    pub(super) twist: usize,
+    pub(super) coupler: usize,
+    pub(super) mask: u64,
 }
 
 /// An immutable kinematic model (the model half of the model/workspace pair).
@@ -318,6 +346,11 @@ pub struct Model {
     pub(super) body_deps: Vec<Vec<usize>>,
     pub(super) couplers: Vec<Coupler>,
     pub(super) wrapping: Wrapping,
+    /// number of joint-coordinate twists (see [`Joint::twist0`])
+    pub(super) n_twists: usize,
+    /// every (muscle, spanned coordinate) pair, muscle by muscle, and where each muscle's start
+    pub(super) pairs: Vec<(usize, usize)>,
+    pub(super) pair_start: Vec<usize>,
 }
 
 fn kerr(joint: &str, reason: String) -> KinematicsError {
@@ -388,6 +421,7 @@ impl Model {
             ));
         }
         let mut joints = Vec::with_capacity(order.len());
+        let mut n_twists = 0;
         for &k in &order {
             let j = &spec.joints[k];
             let mut axes = Vec::new();
@@ -425,10 +459,18 @@ impl Model {
                     rotation,
                     axis: v / n,
                     coord,
+                    slot: usize::MAX,
                     f: Function::from_spec(&a.function),
                 });
             }
             coords.sort_unstable();
+            for a in axes.iter_mut() {
+                if let Some(c) = a.coord {
+                    a.slot = coords.iter().position(|&cc| cc == c).unwrap_or(usize::MAX);
+                }
+            }
+            let twist0 = n_twists;
+            n_twists += coords.len();
             joints.push(Joint {
                 parent: j.parent,
                 child: j.child,
@@ -437,6 +479,7 @@ impl Model {
                 axes,
                 coords,
                 custom: j.kind == "CustomJoint",
+                twist0,
             });
         }
         let mut couplers = Vec::with_capacity(spec.couplers.len());
@@ -488,6 +531,13 @@ impl Model {
             }
             d.sort_unstable();
             body_deps[j.child] = d;
+        }
+        // the joints (indices into `joints`) on each body's chain to ground
+        let mut ancestors: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        for (ji, j) in joints.iter().enumerate() {
+            let mut a = ancestors[j.parent].clone();
+            a.push(ji);
+            ancestors[j.child] = a;
         }
         let wrapping = match spec.wrapping.as_str() {
             "" | "opensim" => Wrapping::OpenSim,
@@ -556,10 +606,12 @@ impl Model {
                         ))
                     }
                 };
+                let location = Vector3::from(p.location);
                 points.push(Point {
                     body: p.body,
                     offset,
-                    location: Vector3::from(p.location),
+                    location,
+                    local: (offset * location.push(1.0)).xyz(),
                     kind,
                 });
             }
@@ -637,13 +689,44 @@ impl Model {
             for (s, &c) in spanned.iter().enumerate() {
                 slot[c] = s;
             }
+            let mut body_slot = vec![usize::MAX; nb];
+            let mut n_body_slots = 0;
+            for &b in &bodies {
+                if body_slot[b] == usize::MAX {
+                    body_slot[b] = n_body_slots;
+                    n_body_slots += 1;
+                }
+            }
+            if n_body_slots > 64 {
+                return Err(kerr(
+                    &m.name,
+                    format!("the path is fixed to {n_body_slots} bodies; at most 64 are supported"),
+                ));
+            }
+            let terms = arm_terms(
+                &joints, &couplers, &ancestors, &bodies, &body_slot, &spanned,
+            );
+            let has_moving = points
+                .iter()
+                .any(|p| matches!(p.kind, PointKind::Moving { .. }));
             paths.push(Path {
                 points,
                 wraps,
                 spanned,
                 slot,
+                body_slot,
+                n_body_slots,
+                terms,
+                has_moving,
             });
         }
+        let mut pairs = Vec::new();
+        let mut pair_start = Vec::with_capacity(paths.len() + 1);
+        for (m, p) in paths.iter().enumerate() {
+            pair_start.push(pairs.len());
+            pairs.extend(p.spanned.iter().map(|&c| (m, c)));
+        }
+        pair_start.push(pairs.len());
         Ok(Model {
             spec,
             joints,
@@ -651,6 +734,9 @@ impl Model {
             body_deps,
             couplers,
             wrapping,
+            n_twists,
+            pairs,
+            pair_start,
         })
     }
 
@@ -666,6 +752,11 @@ impl Model {
     /// Coordinates (indices) whose value changes a muscle's length.
     pub fn spanned(&self, muscle: usize) -> &[usize] {
         &self.paths[muscle].spanned
+    }
+    /// Every (muscle, spanned coordinate) pair, muscle by muscle in the order of
+    /// [`Model::spanned`]: the columns of the sparse moment arms.
+    pub fn pairs(&self) -> &[(usize, usize)] {
+        &self.pairs
     }
     /// How this model's paths wrap.
     pub fn wrapping(&self) -> Wrapping {
@@ -739,6 +830,74 @@ impl Model {
             })
             .collect()
     }
+}
+
+/// The shares of each spanned coordinate's moment arm (see [`ArmTerm`]): the twist of every
+/// joint that moves the coordinate, on the path bodies below that joint; for an independent
+/// coordinate of a coupler also the dependent coordinate's twists (scaled by the coupler's slope).
+/// A dependent coordinate gets none: its moment arm is the independent one's over the slope.
+fn arm_terms(
+    joints: &[Joint],
+    couplers: &[Coupler],
+    ancestors: &[Vec<usize>],
+    bodies: &[usize],
+    body_slot: &[usize],
+    spanned: &[usize],
+) -> Vec<ArmTerm> {
+    let mask_below = |ji: usize| -> u64 {
+        let mut mask = 0u64;
+        for &b in bodies {
+            if ancestors[b].contains(&ji) {
+                mask |= 1u64 << body_slot[b];
+            }
+        }
+        mask
+    };
+    let twists_of = |c: usize| -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for (ji, j) in joints.iter().enumerate() {
+            for (i, &jc) in j.coords.iter().enumerate() {
+                if jc == c {
+                    out.push((ji, j.twist0 + i));
+                }
+            }
+        }
+        out
+    };
+    let mut terms = Vec::new();
+    for (s, &c) in spanned.iter().enumerate() {
+        if couplers.iter().any(|k| k.dependent == c) {
+            continue;
+        }
+        for (ji, twist) in twists_of(c) {
+            let mask = mask_below(ji);
+            if mask != 0 {
+                terms.push(ArmTerm {
+                    s,
+                    twist,
+                    coupler: usize::MAX,
+                    mask,
+                });
+            }
+        }
+        for (k, cp) in couplers.iter().enumerate() {
+            if cp.independent != c {
+                continue;
+            }
+            for (ji, twist) in twists_of(cp.dependent) {
+                let mask = mask_below(ji);
+                if mask != 0 {
+                    terms.push(ArmTerm {
+                        s,
+                        twist,
+                        coupler: k,
+                        mask,
+                    });
+                }
+            }
+        }
+    }
+    terms
 }
 
 /// The wrap object of a spec, its dimensions checked.

@@ -141,6 +141,34 @@ pub fn wrap_line(
     )
 }
 
+/// [`wrap_line`] for a path's length and moment arms: the same action, tangent points and
+/// `wrap_path_length`, but `wrap_pts` holds only the helix's first point (r1) instead of the
+/// samples every 2 mm (a wrap that reaches the helix always has at least that point, so
+/// `wrap_pts.is_empty()` is unchanged), and the tangent-point adjustment over several wraps
+/// iterates on the tangent points' heights alone (see [`iterate_tangent_heights`]).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn wrap_line_unsampled(
+    radius: f64,
+    length: f64,
+    quadrant: Quadrant,
+    p1: &P3,
+    p2: &P3,
+    previous: &WrapResult,
+    single_wrap: bool,
+) -> (Action, WrapResult, bool) {
+    wrap_line_full(
+        radius,
+        length,
+        quadrant,
+        p1,
+        p2,
+        previous,
+        single_wrap,
+        true,
+        false,
+    )
+}
+
 /// [`wrap_line`] with the model's `ModelDisplayHints::isVisualizationEnabled()` given:
 /// `false` (as Moco sets it) together with `single_wrap` makes the surface path just r1 and r2,
 /// without sampling the helix.
@@ -154,6 +182,31 @@ pub fn wrap_line_with_visualization(
     previous: &WrapResult,
     single_wrap: bool,
     visualization: bool,
+) -> (Action, WrapResult, bool) {
+    wrap_line_full(
+        radius,
+        length,
+        quadrant,
+        p1,
+        p2,
+        previous,
+        single_wrap,
+        visualization,
+        true,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn wrap_line_full(
+    radius: f64,
+    length: f64,
+    quadrant: Quadrant,
+    p1: &P3,
+    p2: &P3,
+    previous: &WrapResult,
+    single_wrap: bool,
+    visualization: bool,
+    sample: bool,
 ) -> (Action, WrapResult, bool) {
     let mut res = WrapResult {
         single_wrap,
@@ -296,7 +349,7 @@ pub fn wrap_line_with_visualization(
     }
 
     // 7. the helix and the length
-    spiral_path(radius, p1, p2, long_wrap, visualization, &mut res);
+    spiral_path(radius, p1, p2, long_wrap, visualization, sample, &mut res);
     (action, res, true)
 }
 
@@ -308,18 +361,24 @@ fn spiral_point(r1: &P3, angle: f64, axial: f64, t: f64) -> P3 {
 }
 
 /// OpenSim's `_make_spiral_path`: the wrap points and `wrap_path_length` of the helix from
-/// `res.r1` to `res.r2`, adjusting the tangent points (unless `res.single_wrap`).
+/// `res.r1` to `res.r2`, adjusting the tangent points (unless `res.single_wrap`). Without
+/// `sample`, only the helix's first point goes to `wrap_pts`, and the adjustment first runs
+/// [`iterate_tangent_heights`], then continues as OpenSim's loop from where that stopped.
 fn spiral_path(
     radius: f64,
     p1: &P3,
     p2: &P3,
     long_wrap: bool,
     visualization: bool,
+    sample: bool,
     res: &mut WrapResult,
 ) {
     let (p0, dn) = (axis_point(), axis_dir());
     let sense = if long_wrap { -1.0 } else { 1.0 };
     let mut iterations = 0;
+    if !sample && !res.single_wrap {
+        iterate_tangent_heights(radius, p1, p2, long_wrap, res, &mut iterations);
+    }
     'restart: loop {
         res.wrap_pts.clear();
         let (r1a, _) = closest_point_on_line(&res.r1, &p0, &dn);
@@ -343,6 +402,9 @@ fn spiral_path(
         let n = ((res.wrap_path_length / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
         for i in 0..n {
             let t = i as f64 / n as f64;
+            if !sample && i > 1 {
+                break; // the remaining samples change nothing the path uses
+            }
             let w = spiral_point(&res.r1, turn, axial, t);
             if i == 1 && iterations < MAX_ITERATIONS && !res.single_wrap {
                 let adjusted1 = adjust_tangent_point(p1, &mut res.r1, &w);
@@ -354,10 +416,123 @@ fn spiral_path(
                     continue 'restart;
                 }
             }
-            res.wrap_pts.push(w);
+            if sample || i == 0 {
+                res.wrap_pts.push(w);
+            }
         }
         return;
     }
+}
+
+/// OpenSim's tangent-point adjustment loop (`_make_spiral_path` restarting after
+/// `_adjust_tangent_point`), computed on the two tangent points' heights alone, as far as it
+/// safely can; `res.r1`, `res.r2` and `iterations` are left where the loop would be after that
+/// many restarts (to rounding), and OpenSim's loop continues from there.
+///
+/// Why this is the same iteration: an adjustment moves a tangent point to (1.5 times towards)
+/// the intersection of the line (p, w) with the generator through it, so only its z changes
+/// (exactly: x and y are copied through). With x, y fixed, the helix's angle theta is fixed, and
+/// with it, for a given number n of 2 mm samples, the horizontal positions of the samples w
+/// (at 1/n from r1) and w2 (at 1 - 1/n, from the adjusted r1) and where on the line (p, w) the
+/// generator is closest (its parameter s, a ratio of horizontal distances). What remains is
+/// linear in the heights z1, z2: axial = z2 - z1, w.z = z1 + axial / n,
+/// z1 += 1.5 (p1.z + s1 (w.z - p1.z) - z1), then w2.z = z1 + (1 - 1/n) axial, and likewise z2.
+/// The test "the line and the helix leave the tangent point at axial angles differing by more
+/// than 0.1 degree" (acos of the unit vectors' z) is the same comparison written without
+/// inverse cosines: with alpha = atan2(h, u_z) and omega = atan2(h_w, v_z),
+/// |alpha - omega| > T exactly when C = u_z v_z + h h_w <= 0 or |h v_z - u_z h_w| > tan(T) C.
+/// Only rounding differs from OpenSim's operations (~1e-16 m in the heights, which the iteration
+/// does not amplify: it contracts). n is recomputed from the helix length at every step, as
+/// OpenSim does; any degenerate geometry (a point on the generator, a line parallel to it, a
+/// non-finite value) stops this early and leaves the rest to OpenSim's loop.
+fn iterate_tangent_heights(
+    radius: f64,
+    p1: &P3,
+    p2: &P3,
+    long_wrap: bool,
+    res: &mut WrapResult,
+    iterations: &mut usize,
+) {
+    let (a, b) = (res.r1.xy(), res.r2.xy());
+    let (mut z1, mut z2) = (res.r1.z, res.r2.z);
+    let cross = a.x * b.y - a.y * b.x;
+    let mut theta = cross.atan2(a.dot(&b));
+    if long_wrap {
+        theta = 2.0 * PI - theta;
+    }
+    let turn = if long_wrap { -theta } else { theta };
+    let x = radius * theta;
+    let h1 = (a - p1.xy()).norm();
+    let h2 = (b - p2.xy()).norm();
+    if !(x.is_finite() && z1.is_finite() && z2.is_finite()) || h1 < 1e-9 || h2 < 1e-9 {
+        return;
+    }
+    let tan_t = TANGENCY_THRESHOLD.tan();
+    // the per-n constants: t = 1/n, the horizontal offsets of w - r1 and w2 - r2, the
+    // closest-approach parameters s1, s2 along (p1, w) and (p2, w2)
+    let mut n_cached = 0usize;
+    let (mut t, mut hw1, mut hw2, mut s1, mut s2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let rotate = |v: &nalgebra::Vector2<f64>, angle: f64| {
+        let (s, c) = angle.sin_cos();
+        nalgebra::Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
+    };
+    while *iterations < MAX_ITERATIONS {
+        let axial = z2 - z1;
+        let length = (x * x + axial * axial).sqrt();
+        let n = ((length / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
+        if n < 2 {
+            break;
+        }
+        if n != n_cached {
+            n_cached = n;
+            t = 1.0 / n as f64;
+            let w1 = rotate(&a, t * turn);
+            let w2 = rotate(&a, (1.0 - t) * turn);
+            hw1 = (w1 - a).norm();
+            hw2 = (w2 - b).norm();
+            let (d1, d2) = (w1 - p1.xy(), w2 - p2.xy());
+            let (n1, n2) = (d1.norm_squared(), d2.norm_squared());
+            if n1 < 1e-12 || n2 < 1e-12 || hw1 < 1e-12 || hw2 < 1e-12 {
+                break;
+            }
+            s1 = (a - p1.xy()).dot(&d1) / n1;
+            s2 = (b - p2.xy()).dot(&d2) / n2;
+        }
+        // tangent point 1: u = r1 - p1, v = w - r1
+        let wz = z1 + t * axial;
+        let (uz, vz) = (z1 - p1.z, wz - z1);
+        let c = uz * vz + h1 * hw1;
+        let adjust1 = c <= 0.0 || (h1 * vz - uz * hw1).abs() > tan_t * c;
+        if adjust1 && (wz - p1.z).abs() < 1e-12 {
+            break; // OpenSim's generator segment would be a point
+        }
+        let new_z1 = if adjust1 {
+            z1 + 1.5 * (p1.z + s1 * (wz - p1.z) - z1)
+        } else {
+            z1
+        };
+        // tangent point 2: w2 from the adjusted r1 with the old rise
+        let w2z = new_z1 + (1.0 - t) * axial;
+        let (uz, vz) = (z2 - p2.z, w2z - z2);
+        let c = uz * vz + h2 * hw2;
+        let adjust2 = c <= 0.0 || (h2 * vz - uz * hw2).abs() > tan_t * c;
+        if adjust2 && (w2z - p2.z).abs() < 1e-12 {
+            break;
+        }
+        let new_z2 = if adjust2 {
+            z2 + 1.5 * (p2.z + s2 * (w2z - p2.z) - z2)
+        } else {
+            z2
+        };
+        if !(adjust1 || adjust2) || !(new_z1.is_finite() && new_z2.is_finite()) {
+            break;
+        }
+        z1 = new_z1;
+        z2 = new_z2;
+        *iterations += 1;
+    }
+    res.r1.z = z1;
+    res.r2.z = z2;
 }
 
 /// OpenSim's `_adjust_tangent_point`: when the straight line `pt -> r` and the helix `r -> w`

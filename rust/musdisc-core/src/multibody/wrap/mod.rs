@@ -216,3 +216,28 @@ pub fn wrap_line(
         ),
     }
 }
+
+/// [`wrap_line`] as a path's length and moment arms need it: the same action, tangent points,
+/// length and (non-)emptiness of `wrap_pts`; a cylinder's helix is not sampled
+/// ([`cylinder::wrap_line_unsampled`]).
+pub(crate) fn wrap_line_for_path(
+    object: &WrapObject,
+    method: Method,
+    p1: &P3,
+    p2: &P3,
+    previous: &WrapResult,
+    single_wrap: bool,
+) -> (Action, WrapResult, bool) {
+    match object.surface {
+        Surface::Cylinder { radius, length } => cylinder::wrap_line_unsampled(
+            radius,
+            length,
+            object.quadrant,
+            p1,
+            p2,
+            previous,
+            single_wrap,
+        ),
+        _ => wrap_line(object, method, p1, p2, previous, single_wrap),
+    }
+}
