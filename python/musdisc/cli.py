@@ -229,8 +229,20 @@ def cmd_momentarms(args) -> int:
 
 def cmd_build(args) -> int:
     from musdisc.multibody.export import build_osim
+    from musdisc.multibody.routing import build_routed_osim, routing_of
 
     ds = _load(args.dataset)
+    if (args.routing or routing_of(ds)) == "bone":
+        counts, routings = build_routed_osim(
+            ds, args.osim, lines=args.lines, density=args.density, converged=args.converged,
+            scheme=args.scheme, muscles=args.muscle,
+        )
+        for name, n in counts.items():
+            surf = ", ".join(f"{s.kind} {1e3 * s.radius:.1f} mm on {s.body}" for s in routings[name].surfaces)
+            print(f"{name:24} {n} lines, wrapping over: {surf or 'nothing'}")
+        total = sum(counts.values())
+        print(f"wrote {args.osim}: {total} lines of action routed around bone", file=sys.stderr)
+        return 0
     counts = build_osim(
         ds,
         args.osim,
@@ -252,7 +264,8 @@ def cmd_validate(args) -> int:
 
     ds = _load(args.dataset)
     v = run_validation(
-        ds, args.fibres, scheme=args.scheme, muscles=args.muscle, literature_dir=args.literature
+        ds, args.fibres, scheme=args.scheme, muscles=args.muscle, literature_dir=args.literature,
+        routing=args.routing,
     )
     doc = write_validation(v, args.out, report=write_validation_report)
     for r in doc["scores"]:
@@ -441,6 +454,15 @@ def parser() -> argparse.ArgumentParser:
     def muscles(s):
         s.add_argument("--muscle", action="append", help="only this muscle (repeatable)")
 
+    def routing(s):
+        s.add_argument(
+            "--routing",
+            choices=["straight", "bone"],
+            default=None,
+            help="straight: lines between the attachments and via areas; bone: wrapped over surfaces "
+            "fitted to the bone meshes (default: the manifest's [kinematics] routing, else straight)",
+        )
+
     s = add("fit", "classify and fit every attachment area; print shapes and residuals", cmd_fit)
     dataset(s)
     muscles(s)
@@ -529,6 +551,7 @@ def parser() -> argparse.ArgumentParser:
     )
     muscles(s)
     scheme(s)
+    routing(s)
 
     s = add(
         "validate",
@@ -556,6 +579,7 @@ def parser() -> argparse.ArgumentParser:
     )
     muscles(s)
     scheme(s)
+    routing(s)
 
     s = add(
         "gait",

@@ -126,6 +126,12 @@ Sub-area tables (``[[muscles.origin]]``, ``[[muscles.insertion]]``, ``[[muscles.
     (default: automatic classification). ``ordered``: the points are ordered along the line,
     or are a plane's outline polygon (default false).
 
+``[kinematics]`` (optional)
+    links the dataset's bodies to a kinematic model (see :mod:`musdisc.multibody.rom`);
+    ``routing = "straight"`` (default: lines between the attachments through the via areas) or
+    ``"bone"`` (the lines wrap over surfaces fitted to the bone meshes where they would pass
+    through bone: :mod:`musdisc.multibody.routing`; needs bone meshes).
+
 Checks
 ======
 Every error names the manifest, the muscle and sub-area (and the line of a CSV file), and
@@ -187,7 +193,7 @@ MAX_MUSCLE_EXTENT_M = 3.0
 
 TOP_KEYS = ("dataset", "nms", "bodies", "reference_points", "muscles", "kinematics")
 #: [kinematics]: the model that moves the dataset's bodies (see musdisc.multibody.rom)
-KINEMATICS_KEYS = ("model", "build", "tlem", "frames", "bodies", "pose", "muscles")
+KINEMATICS_KEYS = ("model", "build", "tlem", "frames", "bodies", "pose", "muscles", "routing")
 DATASET_KEYS = (
     "name",
     "units",
@@ -497,6 +503,11 @@ class _Loader:
             for key in ("model", "tlem"):
                 if key in t:
                     t[key] = str(self.resolve(self.string(t, key, required=True) or "", f"kinematics {key}"))
+            if t.get("routing", "straight") not in ("straight", "bone"):
+                raise InputError(
+                    f'{self.path}: [kinematics] routing must be "straight" (lines between the attachments '
+                    f'and via areas) or "bone" (around the bone meshes), got {t["routing"]!r}'
+                )
             t["manifest"] = str(self.path)
             return t
 

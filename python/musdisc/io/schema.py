@@ -118,6 +118,7 @@ class KinematicsTable(_Table):
     bodies: dict[str, Text] | None = None
     pose: dict[str, Number] | None = None
     muscles: dict[str, list[Text]] | None = None
+    routing: Text | None = None
 
 
 class Manifest(_Table):

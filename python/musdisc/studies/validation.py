@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import json
 import math
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,6 +59,8 @@ MOTIONS = {"flexion": "hip_flexion_r", "adduction": "hip_adduction_r", "rotation
 #: targets of issue 15 (the validation report says whether each is met)
 TARGET_RMSE_MM = 8.0
 TARGET_IN_BAND = 0.90
+#: the bone-crossing check at every this many angles of a motion (and its first)
+CROSSING_EVERY = 6
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,8 @@ class Validation:
     literature: list[LiteratureCurve]
     fibre_source: str
     notes: list[str] = field(default_factory=list)
+    #: muscle -> its wrap surfaces (routing "bone"; musdisc.multibody.routing.MuscleRouting)
+    routings: dict = field(default_factory=dict)
 
 
 def _mat(path: Path, key: str):
@@ -222,13 +225,24 @@ def run_validation(
     scheme: str = "equal-area",
     literature_dir: str | Path | None = None,
     muscles: list[str] | None = None,
+    routing: str | None = None,
 ) -> Validation:
-    """Computes every curve and score (see the module docstring); nothing is written."""
-    from musdisc.discretise.crossing import bone_meshes, bone_transforms, crossings, lines_in_pose
-    from musdisc.discretise.lines import build, named, via_bodies
-    from musdisc.io.osim.writer import DiscretisedMuscle, write_discretised_osim
+    """Computes every curve and score (see the module docstring); nothing is written.
+
+    routing : "straight" or "bone" (:mod:`musdisc.multibody.routing`; default: the manifest's)."""
+    from musdisc.discretise.crossing import bone_meshes, crossings
+    from musdisc.discretise.lines import build, named
     from musdisc.multibody.kinematics import KinematicModel
     from musdisc.multibody.rom import link_dataset
+    from musdisc.multibody.routing import (
+        bone_transforms_ground,
+        line_specs,
+        padded,
+        paths_in_pose,
+        route_dataset,
+        routed_model,
+        routing_of,
+    )
 
     fibres = read_fibre_models(fibres_dir)
     lit_dir = Path(literature_dir) if literature_dir else Path(fibres_dir).parent / "literature"
@@ -256,28 +270,30 @@ def run_validation(
             f"fibre model there (it has {', '.join(sorted({m for m, _ in fibres}))})"
         )
     bones = bone_meshes(dataset) if dataset.meshes else ()
-    spec, counts, info = [], {}, {}
+    routing = routing_of(dataset) if routing is None else routing
+    routings = {}
+    if routing == "bone":
+        if not bones:
+            raise InputError(f"{dataset.source}: routing = \"bone\" needs bone meshes ([[bodies]] meshes)")
+        routings = route_dataset(dataset, link, scheme=scheme, muscles=[m.name for m, _ in pairs])
+        for r in routings.values():
+            notes += [f"{r.muscle}: {n}" for n in r.notes]
+    specs, counts, info = [], {}, {}
     for m, _ in pairs:
         core = build(m)
         with named(m):
             res = core.convergence(m.max_force_N, scheme=scheme)[0]
         for what, n in (("large", int(res["n_large"])), ("reduced", int(res["n_reduced"]))):
-            name = f"{m.name}__{what}"
             with named(m):
-                lines = core.lines(n, scheme)
-            local, bodies = link.lines_in_body_frames(m, lines)
-            shares = np.asarray(core.line_shares(n, scheme))
-            spec.append(DiscretisedMuscle(name, local, tuple(bodies), m.max_force_N, shares=shares))
-            info[(m.name, what)] = (name, n, shares, lines)
+                sp, shares = line_specs(link, m, routings.get(m.name), n, scheme, prefix=f"{m.name}__{what}")
+            first = len(specs)
+            specs += sp
+            info[(m.name, what)] = (list(range(first, first + n)), shares, sp[0][3])
         counts[m.name] = (int(res["n_large"]), int(res["n_reduced"]))
     km0 = KinematicModel.from_osim(base)
-    with tempfile.TemporaryDirectory(prefix="musdisc-validate-") as tmp:
-        osim = Path(tmp) / "lines.osim"
-        write_discretised_osim(base, osim, spec, notes="musdisc validate: straight lines")
-        km = KinematicModel.from_osim(osim)
+    km = routed_model(link, specs)
     results = []
     for m, fname in pairs:
-        sides = ["origin", *via_bodies(m), "insertion"]
         for coord in MOTIONS.values():
             fc = fibres.get((fname, coord))
             if fc is None:
@@ -288,8 +304,7 @@ def run_validation(
             _, r = km.lengths_and_moment_arms(q)
             curves = {}
             for what in ("large", "reduced"):
-                name, n, shares, _ = info[(m.name, what)]
-                idx = [km.muscle_index(f"{name}_{k + 1}") for k in range(n)]
+                idx, shares, _ = info[(m.name, what)]
                 curves[what] = _weighted(r[:, idx, c], shares)
             bundles = None
             if mapping.get(m.name):
@@ -301,12 +316,11 @@ def run_validation(
                 bundles = _weighted(r0[:, idx, km0.coordinate_index(coord)], w)
             cross = np.full(len(fc.angles_rad), math.nan)
             if bones:
-                _, n, shares, lines = info[(m.name, "large")]
-                poses = link.transforms(m, q)
-                xb = bone_transforms(link, m, bones, q)
-                for k in range(len(q)):
-                    xk = [None if x is None else x[k] for x in xb]
-                    cross[k] = crossings(lines_in_pose(lines, sides, poses[k]), bones, xk, shares).share_pct
+                idx, shares, surf = info[(m.name, "large")]
+                for k in range(0, len(q), CROSSING_EVERY):
+                    paths = padded(paths_in_pose(km, idx, q[k], [surf] * len(idx)))
+                    xk = bone_transforms_ground(link, bones, q[k])
+                    cross[k] = crossings(paths, bones, xk, shares).share_pct
             results.append(
                 MotionResult(
                     muscle=m.name,
@@ -329,7 +343,9 @@ def run_validation(
         for m, f in pairs
         if f == c.muscle
     ]
-    return Validation(dataset.name, "straight", results, lit, str(fibres_dir), notes)
+    v = Validation(dataset.name, routing, results, lit, str(fibres_dir), notes)
+    v.routings = routings
+    return v
 
 
 def to_json(v: Validation) -> dict:

@@ -1,0 +1,716 @@
+"""Lines of action routed around bone (``routing = "bone"`` in a manifest's ``[kinematics]``):
+wrap surfaces fitted automatically to the bone meshes where a muscle's straight lines pass
+through them, computed as OpenSim computes wrapping, so the routed lines export to OpenSim.
+
+For each muscle (:func:`route_muscle`):
+
+1. probe lines (the muscle's lines at a probe count; via areas that are a single point, which
+   funnel every line through one point, are dropped: the wrap surfaces take their place) are
+   moved over the range of motion (the ROM study's poses and intermediate angles of each
+   coordinate) with their current wrap surfaces;
+2. wherever a line crosses a bone (:mod:`musdisc.discretise.crossing`: it enters and leaves a
+   bone mesh away from its ends), the points of the crossing are added to the region of that
+   bone's body;
+3. each body's region (the bone vertices within :data:`REGION_RADIUS_M` of the crossing points)
+   gets one wrap surface fixed to the body: a **sphere** (least-squares fit, grown to enclose
+   the region with :data:`CLEARANCE_M` to spare) or, for an elongated region (principal extents
+   ratio above :data:`CYLINDER_ASPECT`), a **cylinder** about the region's long axis (circle fit
+   across it, grown likewise); a surface is shrunk to leave every attachment point of the
+   muscle outside it (OpenSim does not wrap a path whose end lies inside the surface);
+4. repeated until no probe line crosses a bone or :data:`MAX_ITERATIONS` is reached.
+
+Spheres and whole cylinders are the wrap objects whose OpenSim path is the shortest path (a
+geodesic), so a line over one of them has OpenSim's moment arm equal to -dL/dq. Every line of the
+muscle wraps over the muscle's surfaces in path order (origin body first): the lines keep their
+own attachments and spread, and go around the same bone as the muscle does.
+
+The routed paths in a pose come from the Rust kinematics (:class:`~musdisc.multibody.kinematics.
+KinematicModel` of the dataset's model with the lines as muscles and the fitted wrap objects);
+between the two tangent points of a wrap the path follows the surface's geodesic (great-circle
+arc, helix), sampled by :func:`sample_wrap_arcs` for the bone-crossing check.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from musdisc.discretise.crossing import END_MARGIN_M, Bone, bone_meshes, crossings, trimmed_segments
+from musdisc.discretise.lines import build
+from musdisc.model import Dataset, Muscle
+
+__all__ = [
+    "CLEARANCE_M",
+    "CYLINDER_ASPECT",
+    "MAX_ITERATIONS",
+    "REGION_RADIUS_M",
+    "MuscleRouting",
+    "WrapSurface",
+    "base_with_surfaces",
+    "build_routed_osim",
+    "bone_transforms_ground",
+    "line_specs",
+    "padded",
+    "paths_in_pose",
+    "route_dataset",
+    "write_routed_osim",
+    "routed_model",
+    "route_muscle",
+    "routing_of",
+    "sample_wrap_arcs",
+]
+
+#: bone vertices within this distance of a crossing point make up the region a surface is fitted to
+REGION_RADIUS_M = 0.010
+#: the surface encloses its region's vertices with this much to spare
+CLEARANCE_M = 0.001
+#: a region whose first principal extent exceeds this multiple of the second gets a cylinder
+CYLINDER_ASPECT = 2.5
+#: refits before giving up (the routing's notes say when lines still cross)
+MAX_ITERATIONS = 6
+#: a surface fitted to a bone region larger than this is no wrap surface of that bone (not used)
+MAX_RADIUS_M = 0.04
+#: crossing points closer than this to the centre of the joint the muscle spans get the joint sphere
+JOINT_REGION_M = 0.045
+#: lines per muscle used to find and fit the surfaces
+PROBE_LINES = 40
+#: intermediate angles of each ROM coordinate (beside the ROM study's extremes)
+PROBE_ANGLES = 7
+
+ROUTINGS = ("straight", "bone")
+#: whether elongated regions get cylinders (off: spheres only)
+CYLINDERS = False
+#: whether single-point via areas are dropped (off: the manifest's via points are kept)
+DROP_POINT_VIAS = False
+
+
+@dataclass(frozen=True)
+class WrapSurface:
+    """A wrap surface fixed to model body ``body``: a sphere (``centre``, ``radius``) or a
+    cylinder (``centre`` on its axis, unit ``axis``, ``radius``, ``length``), metres, in the body's
+    frame. ``region`` counts the bone vertices it was fitted to; ``rms_m`` the fit's residual."""
+
+    name: str
+    body: str
+    kind: str
+    centre: np.ndarray
+    radius: float
+    axis: np.ndarray | None = None
+    length: float = 0.0
+    region: int = 0
+    rms_m: float = 0.0
+
+    def orientation(self) -> list[float]:
+        """Body-fixed X-Y-Z angles (rad) of the frame whose z is the cylinder's axis."""
+        if self.axis is None:
+            return [0.0, 0.0, 0.0]
+        z = self.axis / np.linalg.norm(self.axis)
+        x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        r = np.column_stack([x, y, z])
+        # R = Rx(a) Ry(b) Rz(c)
+        b = np.arcsin(np.clip(r[0, 2], -1.0, 1.0))
+        a = np.arctan2(-r[1, 2], r[2, 2])
+        c = np.arctan2(-r[0, 1], r[0, 0])
+        return [float(a), float(b), float(c)]
+
+    def model_dict(self, body_index: int) -> dict:
+        """The wrap object as :func:`musdisc.io.osim.reader.read_osim` describes one."""
+        d = {
+            "name": self.name,
+            "type": "WrapSphere" if self.kind == "sphere" else "WrapCylinder",
+            "body": int(body_index),
+            "offset": {"translation": [float(v) for v in self.centre], "orientation": self.orientation()},
+            "quadrant": "all",
+            "active": True,
+            "radius": float(self.radius),
+            "method": "hybrid",
+            "range": [-1, -1],
+        }
+        if self.kind == "cylinder":
+            d["length"] = float(self.length)
+        return d
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Whether points ``p`` (k, 3) in the body frame lie inside the surface grown by ``margin``."""
+        d = np.asarray(p, dtype=float) - self.centre
+        if self.kind == "cylinder":
+            assert self.axis is not None
+            d = d - np.outer(d @ self.axis, self.axis)
+        return np.linalg.norm(d, axis=-1) < self.radius + margin
+
+
+@dataclass
+class MuscleRouting:
+    """The wrap surfaces of one muscle, the via areas dropped, and how the fit went."""
+
+    muscle: str
+    surfaces: list[WrapSurface]
+    dropped_vias: list[str]
+    iterations: int
+    crossing_pct: float
+    notes: list[str] = field(default_factory=list)
+
+
+def routing_of(dataset: Dataset) -> str:
+    """The manifest's routing ("straight" or "bone"; default "straight")."""
+    r = dataset.kinematics.get("routing", "straight")
+    if r not in ROUTINGS:
+        from musdisc.errors import InputError
+
+        raise InputError(f'{dataset.source}: [kinematics] routing must be "straight" or "bone", got {r!r}')
+    return r
+
+
+def routed_muscle(m: Muscle) -> tuple[Muscle, list[str]]:
+    """The muscle without its single-point via areas (the wrap surfaces replace them)."""
+    keep = tuple(
+        v for v in m.vias if not DROP_POINT_VIAS or len(np.unique(np.round(v.points, 9), axis=0)) > 1
+    )
+    dropped = [v.name for v in m.vias if v not in keep]
+    return dataclasses.replace(m, vias=keep), dropped
+
+
+# ---------------------------------------------------------------------------------------------
+# fitting
+
+
+def _fit_sphere(v: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares sphere through points v (k, 3): centre, radius, RMS residual."""
+    a = np.column_stack([2 * v, np.ones(len(v))])
+    b = (v**2).sum(axis=1)
+    x, *_ = np.linalg.lstsq(a, b, rcond=None)
+    c = x[:3]
+    r = float(np.sqrt(max(x[3] + c @ c, 0.0)))
+    rms = float(np.sqrt(np.mean((np.linalg.norm(v - c, axis=1) - r) ** 2)))
+    return c, r, rms
+
+
+def _fit_circle(v2: np.ndarray) -> tuple[np.ndarray, float]:
+    a = np.column_stack([2 * v2, np.ones(len(v2))])
+    b = (v2**2).sum(axis=1)
+    x, *_ = np.linalg.lstsq(a, b, rcond=None)
+    return x[:2], float(np.sqrt(max(x[2] + x[:2] @ x[:2], 0.0)))
+
+
+def fit_surface(name: str, body: str, v: np.ndarray, keep_out: np.ndarray) -> WrapSurface:
+    """A sphere or a cylinder enclosing the region vertices ``v`` (k, 3) m, with every point of
+    ``keep_out`` (j, 3) outside it (see the module docstring)."""
+    mean = v.mean(axis=0)
+    _, s, vt = np.linalg.svd(v - mean, full_matrices=False)
+    ext = np.ptp((v - mean) @ vt.T, axis=0)
+    if CYLINDERS and ext[0] > CYLINDER_ASPECT * max(ext[1], 1e-9):
+        axis = vt[0]
+        e1, e2 = vt[1], vt[2]
+        c2, _ = _fit_circle(np.column_stack([(v - mean) @ e1, (v - mean) @ e2]))
+        centre = mean + c2[0] * e1 + c2[1] * e2
+        surf = WrapSurface(name, body, "cylinder", centre, 0.0, axis, float(ext[0]) + 0.04, len(v))
+    else:
+        c, r, rms = _fit_sphere(v)
+        if not np.isfinite(r) or r > 2.0 * ext[0] or r <= 0:
+            c, r, rms = mean, 0.5 * float(ext[0]), 0.0
+        surf = WrapSurface(name, body, "sphere", c, r, None, 0.0, len(v), rms)
+    # grow to enclose the region, shrink to leave the attachments outside
+    probe = dataclasses.replace(surf, radius=0.0)
+    d = _distances(probe, v)
+    radius = float(d.max()) + CLEARANCE_M
+    if len(keep_out):
+        radius = min(radius, float(_distances(probe, keep_out).min()) - CLEARANCE_M)
+    rms = surf.rms_m
+    if surf.kind == "cylinder":
+        rms = float(np.sqrt(np.mean((d - d.mean()) ** 2)))
+    return dataclasses.replace(surf, radius=max(radius, 1e-3), rms_m=rms)
+
+
+def _distances(s: WrapSurface, p: np.ndarray) -> np.ndarray:
+    d = np.asarray(p, dtype=float) - s.centre
+    if s.kind == "cylinder":
+        assert s.axis is not None
+        d = d - np.outer(d @ s.axis, s.axis)
+    return np.linalg.norm(d, axis=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# paths
+
+
+def routed_model(link, specs: list[tuple[str, np.ndarray, list[str], list[WrapSurface]]], base=None):
+    """A :class:`~musdisc.multibody.kinematics.KinematicModel`: the link's model with its muscles
+    replaced by ``specs`` (name, points (L, 3) m in the model body frames, their model bodies,
+    wrap surfaces in path order)."""
+    from musdisc.multibody.kinematics import KinematicModel
+
+    model = copy.deepcopy(base if base is not None else link.km.model)
+    names = link.km.body_names
+    template = {k: v for k, v in model["muscles"][0].items() if k not in ("points", "wraps", "name")}
+    muscles = []
+    for name, pts, bodies, surfaces in specs:
+        mu: dict = dict(template, name=name)
+        mu["points"] = [
+            {
+                "name": f"{name}-P{j + 1}",
+                "type": "fixed",
+                "body": names.index(b),
+                "frame_offset": None,
+                "location": [float(x) for x in p],
+            }
+            for j, (p, b) in enumerate(zip(pts, bodies, strict=True))
+        ]
+        if surfaces:
+            mu["wraps"] = [s.model_dict(names.index(s.body)) for s in surfaces]
+        muscles.append(mu)
+    model["muscles"] = muscles
+    return KinematicModel(json.loads(json.dumps(model)), source=link.km.source)
+
+
+def sample_wrap_arcs(
+    points: np.ndarray,
+    bodies: list[int],
+    x_bodies: np.ndarray,
+    surfaces: list[WrapSurface],
+    body_index: dict[str, int],
+    step_m: float = 0.002,
+) -> np.ndarray:
+    """The path ``points`` (k, 3) in ground with the geodesic between each pair of consecutive
+    tangent points on one wrap surface sampled every ``step_m`` (great-circle arc on a sphere,
+    helix on a cylinder); ``x_bodies`` (n_bodies, 4, 4) the body transforms of the pose."""
+    out = [points[0]]
+    for k in range(1, len(points)):
+        a, b = points[k - 1], points[k]
+        for s in surfaces:
+            bi = body_index[s.body]
+            if bodies[k - 1] != bi or bodies[k] != bi:
+                continue
+            x = x_bodies[bi]
+            xi = np.linalg.inv(x)
+            la, lb = xi[:3, :3] @ a + xi[:3, 3], xi[:3, :3] @ b + xi[:3, 3]
+            da, db = _distances(s, la[None])[0], _distances(s, lb[None])[0]
+            if abs(da - s.radius) > 1e-6 or abs(db - s.radius) > 1e-6:
+                continue
+            arc = _arc(s, la, lb, step_m)
+            out.extend(arc @ x[:3, :3].T + x[:3, 3])
+            break
+        out.append(b)
+    return np.array(out)
+
+
+def _arc(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    """Interior samples of the geodesic from a to b on surface s (body frame)."""
+    if s.kind == "sphere":
+        u, w = (a - s.centre) / s.radius, (b - s.centre) / s.radius
+        ang = float(np.arccos(np.clip(u @ w, -1, 1)))
+        k = max(int(ang * s.radius / step), 1)
+        if ang < 1e-9:
+            return np.empty((0, 3))
+        t = np.linspace(0, 1, k + 1)[1:-1]
+        pts = (np.sin((1 - t) * ang)[:, None] * u + np.sin(t * ang)[:, None] * w) / np.sin(ang)
+        return s.centre + s.radius * pts
+    assert s.axis is not None
+    ax = s.axis
+    ra, rb = a - s.centre, b - s.centre
+    ha, hb = ra @ ax, rb @ ax
+    pa, pb = ra - ha * ax, rb - hb * ax
+    e1 = pa / np.linalg.norm(pa)
+    e2 = np.cross(ax, e1)
+    phi = float(np.arctan2(pb @ e2, pb @ e1))
+    k = max(int(np.hypot(phi * s.radius, hb - ha) / step), 1)
+    t = np.linspace(0, 1, k + 1)[1:-1]
+    ang = t * phi
+    return (
+        s.centre
+        + s.radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+        + (ha + t * (hb - ha))[:, None] * ax
+    )
+
+
+def paths_in_pose(
+    km, muscles: list[int], q: np.ndarray, surfaces: list[list[WrapSurface]]
+) -> list[np.ndarray]:
+    """The routed paths (ground, m) of model muscles ``muscles`` at pose ``q``, wrap arcs sampled."""
+    x = km.body_transforms(q)[0]
+    index = {b: k for k, b in enumerate(km.body_names)}
+    out = []
+    for m, surf in zip(muscles, surfaces, strict=True):
+        bodies, pts = km.core.path_points(m, [float(v) for v in q])
+        out.append(sample_wrap_arcs(np.asarray(pts), list(bodies), x, surf, index))
+    return out
+
+
+def padded(paths: list[np.ndarray]) -> np.ndarray:
+    """Paths of different lengths as one (n, L, 3) array, each repeating its last point."""
+    n = max(len(p) for p in paths)
+    return np.array([np.vstack([p, np.repeat(p[-1:], n - len(p), axis=0)]) for p in paths])
+
+
+def probe_poses(link) -> np.ndarray:
+    """The ROM study's poses and PROBE_ANGLES angles across each ROM coordinate's extremes."""
+    rom = link.poses()
+    qs = [p.q for p in rom]
+    by = {}
+    for p in rom:
+        if p.coordinate is not None:
+            by.setdefault(p.coordinate, []).append(p.q[link.km.coordinate_index(p.coordinate)])
+    q0 = rom[0].q
+    for c, vals in by.items():
+        k = link.km.coordinate_index(c)
+        for a in np.linspace(min(vals), max(vals), PROBE_ANGLES):
+            q = q0.copy()
+            q[k] = a
+            qs.append(q)
+    return np.array(qs)
+
+
+def bone_transforms_ground(link, bones: tuple[Bone, ...], q: np.ndarray) -> list[np.ndarray | None]:
+    """Each bone's transform from the dataset as digitised into ground at pose ``q``."""
+    x = link.km.body_transforms(q)[0]
+    out: list[np.ndarray | None] = []
+    for b in bones:
+        mb = link.body_map.get(b.body, b.body)
+        if mb not in link.km.body_names:
+            out.append(None)
+            continue
+        out.append(x[link.km.body_names.index(mb)] @ np.linalg.inv(link.x_db[mb]))
+    return out
+
+
+def _crossing_points(paths: np.ndarray, bones, xs) -> dict[int, list[np.ndarray]]:
+    """Points (in each bone's digitised frame) where lines cross bone ``k``: the meetings and the
+    middle of each inside stretch."""
+    a, b = trimmed_segments(paths, END_MARGIN_M)
+    n, s = a.shape[:2]
+    a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+    out: dict[int, list[np.ndarray]] = {}
+    for k, (bone, x) in enumerate(zip(bones, xs, strict=True)):
+        if x is None:
+            continue
+        xi = np.linalg.inv(x)
+        la = np.ascontiguousarray(a @ xi[:3, :3].T + xi[:3, 3])
+        lb = np.ascontiguousarray(b @ xi[:3, :3].T + xi[:3, 3])
+        counts, t = bone.mesh.segment_hits(la, lb)
+        counts = np.asarray(counts)
+        per_line = counts.reshape(n, s).sum(axis=1)
+        off = np.concatenate([[0], np.cumsum(counts)])
+        for j in np.flatnonzero(counts):
+            if per_line[j // s] < 2:
+                continue  # a line ending inside the bone touches it, it does not cross it
+            tt = t[off[j] : off[j + 1]]
+            d = lb[j] - la[j]
+            pts = [la[j] + tau * d for tau in tt]
+            pts += [la[j] + 0.5 * (tt[i] + tt[i + 1]) * d for i in range(len(tt) - 1)]
+            out.setdefault(k, []).extend(pts)
+    return out
+
+
+def _region_vertices(dataset, link, bones, verts, body: str, pts: np.ndarray, frame: str) -> np.ndarray:
+    """Vertices (in model body ``frame``'s coordinates) of the bones of ``body`` within
+    REGION_RADIUS_M of ``pts`` (given in ``body``'s frame)."""
+    from scipy.spatial import KDTree
+
+    xdb = np.linalg.inv(link.x_db[body])
+    to_frame = np.linalg.inv(link.x_db[frame]) @ link.x_db[body]
+    tree = KDTree(pts)
+    out = []
+    for k in verts.get(body, []):
+        mesh = next(me for me in dataset.meshes if me.name == bones[k].name)
+        vv = mesh.vertices @ xdb[:3, :3].T + xdb[:3, 3]
+        near = tree.query(vv, distance_upper_bound=REGION_RADIUS_M)[0] < np.inf
+        out.append(vv[near] @ to_frame[:3, :3].T + to_frame[:3, 3])
+    return np.vstack(out) if out else np.empty((0, 3))
+
+
+def _joint_sphere(dataset, link, m, bones, verts, near, keep_out, centre, body) -> WrapSurface | None:
+    """The sphere about joint centre ``centre`` (model frame of ``body``, the insertion body)
+    enclosing the bone regions near it (``near``: body -> crossing points), with every attachment
+    point outside."""
+    v = [_region_vertices(dataset, link, bones, verts, b, np.asarray(p), body) for b, p in near.items() if p]
+    v = [x for x in v if len(x)]
+    if not v:
+        return None
+    d = np.linalg.norm(np.vstack(v) - centre, axis=1)
+    radius = float(d.max()) + CLEARANCE_M
+    ko = np.vstack([k for k in keep_out.values()]) if keep_out else np.empty((0, 3))
+    if len(ko):
+        radius = min(radius, float(np.linalg.norm(ko - centre, axis=1).min()) - CLEARANCE_M)
+    if radius < 0.005:
+        return None
+    return WrapSurface(
+        f"{m.name}_wrap_joint",
+        body,
+        "sphere",
+        np.asarray(centre, float),
+        radius,
+        None,
+        0.0,
+        int(sum(len(x) for x in v)),
+        0.0,
+    )
+
+
+def _fit_regions(dataset, link, m, bones, verts, regions, keep_out, order) -> dict[str, WrapSurface]:
+    """One surface per body region; two that overlap become one, fitted to both regions and fixed
+    to the insertion body (OpenSim's wrapping over two overlapping surfaces is ill-defined)."""
+    surfaces: dict[str, WrapSurface] = {}
+    o, i = order
+    centres = [c for c in link.joint_centres(m)]
+    if centres:
+        c = centres[0]
+        # the joint centre in the insertion body's model frame
+        src = o if c.side == "origin" else i
+        x = np.linalg.inv(link.x_db[i]) @ link.x_db[src] if src != i else np.linalg.inv(link.x_db[i])
+        ci = x[:3, :3] @ np.asarray(c.point) + x[:3, 3]
+        near, far = {}, {}
+        for body, pts in regions.items():
+            p = np.asarray(pts)
+            xb = np.linalg.inv(link.x_db[i]) @ link.x_db[body]
+            dist = np.linalg.norm(p @ xb[:3, :3].T + xb[:3, 3] - ci, axis=1)
+            near[body] = list(p[dist < JOINT_REGION_M])
+            far[body] = list(p[dist >= JOINT_REGION_M])
+        # the attachment points in the insertion body's frame (the CT pose)
+        ko = {}
+        for b, k in keep_out.items():
+            xb = np.linalg.inv(link.x_db[i]) @ link.x_db[b]
+            ko[b] = k @ xb[:3, :3].T + xb[:3, 3]
+        js = _joint_sphere(dataset, link, m, bones, verts, near, ko, ci, i)
+        if js is not None:
+            surfaces["joint"] = js
+        regions = {b: p for b, p in far.items() if p}
+    for body, pts in regions.items():
+        v = _region_vertices(dataset, link, bones, verts, body, np.asarray(pts), body)
+        if len(v) >= 10:
+            sf = fit_surface(f"{m.name}_wrap_{body}", body, v, keep_out.get(body, np.empty((0, 3))))
+            if sf.radius <= MAX_RADIUS_M:
+                surfaces[body] = sf
+    if o in surfaces and i in surfaces:
+        so, si = surfaces[o], surfaces[i]
+        # both in the insertion body's frame as digitised (the CT pose)
+        x = np.linalg.inv(link.x_db[i]) @ link.x_db[o]
+        co = x[:3, :3] @ so.centre + x[:3, 3]
+        if np.linalg.norm(co - si.centre) < so.radius + si.radius + CLEARANCE_M:
+            v = np.vstack(
+                [_region_vertices(dataset, link, bones, verts, b, np.asarray(regions[b]), i) for b in (o, i)]
+            )
+            ko = [keep_out.get(i, np.empty((0, 3)))]
+            if o in keep_out:
+                ko.append(keep_out[o] @ x[:3, :3].T + x[:3, 3])
+            surfaces = {i: fit_surface(f"{m.name}_wrap_{i}", i, v, np.vstack(ko))}
+    return surfaces
+
+
+def _ordered(surfaces: dict[str, WrapSurface], order) -> list[WrapSurface]:
+    """Path order: the origin body's surface, the joint sphere, the insertion body's."""
+    return [surfaces[k] for k in (order[0], "joint", order[1]) if k in surfaces]
+
+
+def route_muscle(
+    dataset: Dataset,
+    link,
+    m: Muscle,
+    *,
+    bones: tuple[Bone, ...] | None = None,
+    scheme: str = "equal-area",
+    poses: np.ndarray | None = None,
+) -> MuscleRouting:
+    """Fits the wrap surfaces of muscle ``m`` (see the module docstring)."""
+    bones = bone_meshes(dataset) if bones is None else bones
+    mr, dropped = routed_muscle(m)
+    core = build(mr)
+    n = core.next_admissible(PROBE_LINES, scheme)
+    lines = core.lines(n, scheme)
+    shares = np.asarray(core.line_shares(n, scheme))
+    local, bodies = link.lines_in_body_frames(mr, lines)
+    qs = probe_poses(link) if poses is None else poses
+    o, i = link.muscle_bodies(mr)
+    # attachment points in each model body's frame, kept outside the surfaces
+    keep: dict[str, list[np.ndarray]] = {}
+    for j, b in enumerate(bodies):
+        keep.setdefault(b, []).append(local[:, j])
+    keep_out = {b: np.vstack(v) for b, v in keep.items()}
+    verts = {}
+    for k, bone in enumerate(bones):
+        verts.setdefault(link.body_map.get(bone.body, bone.body), []).append(k)
+    regions: dict[str, list[np.ndarray]] = {}
+    surfaces: dict[str, WrapSurface] = {}
+    notes: list[str] = []
+    order = [o, i]
+    share = 100.0
+    it = 0
+    xs_all = [bone_transforms_ground(link, bones, q) for q in qs]
+    for it in range(1, MAX_ITERATIONS + 1):
+        surf = _ordered(surfaces, order)
+        km = routed_model(link, [(f"{m.name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)])
+        found: dict[int, list[np.ndarray]] = {}
+        worst = 0.0
+        for q, xs in zip(qs, xs_all, strict=True):
+            paths = padded(paths_in_pose(km, list(range(n)), q, [surf] * n))
+            worst = max(worst, crossings(paths, bones, xs, shares).share_pct)
+            for k, pts in _crossing_points(paths, bones, xs).items():
+                found.setdefault(k, []).extend(pts)
+        share = worst
+        if not found:
+            break
+        if it == MAX_ITERATIONS:
+            break
+        for k, pts in found.items():
+            body = link.body_map.get(bones[k].body, bones[k].body)
+            if body not in (o, i):
+                notes.append(
+                    f"lines cross {bones[k].name} of body {bones[k].body}, which is neither the "
+                    "origin nor the insertion body; no surface is fitted there"
+                )
+                continue
+            xdb = np.linalg.inv(link.x_db[body])
+            regions.setdefault(body, []).extend(np.asarray(pts) @ xdb[:3, :3].T + xdb[:3, 3])
+        surfaces = _fit_regions(dataset, link, m, bones, verts, regions, keep_out, (o, i))
+    if share > 0:
+        notes.append(f"after {it} fits, {share:.1f}% of the force still runs through bone in some probe pose")
+    return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes)
+
+
+def route_dataset(
+    dataset: Dataset,
+    link,
+    *,
+    scheme: str = "equal-area",
+    muscles: list[str] | None = None,
+    progress: bool = False,
+) -> dict[str, MuscleRouting]:
+    """Every (or the named) muscle's wrap surfaces, fitted over the range of motion."""
+    bones = bone_meshes(dataset)
+    selected = [dataset.muscle(n) for n in muscles] if muscles else list(dataset.muscles)
+    qs = probe_poses(link)
+    return {m.name: route_muscle(dataset, link, m, bones=bones, scheme=scheme, poses=qs) for m in selected}
+
+
+def line_specs(
+    link,
+    m: Muscle,
+    routing: MuscleRouting | None,
+    n: int,
+    scheme: str = "equal-area",
+    prefix: str | None = None,
+) -> tuple[list[tuple[str, np.ndarray, list[str], list[WrapSurface]]], np.ndarray]:
+    """The n lines of ``m`` as model muscles ``<prefix>_<k>`` (k = 1..n): (name, points in the
+    model body frames, their bodies, wrap surfaces) each, and the lines' force shares (n,)."""
+    mr = routed_muscle(m)[0] if routing is not None else m
+    core = build(mr)
+    lines = core.lines(n, scheme)
+    local, bodies = link.lines_in_body_frames(mr, lines)
+    surf = routing.surfaces if routing is not None else []
+    name = prefix or m.name
+    return (
+        [(f"{name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)],
+        np.asarray(core.line_shares(n, scheme)),
+    )
+
+
+def base_with_surfaces(base, out, surfaces: list[WrapSurface]):
+    """Writes ``base`` (an OpenSim 4 file) with ``surfaces`` as WrapSphere / WrapCylinder objects
+    of their bodies' ``<WrapObjectSet>`` to ``out``."""
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from musdisc.io.atomic import write_text
+
+    raw = Path(base).read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    text = text.replace('encoding="UTF-8"', "").replace("encoding='UTF-8'", "")
+    root = ET.fromstring(text)
+    bodies = {b.get("name"): b for b in root.iter("Body")}
+    for s in surfaces:
+        body = bodies[s.body]
+        wos = body.find("WrapObjectSet")
+        if wos is None:
+            wos = ET.SubElement(body, "WrapObjectSet", {"name": "wrapobjectset"})
+        objects = wos.find("objects")
+        if objects is None:
+            objects = ET.SubElement(wos, "objects")
+        el = ET.SubElement(objects, "WrapSphere" if s.kind == "sphere" else "WrapCylinder", {"name": s.name})
+        ET.SubElement(el, "xyz_body_rotation").text = " ".join(repr(float(v)) for v in s.orientation())
+        ET.SubElement(el, "translation").text = " ".join(repr(float(v)) for v in s.centre)
+        ET.SubElement(el, "quadrant").text = "all"
+        ET.SubElement(el, "radius").text = repr(float(s.radius))
+        if s.kind == "cylinder":
+            ET.SubElement(el, "length").text = repr(float(s.length))
+        if wos.find("groups") is None:
+            ET.SubElement(wos, "groups")
+    write_text(out, '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(root, encoding="unicode"))
+    return out
+
+
+def write_routed_osim(
+    dataset: Dataset,
+    link,
+    routings: dict[str, MuscleRouting],
+    counts: dict[str, int],
+    out,
+    *,
+    scheme: str = "equal-area",
+    notes: str = "",
+):
+    """The dataset's routed lines (``counts``: muscle -> n) written into its ``[kinematics]``
+    model with their wrap surfaces, as ``musdisc build`` writes straight lines."""
+    import tempfile
+    from pathlib import Path
+
+    from musdisc.io.osim.writer import DiscretisedMuscle, write_discretised_osim
+
+    mapping = dict(dataset.kinematics.get("muscles", {}))
+    specs, surfaces = [], []
+    for name, n in counts.items():
+        m = dataset.muscle(name)
+        r = routings.get(name)
+        mr = routed_muscle(m)[0] if r is not None else m
+        core = build(mr)
+        local, bodies = link.lines_in_body_frames(mr, core.lines(n, scheme))
+        replaces = tuple(mapping.get(name, ()))
+        wraps = tuple(s.name for s in r.surfaces) if r is not None else ()
+        surfaces += list(r.surfaces) if r is not None else []
+        specs.append(
+            DiscretisedMuscle(
+                name=name,
+                lines=local,
+                bodies=tuple(bodies),
+                max_isometric_force=m.max_force_N,
+                shares=np.asarray(core.line_shares(n, scheme)),
+                template=replaces[0] if replaces else None,
+                replaces=replaces,
+                wraps=wraps,
+            )
+        )
+    with tempfile.TemporaryDirectory(prefix="musdisc-routed-") as tmp:
+        base = base_with_surfaces(dataset.kinematics["model"], Path(tmp) / "base.osim", surfaces)
+        return write_discretised_osim(base, out, specs, notes=notes)
+
+
+def build_routed_osim(dataset: Dataset, out, *, lines: int | None = None, density: float | None = None,
+                      converged: bool = False, scheme: str = "equal-area",
+                      muscles: list[str] | None = None) -> tuple[dict[str, int], dict[str, MuscleRouting]]:
+    """``musdisc build`` with ``routing = "bone"``: every (or the named) muscle's lines with their
+    fitted wrap surfaces in the ``[kinematics]`` model; returns the line counts and the routings."""
+    from musdisc.errors import InputError
+    from musdisc.multibody.export import line_count
+    from musdisc.multibody.rom import link_dataset
+
+    link = link_dataset(dataset)
+    if link is None or "model" not in dataset.kinematics:
+        raise InputError(f'{dataset.source}: routing = "bone" needs [kinematics] model = "base.osim"')
+    if not dataset.meshes:
+        raise InputError(f'{dataset.source}: routing = "bone" needs bone meshes ([[bodies]] meshes)')
+    selected = [dataset.muscle(n) for n in muscles] if muscles else list(dataset.muscles)
+    routings = route_dataset(dataset, link, scheme=scheme, muscles=[m.name for m in selected])
+    counts = {}
+    for m in selected:
+        core = build(routed_muscle(m)[0])
+        counts[m.name] = line_count(core, m, lines=lines, density=density, converged=converged, scheme=scheme)
+    write_routed_osim(dataset, link, routings, counts, out, scheme=scheme,
+                      notes=f"written by musdisc from {dataset.source} ({scheme} scheme, routing bone): "
+                      + ", ".join(f"{k} {v} lines" for k, v in counts.items()))
+    return counts, routings

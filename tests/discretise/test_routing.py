@@ -1,0 +1,180 @@
+"""Lines routed around bone (musdisc.multibody.routing): the fitted surfaces, the geodesic arcs,
+the routed lines' moment arms against -dL/dq, the no-crossing check over the range of motion,
+the manifest key, and the export that OpenSim 4.6 loads with the same moment arms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musdisc.discretise.crossing import bone_meshes, crossings
+from musdisc.multibody.routing import (
+    CLEARANCE_M,
+    WrapSurface,
+    bone_transforms_ground,
+    fit_surface,
+    line_specs,
+    padded,
+    paths_in_pose,
+    probe_poses,
+    route_muscle,
+    routed_model,
+    sample_wrap_arcs,
+)
+
+
+def _sphere_points(c, r, n=400, seed=1):
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    u = u[u[:, 2] > 0.3]  # a cap, as a bone region is
+    return c + r * u
+
+
+def test_a_sphere_is_fitted_to_a_rounded_region_and_encloses_it():
+    c, r = np.array([0.1, 0.2, -0.4]), 0.024
+    v = _sphere_points(c, r)
+    s = fit_surface("w", "femur", v, np.empty((0, 3)))
+    assert s.kind == "sphere"
+    np.testing.assert_allclose(s.centre, c, atol=1e-9)
+    assert s.radius == pytest.approx(r + CLEARANCE_M, abs=1e-9)
+    assert s.contains(v).all()  # every region vertex inside
+
+
+def test_attachment_points_stay_outside_the_surface():
+    c, r = np.array([0.0, 0.0, 0.0]), 0.03
+    keep = np.array([[0.0, 0.0, 0.025]])  # an attachment inside the region's sphere
+    s = fit_surface("w", "femur", _sphere_points(c, r), keep)
+    assert s.radius == pytest.approx(0.025 - CLEARANCE_M, abs=1e-9) and not s.contains(keep).any()
+
+
+def test_a_cylinder_frame_has_its_axis_as_z():
+    axis = np.array([0.3, -0.5, 0.81])
+    axis /= np.linalg.norm(axis)
+    s = WrapSurface("c", "b", "cylinder", np.zeros(3), 0.01, axis, 0.1)
+    a, b, c = s.orientation()
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+    np.testing.assert_allclose((rx @ ry @ rz)[:, 2], axis, atol=1e-12)
+
+
+def test_the_arc_between_tangent_points_is_the_great_circle():
+    s = WrapSurface("s", "b", "sphere", np.array([0.01, 0.0, 0.0]), 0.02)
+    t1 = s.centre + 0.02 * np.array([1.0, 0.0, 0.0])
+    t2 = s.centre + 0.02 * np.array([0.0, 1.0, 0.0])
+    path = np.array([[0.05, -0.05, 0.0], t1, t2, [-0.05, 0.05, 0.0]])
+    out = sample_wrap_arcs(path, [0, 1, 1, 0], np.stack([np.eye(4), np.eye(4)]), [s], {"b": 1}, 0.001)
+    inner = out[2:-2]
+    assert len(inner) > 20
+    np.testing.assert_allclose(np.linalg.norm(inner - s.centre, axis=1), 0.02, atol=1e-12)
+    assert np.allclose(inner[:, 2], 0.0)  # in the plane of the two tangent points and the centre
+
+
+@pytest.fixture(scope="module")
+def lhdl(lhdl_manifest):
+    import musdisc
+    from musdisc.multibody.rom import link_dataset
+
+    ds = musdisc.load_dataset(lhdl_manifest)
+    return ds, link_dataset(ds), bone_meshes(ds)
+
+
+def _crossing(link, bones, km, n, surf, shares, q):
+    paths = padded(paths_in_pose(km, list(range(n)), q, [surf] * n))
+    return crossings(paths, bones, bone_transforms_ground(link, bones, q), shares).force_share
+
+
+def test_routing_takes_the_iliacus_lines_off_the_bones(lhdl):
+    """Straight, every iliacus line passes through the femur in most poses; routed, the share of
+    the force through bone falls at every probe pose of the range of motion, and the routing's own
+    figure is what the check finds."""
+    ds, link, bones = lhdl
+    m = ds.muscle("iliacus")
+    r = route_muscle(ds, link, m, bones=bones)
+    assert r.surfaces and all(s.kind == "sphere" for s in r.surfaces)
+    qs = probe_poses(link)
+    n = 20
+    straight, shares = line_specs(link, m, None, n)
+    routed, _ = line_specs(link, m, r, n)
+    ks, kr = routed_model(link, straight), routed_model(link, routed)
+    before = np.array([_crossing(link, bones, ks, n, [], shares, q) for q in qs])
+    after = np.array([_crossing(link, bones, kr, n, r.surfaces, shares, q) for q in qs])
+    assert before.max() == pytest.approx(1.0) and after.max() < 0.5 * before.max()
+    assert (after <= before + 1e-12).mean() > 0.9
+
+
+def test_routed_moment_arms_are_minus_dl_dq(lhdl):
+    """Over one sphere (a geodesic), OpenSim's moment arm of each routed line is -dL/dq."""
+    ds, link, bones = lhdl
+    m = ds.muscle("gluteus_medius")
+    r = route_muscle(ds, link, m, bones=bones)
+    assert len(r.surfaces) == 1
+    specs, _ = line_specs(link, m, r, 12)
+    km = routed_model(link, specs)
+    rng = np.random.default_rng(2)
+    q = np.tile(km.default_pose, (6, 1))
+    q[:, 6:9] = rng.uniform(-0.6, 0.6, (6, 3))
+    _, arms = km.lengths_and_moment_arms(q)
+    h = 1e-7
+    for c in (6, 7, 8):
+        qp, qm = q.copy(), q.copy()
+        qp[:, c] += h
+        qm[:, c] -= h
+        fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
+        np.testing.assert_allclose(arms[:, :, c], fd, atol=2e-7)
+    # and some lines do wrap in some pose (the test is not of straight lines only)
+    n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(12) for qq in q]
+    assert max(n_pts) > len(specs[0][1])
+
+
+def test_the_manifest_routing_key(tmp_path, lhdl_manifest):
+    import musdisc
+    from musdisc.errors import InputError
+    from musdisc.multibody.routing import routing_of
+
+    text = lhdl_manifest.read_text()
+    assert routing_of(musdisc.load_dataset(lhdl_manifest)) == "straight"
+    for value, ok in (('"bone"', True), ('"around"', False)):
+        p = tmp_path / f"m{ok}.toml"
+        p.write_text(text.replace('frames = "body"', f'frames = "body"\nrouting = {value}'))
+        if ok:
+            assert routing_of(musdisc.load_dataset(p)) == "bone"
+        else:
+            with pytest.raises(InputError, match='routing must be "straight"'):
+                musdisc.load_dataset(p)
+
+
+@pytest.mark.opensim
+def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest, tmp_path, monkeypatch):
+    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+    from musdisc.cli import main
+    from musdisc.multibody.kinematics import KinematicModel
+
+    out = tmp_path / "routed.osim"
+    args = ["build", str(lhdl_manifest), "--lines", "6", "--routing", "bone", "--osim", str(out)]
+    assert main([*args, "--muscle", "gluteus_medius", "--muscle", "iliacus"]) == 0
+    assert "WrapSphere" in out.read_text()
+    monkeypatch.chdir(tmp_path)
+    model = osim.Model(str(out))
+    state = model.initSystem()
+    km = KinematicModel.from_osim(out)
+    coords = model.getCoordinateSet()
+    rng = np.random.default_rng(4)
+    worst, n, wrapped = 0.0, 0, 0
+    for _ in range(8):
+        q = km.default_pose.copy()
+        q[6:9] = rng.uniform(-0.5, 0.5, 3)
+        for i, name in enumerate(km.coordinate_names):
+            coords.get(name).setValue(state, float(q[i]), False)
+        model.realizePosition(state)
+        _, ma = km.lengths_and_moment_arms(q)
+        for k in range(model.getMuscles().getSize()):
+            mu = model.getMuscles().get(k)
+            mi = km.muscle_index(mu.getName())
+            wrapped += len(km.core.path_points(mi, [float(v) for v in q])[0]) > 3
+            for c in km.spanned(mi):
+                r = mu.computeMomentArm(state, coords.get(km.coordinate_names[c]))
+                worst = max(worst, abs(r - ma[0, mi, c]))
+                n += 1
+    assert n > 100 and wrapped > 0 and worst < 1e-6
