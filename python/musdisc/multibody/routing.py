@@ -451,9 +451,13 @@ def _joint_sphere(dataset, link, m, bones, verts, near, keep_out, centre, body) 
     )
 
 
-def _fit_regions(dataset, link, m, bones, verts, regions, keep_out, order) -> dict[str, WrapSurface]:
+def _fit_regions(
+    dataset, link, m, bones, verts, regions, keep_out, order, previous=None
+) -> dict[str, WrapSurface]:
     """One surface per body region; two that overlap become one, fitted to both regions and fixed
-    to the insertion body (OpenSim's wrapping over two overlapping surfaces is ill-defined)."""
+    to the insertion body. Crossing points near the spanned joint's centre go to the joint sphere,
+    unless they lie on or beyond the joint sphere of the previous fit (``previous``): a path over
+    the joint sphere that still cuts a bone needs a surface of that bone."""
     surfaces: dict[str, WrapSurface] = {}
     o, i = order
     centres = [c for c in link.joint_centres(m)]
@@ -468,8 +472,11 @@ def _fit_regions(dataset, link, m, bones, verts, regions, keep_out, order) -> di
             p = np.asarray(pts)
             xb = np.linalg.inv(link.x_db[i]) @ link.x_db[body]
             dist = np.linalg.norm(p @ xb[:3, :3].T + xb[:3, 3] - ci, axis=1)
-            near[body] = list(p[dist < JOINT_REGION_M])
-            far[body] = list(p[dist >= JOINT_REGION_M])
+            limit = JOINT_REGION_M
+            if previous and "joint" in previous:
+                limit = min(limit, previous["joint"].radius - CLEARANCE_M)
+            near[body] = list(p[dist < limit])
+            far[body] = list(p[dist >= limit])
         # the attachment points in the insertion body's frame (the CT pose)
         ko = {}
         for b, k in keep_out.items():
@@ -565,7 +572,7 @@ def route_muscle(
                 continue
             xdb = np.linalg.inv(link.x_db[body])
             regions.setdefault(body, []).extend(np.asarray(pts) @ xdb[:3, :3].T + xdb[:3, 3])
-        surfaces = _fit_regions(dataset, link, m, bones, verts, regions, keep_out, (o, i))
+        surfaces = _fit_regions(dataset, link, m, bones, verts, regions, keep_out, (o, i), surfaces)
     if share > 0:
         notes.append(f"after {it} fits, {share:.1f}% of the force still runs through bone in some probe pose")
     return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes)
