@@ -99,6 +99,7 @@ def main(argv=None) -> int:
                         6.0,
                         p=2.0,
                         use_muscle_physiology=physiology,
+                        log_level="error",  # OpenSim's missing-mesh warnings would go to stdout
                         **kw,
                     )
                     os_ms["physiology_on" if physiology else "physiology_off"] = 1e3 * so.seconds / n

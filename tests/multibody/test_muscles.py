@@ -317,16 +317,23 @@ def test_strengths_equal_opensims_inextensible_tendon_active_fiber_force(case):
     assert (rf > 0).mean() > 0.9  # the muscles are in their working range, not all clamped to 0
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", [*sorted(CASES), "gait2392-degroote"])
 def test_the_cores_strengths_equal_these(case):
     """The Rust core's static optimisation computes each muscle's strength at each frame itself
     (from its path length and the lengthening speed of its moment arms): equal to
-    fiber_capacities(lengths_and_speeds(...)) to 1e-9 of F0, and its forces are a x strength."""
+    fiber_capacities(lengths_and_speeds(...)) to 1e-9 of F0, and its forces are a x strength
+    (gait2392-degroote: every other gait2392 muscle made a DeGrooteFregly2016Muscle)."""
     from musdisc.multibody.dynamics import static_optimization
+    from musdisc.multibody.kinematics import KinematicModel
 
-    path, ik, window = CASES[case]
+    path, ik, window = CASES[case.split("-")[0]]
     _need(path)
     model, km, q, qd = _trial_states(path, ik, window, every=9)
+    if case.endswith("degroote"):
+        for m in model["muscles"][::2]:
+            m["class"] = "DeGrooteFregly2016Muscle"
+            m["properties"] = {"active_force_width_scale": 1.2}
+        km = KinematicModel(model)
     phys = mu.muscle_physiology(model, str(path))
     rows = [i for i in range(len(km.coordinate_names)) if i not in set(km.dependent_coordinates)]
     acts = [{"type": "CoordinateActuator", "name": f"r{i}", "coordinate": i, "optimal_force": 1000.0,
@@ -339,3 +346,58 @@ def test_the_cores_strengths_equal_these(case):
     ideal = static_optimization(km, q, qd, np.zeros_like(q), acts, rows)
     f0 = np.broadcast_to(phys.max_isometric_force, ideal.strength.shape)
     np.testing.assert_allclose(ideal.strength, f0)
+
+
+SINGLE = [
+    ("Thelen2003Muscle", {}),
+    ("Millard2012EquilibriumMuscle", {}),  # damped: the curves' minimum and end slopes 0
+    ("Millard2012EquilibriumMuscle", {"fiber_damping": 0.0}),  # elastic, undamped: raised
+    ("DeGrooteFregly2016Muscle", {"active_force_width_scale": 1.5}),
+]
+
+
+@pytest.mark.opensim
+@pytest.mark.parametrize("cls, props", SINGLE)
+def test_one_pennated_muscle_equals_opensim_over_lengths_and_speeds(cls, props):
+    """One muscle (F0 1000 N, l_opt 0.1 m, l_s 0.2 m, 0.3 rad pennation) from ground to a slider
+    body built in OpenSim: its strength at 9 path lengths (the fibre from shorter than its minimum
+    to 1.6 l_opt) x 5 lengthening speeds (-0.8..1.2 m/s) equals OpenSim's
+    calcInextensibleTendonActiveFiberForce(state, 1) to 1e-9 of F0."""
+    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+    model = osim.Model()
+    body = osim.Body("b", 1.0, osim.Vec3(0), osim.Inertia(1))
+    model.addBody(body)
+    joint = osim.SliderJoint("s", model.getGround(), osim.Vec3(0), osim.Vec3(0), body, osim.Vec3(0),
+                             osim.Vec3(0))
+    model.addJoint(joint)
+    m = getattr(osim, cls)()
+    m.setName("m")
+    m.set_max_isometric_force(1000.0)
+    m.set_optimal_fiber_length(0.1)
+    m.set_tendon_slack_length(0.2)
+    m.set_pennation_angle_at_optimal(0.3)
+    if cls.startswith("DeGroote"):
+        m.set_ignore_tendon_compliance(True)
+    for k, v in props.items():
+        getattr(m, f"set_{k}")(v)
+    m.addNewPathPoint("o", model.getGround(), osim.Vec3(0, 0, 0))
+    m.addNewPathPoint("i", body, osim.Vec3(0, 0, 0))
+    model.addForce(m)
+    state = model.initSystem()
+    c = joint.getCoordinate()
+    ref = []
+    for length in np.linspace(0.2, 0.36, 9):
+        for speed in (-0.8, -0.3, 0.0, 0.4, 1.2):
+            c.setValue(state, float(length))
+            c.setSpeedValue(state, float(speed))
+            model.realizeVelocity(state)
+            ref.append((m.getLength(state), m.getLengtheningSpeed(state),
+                        m.calcInextensibleTendonActiveFiberForce(state, 1.0)))
+    ref = np.array(ref)
+    properties = dict(props)
+    if cls.startswith("Millard") and props:
+        properties["ignore_tendon_compliance"] = "false"
+    phys = mu.muscle_physiology({"muscles": [_muscle(cls, properties=properties)]}, "slider.osim")
+    mine = mu.fiber_capacities(phys, ref[:, :1], ref[:, 1:2])[:, 0]
+    assert np.abs(mine - ref[:, 2]).max() < 1e-9 * 1000
+    assert (ref[:, 2] == 0).any() or cls.startswith("DeGroote")  # below the minimum fibre length: 0
