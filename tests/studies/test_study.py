@@ -633,7 +633,7 @@ def test_gc5_study_per_trial_and_spread_at_the_left_leg(gc5_study):
 
     out, res = gc5_study
     assert res["joints"] == ["hip_l", "walker_knee_l", "ankle_l"] and res["side"] == "L"
-    assert [t["label"] for t in res["trials"]] == ["ss1", "ss3"] and res["physiology"] is False
+    assert [t["label"] for t in res["trials"]] == ["ss1", "ss3"] and res["physiology"] is True
     assert set(res["muscles"]) == {"glmax_l", "glmed_l", "glmin_l", "addmag_l"}
     assert res["muscles"]["addmag_l"]["bundles"] == [
         "addmagDist_l",
@@ -669,7 +669,7 @@ def test_gc5_study_per_trial_and_spread_at_the_left_leg(gc5_study):
             }
             assert {w["name"] for w in m.get("wraps") or []} == want, m["name"]
     html = (out / "report.html").read_text()
-    assert "ss3" in html and "physiology off" in html and "trial_curves.png" in html
+    assert "ss3" in html and "with muscle physiology" in html and "trial_curves.png" in html
 
 
 def test_gc5_has_no_full_left_cycle(tmp_path, capsys):
@@ -759,3 +759,83 @@ def test_a_manifest_mapped_onto_the_model_equals_the_merge(tmp_path):
         for kind in la["joints"]:
             for pa, pb in zip(la["joints"][kind], lb["joints"][kind], strict=True):
                 assert pb["peak_BW"] == pytest.approx(pa["peak_BW"], rel=1e-7, abs=1e-9), (la["level"], kind)
+
+
+@pytest.mark.opensim
+@pytest.mark.parametrize("level", ["Mod1", "Mod5"])
+def test_gc5_levels_equal_opensim(gc5_study, level, tmp_path):
+    """OpenSim 4.6's static optimisation (with muscle physiology, as the study) and joint reaction
+    on the exported GC5 level (merged gluteal and adductor lines, each over its bundle's wrap
+    cylinder, the model's own actuators), trial ss1 with the same inputs: the left hip, knee and
+    ankle contact peaks within 1% and at the same frame."""
+    pytest.importorskip("opensim")
+    from oracles.opensim_runs import (
+        opensim_trial_inputs,
+        reaction_resultant,
+        run_joint_reaction,
+        run_static_optimization,
+    )
+
+    out, res = gc5_study
+    trial = res["trials"][0]
+    g = shared_data_dir() / "gc5" / "trials"
+    model = out / f"{level}.osim"
+    t0, t1 = trial["window_s"]
+    ik, grf = opensim_trial_inputs(
+        model, g / "PS_ngait_og_ss1_kinematics.mot", g / "PS_ngait_og_ss1_External_Forces.xml", tmp_path
+    )
+    so = run_static_optimization(model, ik, grf, None, t0, t1, 6.0, use_muscle_physiology=res["physiology"])
+    pairs = (("hip_l", "femur_l"), ("walker_knee_l", "tibia_l"), ("ankle_l", "talus_l"))
+    jr = run_joint_reaction(
+        model, ik, grf, so.forces, t0, t1, [j for j, _ in pairs], ["child"], ["ground"], lowpass=6.0
+    )
+    from musdisc.io.osim.reader import read_osim
+
+    md = read_osim(model)
+    bw = sum(b["mass"] for b in md["bodies"]) * np.linalg.norm(md["gravity"])
+    curves = np.array(trial["curves_BW"][level])
+    for k, (j, b) in enumerate(pairs):
+        r = reaction_resultant(jr.table, j, b) / bw
+        assert curves[:, k].max() == pytest.approx(r.max(), rel=0.01), j
+        assert int(np.argmax(curves[:, k])) == int(np.argmax(r)), j
+
+
+def test_landmark_fit_recovers_the_rigid_transform():
+    """A manifest group's landmarks (model body frame) against the manifest's landmarks (data
+    frame, moved by a known rigid transform plus 0.1 mm noise): the fitted X_DB is the transform
+    (least squares); collinear landmarks are refused."""
+    if not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("gait2392 data not found")
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.studies.chapter4 import _manifest_link
+    from musdisc.studies.study_file import Group
+
+    osim = shared_data_dir() / "gait2392" / "subject01_simbody.osim"
+    model = read_osim(osim)
+    x = np.eye(4)
+    x[:3, :3] = Rotation.from_euler("zyx", [70, 10, -25], degrees=True).as_matrix()
+    x[:3, 3] = [0.12, 0.9, -0.4]
+    body = {
+        "LE": [0.0, -0.40, 0.04],
+        "ME": [0.0, -0.40, -0.04],
+        "GT": [-0.01, 0.0, 0.07],
+        "HJC": [0.0, 0.0, 0.0],
+    }
+    rng = np.random.default_rng(1)
+    data = {n: x[:3, :3] @ np.array(p) + x[:3, 3] + rng.normal(0, 1e-4, 3) for n, p in body.items()}
+    cfg = SimpleNamespace(model=osim)
+    g = Group(1, "g", "manifest", (), frames="ground", bodies={"femur": "femur_r"})
+    g.landmarks = {"femur": {n: np.array(p) for n, p in body.items()}}
+    link = _manifest_link(cfg, g, SimpleNamespace(landmarks=data), model, "s.toml [[group]] 1")
+    fit = link.x_db["femur_r"]
+    assert np.allclose(fit[:3, :3] @ fit[:3, :3].T, np.eye(3), atol=1e-12)
+    assert np.abs(fit[:3, :3] - x[:3, :3]).max() < 2e-3 and np.abs(fit[:3, 3] - x[:3, 3]).max() < 2e-4
+    # the bodies without landmarks stay in the model's ground at its default pose
+    assert not np.allclose(link.x_db["pelvis"], fit)
+    g.landmarks = {"femur": {n: np.array([0.0, -0.1 * k, 0.0]) for k, n in enumerate(body)}}
+    with pytest.raises(InputError, match="collinear"):
+        _manifest_link(cfg, g, SimpleNamespace(landmarks=data), model, "s.toml [[group]] 1")
