@@ -294,3 +294,43 @@ def test_cli_refuses_bad_physiology_input_with_exit_2_naming_the_muscle(case, tm
     assert [p.name for p in out.iterdir()] == ["summary.json"] and (
         out / "summary.json"
     ).read_text() == "previous"
+
+
+def test_summary_gives_the_gait_cycles_per_side(tmp_path):
+    """summary.json's "cycles": per side the heel strikes and toe-offs of the whole record
+    (musdisc.gait.cycles on the trial's ExternalLoads) and the full cycles within the analysed
+    window; a side whose foot carries no force says so (GC5's right foot: its forces act on ground)."""
+    _need(MODEL)
+    from musdisc.gait.cycles import find_gait_cycles, foot_events
+    from musdisc.gait.pipeline import run_gait, write_gait
+    from musdisc.io.loads import read_external_loads
+    from musdisc.io.osim.reader import read_osim
+
+    model = read_osim(MODEL)
+    loads = read_external_loads(GRF, model)
+    r = run_gait(MODEL, IK, GRF, actuators_xml=ACT, t0=0.5, t1=1.95, lowpass=6.0, model=model)
+    s = write_gait(r, tmp_path / "o", model)
+    for side in ("L", "R"):
+        ev = foot_events(loads, side)
+        assert s["cycles"][side]["heel_strikes_s"] == list(ev.heel_strikes)
+        assert s["cycles"][side]["toe_offs_s"] == list(ev.toe_offs)
+        want = find_gait_cycles(loads, side, t0=float(r.times[0]), t1=float(r.times[-1]))
+        assert [(c["t_start_s"], c["t_end_s"], c["toe_off_s"]) for c in s["cycles"][side]["cycles"]] == [
+            (c.t_start, c.t_end, c.toe_off) for c in want
+        ]
+    right = s["cycles"]["R"]["cycles"]
+    assert len(right) == 1 and right[0]["t_start_s"] < right[0]["toe_off_s"] < right[0]["t_end_s"]
+    assert 0.5 < right[0]["stance_fraction"] < 0.7
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["cycles"] == s["cycles"]
+    if GC5_MODEL.is_file():
+        ik, xml = _trial("ss1")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OpenSimWarning)
+            g = run_gait(GC5_MODEL, ik, xml, t0=0.0, t1=0.3, lowpass=6.0)
+        assert (
+            g.cycles["L"]["cycles"] == [] and g.cycles["L"]["heel_strikes_s"] == []
+        )  # in contact at the start
+        assert (
+            g.cycles["R"]["cycles"] == []
+            and "no ExternalForce is applied to a body of side R" in g.cycles["R"]["note"]
+        )

@@ -81,6 +81,7 @@ from musdisc.multibody.muscles import MusclePhysiology, muscle_physiology
 __all__ = [
     "GaitResult",
     "actuator_spec",
+    "gait_cycles",
     "model_actuators",
     "muscle_control_bounds",
     "run_gait",
@@ -118,6 +119,10 @@ class GaitResult:
     muscle_model: str = "ideal force generators F = a max_isometric_force"
     #: (p, m) N each muscle's strength (force at activation 1) per frame with physiology, else None
     muscle_strength: np.ndarray | None = None
+    #: per side ("L", "R"): the gait cycles (heel strike to heel strike) within the analysed
+    #: window and the contact events of the whole record, from the ground reactions
+    #: (:func:`gait_cycles`); summary.json's "cycles"
+    cycles: dict = field(default_factory=dict)
 
     def reaction(
         self, k: int, on: str = "child", frame: str = "ground"
@@ -258,6 +263,35 @@ def _actuator_set(model: dict, model_path, actuators_xml, replace: bool) -> tupl
     return acts, notes
 
 
+def gait_cycles(loads, t0: float, t1: float, up=(0.0, 1.0, 0.0)) -> dict:
+    """Per side ("L", "R") the gait cycles found from the ground reactions
+    (:mod:`musdisc.gait.cycles`: heel strike to heel strike, 20 N threshold): ``cycles`` (those
+    within t0-t1 s: ``t_start_s``, ``t_end_s``, ``duration_s``, ``toe_off_s``,
+    ``stance_fraction``), ``heel_strikes_s`` and ``toe_offs_s`` of the whole record and the
+    ``forces`` summed; for a side whose foot carries no force of the file, ``note`` says so."""
+    from musdisc.gait.cycles import find_gait_cycles, foot_events
+
+    out = {}
+    for side in ("L", "R"):
+        try:
+            ev = foot_events(loads, side, up=up)
+            found = find_gait_cycles(loads, side, t0=t0, t1=t1, up=up)
+        except InputError as e:
+            out[side] = {"cycles": [], "note": str(e)}
+            continue
+        out[side] = {
+            "cycles": [
+                {"t_start_s": c.t_start, "t_end_s": c.t_end, "duration_s": c.duration_s,
+                 "toe_off_s": c.toe_off, "stance_fraction": c.stance_fraction}
+                for c in found
+            ],
+            "heel_strikes_s": list(ev.heel_strikes),
+            "toe_offs_s": list(ev.toe_offs),
+            "forces": list(ev.forces),
+        }
+    return out
+
+
 def run_gait(
     model_path: str | Path,
     ik_path: str | Path,
@@ -354,7 +388,9 @@ def run_gait(
     x = km.body_transforms(q2)
     points = km.joint_origins(q2, sel, "child", transforms=x)
     mass = sum(b["mass"] for b in model["bodies"])
-    g = np.linalg.norm(model.get("gravity") or [0, -9.80665, 0])
+    gravity = np.asarray(model.get("gravity") or [0, -9.80665, 0], dtype=float)
+    g = np.linalg.norm(gravity)
+    cycles = gait_cycles(loads, float(times2[0]), float(times2[-1]), up=tuple(-gravity / g))
     return GaitResult(
         times=times2,
         coordinate_names=km.coordinate_names,
@@ -383,6 +419,7 @@ def run_gait(
         physiology=phys is not None,
         muscle_model=muscle_model,
         muscle_strength=so.strength if phys is not None else None,
+        cycles=cycles,
     )
 
 
@@ -459,6 +496,7 @@ def write_gait(
         "per_frame_ms": {
             k.replace("_s", ""): 1e3 * v / max(n, 1) for k, v in r.timing_s.items() if k != "inputs_s"
         },
+        "cycles": r.cycles,
         "physiology": "on" if r.physiology else "off",
         "muscle_model": r.muscle_model,
         "notes": r.notes,
