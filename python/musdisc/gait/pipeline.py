@@ -2,14 +2,16 @@
 OpenSim's tools define them, with OpenSim's coordinate processing (:mod:`musdisc.gait.inputs`).
 
     musdisc gait MODEL.osim --ik IK.mot --external-loads LOADS.xml [--actuators ACT.xml
-                 [--replace-actuators]] [--t0 T --t1 T] [--lowpass HZ] --out DIR
+                 [--replace-actuators]] [--t0 T --t1 T] [--lowpass HZ] [--physiology on] --out DIR
 
 writes ``inverse_dynamics.sto`` (``<coordinate>_moment`` for a rotational coordinate, else
 ``_force``, as OpenSim labels them; N m or N), ``so_activation.sto`` and ``so_force.sto`` (muscles,
 then the actuators), ``joint_reaction.sto`` (``<joint>_on_<child>_in_ground_fx ... _mz`` and
 ``_px .. _pz``, the reaction on the joint's child body at the origin of the joint frame in the
 child, as OpenSim's JointReaction reports it) and ``summary.json`` (per joint the peak resultant
-contact force in N and body weights and its time, the per-frame solver statuses, timing, notes);
+contact force in N and body weights and its time, the per-frame solver statuses, timing,
+``physiology`` "on"/"off" and the ``muscle_model``, the gait ``cycles`` per side
+(:func:`gait_cycles`), notes);
 :mod:`musdisc.report.gait` adds ``figures/joint_contact.png`` and ``gait.html``.
 
 Static optimisation minimises sum a^2 over muscles and the actuators (within their control
