@@ -136,3 +136,14 @@ def test_validate_without_fibre_files_is_an_error(lhdl_manifest, tmp_path, capsy
     assert main(["validate", str(lhdl_manifest), "--fibres", str(empty), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "no fibre-model files" in err and not (tmp_path / "o").exists()
+
+
+def test_the_reduced_hip_moment_error_follows_its_definition(validation):
+    """Psoas: four point-like slips to one point, so the reduced lines are the large ones' four
+    distinct lines with the same force shares: the same hip moments (e_r 0); the broad gluteus
+    maximus' reduced lines are not its large ones."""
+    by = {(r.muscle, r.coordinate): r for r in validation.results}
+    psoas = by[("psoas_major", "hip_flexion_r")]
+    assert psoas.e_r_hip_moment_pct is not None and psoas.e_r_hip_moment_pct.max() < 1e-9
+    gmax = by[("gluteus_maximus", "hip_flexion_r")].e_r_hip_moment_pct
+    assert gmax is not None and gmax.max() > 1e-3

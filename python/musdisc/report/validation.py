@@ -25,6 +25,7 @@ SCORE_HEAD = [
     "in 5-95% band, large",
     "in band, bundles",
     "through bone, large (max %)",
+    "e_r hip moment, reduced vs large (max %)",
     "targets met",
 ]
 
@@ -89,6 +90,7 @@ def write_validation_report(v: Validation, out_dir: Path) -> Path:
                 _f(None if s["in_band_large"] is None else 100 * s["in_band_large"], ".0f") + "%",
                 _f(None if s["in_band_bundles"] is None else 100 * s["in_band_bundles"], ".0f") + "%",
                 _f(s["crossing_large_max_pct"], ".0f"),
+                _f(s["e_r_hip_moment_max_pct"], ".1f"),
                 "yes" if ok else "no",
             ]
         )

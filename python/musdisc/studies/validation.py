@@ -110,6 +110,8 @@ class MotionResult:
     crossing_large_pct: np.ndarray
     n_large: int
     n_reduced: int
+    #: ||M_large - M_reduced|| / ||M_large|| of the hip moments (flexion, adduction, rotation), %
+    e_r_hip_moment_pct: np.ndarray | None = None
 
     def rmse_mm(self, which: str) -> float | None:
         y = getattr(self, f"{which}_m")
@@ -302,10 +304,16 @@ def run_validation(
             q = np.tile(km.default_pose, (len(fc.angles_rad), 1))
             q[:, c] = fc.angles_rad
             _, r = km.lengths_and_moment_arms(q)
-            curves = {}
+            curves, tau = {}, {}
+            hip = [km.coordinate_index(x) for x in MOTIONS.values()]
             for what in ("large", "reduced"):
                 idx, shares, _ = info[(m.name, what)]
                 curves[what] = _weighted(r[:, idx, c], shares)
+                # the hip moments of the muscle's force (N m per N of PCSA x sigma): (p, 3)
+                tau[what] = np.stack([_weighted(r[:, idx, h], shares) for h in hip], axis=1)
+            e_r = 100 * np.linalg.norm(tau["large"] - tau["reduced"], axis=1) / np.maximum(
+                np.linalg.norm(tau["large"], axis=1), 1e-12
+            )
             bundles = None
             if mapping.get(m.name):
                 q0 = np.tile(km0.default_pose, (len(fc.angles_rad), 1))
@@ -333,6 +341,7 @@ def run_validation(
                     reduced_m=curves["reduced"],
                     bundles_m=bundles,
                     crossing_large_pct=cross,
+                    e_r_hip_moment_pct=e_r,
                     n_large=counts[m.name][0],
                     n_reduced=counts[m.name][1],
                 )
@@ -367,6 +376,9 @@ def to_json(v: Validation) -> dict:
                 "crossing_large_max_pct": None
                 if np.isnan(r.crossing_large_pct).all()
                 else float(np.nanmax(r.crossing_large_pct)),
+                "e_r_hip_moment_max_pct": None
+                if r.e_r_hip_moment_pct is None
+                else float(np.max(r.e_r_hip_moment_pct)),
                 "crossing_large_mean_pct": None
                 if np.isnan(r.crossing_large_pct).all()
                 else float(np.nanmean(r.crossing_large_pct)),
