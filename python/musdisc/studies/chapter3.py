@@ -172,6 +172,13 @@ def run_dataset(
         raise ParameterError(f"poses must be 'reference' or 'rom'; got {poses!r}")
     if about not in ("centroid", "joint"):
         raise ParameterError(f"about must be 'centroid' or 'joint'; got {about!r}")
+    if dataset.kinematics.get("routing", "straight") != "straight":
+        # the sweep's generalised forces come from straight lines; routed lines would change them
+        raise InputError(
+            f'{dataset.source}: [kinematics] routing = "bone": the convergence study does not route its '
+            'lines around bone yet (musdisc validate and musdisc build do); set routing = "straight" '
+            "for the convergence study"
+        )
     link = None
     if poses == "rom" or about == "joint":
         from musdisc.multibody.rom import link_dataset
