@@ -116,8 +116,17 @@ class Kinematics:
         """Coordinate indices whose value changes muscle ``muscle``'s length."""
     def body_transforms(self, poses: Array) -> Array:
         """(p, n_bodies, 4, 4) body frames in ground."""
-    def lengths_and_moment_arms(self, poses: Array) -> tuple[Array, Array]:
-        """(lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq)."""
+    def lengths_and_moment_arms(self, poses: Array, threads: int | None = None) -> tuple[Array, Array]:
+        """(lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq), on
+        ``threads`` threads (default: all)."""
+    def lengths_and_spanned_moment_arms(
+        self, poses: Array, threads: int | None = None
+    ) -> tuple[Array, Array]:
+        """(lengths (p, n_muscles) m, moment arms (p, n_pairs) m of the spanned pairs only, in the
+        order of ``spanned_pairs``), on ``threads`` threads (default: all)."""
+    @property
+    def spanned_pairs(self) -> tuple[list[int], list[int]]:
+        """The (muscle, coordinate) index of every spanned pair, muscle by muscle: two lists."""
     def couple(self, poses: Array) -> Array:
         """(p, n_coordinates) poses with each coupler's dependent coordinate set from its
         independent one."""

@@ -212,16 +212,22 @@ def cmd_momentarms(args) -> int:
     motion = read_motion(args.motion)
     q = km.poses_from_motion(motion, missing=args.missing)
     km.check_ranges(q, where=str(args.motion))  # PoseRangeWarnings, printed by main()
-    _, ma = km.lengths_and_moment_arms(q)
-    spans = [km.spanned(m) for m in range(len(km.muscle_names))]
-    rows = ["time,muscle,coordinate,moment_arm_m"]
-    for p, t in enumerate(motion.time):
-        for m, name in enumerate(km.muscle_names):
-            for c in spans[m]:
-                rows.append(f"{t:.6g},{name},{km.coordinate_names[c]},{ma[p, m, c]:.10g}")
+    sp = km.spanned_moment_arms(q)  # only the spanned pairs
+    muscles, coords = km.muscle_names, km.coordinate_names
+    names = [f"{muscles[m]},{coords[c]}" for m, c in zip(sp.muscle, sp.coordinate, strict=True)]
+    if args.format == "wide":
+        head = "time," + ",".join(n.replace(",", ":") for n in names)
+        rows = [head] + [
+            f"{t:.6g}," + ",".join(f"{v:.10g}" for v in sp.moment_arms[p]) for p, t in enumerate(motion.time)
+        ]
+    else:
+        rows = ["time,muscle,coordinate,moment_arm_m"]
+        for p, t in enumerate(motion.time):
+            ts = f"{t:.6g}"
+            rows.extend(f"{ts},{n},{v:.10g}" for n, v in zip(names, sp.moment_arms[p], strict=True))
     write_text(args.out, "\n".join(rows) + "\n")
     print(
-        f"wrote {args.out}: {len(motion.time)} poses x {sum(len(s) for s in spans)} muscle-coordinate pairs",
+        f"wrote {args.out}: {len(motion.time)} poses x {len(names)} muscle-coordinate pairs",
         file=sys.stderr,
     )
     return 0
@@ -696,6 +702,13 @@ def parser() -> argparse.ArgumentParser:
         type=opt.output_file("--out", "moment_arms.csv"),
         required=True,
         help="CSV to write: time,muscle,coordinate,moment_arm_m",
+    )
+    s.add_argument(
+        "--format",
+        choices=["long", "wide"],
+        default="long",
+        help="long: one row per (time, muscle, coordinate); wide: one row per time, one column "
+        "muscle:coordinate per spanned pair (both only the pairs a muscle spans)",
     )
     s.add_argument(
         "--missing",

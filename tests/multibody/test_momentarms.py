@@ -158,3 +158,56 @@ def test_momentarms_command_bad_input(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert "hip_flexion_r" in err and "range" in err and out.exists()
+
+
+def test_spanned_moment_arms_are_the_dense_ones_without_the_zeros(km):
+    """The sparse output (spanned pairs only, with their indices) holds exactly the dense output's
+    entries at the spanned pairs, the dense output is zero elsewhere, and neither depends on the
+    number of threads (bit for bit)."""
+    rng = np.random.default_rng(3)
+    lo, hi = km.ranges[:, 0], km.ranges[:, 1]
+    q = lo + (hi - lo) * rng.uniform(0.05, 0.95, (40, len(lo)))
+    lengths, dense = km.lengths_and_moment_arms(q)
+    sp = km.spanned_moment_arms(q, threads=1)
+    pairs = km.spanned_pairs
+    expected = [(m, c) for m in range(len(km.muscle_names)) for c in km.spanned(m)]
+    assert list(zip(pairs.muscle.tolist(), pairs.coordinate.tolist(), strict=True)) == expected
+    assert sp.moment_arms.shape == (40, len(expected))
+    assert np.array_equal(sp.lengths, lengths)
+    assert np.array_equal(sp.moment_arms, dense[:, pairs.muscle, pairs.coordinate])
+    assert np.array_equal(sp.dense(len(km.coordinate_names)), dense)
+    assert np.count_nonzero(sp.moment_arms) > 0.9 * sp.moment_arms.size
+    two = km.spanned_moment_arms(q, threads=2)
+    assert np.array_equal(two.moment_arms, sp.moment_arms) and np.array_equal(two.lengths, sp.lengths)
+    _, dense1 = km.lengths_and_moment_arms(q, threads=1)
+    assert np.array_equal(dense1, dense)
+
+
+def test_momentarms_command_wide_format_has_one_column_per_spanned_pair(tmp_path):
+    from musdisc.cli import main
+    from musdisc.io.motion import write_sto
+
+    model = model_path("lhdl")
+    k = KinematicModel.from_osim(model)
+    q = np.tile(k.default_pose, (3, 1))
+    c = k.coordinate_index("hip_flexion_r")
+    q[:, c] = [0.0, 0.3, 0.6]
+    mot = tmp_path / "poses.mot"
+    write_sto(mot, np.array([0.0, 0.1, 0.2]), k.coordinate_names, q)
+    long, wide = tmp_path / "long.csv", tmp_path / "wide.csv"
+    assert main(["momentarms", str(model), "--motion", str(mot), "--out", str(long)]) == 0
+    assert main(["momentarms", str(model), "--motion", str(mot), "--out", str(wide), "--format", "wide"]) == 0
+    head, *rows = [line.split(",") for line in wide.read_text().splitlines()]
+    pairs = k.spanned_pairs
+    assert head[0] == "time" and len(head) == 1 + len(pairs.muscle) and len(rows) == 3
+    assert head[1] == f"{k.muscle_names[pairs.muscle[0]]}:{k.coordinate_names[pairs.coordinate[0]]}"
+    lines = long.read_text().splitlines()[1:]
+    got_long = {(t, m, co): float(v) for t, m, co, v in (r.split(",") for r in lines)}
+    assert len(got_long) == 3 * len(pairs.muscle)
+    for r in rows:
+        for name, v in zip(head[1:], r[1:], strict=True):
+            m, co = name.split(":")
+            assert got_long[(r[0], m, co)] == float(v)
+    _, dense = k.lengths_and_moment_arms(q)
+    expected = dense[2, pairs.muscle[0], pairs.coordinate[0]]
+    assert float(rows[2][1]) == pytest.approx(expected, rel=1e-9)  # 10 digits

@@ -22,7 +22,15 @@ import numpy as np
 from musdisc import _core
 from musdisc.errors import PoseRangeWarning
 
-__all__ = ["KinematicModel", "RomPose", "rom_poses", "subtree_bodies", "ROM_COORDINATES"]
+__all__ = [
+    "KinematicModel",
+    "RomPose",
+    "SpannedMomentArms",
+    "SpannedPairs",
+    "rom_poses",
+    "subtree_bodies",
+    "ROM_COORDINATES",
+]
 
 #: Table 2 of the chapter (degrees) keyed by a pattern of the coordinate names it applies to
 ROM_COORDINATES: tuple[tuple[str, float, float], ...] = (
@@ -46,6 +54,33 @@ class RomPose:
     note: str = ""
 
 
+@dataclass(frozen=True)
+class SpannedPairs:
+    """The (muscle, spanned coordinate) pairs of a model, muscle by muscle in the order of
+    :meth:`KinematicModel.spanned`: ``muscle`` and ``coordinate`` indices, (n_pairs,) each."""
+
+    muscle: np.ndarray
+    coordinate: np.ndarray
+
+
+@dataclass(frozen=True)
+class SpannedMomentArms:
+    """Sparse moment arms: ``lengths`` (p, n_muscles) m, ``moment_arms`` (p, n_pairs) m of the
+    pairs whose indices are ``muscle`` and ``coordinate`` (n_pairs,)."""
+
+    lengths: np.ndarray
+    moment_arms: np.ndarray
+    muscle: np.ndarray
+    coordinate: np.ndarray
+
+    def dense(self, n_coordinates: int) -> np.ndarray:
+        """(p, n_muscles, n_coordinates) m, zero where a muscle does not span a coordinate."""
+        p, nm = self.lengths.shape
+        out = np.zeros((p, nm, n_coordinates))
+        out[:, self.muscle, self.coordinate] = self.moment_arms
+        return out
+
+
 class KinematicModel:
     """An OpenSim model's kinematics (immutable; thread-safe)."""
 
@@ -57,6 +92,7 @@ class KinematicModel:
         self.muscle_names: list[str] = list(self.core.muscle_names)
         self.body_names: list[str] = list(self.core.body_names)
         self.ranges = np.array([c["range"] for c in model["coordinates"]], dtype=float)
+        self._pairs: SpannedPairs | None = None
 
     @classmethod
     def from_osim(
@@ -156,10 +192,29 @@ class KinematicModel:
         a, b, c = self.core.couple_states(self._q(q), self._q(qd), self._q(qdd))
         return np.asarray(a), np.asarray(b), np.asarray(c)
 
-    def lengths_and_moment_arms(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """Path lengths (p, n_muscles) m and moment arms (p, n_muscles, n_coordinates) m."""
-        lengths, ma = self.core.lengths_and_moment_arms(self._q(q))
+    def lengths_and_moment_arms(self, q, threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Path lengths (p, n_muscles) m and moment arms (p, n_muscles, n_coordinates) m (zero
+        where a muscle does not span a coordinate), on ``threads`` threads (default: all)."""
+        lengths, ma = self.core.lengths_and_moment_arms(self._q(q), threads)
         return np.asarray(lengths), np.asarray(ma)
+
+    @property
+    def spanned_pairs(self) -> SpannedPairs:
+        """Every (muscle, spanned coordinate) pair, muscle by muscle: the columns of
+        :meth:`spanned_moment_arms`."""
+        if self._pairs is None:
+            m, c = self.core.spanned_pairs
+            self._pairs = SpannedPairs(np.asarray(m, dtype=np.intp), np.asarray(c, dtype=np.intp))
+        return self._pairs
+
+    def spanned_moment_arms(self, q, threads: int | None = None) -> SpannedMomentArms:
+        """Path lengths (p, n_muscles) m and the moment arms of the spanned pairs only
+        (p, n_pairs) m, with each pair's muscle and coordinate index (:attr:`spanned_pairs`):
+        the same numbers as :meth:`lengths_and_moment_arms` without the zeros, written
+        directly (about 10x less output for gait2392), on ``threads`` threads."""
+        lengths, ma = self.core.lengths_and_spanned_moment_arms(self._q(q), threads)
+        pairs = self.spanned_pairs
+        return SpannedMomentArms(np.asarray(lengths), np.asarray(ma), pairs.muscle, pairs.coordinate)
 
 
 def subtree_bodies(model: dict, body: int) -> list[int]:

@@ -192,31 +192,40 @@ impl Kinematics {
         )
     }
 
-    /// (lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq).
+    /// (lengths (p, n_muscles) m, moment arms (p, n_muscles, n_coordinates) m = -dL/dq), on
+    /// `threads` threads (default: all).
+    #[pyo3(signature = (poses, threads=None))]
     fn lengths_and_moment_arms<'py>(
         &self,
         py: Python<'py>,
         poses: PyReadonlyArray2<'py, f64>,
+        threads: Option<usize>,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let (np, q) = poses_array(&poses, self.inner.n_coordinates())?;
         let m = self.inner.clone();
         let (nm, nc) = (m.n_muscles(), m.n_coordinates());
-        let (l, r) = run(py, move || kinematics::lengths_and_moment_arms(&m, &q))?;
+        let (l, r) = run(py, move || {
+            kinematics::on_threads(threads, || kinematics::lengths_and_moment_arms(&m, &q))
+        })?;
         Ok((arr(py, &[np, nm], l), arr(py, &[np, nm, nc], r)))
     }
 
     /// (lengths (p, n_muscles) m, moment arms (p, n_pairs) m = -dL/dq of the spanned pairs
-    /// only, in the order of `spanned_pairs`).
+    /// only, in the order of `spanned_pairs`), on `threads` threads (default: all).
+    #[pyo3(signature = (poses, threads=None))]
     fn lengths_and_spanned_moment_arms<'py>(
         &self,
         py: Python<'py>,
         poses: PyReadonlyArray2<'py, f64>,
+        threads: Option<usize>,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let (np, q) = poses_array(&poses, self.inner.n_coordinates())?;
         let m = self.inner.clone();
         let (nm, npairs) = (m.n_muscles(), m.pairs().len());
         let (l, r) = run(py, move || {
-            kinematics::lengths_and_spanned_moment_arms(&m, &q)
+            kinematics::on_threads(threads, || {
+                kinematics::lengths_and_spanned_moment_arms(&m, &q)
+            })
         })?;
         Ok((arr(py, &[np, nm], l), arr(py, &[np, npairs], r)))
     }

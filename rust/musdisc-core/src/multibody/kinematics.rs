@@ -64,6 +64,10 @@ pub struct Workspace {
     seen_tangent: Vec<[Option<P3>; 2]>,
     /// path length beyond the sum of the point-to-point distances (arcs minus chords)
     extra: f64,
+    /// OpenSim's wrap order, each PathWrap's previous result and each pass's actions
+    order: Vec<usize>,
+    previous: Vec<WrapResult>,
+    results: Vec<Action>,
     /// the unit tension's moment and force on each path body (by body slot)
     wm: Vec<P3>,
     wf: Vec<P3>,
@@ -236,6 +240,8 @@ impl Model {
         ws.wrap_of.clear();
         ws.seen.clear();
         ws.extra = 0.0;
+        // which path point each point is and which wrap it belongs to: for wraps and moving points
+        let meta = path.has_moving || !path.wraps.is_empty();
         if path.has_moving {
             ws.dloc.clear();
             ws.dloc.resize(path.points.len(), [None, None, None]);
@@ -247,8 +253,10 @@ impl Model {
                 PointKind::Fixed => {
                     ws.pts.push(apply(&ws.xg[p.body], &p.local));
                     ws.bodies.push(p.body);
-                    ws.orig.push(index);
-                    ws.wrap_of.push(NO_WRAP);
+                    if meta {
+                        ws.orig.push(index);
+                        ws.wrap_of.push(NO_WRAP);
+                    }
                     continue;
                 }
                 PointKind::Conditional { coord, range } => {
@@ -281,8 +289,10 @@ impl Model {
             let xb = ws.xg[p.body] * p.offset;
             ws.pts.push((xb * loc.push(1.0)).xyz());
             ws.bodies.push(p.body);
-            ws.orig.push(index);
-            ws.wrap_of.push(NO_WRAP);
+            if meta {
+                ws.orig.push(index);
+                ws.wrap_of.push(NO_WRAP);
+            }
             if path.has_moving {
                 let r = xb.fixed_view::<3, 3>(0, 0);
                 for (k, dl) in dloc.iter().enumerate() {
@@ -381,9 +391,32 @@ impl Model {
         ws.wrap_len.resize(n, 0.0);
         ws.seen_tangent.clear();
         ws.seen_tangent.resize(n, [None, None]);
-        let mut order: Vec<usize> = (0..n).collect();
-        let mut previous = vec![WrapResult::reset(); n];
-        let mut results = vec![Action::NoWrap; n];
+        let mut order = std::mem::take(&mut ws.order);
+        order.clear();
+        order.extend(0..n);
+        let mut previous = std::mem::take(&mut ws.previous);
+        previous.clear();
+        previous.resize(n, WrapResult::reset());
+        let mut results = std::mem::take(&mut ws.results);
+        results.clear();
+        results.resize(n, Action::NoWrap);
+        self.wrap_passes(m, ws, &mut order, &mut previous, &mut results);
+        ws.order = order;
+        ws.previous = previous;
+        ws.results = results;
+    }
+
+    /// The passes of [`Model::apply_wraps`] over the path's wraps, in `order`.
+    fn wrap_passes(
+        &self,
+        m: usize,
+        ws: &mut Workspace,
+        order: &mut [usize],
+        previous: &mut [WrapResult],
+        results: &mut [Action],
+    ) {
+        let wraps = &self.paths[m].wraps;
+        let n = wraps.len();
         let max_iterations = if n < 2 { 1 } else { 8 };
         let mut last_length = f64::INFINITY;
         for kk in 0..max_iterations {
@@ -416,7 +449,7 @@ impl Model {
                         continue; // both tangent points of one wrap object
                     }
                     let (p1, p2) = (local(&ws.pts[pt1]), local(&ws.pts[pt2]));
-                    let (action, res, flag) = wrap::wrap_line_for_path(
+                    let (action, res, flag, surface) = wrap::wrap_line_for_path(
                         &w.object,
                         w.method,
                         &p1,
@@ -437,7 +470,6 @@ impl Model {
                         }
                     };
                     let (r1, r2) = (body(&res.r1), body(&res.r2));
-                    let surface = !res.wrap_pts.is_empty();
                     if action == Action::MandatoryWrap {
                         best = Some((pt2, [r1, r2], res.wrap_path_length, surface));
                         previous[k] = res;
@@ -462,6 +494,9 @@ impl Model {
                     }
                     _ => previous[k] = WrapResult::reset(),
                 }
+            }
+            if max_iterations == 1 {
+                break; // (the length would decide nothing; finish_wraps looks at the same points)
             }
             let length = self.current_length(m, ws);
             if (length - last_length).abs() < WRAP_LENGTH_TOLERANCE {
@@ -713,6 +748,15 @@ pub fn lengths_and_spanned_moment_arms(
             }
         });
     Ok((l, r))
+}
+
+/// Runs `f` on a rayon pool of `threads` threads (the global pool for None or when a pool cannot
+/// be made); results never depend on the thread count, only the time does.
+pub fn on_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> T {
+    match threads.map(|n| rayon::ThreadPoolBuilder::new().num_threads(n).build()) {
+        Some(Ok(pool)) => pool.install(f),
+        _ => f(),
+    }
 }
 
 /// Body transforms in ground (p, bodies, 4, 4), row-major.

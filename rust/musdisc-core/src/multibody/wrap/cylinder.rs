@@ -142,10 +142,10 @@ pub fn wrap_line(
 }
 
 /// [`wrap_line`] for a path's length and moment arms: the same action, tangent points and
-/// `wrap_path_length`, but `wrap_pts` holds only the helix's first point (r1) instead of the
-/// samples every 2 mm (a wrap that reaches the helix always has at least that point, so
-/// `wrap_pts.is_empty()` is unchanged), and the tangent-point adjustment over several wraps
-/// iterates on the tangent points' heights alone (see [`iterate_tangent_heights`]).
+/// `wrap_path_length`, but `wrap_pts` stays empty instead of holding the samples every 2 mm (in
+/// [`wrap_line`] a wrap that reaches the helix always has at least its first point: the flag
+/// says it), and the tangent-point adjustment over several wraps iterates on the tangent points'
+/// heights alone (see [`iterate_tangent_heights`]).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn wrap_line_unsampled(
     radius: f64,
@@ -362,7 +362,8 @@ fn spiral_point(r1: &P3, angle: f64, axial: f64, t: f64) -> P3 {
 
 /// OpenSim's `_make_spiral_path`: the wrap points and `wrap_path_length` of the helix from
 /// `res.r1` to `res.r2`, adjusting the tangent points (unless `res.single_wrap`). Without
-/// `sample`, only the helix's first point goes to `wrap_pts`, and the adjustment first runs
+/// `sample`, no point goes to `wrap_pts` (except for `single_wrap` without visualisation), and the
+/// adjustment first runs
 /// [`iterate_tangent_heights`], then continues as OpenSim's loop from where that stopped.
 fn spiral_path(
     radius: f64,
@@ -416,7 +417,7 @@ fn spiral_path(
                     continue 'restart;
                 }
             }
-            if sample || i == 0 {
+            if sample {
                 res.wrap_pts.push(w);
             }
         }
@@ -476,10 +477,21 @@ fn iterate_tangent_heights(
         let (s, c) = angle.sin_cos();
         nalgebra::Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
     };
+    // n is kept while the squared length stays clearly inside [n, n + 1) x 2 mm squared, else
+    // recomputed as OpenSim does
+    let (mut lo2, mut hi2) = (f64::INFINITY, f64::NEG_INFINITY);
     while *iterations < MAX_ITERATIONS {
         let axial = z2 - z1;
-        let length = (x * x + axial * axial).sqrt();
-        let n = ((length / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
+        let length2 = x * x + axial * axial;
+        let n = if length2 > lo2 && length2 < hi2 {
+            n_cached
+        } else {
+            let n = ((length2.sqrt() / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
+            let margin = 1.0 + 1e-9;
+            lo2 = (n as f64 * WRAP_SEGMENT_LENGTH).powi(2) * margin;
+            hi2 = ((n + 1) as f64 * WRAP_SEGMENT_LENGTH).powi(2) / margin;
+            n
+        };
         if n < 2 {
             break;
         }

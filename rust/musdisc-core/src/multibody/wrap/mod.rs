@@ -218,8 +218,9 @@ pub fn wrap_line(
 }
 
 /// [`wrap_line`] as a path's length and moment arms need it: the same action, tangent points,
-/// length and (non-)emptiness of `wrap_pts`; a cylinder's helix is not sampled
-/// ([`cylinder::wrap_line_unsampled`]).
+/// length and flag, and whether the result has surface points (`!wrap_pts.is_empty()` of
+/// [`wrap_line`]); a cylinder's helix is not sampled ([`cylinder::wrap_line_unsampled`], whose
+/// result has surface points exactly when its flag is set) and `wrap_pts` may stay empty.
 pub(crate) fn wrap_line_for_path(
     object: &WrapObject,
     method: Method,
@@ -227,17 +228,24 @@ pub(crate) fn wrap_line_for_path(
     p2: &P3,
     previous: &WrapResult,
     single_wrap: bool,
-) -> (Action, WrapResult, bool) {
+) -> (Action, WrapResult, bool, bool) {
     match object.surface {
-        Surface::Cylinder { radius, length } => cylinder::wrap_line_unsampled(
-            radius,
-            length,
-            object.quadrant,
-            p1,
-            p2,
-            previous,
-            single_wrap,
-        ),
-        _ => wrap_line(object, method, p1, p2, previous, single_wrap),
+        Surface::Cylinder { radius, length } => {
+            let (action, res, flag) = cylinder::wrap_line_unsampled(
+                radius,
+                length,
+                object.quadrant,
+                p1,
+                p2,
+                previous,
+                single_wrap,
+            );
+            (action, res, flag, flag)
+        }
+        _ => {
+            let (action, res, flag) = wrap_line(object, method, p1, p2, previous, single_wrap);
+            let surface = !res.wrap_pts.is_empty();
+            (action, res, flag, surface)
+        }
     }
 }
