@@ -1,6 +1,7 @@
 """Regressions of the readers' fuzz targets (tests/fuzz, scripts/fuzz): each input, minimised from a
-crasher the fuzzer found, once raised an exception outside musdisc.errors; each must now give a
-clean MusdiscError (here: MalformedFileError) naming the file."""
+crasher the fuzzer found (or made by hand beside it, as said), once raised an exception outside
+musdisc.errors; each must now give a clean MusdiscError (MalformedFileError, or InputError for a path
+the operating system refuses) naming the file."""
 
 from __future__ import annotations
 
