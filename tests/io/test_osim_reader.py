@@ -574,7 +574,8 @@ def test_plain_json_with_the_documented_keys(key):
             assert abs(np.linalg.norm(a["axis"]) - 1.0) < 1e-15
     for m in md["muscles"]:
         assert {"name", "class", "max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
-                "pennation_angle", "max_contraction_velocity", "properties", "points"} == set(m)
+                "pennation_angle", "max_contraction_velocity", "properties", "curves", "points"} == set(m)
+        assert all(k.endswith("Curve") and isinstance(v, dict) for k, v in m["curves"].items())
         for p in m["points"]:
             base = {"name", "type", "body", "frame_offset", "location"}
             extra = {"fixed": set(), "conditional": {"coordinate", "range"},
