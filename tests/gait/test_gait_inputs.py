@@ -261,10 +261,12 @@ def test_pad_filter_and_splines_basics():
         mid = slice(len(t) // 4, 3 * len(t) // 4)
         amp = np.sqrt(2 * np.mean(y[mid] ** 2))
         assert abs(amp - gain) < 2e-3, (f, amp)
-    # the natural quintic spline reproduces quadratics exactly (its end conditions f''' = f'''' = 0)
-    x = np.sort(np.random.default_rng(1).uniform(0, 2, 17))
+    # the natural quintic spline reproduces quadratics exactly (its end conditions f''' = f'''' = 0),
+    # inside the data (points no closer than 3 cm: with random points 3.6 mm apart, and evaluated
+    # beyond the last one, f'' carried the BLAS kernel's rounding, 6e-5 on one CPU and < 1e-8 on another)
+    x = np.linspace(0, 2, 17) + np.random.default_rng(1).uniform(-0.03, 0.03, 17)
     s = natural_spline(x, 3 * x**2 - x + 2, 5)
-    xx = np.linspace(0, 2, 41)
+    xx = np.linspace(x[0], x[-1], 41)
     np.testing.assert_allclose(s(xx, 2), 6.0, atol=1e-8)
     np.testing.assert_allclose(s(xx), 3 * xx**2 - xx + 2, atol=1e-10)
 
