@@ -917,3 +917,57 @@ CASES.update(HUGE_CASES)
 @pytest.mark.parametrize("name", sorted(HUGE_CASES))
 def test_huge_manifest_count(name, tmp_path, capsys, monkeypatch):
     test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+# -- Monte Carlo: sample counts, seeds, batches and workers from the command line or the file ------
+MC_STUDY = (ROOT / "examples" / "abductor_weakness.toml").read_text()
+MC = "montecarlo {dir}/mc.toml --out {out} --workers 0 --no-progress"
+
+
+def _mc_case(extra: str, expect: tuple[str, ...], old: str = "", new: str = "") -> Case:
+    assert old in MC_STUDY, old
+    files = {"mc.toml": MC_STUDY.replace(old, new, 1)}
+    return Case(MC + extra, expect, files, needs=GAIT2392 / "subject01_simbody.osim")
+
+
+MC_CASES: dict[str, Case] = {
+    "montecarlo --samples 1e11": _mc_case(" --samples 100000000000", ("--samples", "more than 1,000,000")),
+    "montecarlo [sampling] samples = 1e11": _mc_case(
+        "",
+        ("mc.toml", "[sampling] samples", "more than 1,000,000"),
+        "samples = 200",
+        "samples = 100000000000",
+    ),
+    "montecarlo --samples 5": _mc_case(" --samples 5", ("--samples = 5", "fewer than", "at least 14")),
+    "montecarlo --samples -5": _mc_case(" --samples -5", ("--samples = -5", "at least 14")),
+    "montecarlo --samples 1e3": _mc_case(" --samples 1e3", ("--samples", "'1e3'")),
+    "montecarlo [sampling] samples text": _mc_case(
+        "", ("mc.toml", "samples"), "samples = 200", 'samples = "many"'
+    ),
+    "montecarlo --seed -1": _mc_case(" --seed -1", ("mc.toml", "--seed = -1", ">= 0")),
+    "montecarlo [sampling] seed = -1": _mc_case(
+        "", ("[sampling] seed = -1", ">= 0"), "seed = 5", "seed = -1"
+    ),
+    "montecarlo --batch-size 0": _mc_case(" --batch-size 0", ("--batch-size = 0", "at least 1")),
+    "montecarlo --workers -2": _mc_case(" --workers -2", ("--workers -2", "0 to run without Dask")),
+    "montecarlo --resume without a run": _mc_case(" --resume", ("--resume", "no run.json")),
+    "montecarlo --out is a file": Case(
+        "montecarlo {dir}/mc.toml --out {dir}/taken", ("taken is an existing file",), FILE, out=""
+    ),
+}
+CASES.update(MC_CASES)
+
+
+@pytest.mark.parametrize("name", sorted(MC_CASES))
+def test_bad_montecarlo(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+def test_montecarlo_values_held_in_memory_are_bounded():
+    from musdisc.errors import InputError
+    from musdisc.studies.montecarlo import MAX_SAMPLE_VALUES, _check_samples
+
+    n, columns = 200_000, MAX_SAMPLE_VALUES // 200_000 + 1  # many attachment points moved each
+    with pytest.raises(InputError, match=r"mc.toml: --samples = 200000 samples x \d+ sampled columns"):
+        _check_samples(Path("mc.toml"), n, columns, 1, "--samples")
+    _check_samples(Path("mc.toml"), n, MAX_SAMPLE_VALUES // n, 1, "--samples")  # at the limit: fine

@@ -90,3 +90,67 @@ def test_targets_that_cannot_be_folders_or_files(tmp_path):
             pass
     assert f.read_text() == "keep"
     assert sorted(os.listdir(tmp_path)) == ["file.txt"]
+
+
+def test_a_link_to_the_output_folder_stays_a_link(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "x.txt").write_text("old")
+    (real / "notes.md").write_text("mine")
+    (tmp_path / "link").symlink_to("real")
+    with run_output(tmp_path / "link") as tmp:
+        assert tmp.parent == tmp_path  # beside the folder the link points to
+        (tmp / "x.txt").write_text("new")
+    assert (tmp_path / "link").is_symlink() and os.readlink(tmp_path / "link") == "real"
+    assert tree(real) == {"notes.md": b"mine", "x.txt": b"new"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+
+
+def test_the_working_folder_survives_a_run_into_it(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "x.txt").write_text("old")
+    monkeypatch.chdir(out)
+    inode = os.stat(".").st_ino
+    with run_output(".") as tmp:
+        (tmp / "x.txt").write_text("new")
+    assert os.getcwd() == str(out) and os.stat(".").st_ino == inode == out.stat().st_ino
+    assert tree(out) == {"x.txt": b"new"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_swap_failing_half_way_is_undone(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    out.mkdir()
+    for k in range(3):
+        (out / f"f{k}.txt").write_text(f"old {k}")
+    (out / "figures").mkdir()
+    (out / "figures" / "a.png").write_text("old figure")
+    before = tree(out)
+    rename = os.rename
+    calls = []
+
+    def failing(src, dst):
+        calls.append((src, dst))
+        if str(src).endswith("f1.txt") and ".tmp" in str(src):  # the second new entry's move in
+            raise OSError(28, "No space left on device")
+        rename(src, dst)
+
+    monkeypatch.setattr(os, "rename", failing)
+    with pytest.raises(OSError, match="No space"):
+        with run_output(out) as tmp:
+            (tmp / "figures").mkdir()
+            (tmp / "figures" / "b.png").write_text("new figure")
+            for k in range(3):
+                (tmp / f"f{k}.txt").write_text(f"new {k}")
+    assert len(calls) > 3  # it failed half-way, after moving entries
+    assert tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_link_to_an_output_file_stays_a_link(tmp_path):
+    (tmp_path / "real.csv").write_text("old")
+    (tmp_path / "out.csv").symlink_to("real.csv")
+    write_text(tmp_path / "out.csv", "new")
+    assert (tmp_path / "out.csv").is_symlink() and (tmp_path / "real.csv").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv", "real.csv"]

@@ -1,7 +1,8 @@
 """Atomic file output: write to a temporary file in the same folder, then rename.
 
 A command that fails half-way therefore leaves either the old file or nothing, never a
-partial file. A target that cannot be a file (an existing folder, a path under a file) is an
+partial file. An output that is a symbolic link stays one (the file it points to is replaced). A
+target that cannot be a file (an existing folder, a path under a file) is an
 InputError (:func:`musdisc.io.run_output.check_output_file`).
 """
 
@@ -21,7 +22,8 @@ __all__ = ["atomic_path", "write_bytes", "write_text"]
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path next to ``path``; renames it to ``path`` if the block succeeds."""
-    path = check_output_file(path, "output file")
+    # a symbolic link stays one: the file it points to is replaced (the temporary goes beside that)
+    path = Path(os.path.realpath(check_output_file(path, "output file")))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)

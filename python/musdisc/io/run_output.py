@@ -6,11 +6,14 @@ so through :func:`run_output`::
     with run_output(out, option="--out") as tmp:
         ...write every file of the run into tmp...
 
-On success the temporary folder becomes ``out`` (the old folder is renamed aside, the new one
-renamed in, the files of the old folder that the run did not write are moved over, the rest of the
-old folder is deleted); on any failure the temporary folder is deleted and ``out`` is left exactly
-as it was, byte for byte. A run therefore leaves either the complete previous results or the
-complete new ones, never a mixture.
+On success the temporary folder's entries replace ``out``'s (a new ``out`` is the temporary folder
+renamed; in an existing one, each file or folder the run wrote is renamed in after its old namesake
+is renamed aside, and the old ones are deleted at the end; files the run did not write stay); on
+any failure the temporary folder is deleted and ``out`` is left exactly as it was, byte for byte. A
+run therefore leaves either the complete previous results or the complete new ones, never a
+mixture. An existing ``out`` stays the same folder: a symbolic link to it stays a link (the run
+goes where it points), and a shell or process whose working folder it is (``musdisc report .``)
+is not left in a deleted folder.
 
 Single files (``lines --out``, ``momentarms --out``, ``build --osim``) are written with
 :func:`musdisc.io.atomic.atomic_path`, which checks the target with :func:`check_output_file`.
@@ -123,23 +126,35 @@ def _permissions(folder: Path) -> None:
 
 
 def _swap(tmp: Path, target: Path) -> None:
-    if not target.exists():
+    """Puts the entries of ``tmp`` into ``target`` (renamed in whole when it does not exist); on a
+    failure half-way every rename is undone, so that ``target`` is as before."""
+    if not os.path.lexists(target):
         os.rename(tmp, target)
         return
+    # entry by entry, so that target stays the same folder (a link to it, a process's working
+    # folder in it); the old entries go aside and are deleted once every new one is in
     aside = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
-    os.rmdir(aside)
-    os.rename(target, aside)
+    moved_aside: list[str] = []
+    moved_in: list[str] = []
     try:
-        os.rename(tmp, target)
+        for entry in sorted(tmp.iterdir()):
+            dest = target / entry.name
+            if os.path.lexists(dest):
+                os.rename(dest, aside / entry.name)
+                moved_aside.append(entry.name)
+            os.rename(entry, dest)
+            moved_in.append(entry.name)
     except BaseException:
-        os.rename(aside, target)
+        for name in reversed(moved_in):
+            with contextlib.suppress(OSError):
+                os.rename(target / name, tmp / name)
+        for name in reversed(moved_aside):
+            with contextlib.suppress(OSError):
+                os.rename(aside / name, target / name)
+        shutil.rmtree(aside, ignore_errors=True)
         raise
-    # the old folder's files that this run does not write (another command's results, the user's
-    # own files) stay
-    for entry in sorted(aside.iterdir()):
-        if not os.path.lexists(target / entry.name):
-            os.rename(entry, target / entry.name)
     shutil.rmtree(aside, ignore_errors=True)
+    os.rmdir(tmp)
 
 
 @contextlib.contextmanager
@@ -149,7 +164,8 @@ def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[
     On failure (any exception) the temporary folder is deleted, as are the missing parents of
     ``target`` that were made for it, and ``target`` is untouched. Files of an existing ``target``
     that the run does not write are kept. ``option`` names the target in messages."""
-    target = Path(os.path.abspath(check_output_dir(target, option)))
+    # a symbolic link to a folder (or to where one is to be made): the run goes where it points
+    target = Path(os.path.realpath(check_output_dir(target, option)))
     made = _missing_parents(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))

@@ -202,6 +202,11 @@ AXIS_LANDMARKS = {
 MIN_AXIS_LANDMARK_DISTANCE_MM = 10.0
 MAX_AXIS_TURN_DEG = 45.0
 _AXES = ("x", "y", "z")
+#: samples of one run at most: about 6 h at 20 ms a sample on one core (README, Cost)
+MAX_SAMPLES = 1_000_000
+#: sampled values (samples x columns) at most: the sample table, its ranks and the outputs are held
+#: in memory whole (8 bytes a value, a few copies: a few GB at this limit)
+MAX_SAMPLE_VALUES = 100_000_000
 
 # ---------------------------------------------------------------------------------------------
 # the study file
@@ -642,6 +647,18 @@ def known_columns(inputs: Sequence[Input]) -> int:
 
 
 def _check_samples(path: Path, n: int, columns: int, tables: int, key: str) -> None:
+    if n > MAX_SAMPLES:
+        raise InputError(
+            f"{path}: {key} = {n} is more than {MAX_SAMPLES:,} samples (at about 20 ms a sample, "
+            f"{MAX_SAMPLES:,} take some 6 h on one core, and every sample is held in memory for the "
+            "statistics); give fewer"
+        )
+    if n * columns > MAX_SAMPLE_VALUES:
+        raise InputError(
+            f"{path}: {key} = {n} samples x {columns} sampled columns is {n * columns:,} values, more "
+            f"than the {MAX_SAMPLE_VALUES:,} held in memory at most (8 bytes each, several copies); "
+            "give fewer samples, or move attachment points together (points = \"together\")"
+        )
     if n < 2 * columns:
         what = f"2 x {columns} inputs" + (
             f" (the sampled columns of {tables} [[inputs]])" if columns != tables else ""
@@ -812,11 +829,13 @@ def load_montecarlo(
     key = "[sampling] samples" if samples is None else "--samples"
     _check_samples(path, n, known_columns(inputs), len(inputs), key)
     b = s.sampling.batch_size if batch_size is None else batch_size
+    b_key = "[sampling] batch_size" if batch_size is None else "--batch-size"
     if b < 1:
-        raise InputError(f"{path}: [sampling] batch_size = {b} must be at least 1")
+        raise InputError(f"{path}: {b_key} = {b} must be at least 1")
     seed_v = s.sampling.seed if seed is None else seed
+    seed_key = "[sampling] seed" if seed is None else "--seed"
     if seed_v < 0:
-        raise InputError(f"{path}: [sampling] seed = {seed_v} must be >= 0")
+        raise InputError(f"{path}: {seed_key} = {seed_v} must be >= 0")
     return MonteCarloConfig(
         path=path,
         name=(st.name if st.name else path.stem),
