@@ -971,3 +971,56 @@ def test_montecarlo_values_held_in_memory_are_bounded():
     with pytest.raises(InputError, match=r"mc.toml: --samples = 200000 samples x \d+ sampled columns"):
         _check_samples(Path("mc.toml"), n, columns, 1, "--samples")
     _check_samples(Path("mc.toml"), n, MAX_SAMPLE_VALUES // n, 1, "--samples")  # at the limit: fine
+
+
+# -- an output file that is one of the command's inputs: refused, the input left as it was ---------
+INPUT_AS_OUTPUT: dict[str, Case] = {
+    "lines --out is the manifest": Case(
+        "lines {m} --muscle disc_to_point -n 3 --out {m}",
+        ("--out", "is the dataset", "another file name"),
+        out="",
+    ),
+    "lines --out is a points file": Case(
+        "lines {m} --muscle disc_to_point -n 3 --out {dir}/disc_to_point_origin.csv",
+        ("--out", "the points file of muscle 'disc_to_point'", "another file name"),
+        out="",
+    ),
+    "momentarms --out is the motion": Case(
+        "momentarms {model} --motion {dir}/m.mot --out {dir}/m.mot",
+        ("--out", "is the motion", "another file name"),
+        {"m.mot": good_motion()},
+        out="",
+        needs=ARM26,
+    ),
+    "momentarms --out is the model": Case(
+        "momentarms {dir}/arm26.osim --motion {dir}/m.mot --out {dir}/arm26.osim",
+        ("--out", "is the model", "another file name"),
+        {"m.mot": good_motion(), "arm26.osim": ARM26.read_bytes() if ARM26.exists() else b""},
+        out="",
+        needs=ARM26,
+    ),
+}
+CASES.update(INPUT_AS_OUTPUT)
+
+
+@pytest.mark.parametrize("name", sorted(INPUT_AS_OUTPUT))
+def test_an_output_that_is_an_input(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+def test_build_refuses_to_write_over_its_base_model(tmp_path, capsys, monkeypatch):
+    model = shared_data_dir() / "lhdl_hip" / "opensim" / "LHDL_hip_r_v4.osim"
+    if not model.exists():
+        pytest.skip(f"shared data not found: {model}")
+    base = tmp_path / "base.osim"
+    shutil.copyfile(model, base)
+    text = _LHDL.read_text()
+    assert 'model = "opensim/LHDL_hip_r_v4.osim"' in text
+    manifest = tmp_path / "lhdl.toml"
+    manifest.write_text(text.replace('model = "opensim/LHDL_hip_r_v4.osim"', f'model = "{base}"'))
+    before = tree_hash(tmp_path)
+    monkeypatch.setenv("MUSDISC_SHARED_DATA", str(shared_data_dir()))
+    code, err = run(["build", str(manifest), "--lines", "3", "--osim", str(base)], capsys)
+    assert code == 2 and "Traceback" not in err
+    assert f"--osim {base} is the [kinematics] model" in err and "another file name" in err, err
+    assert tree_hash(tmp_path) == before

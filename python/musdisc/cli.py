@@ -51,6 +51,20 @@ def _load(path: str):
     return load_dataset(path)
 
 
+def _dataset_inputs(ds) -> list[tuple[str, str]]:
+    """The files a dataset was read from that an output file must not replace: the manifest or
+    .nms file, the points files, the meshes and the [kinematics] model."""
+    inputs = [("the dataset", ds.source)]
+    for m in ds.muscles:
+        for a in (*m.origins, *m.insertions, *m.vias):
+            if a.source and ": " not in a.source:  # "file.nms: set name" is within the dataset's file
+                inputs.append((f"the points file of muscle {m.name!r}, area {a.name!r}", a.source))
+    inputs += [(f"the mesh {mesh.name!r}", mesh.source) for mesh in ds.meshes if mesh.source]
+    if isinstance(ds.kinematics.get("model"), str | Path):
+        inputs.append(("the [kinematics] model", str(ds.kinematics["model"])))
+    return inputs
+
+
 def _muscles(ds, names):
     return [ds.muscle(n) for n in names] if names else list(ds.muscles)
 
@@ -98,8 +112,11 @@ def cmd_fit(args) -> int:
 def cmd_lines(args) -> int:
     from musdisc.discretise.lines import build, named
     from musdisc.io.atomic import write_text
+    from musdisc.io.run_output import check_not_an_input
 
     ds = _load(args.dataset)
+    if args.out:
+        check_not_an_input(args.out, "--out", _dataset_inputs(ds))
     m = ds.muscle(args.muscle)
     with named(m):
         lines = build(m).lines(args.n, args.scheme)
@@ -204,8 +221,10 @@ def cmd_convergence(args) -> int:
 def cmd_momentarms(args) -> int:
     from musdisc.io.atomic import write_text
     from musdisc.io.motion import read_motion
+    from musdisc.io.run_output import check_not_an_input
     from musdisc.multibody.kinematics import KinematicModel
 
+    check_not_an_input(args.out, "--out", [("the model", args.model), ("the motion", args.motion)])
     km = KinematicModel.from_osim(
         args.model, wrapping=args.wrapping, allow_unrepresented=args.allow_unrepresented
     )
@@ -234,10 +253,12 @@ def cmd_momentarms(args) -> int:
 
 
 def cmd_build(args) -> int:
+    from musdisc.io.run_output import check_not_an_input
     from musdisc.multibody.export import build_osim
     from musdisc.multibody.routing import build_routed_osim, routing_of
 
     ds = _load(args.dataset)
+    check_not_an_input(args.osim, "--osim", _dataset_inputs(ds))
     if (args.routing or routing_of(ds)) == "bone":
         counts, routings = build_routed_osim(
             ds, args.osim, lines=args.lines, density=args.density, converged=args.converged,

@@ -28,13 +28,13 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from musdisc.errors import InputError
 from musdisc.io.paths import exists, is_dir, shown
 
-__all__ = ["check_output_dir", "check_output_file", "run_output"]
+__all__ = ["check_not_an_input", "check_output_dir", "check_output_file", "run_output"]
 
 
 def _file_ancestor(path: Path, option: str) -> Path | None:
@@ -106,6 +106,25 @@ def check_output_file(path: str | os.PathLike, option: str = "--out", example: s
         )
     _check_name(path, option)
     return path
+
+
+def check_not_an_input(
+    path: str | os.PathLike, option: str, inputs: Iterable[tuple[str, str | os.PathLike]]
+) -> None:
+    """InputError if the output file ``path`` is one of the command's ``inputs`` ((what it is, its
+    path) pairs: the manifest, a points file, the base model, the motion), which the run would
+    replace with its results. Inputs that do not exist (or cannot be looked at) are skipped."""
+    if not os.path.lexists(path):
+        return
+    for what, inp in inputs:
+        same = False
+        with contextlib.suppress(OSError, ValueError):
+            same = os.path.samefile(path, inp)
+        if same:
+            raise InputError(
+                f"{option} {shown(Path(path))} is {what} ({shown(Path(inp))}), which this command "
+                f"reads: the results would replace it; give {option} another file name"
+            )
 
 
 def _missing_parents(path: Path) -> list[Path]:
