@@ -116,12 +116,9 @@ point is re-fitted with its area's baseline shape (noise does not turn a line in
 the muscle re-discretised; a line count that the muscle cannot take (a plane with ``strips`` takes
 even counts) is raised to the next admissible one. A muscle at 0 x F0 is left out of the model.
 
-Reproducibility: a sample's numbers depend only on its inputs, and are bit-identical wherever the
-Rust core runs with the same number of threads (``RAYON_NUM_THREADS``, default the number of
-cores): static optimisation warm-starts frame to frame within chunks sized by that number. On a
-cluster of machines with other core counts, solved frames agree to the solver's tolerance (about
-1e-10 BW, measured), while a frame it cannot solve (excluded from the statistics) may end
-elsewhere; set ``RAYON_NUM_THREADS`` alike on the driver and every worker for identical files.
+Reproducibility: a sample's numbers depend only on its inputs, and are bit-identical on any
+machine and thread count: static optimisation warm-starts frame to frame within chunks of a fixed
+number of frames (8), not of a number derived from the threads (``RAYON_NUM_THREADS``).
 
 A sample whose static optimisation leaves frames unsolved is kept, with its frame statuses; its
 outputs at an unsolved frame are excluded from that output's statistics (counted), as the thesis
@@ -925,6 +922,7 @@ class OsimContext:
     windows: list[tuple[float, float]]  # per trial, s: the window, or the gait cycle found in it
     notes: list[str] = field(default_factory=list)
     case: str = "osim"
+    model_key: str = ""  # sha256 of the model dict: the key of the built model in each process
 
     @property
     def times(self) -> list[np.ndarray]:
@@ -1145,6 +1143,7 @@ def _prepare_osim(cfg: MonteCarloConfig) -> OsimContext:
         trials=trials,
         windows=windows,
         notes=notes,
+        model_key=hashlib.sha256(json.dumps(model, sort_keys=True, default=str).encode()).hexdigest(),
     )
 
 
@@ -1299,20 +1298,37 @@ def _add_counts(total: dict[str, int], more: dict[str, int]) -> None:
         total[k] = total.get(k, 0) + int(v)
 
 
+# the built model of each context, per process (a Dask worker keeps it from batch to batch: the
+# context arrives unpickled with every batch, its key says it is the same model)
+_MODELS: dict[str, Any] = {}
+_MODELS_KEPT = 4
+
+
+def _kinematic_model(ctx: OsimContext):
+    from musdisc.multibody.kinematics import KinematicModel
+
+    if not ctx.model_key:
+        return KinematicModel(ctx.model)
+    km = _MODELS.get(ctx.model_key)
+    if km is None:
+        while len(_MODELS) >= _MODELS_KEPT:
+            _MODELS.pop(next(iter(_MODELS)))
+        km = _MODELS[ctx.model_key] = KinematicModel(ctx.model)
+    return km
+
+
 def _evaluate_osim(ctx: OsimContext, x: Sequence[float]) -> SampleResult:
     from musdisc.multibody.dynamics import SolverStatus, joint_reactions, static_optimization, status_counts
-    from musdisc.multibody.kinematics import KinematicModel
 
     f0 = ctx.base_F0_N.copy()
     for col, v in zip(ctx.columns, x, strict=True):
         idx = ctx.input_muscles[col.input]
         f0[idx] = ctx.base_F0_N[idx] * float(v)
-    model = copy.copy(ctx.model)
-    model["muscles"] = [
-        dict(m, max_isometric_force=float(f)) for m, f in zip(ctx.model["muscles"], f0, strict=True)
-    ]
-    km = KinematicModel(model)
-    nm = len(model["muscles"])
+    # the model is built once per process; the sample's F0 go to static optimisation as each
+    # muscle's force at activation 1 (the same numbers as a model re-built with those F0: only
+    # static optimisation reads F0, as this strength)
+    km = _kinematic_model(ctx)
+    nm = len(ctx.model["muscles"])
     out = SampleResult([], [], [], {}, 0.0, nm)
     for tr in ctx.trials:
         so = static_optimization(
@@ -1326,6 +1342,7 @@ def _evaluate_osim(ctx: OsimContext, x: Sequence[float]) -> SampleResult:
             tr.load_bodies,
             ctx.lower,
             ctx.upper,
+            muscle_strength=np.broadcast_to(f0, (len(tr.times), nm)),
         )
         reac = joint_reactions(
             km,
@@ -2003,38 +2020,70 @@ def _batches(n: int, size: int) -> list[list[int]]:
     return [list(range(s, min(n, s + size))) for s in range(0, n, size)]
 
 
+# modules a local cluster's workers import as they start (while the driver prepares the study),
+# not on their first batch
+_WORKER_PRELOAD = ["musdisc.studies.montecarlo", "musdisc.multibody.dynamics", "musdisc.multibody.kinematics"]
+
+
+def _worker_threads(n_workers: int) -> int:
+    """The Rust core's threads (rayon) in each of a local cluster's ``n_workers`` processes: the
+    cores shared out, so that workers x threads = cores (not cores x cores threads)."""
+    return max(1, (os.cpu_count() or 1) // max(1, n_workers))
+
+
 @contextlib.contextmanager
 def _dask_client(scheduler: str | None, workers: int | None):
+    """Yields ``connect()``, which returns the Dask client. A local cluster's worker processes are
+    started at once, in the background (spawned, importing musdisc), and ``connect()`` comes back
+    as soon as the client is connected, so the driver can prepare the study meanwhile; with
+    ``scheduler`` the client connects on ``connect()``."""
     import logging
 
     from dask.distributed import Client, LocalCluster
 
+    clients: list[Any] = []
     if scheduler is not None:
+
+        def connect_to():
+            if not clients:
+                try:
+                    clients.append(Client(scheduler, timeout="30s"))
+                except (OSError, TimeoutError) as e:
+                    raise InputError(
+                        f"--scheduler {scheduler}: no Dask scheduler answers there ({type(e).__name__}: "
+                        f"{e}); start one (dask scheduler) or run without --scheduler for a local cluster"
+                    ) from None
+            return clients[0]
+
         try:
-            client = Client(scheduler, timeout="30s")
-        except (OSError, TimeoutError) as e:
-            raise InputError(
-                f"--scheduler {scheduler}: no Dask scheduler answers there ({type(e).__name__}: {e}); "
-                "start one (dask scheduler) or run without --scheduler for a local cluster"
-            ) from None
-        try:
-            yield client
+            yield connect_to
         finally:
-            client.close()
+            for c in clients:
+                c.close()
         return
     n = workers or os.cpu_count() or 1
     # no dashboard (None: typed as str in distributed's signature), worker logs above ERROR only.
-    # The workers keep the core's default thread pool (as many threads as cores, like this
-    # process): static optimisation warm-starts within chunks of frames sized by the thread count,
-    # so the same count everywhere gives bit-identical numbers (see the module docstring)
+    # Each worker runs the core on cores / workers threads (RAYON_NUM_THREADS, unless set here
+    # already): n workers of as many threads as cores would put n x cores threads on the cores;
+    # the numbers do not depend on the thread count (fixed warm-start chunks, module docstring)
+    env = {"RAYON_NUM_THREADS": os.environ.get("RAYON_NUM_THREADS") or str(_worker_threads(n))}
     quiet: dict[str, Any] = {"dashboard_address": None, "silence_logs": logging.ERROR}
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, **quiet)
+    cluster = LocalCluster(
+        n_workers=0, threads_per_worker=1, processes=True, env=env, preload=_WORKER_PRELOAD, **quiet
+    )
     try:
-        client = Client(cluster)
+        cluster.scale(n)  # returns at once: the workers start in the cluster's event loop
+
+        def connect_local():
+            if not clients:
+                clients.append(Client(cluster))
+            return clients[0]
+
         try:
-            yield client
+            yield connect_local
         finally:
-            client.close()
+            for c in clients:
+                c.close()
     finally:
         cluster.close()
 
@@ -2058,8 +2107,6 @@ def run_montecarlo(
     N and seed), skipping the batches on disk. ``on_batch(b, path)`` is called after batch ``b``
     is written (a hook for tests and tools: an exception from it stops the run, leaving the
     written batches). ``report(out_dir, summary)`` writes the report."""
-    from musdisc.io.atomic import write_text
-
     out = Path(out_dir)
     if workers is not None and workers < 0:
         raise InputError(
@@ -2088,6 +2135,28 @@ def run_montecarlo(
         raise InputError(
             f"{out}: holds a Monte Carlo run already; pass --resume to continue it, or choose another --out"
         )
+    use_dask = not (workers == 0 and scheduler is None)
+    with contextlib.ExitStack() as stack:
+        # a local cluster's workers start now, while this process prepares the study
+        connect = stack.enter_context(_dask_client(scheduler, workers)) if use_dask else None
+        return _run(cfg, out, connect, scheduler, workers, resume, progress, on_batch, report, fingerprint)
+
+
+def _run(
+    cfg: MonteCarloConfig,
+    out: Path,
+    connect: Callable[[], Any] | None,
+    scheduler: str | None,
+    workers: int | None,
+    resume: bool,
+    progress: bool,
+    on_batch: Callable[[int, Path], None] | None,
+    report: Callable[[Path, dict], Any] | None,
+    fingerprint: str,
+) -> dict[str, Any]:
+    from musdisc.io.atomic import write_text
+
+    run_json = out / "run.json"
     ctx = prepare(cfg)
     t_start = time.perf_counter()
     x = sample_table(cfg, ctx.columns)
@@ -2160,12 +2229,13 @@ def run_montecarlo(
         file=sys.stderr,
         dynamic_ncols=True,
     )
-    mode = "in-process" if workers == 0 and scheduler is None else (scheduler or "LocalCluster")
+    mode = "in-process" if connect is None else (scheduler or "LocalCluster")
     t_run = time.perf_counter()
+    connect_s = 0.0
     try:
         if not todo:
             mode = "resumed (nothing left to run)"
-        elif workers == 0 and scheduler is None:
+        elif connect is None:
             for b in todo:
                 res = run_batch(ctx, batches[b], x[batches[b]])
                 _write_batch(_batch_path(out, b), res, meta)
@@ -2175,35 +2245,39 @@ def run_montecarlo(
         else:
             from dask.distributed import as_completed
 
-            with _dask_client(scheduler, workers) as client:
+            client = connect()
+            connect_s = time.perf_counter() - t_run
+            if scheduler is None:  # the batches go out as the local workers come up
+                n_workers = workers or os.cpu_count() or 1
+            else:
                 n_workers = len(client.scheduler_info().get("workers", {}))
-                mode = f"{mode} ({n_workers} workers)"
-                token = uuid.uuid4().hex[:8]
-                # the context goes with every batch (~100 kB a trial), not scattered: a lost
-                # worker then loses no data that its batches need
-                futures = {
-                    client.submit(
-                        run_batch,
-                        ctx,
-                        batches[b],
-                        x[batches[b]],
-                        key=f"musdisc-montecarlo-{token}-{b:05d}",
-                        retries=2,
-                    ): b
-                    for b in todo
-                }
-                try:
-                    for fut in as_completed(list(futures)):
-                        b = futures.pop(fut)
-                        res = fut.result()
-                        fut.release()
-                        _write_batch(_batch_path(out, b), res, meta)
-                        bar.update(len(batches[b]))
-                        if on_batch is not None:
-                            on_batch(b, _batch_path(out, b))
-                finally:
-                    if futures:
-                        client.cancel(list(futures))
+            mode = f"{mode} ({n_workers} workers)"
+            token = uuid.uuid4().hex[:8]
+            # the context goes with every batch (~100 kB a trial), not scattered: a lost
+            # worker then loses no data that its batches need
+            futures = {
+                client.submit(
+                    run_batch,
+                    ctx,
+                    batches[b],
+                    x[batches[b]],
+                    key=f"musdisc-montecarlo-{token}-{b:05d}",
+                    retries=2,
+                ): b
+                for b in todo
+            }
+            try:
+                for fut in as_completed(list(futures)):
+                    b = futures.pop(fut)
+                    res = fut.result()
+                    fut.release()
+                    _write_batch(_batch_path(out, b), res, meta)
+                    bar.update(len(batches[b]))
+                    if on_batch is not None:
+                        on_batch(b, _batch_path(out, b))
+            finally:
+                if futures:
+                    client.cancel(list(futures))
     finally:
         bar.close()
     run_s = time.perf_counter() - t_run
@@ -2221,6 +2295,8 @@ def run_montecarlo(
         "batches_resumed": len(batches) - len(todo),
         "wall_s": time.perf_counter() - t_start,
         "samples_run_s": run_s,
+        # of which waiting for the Dask client (a local cluster's workers start meanwhile)
+        "connect_s": connect_s,
         "samples_per_s": (sum(len(batches[b]) for b in todo) / run_s) if todo and run_s > 0 else None,
     }
     summary["notes"] = ctx.notes

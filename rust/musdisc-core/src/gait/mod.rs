@@ -17,6 +17,9 @@ use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
 use rayon::prelude::*;
 use serde::Deserialize;
 
+/// Frames per warm-started chunk of static optimisation (independent of the thread count).
+pub const SO_CHUNK_FRAMES: usize = 8;
+
 /// A non-muscle actuator (the JSON written by musdisc.io.loads.read_actuators).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "type")]
@@ -334,8 +337,10 @@ pub fn static_optimization(
         lb.push(l);
         ub.push(u);
     }
-    // chunks of consecutive frames, warm-started within a chunk
-    let chunk = (np / (2 * rayon::current_num_threads()).max(1)).max(1);
+    // chunks of consecutive frames, warm-started within a chunk; the chunk length is fixed (not
+    // derived from the thread count) so that every frame's result is the same on any number of
+    // threads or machines (a warm start changes an unsolved frame's iterate)
+    let chunk = SO_CHUNK_FRAMES;
     let starts: Vec<usize> = (0..np).step_by(chunk).collect();
     let empty = Vec::new();
     let tau_override = tau;

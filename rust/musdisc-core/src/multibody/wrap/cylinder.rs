@@ -445,7 +445,8 @@ fn spiral_path(
 /// Only rounding differs from OpenSim's operations (~1e-16 m in the heights, which the iteration
 /// does not amplify: it contracts). n is recomputed from the helix length at every step, as
 /// OpenSim does; any degenerate geometry (a point on the generator, a line parallel to it, a
-/// non-finite value) stops this early and leaves the rest to OpenSim's loop.
+/// non-finite value) or a step longer than the previous one (the iteration not contracting, where
+/// it would amplify rounding) stops this early and leaves the rest to OpenSim's loop.
 fn iterate_tangent_heights(
     radius: f64,
     p1: &P3,
@@ -480,6 +481,7 @@ fn iterate_tangent_heights(
     // n is kept while the squared length stays clearly inside [n, n + 1) x 2 mm squared, else
     // recomputed as OpenSim does
     let (mut lo2, mut hi2) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut last_step = f64::INFINITY;
     while *iterations < MAX_ITERATIONS {
         let axial = z2 - z1;
         let length2 = x * x + axial * axial;
@@ -539,6 +541,13 @@ fn iterate_tangent_heights(
         if !(adjust1 || adjust2) || !(new_z1.is_finite() && new_z2.is_finite()) {
             break;
         }
+        // a step longer than the previous one: the iteration is not contracting here (it may
+        // diverge and amplify rounding); OpenSim's loop takes it from here
+        let step = (new_z1 - z1).abs() + (new_z2 - z2).abs();
+        if step > last_step {
+            break;
+        }
+        last_step = step;
         z1 = new_z1;
         z2 = new_z2;
         *iterations += 1;
@@ -671,6 +680,76 @@ mod tests {
         assert_eq!(
             w(P3::new(-3.0, 0.1, 2.0), P3::new(3.0, 0.1, 2.1)),
             Action::NoWrap
+        );
+    }
+
+    /// The path variant (tangent heights iterated alone, helix not sampled) gives OpenSim's loop's
+    /// action, tangent points and length, over many segments around cylinders of every quadrant,
+    /// with the tangent-point adjustment of several wraps (single_wrap false) doing up to 100
+    /// restarts.
+    #[test]
+    fn unsampled_wrap_equals_opensims_loop() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let quadrants = [
+            Quadrant::All,
+            Quadrant::PosX,
+            Quadrant::NegX,
+            Quadrant::PosY,
+            Quadrant::NegY,
+        ];
+        let (mut wrapped, mut adjusted, mut ill) = (0, 0, 0);
+        for k in 0..4000 {
+            let r = 0.02 + 0.04 * rnd();
+            let mut pt = || {
+                let (a, d) = (2.0 * PI * rnd(), r * (1.2 + 4.0 * rnd()));
+                P3::new(d * a.cos(), d * a.sin(), 0.3 * (rnd() - 0.5))
+            };
+            let (p1, p2) = (pt(), pt());
+            let q = quadrants[k % quadrants.len()];
+            let single = k % 7 == 0;
+            let prev = WrapResult::reset();
+            let (a0, w0, f0) = wrap_line(r, 0.4, q, &p1, &p2, &prev, single);
+            let (a1, w1, f1) = wrap_line_unsampled(r, 0.4, q, &p1, &p2, &prev, single);
+            assert_eq!((a0, f0), (a1, f1), "case {k}");
+            if !f0 {
+                continue;
+            }
+            wrapped += 1;
+            assert!(w1.wrap_pts.is_empty() && !w0.wrap_pts.is_empty());
+            let (_, w_plain, _) = wrap_line(r, 0.4, q, &p1, &p2, &prev, true);
+            if (w_plain.r1 - w0.r1).norm() > 1e-9 {
+                adjusted += 1;
+            }
+            let e = (w0.r1 - w1.r1)
+                .norm()
+                .max((w0.r2 - w1.r2).norm())
+                .max((w0.wrap_path_length - w1.wrap_path_length).abs());
+            if e >= 1e-12 {
+                // where OpenSim's loop itself is ill-conditioned (an input moved by 1e-16 m moves
+                // its result by more than 1e-12 m: a slowly converging adjustment stopped by its
+                // threshold or its 100 restarts), the two agree to that sensitivity
+                let mut sens: f64 = 0.0;
+                for (d1, d2) in [(1e-16, 0.0), (-1e-16, 0.0), (0.0, 1e-16), (0.0, -1e-16)] {
+                    let (q1, q2) = (p1 + P3::new(0.0, 0.0, d1), p2 + P3::new(0.0, 0.0, d2));
+                    let (_, w, _) = wrap_line(r, 0.4, q, &q1, &q2, &prev, single);
+                    sens = sens.max((w.r1 - w0.r1).norm()).max((w.r2 - w0.r2).norm());
+                }
+                assert!(
+                    sens > 1e-12 && e < 10.0 * sens,
+                    "case {k}: {e:e} (sensitivity {sens:e})"
+                );
+                ill += 1;
+            }
+        }
+        assert!(
+            wrapped > 1000 && adjusted > 300 && ill * 100 < adjusted,
+            "{wrapped} {adjusted} {ill}"
         );
     }
 
