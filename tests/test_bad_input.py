@@ -949,7 +949,11 @@ MC_CASES: dict[str, Case] = {
         "", ("[sampling] seed = -1", ">= 0"), "seed = 5", "seed = -1"
     ),
     "montecarlo --batch-size 0": _mc_case(" --batch-size 0", ("--batch-size = 0", "at least 1")),
-    "montecarlo --workers -2": _mc_case(" --workers -2", ("--workers -2", "0 to run without Dask")),
+    "montecarlo --workers -2": _mc_case(" --workers -2", ("--workers", "'-2'", "0 to run without Dask")),
+    "montecarlo --workers 1.5": _mc_case(" --workers 1.5", ("--workers", "'1.5'", "whole number")),
+    "montecarlo --workers 100000": _mc_case(
+        " --workers 100000", ("--workers", "'100000'", "per core", "--scheduler")
+    ),
     "montecarlo --resume without a run": _mc_case(" --resume", ("--resume", "no run.json")),
     "montecarlo --out is a file": Case(
         "montecarlo {dir}/mc.toml --out {dir}/taken", ("taken is an existing file",), FILE, out=""

@@ -699,8 +699,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="seed of the Latin hypercube (default: the file's)")
     s.add_argument("--batch-size", type=int, help="samples per batch (default: the file's)")
     s.add_argument("--scheduler", help="address of a running Dask scheduler (default: a LocalCluster)")
-    s.add_argument("--workers", type=int, help="worker processes of the LocalCluster (default: the CPU "
-                   "count); 0 runs in this process without Dask")
+    s.add_argument("--workers", type=opt.workers, help="worker processes of the LocalCluster (default: the "
+                   "CPU count; at most 8 per core); 0 runs in this process without Dask")
     s.add_argument("--resume", action="store_true", help="continue the run in --out, skipping its batches")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 

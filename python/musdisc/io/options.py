@@ -22,15 +22,18 @@ __all__ = [
     "MAX_DENSITIES",
     "MAX_DENSITY_PER_MM",
     "MAX_LINES",
+    "WORKERS_PER_CORE",
     "count",
     "densities",
     "density",
     "finite",
     "input_path",
+    "max_workers",
     "output_dir",
     "output_file",
     "positive",
     "tolerance",
+    "workers",
 ]
 
 #: Lines of one muscle a command makes at most.
@@ -41,6 +44,8 @@ BYTES_PER_LINE = 2_000
 MAX_DENSITY_PER_MM = 10.0
 #: Densities in one sweep at most.
 MAX_DENSITIES = 10_000
+#: Worker processes of a local cluster at most, per core (and at least this many on any machine).
+WORKERS_PER_CORE = 8
 
 
 def _available_bytes() -> int | None:
@@ -154,6 +159,29 @@ def tolerance(text: str) -> float:
             f"the tolerance is a relative error above 0 and below 1 (0.05 = 5%); got {text!r}"
         )
     return v
+
+
+def max_workers() -> int:
+    """The most worker processes a local cluster may start here: :data:`WORKERS_PER_CORE` per core,
+    at least that many."""
+    return WORKERS_PER_CORE * max(os.cpu_count() or 1, 1)
+
+
+def workers(text: str) -> int:
+    """A number of local worker processes: 0 (in this process, no Dask) up to :func:`max_workers`."""
+    v = _number(text, "the number of workers")
+    if v != int(v) or v < 0:
+        raise argparse.ArgumentTypeError(
+            f"the number of workers must be a whole number >= 1, or 0 to run without Dask; got {text!r}"
+        )
+    limit = max_workers()
+    if v > limit:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} worker processes: at most {limit} here ({WORKERS_PER_CORE} per core: more only "
+            "wait for the cores, each holding the model and the trials in memory); give fewer, or "
+            "--scheduler a Dask cluster's address"
+        )
+    return int(v)
 
 
 def finite(what: str) -> Callable[[str], float]:
