@@ -350,8 +350,11 @@ def cmd_gait(args) -> int:
                 print(
                     f"{name:10} peak {v['peak_BW']:.2f} BW ({v['peak_N']:.0f} N) at t = {v['time_s']:.3f} s"
                 )
-    st = summary["so_status"]
-    print(f"static optimisation: {st}; per frame {summary['per_frame_ms']}", file=sys.stderr)
+    st = ", ".join(f"{n} {k}" for k, n in summary["so_status"].items())
+    ms = summary["per_frame_ms"]
+    steps = {"inverse_dynamics": "ID", "static_optimization": "SO", "joint_reaction": "JR"}
+    cost = ", ".join(f"{steps.get(k, k)} {v:.2f} ms" for k, v in ms.items())
+    print(f"static optimisation: {st} of {len(res.status)} frames; per frame: {cost}", file=sys.stderr)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -420,6 +423,12 @@ def cmd_demo(args) -> int:
         )
     print(f"wrote {path}")
     return 0
+
+
+#: (kind, what to give) of the input arguments that are files
+OSIM = ("file", "the OpenSim model file (.osim)")
+MOT = ("file", "the motion file (.mot/.sto)")
+STUDY = ("file", "the study file (.toml)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -589,13 +598,13 @@ def parser() -> argparse.ArgumentParser:
     dataset(s)
     s.add_argument(
         "--fibres",
-        type=opt.input_path("--fibres"),
+        type=opt.input_path("--fibres", "folder", "the folder of the Results_*.mat files"),
         required=True,
         help="folder of the fibre model's Results_*_hip_<motion>.mat files (LHDL: reference/fibre_models)",
     )
     s.add_argument(
         "--literature",
-        type=opt.input_path("--literature"),
+        type=opt.input_path("--literature", "folder", "the folder of published curves"),
         help="folder of published curves (default: literature/ beside the fibre folder, if present)",
     )
     s.add_argument(
@@ -614,18 +623,20 @@ def parser() -> argparse.ArgumentParser:
         "(OpenSim's definitions)",
         cmd_gait,
     )
-    s.add_argument("model", type=opt.input_path("model"), help="OpenSim 4 model (.osim)")
+    s.add_argument("model", type=opt.input_path("model", *OSIM), help="OpenSim 4 model (.osim)")
     opensim_model(s)
     s.add_argument(
-        "--ik", type=opt.input_path("--ik"), required=True, help="inverse-kinematics motion (.mot)"
+        "--ik", type=opt.input_path("--ik", *MOT), required=True, help="inverse-kinematics motion (.mot)"
     )
     s.add_argument(
-        "--external-loads", type=opt.input_path("--external-loads"), required=True,
+        "--external-loads",
+        type=opt.input_path("--external-loads", "file", "the ExternalLoads .xml"),
+        required=True,
         help="OpenSim ExternalLoads .xml (with its GRF .mot)",
     )
     s.add_argument(
         "--actuators",
-        type=opt.input_path("--actuators"),
+        type=opt.input_path("--actuators", "file", "the actuator set .xml"),
         help="reserve/residual actuator set .xml, added to the model's own actuators (as OpenSim's "
         "AnalyzeTool with replace_force_set false)",
     )
@@ -670,7 +681,7 @@ def parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "study",
-        type=opt.input_path("study"),
+        type=opt.input_path("study", *STUDY),
         help="study file (TOML: [study] model, [[trial]] tables, [[group]] tables; format in "
         "musdisc.studies.study_file), e.g. examples/gait2392_walking.toml or examples/gc5_walking.toml",
     )
@@ -689,7 +700,7 @@ def parser() -> argparse.ArgumentParser:
         cmd_montecarlo,
     )
     s.add_argument(
-        "study", type=opt.input_path("study"),
+        "study", type=opt.input_path("study", *STUDY),
         help="Monte Carlo study file (TOML), e.g. examples/abductor_weakness.toml, "
         "examples/landmark_uncertainty.toml, examples/discretisation_uncertainty.toml",
     )
@@ -710,11 +721,11 @@ def parser() -> argparse.ArgumentParser:
         "for every pose of a motion file",
         cmd_momentarms,
     )
-    s.add_argument("model", type=opt.input_path("model"), help="OpenSim 4 model (.osim)")
+    s.add_argument("model", type=opt.input_path("model", *OSIM), help="OpenSim 4 model (.osim)")
     opensim_model(s)
     s.add_argument(
         "--motion",
-        type=opt.input_path("--motion"),
+        type=opt.input_path("--motion", *MOT),
         required=True,
         help=".mot/.sto with one pose per row (degrees when its header says inDegrees=yes)",
     )
@@ -739,7 +750,11 @@ def parser() -> argparse.ArgumentParser:
     )
 
     s = add("report", "write DIR/report.html with figures from a convergence run", cmd_report)
-    s.add_argument("dir", type=opt.input_path("dir"), help="folder written by `musdisc convergence`")
+    s.add_argument(
+        "dir",
+        type=opt.input_path("dir", "folder", "the folder of a convergence run"),
+        help="folder written by `musdisc convergence`",
+    )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     s = add("demo", "run fit -> lines -> convergence -> report on the embedded synthetic dataset", cmd_demo)
