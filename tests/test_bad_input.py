@@ -229,7 +229,7 @@ CASES["momentarms --out under a file"] = Case(
     "momentarms a.osim --motion b.mot --out {dir}/taken/ma.csv", ("taken is a file",), FILE, out=""
 )
 CASES["report DIR is a file"] = Case(
-    "report {dir}/taken", ("convergence.json", "does not exist"), FILE, out=""
+    "report {dir}/taken", ("taken is a file, not a folder", "convergence run"), FILE, out=""
 )
 
 # -- manifests --------------------------------------------------------------------------------
@@ -545,6 +545,7 @@ def test_bad_input(name, tmp_path, capsys, monkeypatch):
         text = text.replace(*rep)
     manifest.write_bytes(text.encode("latin-1") if "\xe9" in text else text.encode())
     for fname, content in case.files.items():
+        (work / fname).parent.mkdir(parents=True, exist_ok=True)
         (work / fname).write_bytes(content if isinstance(content, bytes) else content.encode())
     out = work / ("prev.csv" if case.out == "file" else "prev")
     _make_previous(out, case.out or "folder")
@@ -1028,3 +1029,61 @@ def test_build_refuses_to_write_over_its_base_model(tmp_path, capsys, monkeypatc
     assert code == 2 and "Traceback" not in err
     assert f"--osim {base} is the [kinematics] model" in err and "another file name" in err, err
     assert tree_hash(tmp_path) == before
+
+
+# -- a folder given for an input file, a file for an input folder: refused at parsing ---------------
+DIRS = {"d.osim/keep": "", "d.mot/keep": "", "d.toml/keep": "", "d.xml/keep": ""}
+KIND_CASES: dict[str, Case] = {
+    "gait model is a folder": Case(
+        "gait {dir}/d.osim --ik {dir}/d.mot --external-loads {dir}/d.xml --out {out}",
+        ("argument model", "d.osim is a folder, not a file", "the OpenSim model file"),
+        DIRS,
+    ),
+    "gait --ik is a folder": Case(
+        "gait {model} --ik {dir}/d.mot --external-loads {dir}/d.xml --out {out}",
+        ("argument --ik", "d.mot is a folder", "the motion file"),
+        DIRS,
+        needs=ARM26,
+    ),
+    "gait --external-loads is a folder": Case(
+        "gait {model} --ik {model} --external-loads {dir}/d.xml --out {out}",
+        ("argument --external-loads", "d.xml is a folder", "ExternalLoads .xml"),
+        DIRS,
+        needs=ARM26,
+    ),
+    "gait --actuators is a folder": Case(
+        "gait {model} --ik {model} --external-loads {model} --actuators {dir}/d.xml --out {out}",
+        ("argument --actuators", "d.xml is a folder", "actuator set"),
+        DIRS,
+        needs=ARM26,
+    ),
+    "momentarms --motion is a folder": Case(
+        "momentarms {model} --motion {dir}/d.mot --out {out}",
+        ("argument --motion", "d.mot is a folder", "the motion file"),
+        DIRS,
+        out="file",
+        needs=ARM26,
+    ),
+    "study file is a folder": Case(
+        "study {dir}/d.toml --out {out}", ("argument study", "d.toml is a folder", "the study file"), DIRS
+    ),
+    "montecarlo study file is a folder": Case(
+        "montecarlo {dir}/d.toml --out {out}",
+        ("argument study", "d.toml is a folder", "the study file"),
+        DIRS,
+    ),
+    "validate --fibres is a file": Case(
+        "validate {m} --fibres {m} --out {out}",
+        ("argument --fibres", "is a file, not a folder", "Results_*.mat"),
+    ),
+    "validate --literature is a file": Case(
+        "validate {m} --fibres {dir} --literature {m} --out {out}",
+        ("argument --literature", "is a file, not a folder", "published curves"),
+    ),
+}
+CASES.update(KIND_CASES)
+
+
+@pytest.mark.parametrize("name", sorted(KIND_CASES))
+def test_a_folder_for_a_file_or_a_file_for_a_folder(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)

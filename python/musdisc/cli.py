@@ -197,6 +197,7 @@ def cmd_convergence(args) -> int:
         progress=not args.no_progress,
         poses=args.poses,
         about=args.about,
+        routing=args.routing,
     )
     for m in res["muscles"]:
         p = m["poses"][0]
@@ -209,6 +210,9 @@ def cmd_convergence(args) -> int:
         # the share of the force on lines through bone (datasets with bone meshes), worst pose
         through = [q["crossing"]["large"]["pct"] for q in m["poses"] if q.get("crossing")]
         bone = f", through bone {max(through):.0f}% of the force" if through else ""
+        surf = m.get("routing", {}).get("surfaces")
+        if surf:
+            bone += ", routed over " + ", ".join(f"{1e3 * s['radius_m']:.0f} mm {s['kind']} ({s['body']})" for s in surf)
         print(
             f"{m['name']:24} {'/'.join(m['origin_shapes'])}-{'/'.join(m['insertion_shapes'])}: "
             f"rank {m['rank']}, reduced n={p['n_reduced']}, large n={p['n_large']}, converged {dc}, "
@@ -564,6 +568,7 @@ def parser() -> argparse.ArgumentParser:
         help="judge moments about the attachment centroids (Chapter 3) or about the "
         "centres of the joints each muscle spans (Chapter 4; needs [kinematics])",
     )
+    routing(s)
 
     s = add(
         "build", "write the dataset's muscles discretised into lines of action as an OpenSim model", cmd_build

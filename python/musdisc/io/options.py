@@ -222,18 +222,24 @@ def output_dir(option: str) -> Callable[[str], str]:
     return parse
 
 
-def input_path(option: str) -> Callable[[str], str]:
+def input_path(option: str, kind: str = "", example: str = "") -> Callable[[str], str]:
     """An input file or folder the operating system can look at: a name too long for the file
     system, a loop of symbolic links or a folder that may not be searched is refused here, naming
-    ``option`` (:func:`musdisc.io.paths.exists`); a file that does not exist is left to its reader,
-    which names what kind of file it wanted."""
-    from musdisc.io.paths import exists
+    ``option`` (:func:`musdisc.io.paths.exists`); so is a folder where ``kind`` is "file" and a
+    file where it is "folder" (``example`` says what to give). A path that does not exist is left
+    to its reader, which names what kind of file it wanted."""
+    from musdisc.io.paths import exists, is_dir
 
     def parse(text: str) -> str:
         try:
-            exists(text, option)
+            there = exists(text, option)
+            folder = there and is_dir(text, option)
         except InputError as e:
             raise argparse.ArgumentTypeError(str(e)) from None
+        if there and kind == "file" and folder:
+            raise argparse.ArgumentTypeError(f"{text} is a folder, not a file: give {example}")
+        if there and kind == "folder" and not folder:
+            raise argparse.ArgumentTypeError(f"{text} is a file, not a folder: give {example}")
         return text
 
     parse.__name__ = "input path"
