@@ -12,21 +12,10 @@ import numpy as np
 import pytest
 
 from musdisc.cli import main
-from musdisc.io import shared_data_dir
 from musdisc.io.motion import read_motion
 from oracles import reference
-
-G = shared_data_dir() / "gait2392"
-MODEL, IK, GRF, ACT = (
-    G / f
-    for f in (
-        "subject01_simbody.osim",
-        "subject01_walk1_ik.mot",
-        "subject01_walk1_grf.xml",
-        "gait2392_SO_Residual_Actuators.xml",
-    )
-)
-WINDOW = (0.5, 1.6)
+from walking_data import ACT, GRF, IK, MODEL, WINDOW
+from walking_data import GAIT2392 as G
 
 
 def _gait_args(out, t0: float, t1: float, *extra: str) -> list[str]:

@@ -23,17 +23,9 @@ from musdisc.errors import OpenSimWarning, UnrepresentedComponentError
 from musdisc.io import shared_data_dir
 from musdisc.io.motion import read_motion
 from oracles import reference
+from walking_data import ACT, GRF, IK, MODEL
+from walking_data import GAIT2392 as G
 
-G = shared_data_dir() / "gait2392"
-MODEL, IK, GRF, ACT = (
-    G / f
-    for f in (
-        "subject01_simbody.osim",
-        "subject01_walk1_ik.mot",
-        "subject01_walk1_grf.xml",
-        "gait2392_SO_Residual_Actuators.xml",
-    )
-)
 GC5 = shared_data_dir() / "gc5"
 GC5_MODEL = GC5 / "GC5.osim"
 GC5_JOINTS = [

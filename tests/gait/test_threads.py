@@ -12,19 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from musdisc.io import shared_data_dir
-
-G = shared_data_dir() / "gait2392"
-MODEL, IK, GRF, ACT = (
-    G / f
-    for f in (
-        "subject01_simbody.osim",
-        "subject01_walk1_ik.mot",
-        "subject01_walk1_grf.xml",
-        "gait2392_SO_Residual_Actuators.xml",
-    )
-)
-
+from walking_data import ACT, GRF, IK, MODEL
 
 _SCRIPT = """
 import sys, numpy as np
