@@ -1087,3 +1087,29 @@ CASES.update(KIND_CASES)
 @pytest.mark.parametrize("name", sorted(KIND_CASES))
 def test_a_folder_for_a_file_or_a_file_for_a_folder(name, tmp_path, capsys, monkeypatch):
     test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+def test_a_closed_output_pipe_is_no_traceback_and_no_error(tmp_path):
+    """``musdisc fit --json | head -1``: the reader closing the pipe ends the command quietly with
+    128 + SIGPIPE (it printed 'musdisc fit: error: Broken pipe', or Python's 'Exception ignored')."""
+    import os
+    import subprocess
+    import sys
+
+    from musdisc.cli import EXIT_BROKEN_PIPE
+
+    r, w = os.pipe()
+    os.close(r)  # nobody reads: the first write fails with EPIPE
+    try:
+        p = subprocess.run(
+            [sys.executable, "-m", "musdisc", "fit", str(SYNTHETIC / "synthetic.toml"), "--json"],
+            stdout=w,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=tmp_path,
+        )
+    finally:
+        os.close(w)
+    assert p.returncode == EXIT_BROKEN_PIPE, p.stderr
+    assert "Traceback" not in p.stderr and "error" not in p.stderr.lower(), p.stderr
+    assert "Exception ignored" not in p.stderr, p.stderr

@@ -20,7 +20,9 @@ no partial output is left behind.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import re
 import sys
 import warnings
@@ -799,6 +801,10 @@ def warning_lines(command: str, caught: list[warnings.WarningMessage], verbose: 
     return lines
 
 
+#: exit status when the output's reader closed the pipe (128 + SIGPIPE, as a program killed by it)
+EXIT_BROKEN_PIPE = 141
+
+
 def main(argv: list[str] | None = None) -> int:
     from musdisc.errors import MusdiscError
 
@@ -808,6 +814,13 @@ def main(argv: list[str] | None = None) -> int:
         code, error = 2, None
         try:
             code = args.func(args)
+            sys.stdout.flush()  # a closed pipe shows here, not at exit
+        except BrokenPipeError:
+            # the reader of the output went away (musdisc fit --json | head): no error of the run;
+            # stdout goes to /dev/null so that the interpreter's last flush does not complain
+            with contextlib.suppress(OSError, ValueError):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return EXIT_BROKEN_PIPE
         except MusdiscError as e:
             error = str(e)
         except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as e:
