@@ -154,3 +154,14 @@ def test_a_link_to_an_output_file_stays_a_link(tmp_path):
     write_text(tmp_path / "out.csv", "new")
     assert (tmp_path / "out.csv").is_symlink() and (tmp_path / "real.csv").read_text() == "new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv", "real.csv"]
+
+
+def test_a_failed_file_write_leaves_no_new_folders(tmp_path):
+    from musdisc.io.atomic import atomic_path
+
+    (tmp_path / "a").mkdir()
+    with pytest.raises(RuntimeError, match="boom"):
+        with atomic_path(tmp_path / "a" / "b" / "c" / "x.csv") as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("boom")
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == ["a"]  # a was there
