@@ -1113,3 +1113,42 @@ def test_a_closed_output_pipe_is_no_traceback_and_no_error(tmp_path):
     assert p.returncode == EXIT_BROKEN_PIPE, p.stderr
     assert "Traceback" not in p.stderr and "error" not in p.stderr.lower(), p.stderr
     assert "Exception ignored" not in p.stderr, p.stderr
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_a_killed_run_leaves_the_previous_results_and_no_temporaries(tmp_path, sig):
+    """``kill`` (or ``timeout``) and Ctrl-C during ``musdisc demo``: the temporary run folder is
+    deleted, the previous results stay byte for byte, the status is 128 + the signal, no traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from musdisc.cli import EXIT_INTERRUPTED, EXIT_TERMINATED
+
+    out = tmp_path / "demo"
+    before = _previous_run(out)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "musdisc", "demo", "--out", str(out), "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        # wait until the run writes into its temporary folder (a wait, not a timed assertion)
+        deadline = time.monotonic() + 600
+        while not any(q.name.endswith(".tmp") for q in tmp_path.iterdir()):
+            assert p.poll() is None, p.stderr.read() if p.stderr else ""
+            assert time.monotonic() < deadline, "the demo never started writing"
+            time.sleep(0.05)
+        p.send_signal(getattr(signal, sig))
+        _, err = p.communicate(timeout=600)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    expected = EXIT_TERMINATED if sig == "SIGTERM" else EXIT_INTERRUPTED
+    assert p.returncode == expected, err
+    assert "Traceback" not in err and "the output location is as it was" in err, err
+    assert tree_hash(out) == before
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["demo"], os.listdir(tmp_path)

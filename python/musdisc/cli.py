@@ -214,7 +214,9 @@ def cmd_convergence(args) -> int:
         bone = f", through bone {max(through):.0f}% of the force" if through else ""
         surf = m.get("routing", {}).get("surfaces")
         if surf:
-            bone += ", routed over " + ", ".join(f"{1e3 * s['radius_m']:.0f} mm {s['kind']} ({s['body']})" for s in surf)
+            bone += ", routed over " + ", ".join(
+                f"{1e3 * s['radius_m']:.0f} mm {s['kind']} ({s['body']})" for s in surf
+            )
         print(
             f"{m['name']:24} {'/'.join(m['origin_shapes'])}-{'/'.join(m['insertion_shapes'])}: "
             f"rank {m['rank']}, reduced n={p['n_reduced']}, large n={p['n_large']}, converged {dc}, "
@@ -803,6 +805,33 @@ def warning_lines(command: str, caught: list[warnings.WarningMessage], verbose: 
 
 #: exit status when the output's reader closed the pipe (128 + SIGPIPE, as a program killed by it)
 EXIT_BROKEN_PIPE = 141
+#: exit status after Ctrl-C (128 + SIGINT) and after a SIGTERM (128 + SIGTERM)
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived (``kill``, ``timeout``, a batch scheduler): raised in the main thread so
+    that a run being written is cleaned up (its temporary folder deleted) as after Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """SIGTERM raises :class:`Terminated` while the command runs (main thread only)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -813,8 +842,20 @@ def main(argv: list[str] | None = None) -> int:
         warnings.simplefilter("always")
         code, error = 2, None
         try:
-            code = args.func(args)
+            with _sigterm_raises():
+                code = args.func(args)
             sys.stdout.flush()  # a closed pipe shows here, not at exit
+        except (KeyboardInterrupt, Terminated) as e:
+            # the run's temporary output is gone (run_output, atomic_path); the output location is
+            # as it was, or holds a resumable Monte Carlo run
+            how = "interrupted" if isinstance(e, KeyboardInterrupt) else "terminated (SIGTERM)"
+            left = (
+                "the batches written so far stay in --out: continue with --resume"
+                if args.command == "montecarlo"
+                else "the output location is as it was"
+            )
+            print(f"musdisc {args.command}: {how}; {left}", file=sys.stderr)
+            return EXIT_INTERRUPTED if isinstance(e, KeyboardInterrupt) else EXIT_TERMINATED
         except BrokenPipeError:
             # the reader of the output went away (musdisc fit --json | head): no error of the run;
             # stdout goes to /dev/null so that the interpreter's last flush does not complain
