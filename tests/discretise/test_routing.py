@@ -178,13 +178,3 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
                 worst = max(worst, abs(r - ma[0, mi, c]))
                 n += 1
     assert n > 100 and wrapped > 0 and worst < 1e-6
-
-
-def test_convergence_refuses_routed_datasets_it_cannot_route(tmp_path, lhdl_manifest, capsys):
-    from musdisc.cli import main
-
-    p = tmp_path / "routed.toml"
-    p.write_text(lhdl_manifest.read_text().replace('frames = "body"', 'frames = "body"\nrouting = "bone"'))
-    out = tmp_path / "out"
-    assert main(["convergence", str(p), "--out", str(out), "--no-progress"]) == 2
-    assert "does not route its lines" in capsys.readouterr().err and not out.exists()

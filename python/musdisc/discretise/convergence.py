@@ -90,8 +90,11 @@ def rank_note(origin_shapes: list[str], insertion_shapes: list[str], rank: int, 
     return "; ".join(parts) + "."
 
 
-def _crossing(core, muscle: Muscle, scheme: str, pc: dict, bones, bone_poses, poses, p: int) -> dict:
-    """The bone-crossing check of the large and reduced lines in pose ``p``."""
+def _crossing(
+    core, muscle: Muscle, scheme: str, pc: dict, bones, bone_poses, poses, p: int, routed=None
+) -> dict:
+    """The bone-crossing check of the large and reduced lines in pose ``p`` (``routed``: their
+    routed paths, wrap arcs sampled)."""
     from musdisc.discretise.crossing import crossings, lines_in_pose, summary
     from musdisc.discretise.lines import via_bodies
 
@@ -103,7 +106,10 @@ def _crossing(core, muscle: Muscle, scheme: str, pc: dict, bones, bone_poses, po
     out = {}
     for what in ("large", "reduced"):
         n = pc[f"n_{what}"]
-        lines = lines_in_pose(core.lines(n, scheme), sides, None if poses is None else poses[p])
+        if routed is not None:
+            lines = routed.sampled_lines(n, scheme, p)
+        else:
+            lines = lines_in_pose(core.lines(n, scheme), sides, None if poses is None else poses[p])
         out[what] = summary(crossings(lines, bones, xs, np.asarray(core.line_shares(n, scheme))))
     return out
 
@@ -157,6 +163,8 @@ def analyse_muscle(
     table1: dict | None = None,
     bones: tuple | None = None,
     bone_poses: list[np.ndarray | None] | None = None,
+    routed=None,
+    routing: dict | None = None,
 ) -> tuple[dict, dict]:
     """Analyses one muscle under both schemes. Returns (JSON entry, geometry arrays).
 
@@ -165,18 +173,28 @@ def analyse_muscle(
     (default: the dataset's reference points); about_refs : judge them instead of the centroids;
     bones : :class:`musdisc.discretise.crossing.Bone` meshes to check the large and reduced lines
     against in every pose (each pose entry gets ``crossing``), with ``bone_poses`` for each bone
-    its (p, 4, 4) transforms into the poses or None where its motion is unknown (default: fixed).
+    its (p, 4, 4) transforms into the poses or None where its motion is unknown (default: fixed);
+    routed : the muscle's lines routed around bone in the same poses
+    (:class:`musdisc.multibody.routed_effect.RoutedSweep`: its ``convergence`` replaces the
+    straight sweep's and its paths the crossing check's; ``routing``, the fitted surfaces, goes
+    into the entry).
     """
-    core = build(muscle)
+    core = build(muscle) if routed is None else routed.core
     force = muscle.max_force_N
     ref_names, ref_points, ref_bodies = refs if refs is not None else _reference_points(dataset, muscle)
     pose_names = pose_names or ["reference"]
     if poses is not None:
         poses = np.ascontiguousarray(poses, dtype=np.float64)
     dens = np.asarray(densities, dtype=np.float64)
+    def sweep(s: str, **kw):
+        if routed is not None:
+            kw.pop("poses")
+            return routed.convergence(force, **kw)
+        return core.convergence(force, **kw)
+
     by_scheme = {
-        s: core.convergence(
-            force,
+        s: sweep(
+            s,
             poses=poses,
             refs=ref_points,
             ref_bodies=ref_bodies if ref_points is not None else None,
@@ -229,7 +247,7 @@ def analyse_muscle(
                 "sweep": _sweep(q),
             }
         if bones:
-            entry["crossing"] = _crossing(core, muscle, scheme, pc, bones, bone_poses, poses, p)
+            entry["crossing"] = _crossing(core, muscle, scheme, pc, bones, bone_poses, poses, p, routed)
         poses_out.append(entry)
     ref0 = main[0]
     result = {
@@ -248,6 +266,7 @@ def analyse_muscle(
         "table1": table1,
         "rank_note": rank_note(origin_shapes, insertion_shapes, ref0["rank"], table1),
         "notes": muscle.notes,
+        "routing": routing or {"routing": "straight"},
         "poses": poses_out,
     }
     geo = {

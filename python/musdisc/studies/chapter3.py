@@ -133,6 +133,53 @@ CROSSING_DEFINITION = (
 )
 
 
+#: how Y is defined for routed lines (convergence.json settings.routing_definition)
+ROUTED_Y_DEFINITION = (
+    "each line's tension acts along every path segment between points on different bodies (tangent "
+    "points belong to their wrap surface's body), as OpenSim applies a path's force: F_o, F_i along "
+    "the first and last segments (to the first and from the last tangent or via point), the moments "
+    "about the reference points of the net load on each bone (the wrap surface's body receives the "
+    "resultant of its two tangent-point forces)"
+)
+
+
+def _routed(dataset: Dataset, link, m, bones, scheme: str, probe, rom, notes: list[str]) -> dict:
+    """The analyse_muscle arguments of a routed muscle: its wrap surfaces fitted over the probe
+    poses, the RoutedSweep over the study's poses (the ROM poses, or the model pose of the
+    dataset as digitised), and the bone poses there."""
+    from musdisc.discretise.crossing import bone_transforms
+    from musdisc.multibody.routed_effect import RoutedSweep, reference_pose
+    from musdisc.multibody.routing import route_muscle
+
+    r = route_muscle(dataset, link, m, bones=bones, scheme=scheme, poses=probe)
+    info = {
+        "routing": "bone",
+        "surfaces": [
+            {
+                "name": s.name,
+                "body": s.body,
+                "kind": s.kind,
+                "centre_m": [float(v) for v in s.centre],
+                "radius_m": float(s.radius),
+                "region_vertices": int(s.region),
+            }
+            for s in r.surfaces
+        ],
+        "dropped_vias": list(r.dropped_vias),
+        "fits": r.iterations,
+        "probe_crossing_pct": float(r.crossing_pct),
+        "notes": list(r.notes),
+    }
+    if not r.surfaces:
+        info["notes"].append("no line crosses bone at any probe pose: the straight sweep is kept")
+        return {"routing": info}
+    qs = np.array([p.q for p in rom]) if rom is not None else reference_pose(link, m)[None]
+    out: dict = {"routing": info, "routed": RoutedSweep(link, m, r, qs)}
+    if rom is None and bones:
+        out["bone_poses"] = bone_transforms(link, m, bones, qs, notes)
+    return out
+
+
 def _get(d: dict, *keys: str) -> object:
     for k in keys:
         if not isinstance(d, dict) or k not in d:
@@ -153,14 +200,21 @@ def run_dataset(
     progress: bool = False,
     poses: str = "reference",
     about: str = "centroid",
+    routing: str | None = None,
 ) -> dict:
     """Runs the Chapter 3 study on ``dataset`` and writes the results into ``out_dir``.
 
     poses : "reference" (the dataset as digitised) or "rom" (the model's default pose and the
     extreme poses of the chapter's Table 2, one coordinate at a time; needs [kinematics]);
     about : "centroid" (moments about the attachment centroids, as Chapter 3) or "joint"
-    (about the centres of the joints the muscle spans, as Chapter 4; needs [kinematics]).
-    Returns the content of ``convergence.json``. Nothing is written unless every muscle succeeds;
+    (about the centres of the joints the muscle spans, as Chapter 4; needs [kinematics]);
+    routing : "straight" or "bone" (default: the manifest's ``[kinematics] routing``, else
+    straight): with "bone" every muscle's lines are routed over wrap surfaces fitted to the bone
+    meshes (:func:`musdisc.multibody.routing.route_muscle`) and the sweep, the minimum lines and
+    the crossing check use the routed paths in every pose
+    (:class:`musdisc.multibody.routed_effect.RoutedSweep`; muscles whose straight lines cross no
+    bone keep the straight sweep). Returns the content of ``convergence.json``. Nothing is
+    written unless every muscle succeeds;
     the run's files replace those of a previous run in ``out_dir`` all at once
     (:func:`musdisc.io.run_output.run_output`).
     """
@@ -172,15 +226,28 @@ def run_dataset(
         raise ParameterError(f"poses must be 'reference' or 'rom'; got {poses!r}")
     if about not in ("centroid", "joint"):
         raise ParameterError(f"about must be 'centroid' or 'joint'; got {about!r}")
-    if dataset.kinematics.get("routing", "straight") != "straight":
-        # the sweep's generalised forces come from straight lines; routed lines would change them
-        raise InputError(
-            f'{dataset.source}: [kinematics] routing = "bone": the convergence study does not route its '
-            'lines around bone yet (musdisc validate and musdisc build do); set routing = "straight" '
-            "for the convergence study"
-        )
+    from musdisc.multibody.routing import routing_of
+
+    if routing is None:
+        routing = routing_of(dataset)
+    if routing not in ("straight", "bone"):
+        raise ParameterError(f'routing must be "straight" or "bone"; got {routing!r}')
     link = None
-    if poses == "rom" or about == "joint":
+    if routing == "bone":
+        from musdisc.multibody.rom import link_dataset
+
+        if "model" not in dataset.kinematics:
+            raise InputError(
+                f'{dataset.source}: routing = "bone" needs [kinematics] model = "file.osim" (the wrap '
+                "surfaces are fitted over the model's range of motion); use routing = \"straight\""
+            )
+        if not dataset.meshes:
+            raise InputError(
+                f'{dataset.source}: routing = "bone" needs bone meshes ([[bodies]] meshes = [...]) to route '
+                'the lines around; use routing = "straight"'
+            )
+        link = link_dataset(dataset)
+    if link is None and (poses == "rom" or about == "joint"):
         from musdisc.multibody.rom import link_dataset
 
         link = link_dataset(dataset)
@@ -198,6 +265,12 @@ def run_dataset(
 
     bones = bone_meshes(dataset) if dataset.meshes else ()
     crossing_notes: list[str] = []
+    probe = None
+    if routing == "bone":
+        from musdisc.multibody.routing import probe_poses
+
+        assert link is not None
+        probe = probe_poses(link)
     entries, geometry = [], {}
     bar = tqdm(selected, desc="convergence", unit="muscle", disable=not progress, leave=False)
     for m in bar:
@@ -227,6 +300,9 @@ def run_dataset(
         if bones and rom is not None:
             assert link is not None
             kw["bone_poses"] = bone_transforms(link, m, bones, np.array([p.q for p in rom]), crossing_notes)
+        if probe is not None:
+            assert link is not None
+            kw.update(_routed(dataset, link, m, bones, scheme, probe, rom, crossing_notes))
         with named(m):  # a zero-length line names the muscle, its areas and their files
             entry, geo = analyse_muscle(
                 dataset, m, scheme=scheme, densities=dens, tolerance=tolerance,
@@ -259,6 +335,8 @@ def run_dataset(
             "about": about,
             "kinematic_model": link.km.source if link is not None else None,
             "kinematics_notes": list(link.notes) if link is not None else [],
+            "routing": routing,
+            "routing_definition": ROUTED_Y_DEFINITION if routing == "bone" else None,
             "crossing": {
                 "bones": [b.name for b in bones],
                 "end_margin_mm": 1e3 * END_MARGIN_M,
@@ -300,6 +378,7 @@ def run_dataset(
                     "crossing_large_pct": _get(p, "crossing", "large", "pct"),
                     "crossing_reduced_pct": _get(p, "crossing", "reduced", "pct"),
                     "touching_large_pct": _get(p, "crossing", "large", "touch_pct"),
+                    "routing": "bone" if e["routing"].get("surfaces") else "straight",
                 }
             )
             for s, q in p["schemes"].items():

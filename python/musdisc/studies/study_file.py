@@ -64,7 +64,9 @@ Every key (paths are relative to the study file; ``${VAR}`` and ``~`` expand)::
 Every check runs before any work (:func:`load_study`): files, the trials' coordinates against the
 model's, cycles inside the windows, patterns that match nothing, bundles of one merge on different
 bodies or with different paths, a muscle in two groups, manifest bodies the model lacks, landmarks
-missing for a fit, joints the model lacks, explicit line counts. Each error names the study file,
+missing for a fit, joints the model lacks, explicit line counts, a manifest whose ``[kinematics]``
+sets ``routing = "bone"`` (the study's convergence and Mod1-Mod5 models use the chapter's straight
+lines; lines routed around bone are not built into them). Each error names the study file,
 its table (``[[trial]] 2 ('ss3')``, ``[[group]] 1 ('glmax_l')``) and key.
 """
 
@@ -499,6 +501,17 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
     assert mp is not None
     g.manifest = mp
     ds = load_dataset(mp)
+    from musdisc.multibody.routing import routing_of
+
+    if routing_of(ds) == "bone":
+        raise InputError(
+            f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone", and the Chapter 4 study does '
+            "not route lines around bone: its optimal line counts would need the routed generalised "
+            "forces (musdisc convergence computes them) and its Mod1-Mod5 models the wrap surfaces "
+            "fitted per muscle on every line (musdisc build --routing bone writes them), which the "
+            'study does not do yet; set routing = "straight" in the manifest (or drop the key) to '
+            "run the study on the chapter's straight lines"
+        )
     names = [m.name for m in ds.muscles]
     g.members = _match(path, where, g.patterns, names, str(mp)) if g.patterns else tuple(names)
     g.name = str(gt.get("name", mp.stem))

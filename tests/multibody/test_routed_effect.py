@@ -1,0 +1,207 @@
+"""The generalised force of lines routed around bone (musdisc.multibody.routed_effect) and the
+convergence study over routed lines: straight lines through the model give the straight sweep's
+numbers; a routed line's moment about the hip centre is -dL/dq times its tension (finite
+differences of its routed length); the study routes a dataset with routing = "bone" and its
+crossing check sees the routed paths; the Chapter 4 study refuses routed manifests."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from musdisc.discretise.crossing import bone_meshes
+
+
+@pytest.fixture(scope="module")
+def lhdl(lhdl_manifest):
+    import musdisc
+    from musdisc.multibody.rom import link_dataset
+
+    ds = musdisc.load_dataset(lhdl_manifest)
+    return ds, link_dataset(ds), bone_meshes(ds)
+
+
+def _routed_manifest(tmp_path, lhdl_manifest):
+    p = tmp_path / "routed.toml"
+    text = lhdl_manifest.read_text()
+    assert 'frames = "body"' in text
+    p.write_text(text.replace('frames = "body"', 'frames = "body"\nrouting = "bone"'))
+    return p
+
+
+@pytest.mark.parametrize("name", ["iliacus", "gluteus_maximus"])
+def test_straight_lines_through_the_model_give_the_straight_sweep(lhdl, name):
+    """Without wrap surfaces, the routed sweep (paths from the kinematic model, Y from the segments
+    between bodies) is the Rust straight sweep: the same counts, ranks and converged densities, Y
+    to rounding, in every ROM pose, with moments about the hip centre judged."""
+    from musdisc.discretise.lines import build
+    from musdisc.multibody.routed_effect import RoutedSweep
+
+    ds, link, _ = lhdl
+    m = ds.muscle(name)
+    qs = np.array([p.q for p in link.poses()])
+    centres = link.joint_centres(m)
+    refs, sides = np.array([c.point for c in centres]), [c.side for c in centres]
+    kw: dict = dict(
+        refs=refs, ref_bodies=sides, densities=np.array([0.02, 0.05, 0.1, 0.2]), large_density=0.4
+    )
+    routed = RoutedSweep(link, m, None, qs).convergence(m.max_force_N, about_refs=True, **kw)
+    straight = build(m).convergence(m.max_force_N, poses=link.transforms(m, qs), about_refs=True, **kw)
+    assert len(routed) == len(straight) == len(qs)
+    for a, b in zip(routed, straight, strict=True):
+        for key in ("n_large", "n_reduced", "rank", "density_converged", "n_converged", "judged", "n"):
+            assert a[key] == b[key], key
+        scale = np.abs(b["y_large"]).max()
+        np.testing.assert_allclose(a["y"], b["y"], rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(a["y_large"], b["y_large"], rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(a["y_reduced"], b["y_reduced"], rtol=0, atol=1e-12 * scale)
+        for key, v in b["errors"].items():
+            assert a["errors"][key] == pytest.approx(v, rel=1e-9, abs=1e-12), key
+
+
+def _relative_twists(link, m, q: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Per coordinate c: the insertion body's angular velocity omega_c (3,) relative to the origin
+    body per unit qdot_c, and T(q) (central differences of T(q))."""
+    t0 = link.transforms(m, q[None])[0]
+    om = np.zeros((len(q), 3))
+    for c in range(len(q)):
+        qp, qm = q.copy(), q.copy()
+        qp[c] += h
+        qm[c] -= h
+        tp, tm = link.transforms(m, np.stack([qp, qm]))
+        w = (tp[:3, :3] - tm[:3, :3]) / (2 * h) @ t0[:3, :3].T
+        om[c] = [w[2, 1], w[0, 2], w[1, 0]]
+    return om, t0
+
+
+def test_a_routed_lines_hip_moment_is_minus_dl_dq(lhdl):
+    """Gluteus medius over its trochanter sphere and iliacus over its hip-centred and femoral
+    spheres, in the ROM poses and random hip poses: for every line with unit tension that wraps at
+    most one surface (a geodesic), its load on the femur about the hip centre dotted with the
+    femur's rotation per unit coordinate equals -dL/dq by central differences of the routed length,
+    and OpenSim's moment arm as musdisc computes it; the loads on the two bones balance (the hip
+    centre does not move with the coordinates). Lines over two surfaces in a row are no shortest
+    path (OpenSim's wrapping over several objects), so there neither equality holds; both kinds
+    occur here."""
+    from musdisc.multibody.routed_effect import RoutedSweep, body_loads
+    from musdisc.multibody.routing import line_specs, route_muscle, routed_model
+
+    ds, link, bones = lhdl
+    rng = np.random.default_rng(7)
+    hip = [link.km.coordinate_index(c) for c in ("hip_flexion_r", "hip_adduction_r", "hip_rotation_r")]
+    n, wraps_seen, checked = 16, set(), 0
+    for name in ("gluteus_medius", "iliacus"):
+        m = ds.muscle(name)
+        r = route_muscle(ds, link, m, bones=bones)
+        assert r.surfaces
+        qs = np.tile(link.km.default_pose, (5, 1))
+        qs[:, hip] = rng.uniform(-0.6, 0.6, (5, 3))
+        qs = np.vstack([[p.q for p in link.poses()], qs])  # the ROM poses and random ones
+        sweep = RoutedSweep(link, m, r, qs)
+        paths = sweep.paths(n, "equal-area")
+        specs, _ = line_specs(link, m, r, n)
+        km = routed_model(link, specs)
+        (centre,) = link.joint_centres(m)
+        assert centre.side == "insertion"
+        for p, q in enumerate(qs):
+            om, t = _relative_twists(link, m, q)
+            c = t[:3, :3] @ centre.point + t[:3, 3]  # the hip centre in the pose
+            loads = body_loads(paths, p, c)
+            np.testing.assert_allclose(loads[:, 0], -loads[:, 2], atol=1e-12)
+            np.testing.assert_allclose(loads[:, 1], -loads[:, 3], atol=1e-12)
+            moment = loads[:, 3] @ om[hip].T  # (n, 3): the generalised force of each hip coordinate
+            h = 1e-7
+            fd = np.zeros((n, 3))
+            for j, k in enumerate(hip):
+                qp, qm = q.copy(), q.copy()
+                qp[k] += h
+                qm[k] -= h
+                fd[:, j] = -(km.lengths_and_moment_arms(qp)[0][0] - km.lengths_and_moment_arms(qm)[0][0]) / (
+                    2 * h
+                )
+            arms = km.lengths_and_moment_arms(q)[1][0][:, hip]
+            # the number of surfaces each line wraps: two tangent points each
+            wraps = np.array([(len(paths.line(p, k)[0]) - len(specs[0][1])) // 2 for k in range(n)])
+            wraps_seen.update(wraps.tolist())
+            one = wraps <= 1
+            np.testing.assert_allclose(moment[one], fd[one], atol=2e-6)
+            np.testing.assert_allclose(moment[one], arms[one], atol=1e-8)
+            checked += int((wraps[one] == 1).sum())
+    assert checked > 10 and 2 in wraps_seen
+
+
+def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifest, lhdl):
+    """musdisc convergence on the LHDL hip with routing = "bone": the iliacus lines are routed over
+    fitted spheres, the sweep and the crossing check use the routed paths (their share of the
+    force through bone falls below the straight lines' in the ROM poses), the routing is recorded
+    in convergence.json and muscles.csv; with routing = "straight" the straight results."""
+    from musdisc.cli import main
+
+    p = _routed_manifest(tmp_path, lhdl_manifest)
+    common = [
+        "--muscle",
+        "iliacus",
+        "--poses",
+        "rom",
+        "--about",
+        "joint",
+        "--densities",
+        "0.05,0.1,0.2",
+        "--no-progress",
+    ]
+    assert main(["convergence", str(p), "--out", str(tmp_path / "bone"), *common]) == 0
+    assert (
+        main(["convergence", str(p), "--out", str(tmp_path / "straight"), "--routing", "straight", *common])
+        == 0
+    )
+    bone = json.loads((tmp_path / "bone" / "convergence.json").read_text())
+    straight = json.loads((tmp_path / "straight" / "convergence.json").read_text())
+    assert bone["settings"]["routing"] == "bone" and straight["settings"]["routing"] == "straight"
+    (mb,), (ms,) = bone["muscles"], straight["muscles"]
+    assert mb["routing"]["surfaces"] and all(s["kind"] == "sphere" for s in mb["routing"]["surfaces"])
+    cross_b = [q["crossing"]["large"]["pct"] for q in mb["poses"]]
+    cross_s = [q["crossing"]["large"]["pct"] for q in ms["poses"]]
+    assert max(cross_s) == pytest.approx(100.0) and max(cross_b) < 50.0
+    # the routed lines' moments about the hip centre differ from the straight ones'
+    yb = np.array(mb["poses"][0]["large"]["moments_about"]["hip_r"]["insertion_bone_Nm"])
+    ys = np.array(ms["poses"][0]["large"]["moments_about"]["hip_r"]["insertion_bone_Nm"])
+    assert np.linalg.norm(yb - ys) > 0.01 * np.linalg.norm(ys)
+    rows = (tmp_path / "bone" / "muscles.csv").read_text().splitlines()
+    assert rows[0].split(",")[-1] == "routing" and all(r.endswith(",bone") for r in rows[1:])
+
+
+def test_a_routed_dataset_without_bone_meshes_is_refused(tmp_path, lhdl_manifest, capsys):
+    from musdisc.cli import main
+
+    text = _routed_manifest(tmp_path, lhdl_manifest).read_text()
+    start, end = text.index("[[bodies]]"), text.index("[reference_points]")
+    p = tmp_path / "nomesh.toml"
+    p.write_text(text[:start] + text[end:])
+    out = tmp_path / "o"
+    assert main(["convergence", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "needs bone meshes" in err and 'routing = "straight"' in err and not out.exists()
+
+
+def test_the_chapter4_study_refuses_a_routed_manifest(tmp_path, capsys):
+    from pathlib import Path
+
+    from musdisc.cli import main
+    from musdisc.io import shared_data_dir
+
+    if not (shared_data_dir() / "tlem2").is_dir() or not (shared_data_dir() / "gait2392").is_dir():
+        pytest.skip("tlem2 or gait2392 data not found (set MUSDISC_SHARED_DATA)")
+    examples = Path(__file__).resolve().parents[2] / "examples"
+    leg = (examples / "tlem2_leg.toml").read_text()
+    assert 'build = "tlem2"' in leg
+    (tmp_path / "leg.toml").write_text(leg.replace('build = "tlem2"', 'build = "tlem2"\nrouting = "bone"'))
+    study = (examples / "tlem2_walking.toml").read_text()
+    assert 'manifest = "tlem2_leg.toml"' in study
+    p = tmp_path / "s.toml"
+    p.write_text(study.replace('manifest = "tlem2_leg.toml"', f'manifest = "{tmp_path / "leg.toml"}"'))
+    out = tmp_path / "o"
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert 'routing = "bone"' in err and "[[group]] 1" in err and not out.exists(), err
