@@ -130,7 +130,11 @@ Sub-area tables (``[[muscles.origin]]``, ``[[muscles.insertion]]``, ``[[muscles.
     links the dataset's bodies to a kinematic model (see :mod:`musdisc.multibody.rom`);
     ``routing = "straight"`` (default: lines between the attachments through the via areas) or
     ``"bone"`` (the lines wrap over surfaces fitted to the bone meshes where they would pass
-    through bone: :mod:`musdisc.multibody.routing`; needs bone meshes).
+    through bone: :mod:`musdisc.multibody.routing`; needs bone meshes and ``model``), used by
+    ``musdisc convergence``, ``validate`` and ``build`` (``--routing`` overrides it); a Chapter 4
+    study refuses a manifest with ``"bone"``. The default is ``"straight"`` for every dataset,
+    with bone meshes or without (issue 15 asks for ``"bone"`` wherever meshes exist; kept
+    straight while the routing misses its targets, see the README).
 
 Checks
 ======
