@@ -147,3 +147,45 @@ def test_the_reduced_hip_moment_error_follows_its_definition(validation):
     assert psoas.e_r_hip_moment_pct is not None and psoas.e_r_hip_moment_pct.max() < 1e-9
     gmax = by[("gluteus_maximus", "hip_flexion_r")].e_r_hip_moment_pct
     assert gmax is not None and gmax.max() > 1e-3
+
+
+def test_each_row_says_which_targets_it_meets_and_why_not():
+    """targets_of on made-up curves: a curve inside the band within the RMSE target meets those
+    two; one 10 mm above the fibres misses both, the reasons giving the sign and the size; lines
+    through a point-like via are named; straight lines through bone are told to route."""
+    from musdisc.studies.validation import TARGET_RMSE_MM, Validation, targets_of
+
+    a = np.linspace(-0.5, 0.5, 13)
+    z = np.zeros_like(a)
+    cross = np.full_like(a, math.nan)
+    cross[::6] = [0.0, 40.0, 0.0]
+    band = (z, z - 0.004, z + 0.004)
+    good = MotionResult("good", "hip_flexion_r", a, *band, z + 0.001, z, None, z.copy(), 9, 4)
+    bad = MotionResult("bad", "hip_flexion_r", a, *band, z + 0.010, z, z + 0.002, cross, 9, 4)
+    v = Validation("d", "straight", [good, bad], [], "f", funnels={"bad": [("via", "brim")]})
+    met, why = targets_of(v, good)
+    assert met == {"rmse": True, "in_band": True, "no_crossing": True} and why == []
+    met, why = targets_of(v, bad)
+    assert met == {"rmse": False, "in_band": False, "no_crossing": False}
+    text = " ".join(why)
+    assert f"RMSE 10.0 mm > {TARGET_RMSE_MM:g} mm" in text and "larger than the fibres' mean at 100%" in text
+    assert "bundles are at 2.0 mm (within the target" in text
+    assert "band at 0%" in text and "6.0 mm outside" in text
+    assert "point-like via 'brim'" in text and "40% of the force" in text and "--routing bone" in text
+
+
+def test_the_report_gives_the_reasons_muscle_by_muscle(validation, tmp_path):
+    from musdisc.report.validation import write_validation_report
+    from musdisc.studies.validation import to_json
+
+    doc = to_json(validation)
+    for s in doc["scores"]:
+        assert set(s["targets_met"]) == {"rmse", "in_band", "no_crossing"}
+        assert s["targets_met"]["rmse"] == (s["rmse_large_mm"] <= 8.0)
+        assert bool(s["why_not"]) == (not all(s["targets_met"].values()))
+    psoas = next(s for s in doc["scores"] if s["muscle"] == "psoas_major")
+    if not (psoas["targets_met"]["rmse"] and psoas["targets_met"]["in_band"]):
+        assert any("point-like via 'pelvic_brim'" in w for w in psoas["why_not"])
+    assert any("--routing bone" in w for w in psoas["why_not"])  # straight lines through bone
+    html = write_validation_report(validation, tmp_path).read_text()
+    assert "Why not, muscle by muscle" in html and "<b>psoas_major, hip_flexion_r</b> (missed:" in html

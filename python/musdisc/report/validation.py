@@ -70,15 +70,20 @@ def write_validation_report(v: Validation, out_dir: Path) -> Path:
     (out_dir / "figures").mkdir(exist_ok=True)
     _figure(v, out_dir / "figures" / "moment_arms.png")
     doc = to_json(v)
-    rows, missed = [], []
+    rows, missed, reasons = [], [], []
+    labels = {"rmse": "RMSE", "in_band": "band", "no_crossing": "no bone"}
     for s in doc["scores"]:
-        ok = (
-            s["rmse_large_mm"] <= TARGET_RMSE_MM
-            and s["in_band_large"] >= TARGET_IN_BAND
-            and (s["crossing_large_max_pct"] or 0.0) == 0.0
-        )
+        met = s["targets_met"]
+        ok = all(met.values())
         if not ok:
             missed.append(f"{s['muscle']} ({s['coordinate']})")
+            reasons.append(
+                (
+                    f"{s['muscle']}, {s['coordinate']}",
+                    ", ".join(labels[k] for k, v in met.items() if not v),
+                    s["why_not"],
+                )
+            )
         rows.append(
             [
                 s["muscle"],
@@ -91,7 +96,7 @@ def write_validation_report(v: Validation, out_dir: Path) -> Path:
                 _f(None if s["in_band_bundles"] is None else 100 * s["in_band_bundles"], ".0f") + "%",
                 _f(s["crossing_large_max_pct"], ".0f"),
                 _f(s["e_r_hip_moment_max_pct"], ".1f"),
-                "yes" if ok else "no",
+                "all" if ok else ", ".join(labels[k] for k, v in met.items() if v) or "none",
             ]
         )
     page = render_page(
@@ -106,6 +111,7 @@ def write_validation_report(v: Validation, out_dir: Path) -> Path:
         head=SCORE_HEAD,
         rows=rows,
         missed=missed,
+        reasons=reasons,
         target_rmse=TARGET_RMSE_MM,
         target_band=100 * TARGET_IN_BAND,
         literature=sorted({c.label for c in v.literature}),

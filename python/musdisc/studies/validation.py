@@ -28,7 +28,9 @@ angles:
 
 Scores per muscle and motion: the RMSE of the force-weighted curve against the fibres' mean, and
 the share of the angles at which it lies inside the fibres' 5-95% band; and the share of the
-force on lines through bone (:mod:`musdisc.discretise.crossing`) at each angle.
+force on lines through bone (:mod:`musdisc.discretise.crossing`) at each angle. Each row says
+which of issue 15's targets it meets (``targets_met``) and, for each one missed, why as far as
+the data show (``why_not``, :func:`targets_of`).
 """
 
 from __future__ import annotations
@@ -136,6 +138,8 @@ class Validation:
     notes: list[str] = field(default_factory=list)
     #: muscle -> its wrap surfaces (routing "bone"; musdisc.multibody.routing.MuscleRouting)
     routings: dict = field(default_factory=dict)
+    #: muscle -> the point-like areas every line of it passes through: (side, area name) each
+    funnels: dict = field(default_factory=dict)
 
 
 def _mat(path: Path, key: str):
@@ -280,9 +284,10 @@ def run_validation(
         routings = route_dataset(dataset, link, scheme=scheme, muscles=[m.name for m, _ in pairs])
         for r in routings.values():
             notes += [f"{r.muscle}: {n}" for n in r.notes]
-    specs, counts, info = [], {}, {}
+    specs, counts, info, funnels = [], {}, {}, {}
     for m, _ in pairs:
         core = build(m)
+        funnels[m.name] = funnel_points(m, core)
         with named(m):
             res = core.convergence(m.max_force_N, scheme=scheme)[0]
         for what, n in (("large", int(res["n_large"])), ("reduced", int(res["n_reduced"]))):
@@ -354,7 +359,89 @@ def run_validation(
     ]
     v = Validation(dataset.name, routing, results, lit, str(fibres_dir), notes)
     v.routings = routings
+    v.funnels = funnels
     return v
+
+
+def funnel_points(m: Muscle, core) -> list[tuple[str, str]]:
+    """The point-like areas every line of ``m`` passes through: each via area fitted as a point,
+    and the origin or insertion when it is a single point-like sub-area."""
+    areas = {"origin": m.origins, "insertion": m.insertions, "via": m.vias}
+    out = []
+    for f in core.fits:
+        side = f["side"]
+        if f["shape"] == "point" and (side == "via" or len(areas[side]) == 1):
+            out.append((side, areas[side][f["index"]].name))
+    return out
+
+
+def targets_of(v: Validation, r: MotionResult) -> tuple[dict[str, bool], list[str]]:
+    """Whether the large representation of one muscle over one motion meets each target of issue
+    15 (``rmse``: RMSE against the fibres' mean <= TARGET_RMSE_MM; ``in_band``: inside the fibres'
+    5-95% band at >= TARGET_IN_BAND of the angles; ``no_crossing``: no force on lines through bone
+    at the checked angles), and for each target missed the reasons the data show: the error's sign
+    and where it is largest, the bundles' error for comparison, lines through bone, lines all
+    through one point, the routing's own notes."""
+    rmse, band = r.rmse_mm("large"), r.in_band("large")
+    cross = None if np.isnan(r.crossing_large_pct).all() else float(np.nanmax(r.crossing_large_pct))
+    met = {
+        "rmse": rmse is not None and rmse <= TARGET_RMSE_MM,
+        "in_band": band is not None and band >= TARGET_IN_BAND,
+        "no_crossing": cross is not None and cross == 0.0,
+    }
+    why: list[str] = []
+    err = 1e3 * (r.large_m - r.fibre_mean_m)
+    k = int(np.argmax(np.abs(err)))
+    at = f"{math.degrees(float(r.angles_rad[k])):.0f} deg"
+    funnel = v.funnels.get(r.muscle, [])
+    if not met["rmse"]:
+        above = float(np.mean(err > 0))
+        side = "larger" if above >= 0.5 else "smaller"
+        why.append(
+            f"RMSE {rmse:.1f} mm > {TARGET_RMSE_MM:g} mm: the lines' moment arm is {side} than the "
+            f"fibres' mean at {100 * max(above, 1 - above):.0f}% of the angles (mean error "
+            f"{float(err.mean()):+.1f} mm, largest {float(err[k]):+.1f} mm at {at})"
+        )
+        b = r.rmse_mm("bundles")
+        if b is not None:
+            why.append(
+                f"the model's hand-made bundles are at {b:.1f} mm"
+                + (" (within the target: the path, not the fibre model, is off)" if b <= TARGET_RMSE_MM else
+                   " (off too: the fibre model's path differs from both)")
+            )
+    if not met["in_band"] and band is not None:
+        width = 1e3 * float(np.mean(r.fibre_p95_m - r.fibre_p5_m))
+        out = np.maximum(r.fibre_p5_m - r.large_m, r.large_m - r.fibre_p95_m)
+        why.append(
+            f"inside the fibres' 5-95% band at {100 * band:.0f}% of the angles (< "
+            f"{100 * TARGET_IN_BAND:.0f}%; the band is {width:.1f} mm wide on average, the curve up to "
+            f"{1e3 * float(out.max()):.1f} mm outside it)"
+        )
+    if funnel and not (met["rmse"] and met["in_band"]):
+        names = ", ".join(f"the point-like {s} {n!r}" for s, n in funnel)
+        why.append(
+            f"every line passes through {names}, so the lines share that point's moment arm and have "
+            "none of the fibres' spread there"
+        )
+    if not met["no_crossing"]:
+        if cross is None:
+            why.append("no bone meshes checked: the crossing target cannot be judged")
+        else:
+            kc = int(np.nanargmax(r.crossing_large_pct))
+            why.append(
+                f"up to {cross:.0f}% of the force on lines through bone (at "
+                f"{math.degrees(float(r.angles_rad[kc])):.0f} deg)"
+                + (
+                    "; the lines are straight: route them with --routing bone"
+                    if v.routing == "straight"
+                    else ""
+                )
+            )
+            rt = v.routings.get(r.muscle)
+            if rt is not None:
+                surf = ", ".join(f"{1e3 * s.radius:.0f} mm {s.kind} on {s.body}" for s in rt.surfaces)
+                why.append(f"routed over {surf or 'no surface'}" + "".join(f"; {n}" for n in rt.notes))
+    return met, why
 
 
 def to_json(v: Validation) -> dict:
@@ -384,6 +471,9 @@ def to_json(v: Validation) -> dict:
                 else float(np.nanmean(r.crossing_large_pct)),
             }
         )
+        met, why = targets_of(v, r)
+        rows[-1]["targets_met"] = met
+        rows[-1]["why_not"] = why
     return {
         "dataset": v.dataset,
         "routing": v.routing,
