@@ -205,3 +205,79 @@ def test_the_chapter4_study_refuses_a_routed_manifest(tmp_path, capsys):
     assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert 'routing = "bone"' in err and "[[group]] 1" in err and not out.exists(), err
+
+
+def _sphere_mesh(centre: np.ndarray, radius: float, n: int = 600):
+    """A closed triangulated sphere (Fibonacci points, their convex hull)."""
+    from scipy.spatial import ConvexHull
+
+    k = np.arange(n) + 0.5
+    phi, theta = np.arccos(1 - 2 * k / n), np.pi * (1 + 5**0.5) * k
+    u = np.column_stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)])
+    v = centre + radius * u
+    return v, ConvexHull(v).simplices.astype(np.int64)
+
+
+def test_routed_lines_cross_no_bone_where_a_sphere_fits_it(lhdl):
+    """The no-crossing property: a made-up muscle whose straight lines run through a round bone
+    (a 25 mm sphere mesh on the femur at the hip centre, the LHDL model moving it) gets a wrap
+    sphere about the joint enclosing the bone, and then no line crosses the bone at any probe pose
+    of the range of motion (the routed paths with their arcs sampled), for the large and the
+    reduced representations of the routed convergence study, while straight lines do."""
+    import dataclasses
+
+    from musdisc.discretise.convergence import analyse_muscle
+    from musdisc.discretise.crossing import bone_transforms, crossings
+    from musdisc.model import Area, Mesh
+    from musdisc.multibody.routed_effect import RoutedSweep
+    from musdisc.multibody.routing import probe_poses, route_muscle
+
+    ds, link, _ = lhdl
+    base = ds.muscle("gluteus_medius")
+    (hip,) = link.joint_centres(base)
+    c = np.asarray(hip.point)
+    g = np.stack(np.meshgrid(np.linspace(-0.006, 0.006, 4), np.linspace(-0.006, 0.006, 4)), -1).reshape(-1, 2)
+
+    def patch(dy: float) -> np.ndarray:
+        return c + np.column_stack([g[:, 0], np.full(len(g), dy), g[:, 1]])
+
+    m = dataclasses.replace(
+        base,
+        name="made_up",
+        origins=(Area("o", patch(0.08), "pelvis"),),
+        insertions=(Area("i", patch(-0.08), "femur"),),
+        vias=(),
+        bundles=None,
+    )
+    v, f = _sphere_mesh(c, 0.025)
+    d = dataclasses.replace(ds, muscles=(m,), meshes=(Mesh("head", v, f, "femur"),))
+    bones = bone_meshes(d)
+    r = route_muscle(d, link, m, bones=bones)
+    assert [s.kind for s in r.surfaces] == ["sphere"] and r.crossing_pct == 0.0, r.notes
+    assert r.surfaces[0].radius > 0.025
+    qs = probe_poses(link)
+    xs = bone_transforms(link, m, bones, qs)
+    sweep = RoutedSweep(link, m, r, qs)
+    straight = RoutedSweep(link, m, None, qs)
+    n = 16
+    through = 0.0
+    for p in range(len(qs)):
+        x = [b[p] for b in xs]  # type: ignore[index]
+        shares = np.ones(n)
+        assert crossings(sweep.sampled_lines(n, "equal-area", p), bones, x, shares).share_pct == 0.0
+        through = max(
+            through, crossings(straight.sampled_lines(n, "equal-area", p), bones, x, shares).share_pct
+        )
+    assert through == pytest.approx(100.0)
+    entry, _ = analyse_muscle(
+        d,
+        m,
+        densities=np.array([0.1, 0.2]),
+        poses=sweep.poses,
+        bones=bones,
+        bone_poses=xs,
+        routed=sweep,
+        pose_names=[f"q{k}" for k in range(len(qs))],
+    )
+    for pose in entry["poses"]:
+        assert pose["crossing"]["large"]["pct"] == 0.0 and pose["crossing"]["reduced"]["pct"] == 0.0
