@@ -168,6 +168,15 @@ def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifes
     yb = np.array(mb["poses"][0]["large"]["moments_about"]["hip_r"]["insertion_bone_Nm"])
     ys = np.array(ms["poses"][0]["large"]["moments_about"]["hip_r"]["insertion_bone_Nm"])
     assert np.linalg.norm(yb - ys) > 0.01 * np.linalg.norm(ys)
+    # the drawn lines are the routed paths as digitised, wrap arcs sampled
+    with (
+        np.load(tmp_path / "bone" / "geometry.npz") as gb,
+        np.load(tmp_path / "straight" / "geometry.npz") as gs,
+    ):
+        lb, ls = gb["muscle/iliacus/lines_large"], gs["muscle/iliacus/lines_large"]
+    assert ls.shape[1] == 3 and lb.shape[1] > 3 and lb.shape[0] == ls.shape[0]
+    np.testing.assert_allclose(lb[:, 0], ls[:, 0], atol=1e-5)  # the origins (within the 1 um pose)
+    assert main(["report", str(tmp_path / "bone")]) == 0
     rows = (tmp_path / "bone" / "muscles.csv").read_text().splitlines()
     assert rows[0].split(",")[-1] == "routing" and all(r.endswith(",bone") for r in rows[1:])
 

@@ -273,6 +273,11 @@ def analyse_muscle(
         f"muscle/{muscle.name}/lines_large": core.lines(ref0["n_large"], scheme),
         f"muscle/{muscle.name}/lines_reduced": core.lines(ref0["n_reduced"], scheme),
     }
+    if routed is not None:  # the routed paths as digitised, where that is a pose of the model
+        for what in ("large", "reduced"):
+            drawn = routed.drawn_lines(ref0[f"n_{what}"], scheme)
+            if drawn is not None:
+                geo[f"muscle/{muscle.name}/lines_{what}"] = drawn
     areas = {"origin": muscle.origins, "insertion": muscle.insertions, "via": muscle.vias}
     for f in core.fits:
         side, k = f["side"], f["index"]

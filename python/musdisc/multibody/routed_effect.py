@@ -199,6 +199,8 @@ class RoutedSweep:
     muscle: Muscle
     routing: Any
     qs: np.ndarray
+    #: the model pose of the dataset as digitised (:func:`reference_pose`), for :meth:`drawn_lines`
+    q_reference: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
@@ -283,6 +285,16 @@ class RoutedSweep:
             s = sample_wrap_arcs(g, bodies, self._x[p], surfaces, index)
             out.append(s @ to_d[:3, :3].T + to_d[:3, 3])
         return padded(out)
+
+    def drawn_lines(self, n: int, scheme: str) -> np.ndarray | None:
+        """The n routed lines, arcs sampled, at the pose of the dataset as digitised (padded
+        (n, L, 3)), for drawing beside the attachments; None without ``q_reference``."""
+        if self.q_reference is None:
+            return None
+        key = ("drawn", None)
+        if key not in self._cache:
+            self._cache[key] = RoutedSweep(self.link, self.muscle, self.routing, self.q_reference[None])
+        return self._cache[key].sampled_lines(n, scheme, 0)
 
     # -- the sweep -------------------------------------------------------------------------
     def convergence(

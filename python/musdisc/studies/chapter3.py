@@ -173,8 +173,17 @@ def _routed(dataset: Dataset, link, m, bones, scheme: str, probe, rom, notes: li
     if not r.surfaces:
         info["notes"].append("no line crosses bone at any probe pose: the straight sweep is kept")
         return {"routing": info}
-    qs = np.array([p.q for p in rom]) if rom is not None else reference_pose(link, m)[None]
-    out: dict = {"routing": info, "routed": RoutedSweep(link, m, r, qs)}
+    from musdisc.errors import InputError
+
+    try:
+        q_ref = reference_pose(link, m)
+    except InputError:
+        if rom is None:
+            raise
+        q_ref = None  # the report draws the straight lines as digitised
+        info["notes"].append("the dataset as digitised is no pose of the model: its straight lines are drawn")
+    qs = np.array([p.q for p in rom]) if rom is not None else np.asarray(q_ref)[None]
+    out: dict = {"routing": info, "routed": RoutedSweep(link, m, r, qs, q_reference=q_ref)}
     if rom is None and bones:
         out["bone_poses"] = bone_transforms(link, m, bones, qs, notes)
     return out
