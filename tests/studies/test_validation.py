@@ -169,7 +169,7 @@ def test_each_row_says_which_targets_it_meets_and_why_not():
     assert met == {"rmse": False, "in_band": False, "no_crossing": False}
     text = " ".join(why)
     assert f"RMSE 10.0 mm > {TARGET_RMSE_MM:g} mm" in text and "larger than the fibres' mean at 100%" in text
-    assert "bundles are at 2.0 mm (within the target" in text
+    assert "own bundles are at 2.0 mm (within the target" in text
     assert "band at 0%" in text and "6.0 mm outside" in text
     assert "point-like via 'brim'" in text and "40% of the force" in text and "--routing bone" in text
 

@@ -405,9 +405,12 @@ def targets_of(v: Validation, r: MotionResult) -> tuple[dict[str, bool], list[st
         b = r.rmse_mm("bundles")
         if b is not None:
             why.append(
-                f"the model's hand-made bundles are at {b:.1f} mm"
-                + (" (within the target: the path, not the fibre model, is off)" if b <= TARGET_RMSE_MM else
-                   " (off too: the fibre model's path differs from both)")
+                f"the model's own bundles are at {b:.1f} mm"
+                + (
+                    " (within the target: paths in this model can meet it)"
+                    if b <= TARGET_RMSE_MM
+                    else " (off too: the fibre model differs from the model's own paths as well)"
+                )
             )
     if not met["in_band"] and band is not None:
         width = 1e3 * float(np.mean(r.fibre_p95_m - r.fibre_p5_m))
@@ -418,10 +421,10 @@ def targets_of(v: Validation, r: MotionResult) -> tuple[dict[str, bool], list[st
             f"{1e3 * float(out.max()):.1f} mm outside it)"
         )
     if funnel and not (met["rmse"] and met["in_band"]):
-        names = ", ".join(f"the point-like {s} {n!r}" for s, n in funnel)
+        names = " and ".join(f"the point-like {s} {n!r}" for s, n in funnel)
         why.append(
-            f"every line passes through {names}, so the lines share that point's moment arm and have "
-            "none of the fibres' spread there"
+            f"every line passes through {names}, so there the lines share one path and have none of "
+            "the fibres' spread"
         )
     if not met["no_crossing"]:
         if cross is None:
