@@ -8,7 +8,8 @@ For every dataset muscle with a fibre model and every hip motion of the fibre fi
 coordinate moving, the others at zero, as the fibre model's motions), over the fibre model's
 angles:
 
-* **ours**: the large (1 line/mm) and the reduced (rank(A)) representations, written into the
+* **ours**: the large (1 line/mm) and the reduced (rank(A); of the routed paths with routing
+  "bone", :mod:`musdisc.multibody.routed_effect`) representations, written into the
   dataset's ``[kinematics]`` OpenSim model as one muscle per line (the ``musdisc build``
   writer), their moment arms computed as OpenSim computes them (the Rust kinematics:
   r = -dL/dq through the analytic path Jacobian); the muscle's curve is the force-weighted mean
@@ -288,8 +289,13 @@ def run_validation(
     for m, _ in pairs:
         core = build(m)
         funnels[m.name] = funnel_points(m, core)
+        rt = routings.get(m.name)
         with named(m):
-            res = core.convergence(m.max_force_N, scheme=scheme)[0]
+            if rt is not None and rt.surfaces:
+                # the routed lines' own large and reduced counts (rank(A) of the routed paths)
+                res = _routed_counts(link, m, rt, scheme, notes)
+            else:
+                res = core.convergence(m.max_force_N, scheme=scheme)[0]
         for what, n in (("large", int(res["n_large"])), ("reduced", int(res["n_reduced"]))):
             with named(m):
                 sp, shares = line_specs(link, m, routings.get(m.name), n, scheme, prefix=f"{m.name}__{what}")
@@ -361,6 +367,22 @@ def run_validation(
     v.routings = routings
     v.funnels = funnels
     return v
+
+
+def _routed_counts(link, m: Muscle, routing, scheme: str, notes: list[str]) -> dict:
+    """The routed sweep of ``m`` (:class:`musdisc.multibody.routed_effect.RoutedSweep`) at the model
+    pose of the dataset as digitised (else the model's default pose, noted): its n_large and
+    n_reduced."""
+    from musdisc.multibody.routed_effect import RoutedSweep, reference_pose
+
+    try:
+        q = reference_pose(link, m)
+    except InputError:
+        q = np.asarray(link.km.default_pose, float)
+        notes.append(
+            f"{m.name}: the dataset as digitised is no model pose; its routed counts are the default pose's"
+        )
+    return RoutedSweep(link, m, routing, q[None]).convergence(m.max_force_N, scheme=scheme)[0]
 
 
 def funnel_points(m: Muscle, core) -> list[tuple[str, str]]:
