@@ -189,3 +189,20 @@ def test_the_report_gives_the_reasons_muscle_by_muscle(validation, tmp_path):
     assert any("--routing bone" in w for w in psoas["why_not"])  # straight lines through bone
     html = write_validation_report(validation, tmp_path).read_text()
     assert "Why not, muscle by muscle" in html and "<b>psoas_major, hip_flexion_r</b> (missed:" in html
+
+
+def test_routed_validation_takes_the_routed_reduced_count(lhdl_manifest, fibre_dir):
+    """With routing = "bone", the reduced representation is rank(A) of the routed lines (the
+    routed sweep at the pose as digitised), which for gluteus maximus is not the straight count."""
+    import musdisc
+    from musdisc.discretise.lines import build
+    from musdisc.multibody.rom import link_dataset
+    from musdisc.multibody.routed_effect import RoutedSweep, reference_pose
+
+    ds = musdisc.load_dataset(lhdl_manifest)
+    v = run_validation(ds, fibre_dir, muscles=["gluteus_maximus"], routing="bone")
+    m, link = ds.muscle("gluteus_maximus"), link_dataset(ds)
+    r = v.routings["gluteus_maximus"]
+    routed = RoutedSweep(link, m, r, reference_pose(link, m)[None]).convergence(m.max_force_N)[0]
+    straight = build(m).convergence(m.max_force_N)[0]
+    assert {x.n_reduced for x in v.results} == {routed["n_reduced"]} != {straight["n_reduced"]}
