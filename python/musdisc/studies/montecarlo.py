@@ -128,7 +128,6 @@ is recorded with its error and excluded from the statistics (counted).
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import csv
 import hashlib
@@ -139,6 +138,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from collections import Counter
@@ -1324,9 +1324,11 @@ def _evaluate_osim(ctx: OsimContext, x: Sequence[float]) -> SampleResult:
     for col, v in zip(ctx.columns, x, strict=True):
         idx = ctx.input_muscles[col.input]
         f0[idx] = ctx.base_F0_N[idx] * float(v)
-    # the model is built once per process; the sample's F0 go to static optimisation as each
-    # muscle's force at activation 1 (the same numbers as a model re-built with those F0: only
-    # static optimisation reads F0, as this strength)
+    # the model is built once per process (building it cost about a quarter of a sample: the
+    # model's JSON); the sample's F0 go to static optimisation as each muscle's force at
+    # activation 1, exactly (only static optimisation reads F0, as this strength; a re-built
+    # model's F0 passed through JSON, which moved some by an ulp: solved frames then agreed to
+    # 5e-14 BW, frames left unsolved, excluded from the statistics, ended elsewhere)
     km = _kinematic_model(ctx)
     nm = len(ctx.model["muscles"])
     out = SampleResult([], [], [], {}, 0.0, nm)
@@ -2025,67 +2027,118 @@ def _batches(n: int, size: int) -> list[list[int]]:
 _WORKER_PRELOAD = ["musdisc.studies.montecarlo", "musdisc.multibody.dynamics", "musdisc.multibody.kinematics"]
 
 
+# a local cluster's housekeeping, made cheaper (measured idle on this 2-core machine: 0.12 s of CPU
+# a second for the scheduler and 2 workers with distributed's defaults, 0.03 s with these): no
+# statistical profiler in the workers (it feeds the dashboard, which is off), the event loops'
+# tick and the system monitor (CPU and memory figures) less often
+_QUIET_CLUSTER: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
 def _worker_threads(n_workers: int) -> int:
     """The Rust core's threads (rayon) in each of a local cluster's ``n_workers`` processes: the
     cores shared out, so that workers x threads = cores (not cores x cores threads)."""
     return max(1, (os.cpu_count() or 1) // max(1, n_workers))
 
 
-@contextlib.contextmanager
-def _dask_client(scheduler: str | None, workers: int | None):
-    """Yields ``connect()``, which returns the Dask client. A local cluster's worker processes are
-    started at once, in the background (spawned, importing musdisc), and ``connect()`` comes back
-    as soon as the client is connected, so the driver can prepare the study meanwhile; with
-    ``scheduler`` the client connects on ``connect()``."""
-    import logging
+class _Dask:
+    """The Dask client of a run. A local cluster's scheduler starts at once and its worker
+    processes in the background (spawned, importing musdisc) while the driver prepares the study;
+    :meth:`connect` returns the client once a worker is up (and raises if none could start). With
+    ``scheduler`` the client connects on :meth:`connect`. :meth:`release` closes the client and
+    the local cluster in a thread once the last batch is in (while the driver computes the
+    statistics); :meth:`close` waits for that."""
 
-    from dask.distributed import Client, LocalCluster
+    def __init__(self, scheduler: str | None, workers: int | None):
+        self.scheduler = scheduler
+        self.n_workers = workers or os.cpu_count() or 1
+        self.client: Any = None
+        self.cluster: Any = None
+        self.closing: threading.Thread | None = None
+        if scheduler is None:
+            self._start()
 
-    clients: list[Any] = []
-    if scheduler is not None:
+    def _start(self) -> None:
+        import logging
 
-        def connect_to():
-            if not clients:
-                try:
-                    clients.append(Client(scheduler, timeout="30s"))
-                except (OSError, TimeoutError) as e:
-                    raise InputError(
-                        f"--scheduler {scheduler}: no Dask scheduler answers there ({type(e).__name__}: "
-                        f"{e}); start one (dask scheduler) or run without --scheduler for a local cluster"
-                    ) from None
-            return clients[0]
+        import dask.config
+        from dask.distributed import LocalCluster
 
+        n = self.n_workers
+        # Each worker runs the core on cores / workers threads (RAYON_NUM_THREADS, unless set
+        # here already): n workers of as many threads as cores would put n x cores threads on the
+        # cores; the numbers do not depend on the thread count (fixed warm-start chunks, module
+        # docstring). No dashboard (None: typed as str in distributed's signature), worker logs
+        # above ERROR only.
+        env = {"RAYON_NUM_THREADS": os.environ.get("RAYON_NUM_THREADS") or str(_worker_threads(n))}
+        quiet: dict[str, Any] = {"dashboard_address": None, "silence_logs": logging.ERROR}
+        with dask.config.set(_QUIET_CLUSTER):  # the scheduler's, in this process
+            # the scheduler starts here, in the cluster's event loop, while this thread waits (it
+            # hooks distributed's GC diagnosis into the gc module: not while this thread collects)
+            self.cluster = LocalCluster(
+                n_workers=0,
+                threads_per_worker=1,
+                processes=True,
+                env=env,
+                preload=_WORKER_PRELOAD,
+                # the workers' config: their nannies are made in scale, after this block
+                config=copy.deepcopy(dask.config.config),
+                **quiet,
+            )
+        self.cluster.scale(n)  # returns at once; the event loop spawns the worker processes
+
+    def connect(self):
+        from dask.distributed import Client
+
+        if self.client is not None:
+            return self.client
+        if self.scheduler is not None:
+            try:
+                self.client = Client(self.scheduler, timeout="30s")
+            except (OSError, TimeoutError) as e:
+                raise InputError(
+                    f"--scheduler {self.scheduler}: no Dask scheduler answers there ({type(e).__name__}: "
+                    f"{e}); start one (dask scheduler) or run without --scheduler for a local cluster"
+                ) from None
+            return self.client
+        from distributed.core import Status
+
+        self.client = Client(self.cluster)
+        # the batches go out as soon as one worker is up (the others join as they come)
+        while not self.cluster.scheduler.workers:
+            nannies = list(self.cluster.workers.values())
+            if len(nannies) == self.n_workers and all(
+                w.status in (Status.failed, Status.closing, Status.closed) for w in nannies
+            ):
+                raise InputError(
+                    f"--workers {self.n_workers}: none of the local Dask cluster's worker processes "
+                    "could start (distributed logs why); run with --workers 0 (in this process) or "
+                    "--scheduler ADDRESS"
+                )
+            time.sleep(0.02)
+        return self.client
+
+    def _close(self) -> None:
         try:
-            yield connect_to
+            if self.client is not None:
+                self.client.close()
         finally:
-            for c in clients:
-                c.close()
-        return
-    n = workers or os.cpu_count() or 1
-    # no dashboard (None: typed as str in distributed's signature), worker logs above ERROR only.
-    # Each worker runs the core on cores / workers threads (RAYON_NUM_THREADS, unless set here
-    # already): n workers of as many threads as cores would put n x cores threads on the cores;
-    # the numbers do not depend on the thread count (fixed warm-start chunks, module docstring)
-    env = {"RAYON_NUM_THREADS": os.environ.get("RAYON_NUM_THREADS") or str(_worker_threads(n))}
-    quiet: dict[str, Any] = {"dashboard_address": None, "silence_logs": logging.ERROR}
-    cluster = LocalCluster(
-        n_workers=0, threads_per_worker=1, processes=True, env=env, preload=_WORKER_PRELOAD, **quiet
-    )
-    try:
-        cluster.scale(n)  # returns at once: the workers start in the cluster's event loop
+            if self.cluster is not None:
+                self.cluster.close()
 
-        def connect_local():
-            if not clients:
-                clients.append(Client(cluster))
-            return clients[0]
+    def release(self) -> None:
+        if self.closing is None:
+            self.closing = threading.Thread(target=self._close, name="musdisc-cluster-close", daemon=True)
+            self.closing.start()
 
-        try:
-            yield connect_local
-        finally:
-            for c in clients:
-                c.close()
-    finally:
-        cluster.close()
+    def close(self) -> None:
+        if self.closing is None:
+            self._close()
+        else:
+            self.closing.join()
 
 
 def run_montecarlo(
@@ -2135,19 +2188,23 @@ def run_montecarlo(
         raise InputError(
             f"{out}: holds a Monte Carlo run already; pass --resume to continue it, or choose another --out"
         )
-    use_dask = not (workers == 0 and scheduler is None)
-    with contextlib.ExitStack() as stack:
-        # a local cluster's workers start now, while this process prepares the study
-        connect = stack.enter_context(_dask_client(scheduler, workers)) if use_dask else None
-        return _run(cfg, out, connect, scheduler, workers, resume, progress, on_batch, report, fingerprint)
+    # a local cluster's workers start now, while this process prepares the study (none when the
+    # run is in this process, or a resumed run has every batch on disk already)
+    n_batches = len(_batches(cfg.samples, cfg.batch_size))
+    done = resume and all(_batch_path(out, b).is_file() for b in range(n_batches))
+    dask_ = None if (workers == 0 and scheduler is None) or done else _Dask(scheduler, workers)
+    try:
+        return _run(cfg, out, dask_, scheduler, resume, progress, on_batch, report, fingerprint)
+    finally:
+        if dask_ is not None:
+            dask_.close()
 
 
 def _run(
     cfg: MonteCarloConfig,
     out: Path,
-    connect: Callable[[], Any] | None,
+    dask_: _Dask | None,
     scheduler: str | None,
-    workers: int | None,
     resume: bool,
     progress: bool,
     on_batch: Callable[[int, Path], None] | None,
@@ -2229,13 +2286,13 @@ def _run(
         file=sys.stderr,
         dynamic_ncols=True,
     )
-    mode = "in-process" if connect is None else (scheduler or "LocalCluster")
+    mode = "in-process" if dask_ is None else (scheduler or "LocalCluster")
     t_run = time.perf_counter()
     connect_s = 0.0
     try:
         if not todo:
             mode = "resumed (nothing left to run)"
-        elif connect is None:
+        elif dask_ is None:
             for b in todo:
                 res = run_batch(ctx, batches[b], x[batches[b]])
                 _write_batch(_batch_path(out, b), res, meta)
@@ -2245,10 +2302,10 @@ def _run(
         else:
             from dask.distributed import as_completed
 
-            client = connect()
+            client = dask_.connect()
             connect_s = time.perf_counter() - t_run
-            if scheduler is None:  # the batches go out as the local workers come up
-                n_workers = workers or os.cpu_count() or 1
+            if scheduler is None:
+                n_workers = dask_.n_workers
             else:
                 n_workers = len(client.scheduler_info().get("workers", {}))
             mode = f"{mode} ({n_workers} workers)"
@@ -2278,6 +2335,7 @@ def _run(
             finally:
                 if futures:
                     client.cancel(list(futures))
+            dask_.release()  # every batch is in: the cluster closes while the statistics are made
     finally:
         bar.close()
     run_s = time.perf_counter() - t_run
