@@ -133,6 +133,15 @@ def header_info(conv: dict) -> list[Row]:
     ]
     if st.get("kinematic_model"):
         info.append(["Kinematic model", st.get("kinematic_model")])
+    if st.get("routing") == "bone":
+        routed = [
+            f"{m['name']}: " + ", ".join(f"{1e3 * number(s['radius_m']):.0f} mm {s['kind']} on {s['body']}"
+                                         for s in m["routing"]["surfaces"])
+            for m in conv["muscles"]
+            if (m.get("routing") or {}).get("surfaces")
+        ]
+        info.append(["Routing", "around bone: " + ("; ".join(routed) or "no surface fitted")])
+        info.append(["Routed generalised force", st.get("routing_definition") or ""])
     return info
 
 
