@@ -158,7 +158,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial import KDTree
 
 from musdisc.errors import (
     InputError,
@@ -736,6 +735,8 @@ class _Loader:
             around = self.points(t["around"], UNIT_SCALE[units], "around")
             v = mesh.vertices
             centroids = (v[mesh.faces[:, 0]] + v[mesh.faces[:, 1]] + v[mesh.faces[:, 2]]) / 3.0
+            from scipy.spatial import KDTree  # here: scipy.spatial costs 0.7 s to import
+
             d, _ = KDTree(around).query(centroids)
             ids = np.flatnonzero(d <= radius)
             if len(ids) == 0:

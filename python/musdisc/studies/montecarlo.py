@@ -2214,6 +2214,7 @@ def _run(
     from musdisc.io.atomic import write_text
 
     run_json = out / "run.json"
+    t_prepare = time.perf_counter()
     ctx = prepare(cfg)
     t_start = time.perf_counter()
     x = sample_table(cfg, ctx.columns)
@@ -2224,6 +2225,7 @@ def _run(
             f"{cfg.path}: static optimisation solves no frame of trial {bad[0].name!r} with the baseline "
             f"inputs ({baseline.status_counts}); the baseline peaks cannot be found"
         )
+    prepare_s = time.perf_counter() - t_prepare
     meta = {
         "schema": SUMMARY_SCHEMA,
         "study": cfg.name,
@@ -2352,6 +2354,7 @@ def _run(
         "batches_run": len(todo),
         "batches_resumed": len(batches) - len(todo),
         "wall_s": time.perf_counter() - t_start,
+        "prepare_s": prepare_s,  # prepare and the baseline sample (before wall_s's start: prepare)
         "samples_run_s": run_s,
         # of which waiting for the Dask client (a local cluster's workers start meanwhile)
         "connect_s": connect_s,
