@@ -294,3 +294,28 @@ def test_routed_lines_cross_no_bone_where_a_sphere_fits_it(lhdl):
     )
     for pose in entry["poses"]:
         assert pose["crossing"]["large"]["pct"] == 0.0 and pose["crossing"]["reduced"]["pct"] == 0.0
+
+
+def test_the_reference_pose_is_the_dataset_as_digitised(lhdl):
+    """reference_pose: the model pose in which the insertion body sits where the dataset has it
+    (T(q) = I to 1e-5; only the coordinates that move T change); a dataset whose insertion body
+    no pose reaches (moved 5 cm off the hip) is refused with a message naming the muscle."""
+    import dataclasses
+
+    from musdisc.errors import InputError
+    from musdisc.multibody.routed_effect import REFERENCE_POSE_TOL, reference_pose
+
+    ds, link, _ = lhdl
+    m = ds.muscle("iliacus")
+    q = reference_pose(link, m)
+    assert np.abs(link.transforms(m, q[None])[0] - np.eye(4)).max() <= REFERENCE_POSE_TOL
+    assert (
+        np.abs(link.transforms(m, link.km.default_pose[None])[0] - np.eye(4)).max() > 100 * REFERENCE_POSE_TOL
+    )
+    moved = [link.km.coordinate_names[c] for c in np.flatnonzero(q != link.km.default_pose)]
+    assert moved and all(c.startswith("hip_") for c in moved)
+    x = np.eye(4)
+    x[:3, 3] = [0.05, 0.0, 0.0]
+    off = dataclasses.replace(link, x_db={**link.x_db, "femur_r": x})
+    with pytest.raises(InputError, match="'iliacus'.*no pose of the kinematic model"):
+        reference_pose(off, m)
