@@ -23,8 +23,12 @@ unit tension:
 
 For one line, the generalised force of coordinate q is ``Q = M_i(r) . omega_q + F_i,net . v_q(r)``
 (``omega_q``, ``v_q(r)``: the insertion body's angular velocity and the velocity of r per unit
-q̇, relative to the origin body); about the joint centre ``v_q(r) = 0``, and over spheres (whose
-wrapped paths are geodesics) Q = -T dL/dq: tested by finite differences of the routed lengths.
+qdot, relative to the origin body); about the joint centre ``v_q(r) = 0``, and over one sphere
+(whose wrapped path is a geodesic) Q = -T dL/dq = T x OpenSim's moment arm: tested by finite
+differences of the routed lengths. Over two surfaces in a row OpenSim's wrapping gives no
+shortest path, and OpenSim's length and moment arm use tangent points cached before its last
+wrap pass; Y uses the path's final points (``Kinematics.path_points``), so there it equals
+neither (2-5 mm of moment arm from -dL/dq on the LHDL iliacus, OpenSim's own 1-12 mm).
 
 Everything is in the dataset frame fixed to the origin body, as the straight sweep: a pose of
 the kinematic model moves the insertion body by ``T(q)`` (:meth:`musdisc.multibody.rom.
@@ -45,7 +49,7 @@ import numpy as np
 from musdisc.errors import InputError, ParameterError
 from musdisc.model import Muscle
 
-__all__ = ["RoutedSweep", "reference_pose", "routed_y"]
+__all__ = ["REFERENCE_POSE_TOL", "RoutedSweep", "body_loads", "reference_pose", "routed_y"]
 
 #: Rust's default rank tolerance (discretise::effect::RANK_RTOL)
 RANK_RTOL = 1e-8
