@@ -186,6 +186,7 @@ def analyse_muscle(
     if poses is not None:
         poses = np.ascontiguousarray(poses, dtype=np.float64)
     dens = np.asarray(densities, dtype=np.float64)
+
     def sweep(s: str, **kw):
         if routed is not None:
             kw.pop("poses")
