@@ -180,6 +180,15 @@ def _jr(name: str, joints: list[str], on: list[str], frame: list[str]) -> Callab
     return make
 
 
+# OpenSim's StaticOptimization stops where its optimiser meets convergence = 1e-4, so the last of
+# its 8 printed digits depend on the CPU's floating-point kernels: a live run on another machine
+# moved one GC5 activation by 3e-8 (0.87090787 for 0.87090790, so that muscle's force by 1.8e-5 N
+# of 14.64 N: relative 1.2e-6), at one frame of 131. The live check of its outputs is kept at 1e-5
+# relative, 1e-6 absolute: far below what the tests ask of musdisc against them (activations within
+# 0.0073)
+SO_RTOL, SO_ATOL = 1e-5, 1e-6
+
+
 def _jr_entry(name: str, what: str, joints: list[str], on: list[str], frame: list[str]) -> Entry:
     return Entry(name, what, (*TRIAL, ACTUATORS), _jr(name, joints, on, frame),
                  {"t0": WINDOW[0], "t1": WINDOW[1], "lowpass": LOWPASS, "joints": joints, "on_body": on,
@@ -226,7 +235,7 @@ def _gc5_entries(trial: str) -> list[Entry]:
         Entry(f"gc5_{trial}_so", f"StaticOptimization, GC5 {trial} as shipped, the model's actuators, "
               "0-1.09 s, 6 Hz, p = 2, physiology off: activations and the actuators' forces", inputs,
               _gc5("so", trial), {**window, "p": 2.0, "use_muscle_physiology": False, "convergence": 1e-4,
-                                  "max_iterations": 100}, rtol=1e-9, atol=2e-8),
+                                  "max_iterations": 100}, rtol=SO_RTOL, atol=SO_ATOL),
         Entry(f"gc5_{trial}_jr", f"JointReaction of {', '.join(GC5_JOINTS)} on the child, in ground, GC5 "
               f"{trial} from gc5_{trial}_so's forces", inputs, _gc5("jr", trial),
               {**window, "joints": GC5_JOINTS, "on_body": ["child"], "in_frame": ["ground"],
@@ -406,7 +415,7 @@ ENTRIES: dict[str, Entry] = {e.name: e for e in [
     Entry("gait2392_so", "StaticOptimization 0.5-1.6 s, 6 Hz, residual actuators, p = 2, physiology off: "
           "activations and forces", (*TRIAL, ACTUATORS), _so,
           {"t0": WINDOW[0], "t1": WINDOW[1], "lowpass": LOWPASS, "p": 2.0, "use_muscle_physiology": False,
-           "convergence": 1e-4, "max_iterations": 100}, rtol=1e-9, atol=2e-8),
+           "convergence": 1e-4, "max_iterations": 100}, rtol=SO_RTOL, atol=SO_ATOL),
     _jr_entry("gait2392_jr_child_parent_in_ground", "JointReaction of hip_r, knee_r, ankle_r on the child "
               "then on the parent, in ground", ["hip_r", "knee_r", "ankle_r"] * 2,
               ["child"] * 3 + ["parent"] * 3, ["ground"]),
