@@ -2028,13 +2028,17 @@ _WORKER_PRELOAD = ["musdisc.studies.montecarlo", "musdisc.multibody.dynamics", "
 
 
 # a local cluster's housekeeping, made cheaper (measured idle on this 2-core machine: 0.12 s of CPU
-# a second for the scheduler and 2 workers with distributed's defaults, 0.03 s with these): no
-# statistical profiler in the workers (it feeds the dashboard, which is off), the event loops'
-# tick and the system monitor (CPU and memory figures) less often
+# a second for the scheduler and 2 workers with distributed's defaults, 0.02 s with these, which
+# a run's wall time feels when other jobs hold the cores): no statistical profiler in the workers
+# (it feeds the dashboard, which is off), the event loops' tick, the system monitor and the
+# memory monitor less often, no work stealing (the batches have no dependencies: the scheduler
+# queues them and hands each to the next free worker)
 _QUIET_CLUSTER: dict[str, Any] = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
 }
 
 
@@ -2074,7 +2078,13 @@ class _Dask:
         # docstring). No dashboard (None: typed as str in distributed's signature), worker logs
         # above ERROR only.
         env = {"RAYON_NUM_THREADS": os.environ.get("RAYON_NUM_THREADS") or str(_worker_threads(n))}
-        quiet: dict[str, Any] = {"dashboard_address": None, "silence_logs": logging.ERROR}
+        # (the scheduler's HTTP server, without the dashboard, on a free port: not 8787, which
+        # another cluster on the machine may hold, with a warning)
+        quiet: dict[str, Any] = {
+            "dashboard_address": None,
+            "scheduler_kwargs": {"dashboard_address": ":0"},
+            "silence_logs": logging.ERROR,
+        }
         with dask.config.set(_QUIET_CLUSTER):  # the scheduler's, in this process
             # the scheduler starts here, in the cluster's event loop, while this thread waits (it
             # hooks distributed's GC diagnosis into the gc module: not while this thread collects)
