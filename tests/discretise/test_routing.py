@@ -128,6 +128,88 @@ def test_routed_moment_arms_are_minus_dl_dq(lhdl):
     assert max(n_pts) > len(specs[0][1])
 
 
+def test_the_joint_axis_is_the_hips_flexion_axis(lhdl):
+    """joint_axis: the first rotation of the LHDL hip's CustomJoint, in the pelvis frame, is the
+    axis about which hip flexion turns the femur (the femur's angular velocity per unit flexion,
+    by finite differences of the body transforms), through the hip centre."""
+    from musdisc.multibody.routing import joint_axis
+
+    _, link, _ = lhdl
+    ja = joint_axis(link, "hip_r")
+    assert ja is not None
+    body, centre, axis = ja
+    km = link.km
+    assert body == "pelvis"
+    k = km.coordinate_index("hip_flexion_r")
+    q = np.asarray(km.default_pose, float)
+    h = 1e-6
+    qp, qm = q.copy(), q.copy()
+    qp[k] += h
+    qm[k] -= h
+    ip, ie = km.body_names.index("pelvis"), km.body_names.index("femur_r")
+    x = km.body_transforms(np.stack([qp, qm, q]))
+    rel = [np.linalg.inv(xx[ip]) @ xx[ie] for xx in x]
+    w = (rel[0][:3, :3] - rel[1][:3, :3]) / (2 * h) @ rel[2][:3, :3].T
+    omega = np.array([w[2, 1], w[0, 2], w[1, 0]])
+    np.testing.assert_allclose(omega / np.linalg.norm(omega), axis, atol=1e-6)
+    # the hip centre (femur frame) sits at ``centre`` in the pelvis frame in every flexion angle
+    (hjc,) = link.joint_centres(next(m for m in lhdl[0].muscles if m.name == "psoas_major"))
+    xi = np.linalg.inv(link.x_db["femur_r"])
+    c_femur = xi[:3, :3] @ hjc.point + xi[:3, 3]
+    for xx in rel:
+        np.testing.assert_allclose(xx[:3, :3] @ c_femur + xx[:3, 3], centre, atol=1e-9)
+
+
+def test_psoas_wraps_a_pelvic_cylinder_and_crosses_no_bone(lhdl):
+    """Psoas major: the hip-centred sphere cannot both leave its pelvic-brim via point outside and
+    clear the iliopubic bone beyond it; the routing keeps the cylinder about the hip's flexion axis
+    fixed to the pelvis (the via point outside it), and with it no routed line (arcs sampled)
+    crosses a bone at any probe pose, where every straight line does in most poses. Over the
+    cylinder OpenSim's moment arm (as musdisc computes it) is -dL/dq (finite differences of the
+    routed length) only to about a millimetre: a path with one WrapCylinder gets OpenSim's
+    unadjusted tangent points, which are not those of the shortest path (a sphere's are)."""
+    from musdisc.multibody.routing import joint_axis
+
+    ds, link, bones = lhdl
+    m = ds.muscle("psoas_major")
+    r = route_muscle(ds, link, m, bones=bones)
+    assert [(s.kind, s.body) for s in r.surfaces] == [("cylinder", "pelvis")], r.notes
+    (s,) = r.surfaces
+    ja = joint_axis(link, "hip_r")
+    assert ja is not None and s.axis is not None
+    _, centre, axis = ja
+    np.testing.assert_allclose(s.centre, centre)
+    np.testing.assert_allclose(s.axis, axis)
+    xi = np.linalg.inv(link.x_db["pelvis"])  # the via point (dataset frame, m) in the pelvis frame
+    d = xi[:3, :3] @ np.asarray(m.vias[0].points[0], float) + xi[:3, 3] - s.centre
+    assert np.linalg.norm(d - (d @ s.axis) * s.axis) > s.radius
+    assert r.crossing_pct == 0.0
+    qs = probe_poses(link)
+    n = 20
+    straight, shares = line_specs(link, m, None, n)
+    routed, _ = line_specs(link, m, r, n)
+    ks, kr = routed_model(link, straight), routed_model(link, routed)
+    before = np.array([_crossing(link, bones, ks, n, [], shares, q) for q in qs])
+    after = np.array([_crossing(link, bones, kr, n, r.surfaces, shares, q) for q in qs])
+    assert (before > 1.0 - 1e-9).mean() > 0.5
+    assert after.max() == 0.0
+    rng = np.random.default_rng(3)
+    q = np.tile(kr.default_pose, (6, 1))
+    q[:, 6:9] = rng.uniform(-0.6, 0.6, (6, 3))
+    q = np.vstack([[p.q for p in link.poses()], q])
+    _, arms = kr.lengths_and_moment_arms(q)
+    h = 1e-7
+    for c in (6, 7, 8):
+        qp, qm = q.copy(), q.copy()
+        qp[:, c] += h
+        qm[:, c] -= h
+        fd = -(kr.lengths_and_moment_arms(qp)[0] - kr.lengths_and_moment_arms(qm)[0]) / (2 * h)
+        np.testing.assert_allclose(arms[:, :, c], fd, atol=1.5e-3)
+        assert np.abs(fd).max() > 0.01  # moment arms of centimetres, so 1.5 mm is a test
+    n_pts = [len(kr.core.path_points(k, [float(v) for v in qq])[0]) for k in range(n) for qq in q]
+    assert max(n_pts) == len(routed[0][1]) + 2  # lines do wrap the cylinder
+
+
 def test_the_manifest_routing_key(tmp_path, lhdl_manifest):
     import musdisc
     from musdisc.errors import InputError
@@ -153,8 +235,8 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
 
     out = tmp_path / "routed.osim"
     args = ["build", str(lhdl_manifest), "--lines", "6", "--routing", "bone", "--osim", str(out)]
-    assert main([*args, "--muscle", "gluteus_medius", "--muscle", "iliacus"]) == 0
-    assert "WrapSphere" in out.read_text()
+    assert main([*args, "--muscle", "gluteus_medius", "--muscle", "iliacus", "--muscle", "psoas_major"]) == 0
+    assert "WrapSphere" in out.read_text() and "WrapCylinder" in out.read_text()  # psoas: the pelvic cylinder
     monkeypatch.chdir(tmp_path)
     model = osim.Model(str(out))
     state = model.initSystem()

@@ -28,7 +28,9 @@ qdot, relative to the origin body); about the joint centre ``v_q(r) = 0``, and o
 differences of the routed lengths. Over two surfaces in a row OpenSim's wrapping gives no
 shortest path, and OpenSim's length and moment arm use tangent points cached before its last
 wrap pass; Y uses the path's final points (``Kinematics.path_points``), so there it equals
-neither (2-5 mm of moment arm from -dL/dq on the LHDL iliacus, OpenSim's own 1-12 mm).
+neither (2-5 mm of moment arm from -dL/dq on the LHDL iliacus, OpenSim's own 1-12 mm). Over one
+WrapCylinder (the LHDL psoas' pelvic cylinder) OpenSim places the tangent points by its own
+construction, not the shortest path's, and its moment arm is up to about 1.3 mm from -dL/dq.
 
 Everything is in the dataset frame fixed to the origin body, as the straight sweep: a pose of
 the kinematic model moves the insertion body by ``T(q)`` (:meth:`musdisc.multibody.rom.

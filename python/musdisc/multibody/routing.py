@@ -16,11 +16,18 @@ For each muscle (:func:`route_muscle`):
    the region with :data:`CLEARANCE_M` to spare) or, for an elongated region (principal extents
    ratio above :data:`CYLINDER_ASPECT`), a **cylinder** about the region's long axis (circle fit
    across it, grown likewise); a surface is shrunk to leave every attachment point of the
-   muscle outside it (OpenSim does not wrap a path whose end lies inside the surface);
+   muscle outside it (OpenSim does not wrap a path whose end lies inside the surface); crossing
+   points near the centre of the joint the muscle spans get one joint surface instead, tried both
+   ways (:data:`JOINT_SURFACES`, the one leaving less force through bone kept): a sphere about the
+   centre fixed to the insertion body, or a cylinder about the joint's first rotation axis (the
+   hip's flexion axis) fixed to its parent body (the pelvis), its radius the largest leaving every
+   attachment and via point outside (their distance from the axis), as OpenSim models wrap psoas
+   over the pelvic brim and femoral head;
 4. repeated until no probe line crosses a bone or :data:`MAX_ITERATIONS` is reached.
 
-Spheres and whole cylinders are the wrap objects whose OpenSim path is the shortest path (a
-geodesic), so a line over one of them has OpenSim's moment arm equal to -dL/dq. Every line of the
+A sphere is the wrap object whose OpenSim path is the shortest path (a geodesic), so a line over
+one sphere has OpenSim's moment arm equal to -dL/dq; over a WrapCylinder OpenSim's tangent points
+are not the shortest path's, and the two differ by up to about a millimetre. Every line of the
 muscle wraps over the muscle's surfaces in path order (origin body first): the lines keep their
 own attachments and spread, and go around the same bone as the muscle does.
 
@@ -46,6 +53,7 @@ from musdisc.model import Dataset, Muscle
 __all__ = [
     "CLEARANCE_M",
     "CYLINDER_ASPECT",
+    "JOINT_SURFACES",
     "MAX_ITERATIONS",
     "REGION_RADIUS_M",
     "MuscleRouting",
@@ -53,6 +61,7 @@ __all__ = [
     "base_with_surfaces",
     "build_routed_osim",
     "bone_transforms_ground",
+    "joint_axis",
     "line_specs",
     "padded",
     "paths_in_pose",
@@ -86,6 +95,12 @@ ROUTINGS = ("straight", "bone")
 CYLINDERS = False
 #: whether single-point via areas are dropped (off: the manifest's via points are kept)
 DROP_POINT_VIAS = False
+#: the surfaces tried for the crossing regions near the spanned joint's centre, the one leaving the
+#: least force through bone in the worst probe pose kept (ties: the first): a sphere about the centre
+#: fixed to the insertion body, or a cylinder about the joint's first rotation axis (the hip's
+#: flexion axis) through the centre fixed to the joint's parent body, as OpenSim models wrap the
+#: psoas over the pelvic brim and femoral head (PS_at_brim: Rajagopal et al. 2016)
+JOINT_SURFACES = ("sphere", "cylinder")
 
 
 @dataclass(frozen=True)
@@ -155,6 +170,8 @@ class MuscleRouting:
     iterations: int
     crossing_pct: float
     notes: list[str] = field(default_factory=list)
+    #: the share of the force through bone averaged over the probe poses (percent)
+    mean_crossing_pct: float = 0.0
 
 
 def routing_of(dataset: Dataset) -> str:
@@ -451,8 +468,62 @@ def _joint_sphere(dataset, link, m, bones, verts, near, keep_out, centre, body) 
     )
 
 
+def _xyz_rotation(a: float, b: float, c: float) -> np.ndarray:
+    """OpenSim's body-fixed X-Y-Z rotation: Rx(a) Ry(b) Rz(c)."""
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+def joint_axis(link, joint: str) -> tuple[str, np.ndarray, np.ndarray] | None:
+    """The first rotation axis of model joint ``joint`` (a CustomJoint's first rotational axis of
+    its SpatialTransform, which OpenSim expresses in the joint's parent frame; the hip's flexion
+    axis): its parent body, the joint centre and the unit axis in that body's model frame; None
+    for a joint without a rotation."""
+    j = next((j for j in link.km.model["joints"] if j["name"] == joint), None)
+    if j is None:
+        return None
+    rot = next((a for a in j.get("axes", []) if a.get("kind") == "rotation"), None)
+    if rot is None:
+        return None
+    po = j["parent_offset"]
+    r = _xyz_rotation(*po.get("orientation", [0.0, 0.0, 0.0]))
+    axis = r @ np.asarray(rot["axis"], float)
+    return link.km.body_names[j["parent"]], np.asarray(po["translation"], float), axis / np.linalg.norm(axis)
+
+
+def _joint_cylinder(dataset, link, m, bones, verts, near, keep_out, joint: str) -> WrapSurface | None:
+    """The cylinder about the first rotation axis of ``joint`` through its centre, fixed to the
+    joint's parent body, enclosing the bone regions near the centre (``near``: body -> crossing
+    points) with every attachment and via point of the muscle (``keep_out``: body -> points, the
+    pose as digitised) farther than its radius from the (infinite) axis, as OpenSim requires."""
+    ja = joint_axis(link, joint)
+    if ja is None:
+        return None
+    body, c, ax = ja
+    v = [_region_vertices(dataset, link, bones, verts, b, np.asarray(p), body) for b, p in near.items() if p]
+    v = [x for x in v if len(x)]
+    if not v:
+        return None
+    probe = WrapSurface(f"{m.name}_wrap_joint", body, "cylinder", c, 0.0, ax)
+    vv = np.vstack(v)
+    radius = float(_distances(probe, vv).max()) + CLEARANCE_M
+    ko = []
+    for b, k in keep_out.items():
+        xb = np.linalg.inv(link.x_db[body]) @ link.x_db[b]
+        ko.append(k @ xb[:3, :3].T + xb[:3, 3])
+    if ko:
+        radius = min(radius, float(_distances(probe, np.vstack(ko)).min()) - CLEARANCE_M)
+    if radius < 0.005:
+        return None
+    h = np.abs((vv - c) @ ax)
+    return dataclasses.replace(probe, radius=radius, length=2.0 * float(h.max()) + 0.04, region=len(vv))
+
+
 def _fit_regions(
-    dataset, link, m, bones, verts, regions, keep_out, order, previous=None
+    dataset, link, m, bones, verts, regions, keep_out, order, previous=None, joint_kind="sphere"
 ) -> dict[str, WrapSurface]:
     """One surface per body region; two that overlap become one, fitted to both regions and fixed
     to the insertion body. Crossing points near the spanned joint's centre go to the joint sphere,
@@ -482,7 +553,11 @@ def _fit_regions(
         for b, k in keep_out.items():
             xb = np.linalg.inv(link.x_db[i]) @ link.x_db[b]
             ko[b] = k @ xb[:3, :3].T + xb[:3, 3]
-        js = _joint_sphere(dataset, link, m, bones, verts, near, ko, ci, i)
+        if joint_kind == "cylinder":
+            kb = {b: k for b, k in keep_out.items()}
+            js = _joint_cylinder(dataset, link, m, bones, verts, near, kb, c.name)
+        else:
+            js = _joint_sphere(dataset, link, m, bones, verts, near, ko, ci, i)
         if js is not None:
             surfaces["joint"] = js
         regions = {b: p for b, p in far.items() if p}
@@ -508,6 +583,16 @@ def _fit_regions(
     return surfaces
 
 
+def _same(a: list[WrapSurface], b: list[WrapSurface]) -> bool:
+    """Whether two lists of surfaces are the same surfaces (kind, body, centre, axis, size)."""
+
+    def key(s: WrapSurface) -> tuple:
+        ax = () if s.axis is None else tuple(np.asarray(s.axis, float).tolist())
+        return (s.kind, s.body, tuple(np.asarray(s.centre, float).tolist()), ax, s.radius, s.length)
+
+    return [key(s) for s in a] == [key(s) for s in b]
+
+
 def _ordered(surfaces: dict[str, WrapSurface], order) -> list[WrapSurface]:
     """Path order: the origin body's surface, the joint sphere, the insertion body's."""
     return [surfaces[k] for k in (order[0], "joint", order[1]) if k in surfaces]
@@ -522,15 +607,36 @@ def route_muscle(
     scheme: str = "equal-area",
     poses: np.ndarray | None = None,
 ) -> MuscleRouting:
-    """Fits the wrap surfaces of muscle ``m`` (see the module docstring)."""
+    """Fits the wrap surfaces of muscle ``m`` (see the module docstring), once for each kind of
+    joint surface in :data:`JOINT_SURFACES`, and keeps the fit leaving the least force through
+    bone in the worst probe pose (to 0.1%; ties: the first kind, the sphere: on LHDL the cylinder
+    ties for gluteus maximus, with a better flexion moment arm but a reduced representation whose
+    hip moment jumps as lines start and stop wrapping, see the README)."""
     bones = bone_meshes(dataset) if bones is None else bones
+    qs = probe_poses(link) if poses is None else poses
+    best: MuscleRouting | None = None
+    tried = []
+    for kind in JOINT_SURFACES:
+        r = _route_once(dataset, link, m, bones, scheme, qs, kind)
+        tried.append(f"{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
+        if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
+            best = r
+    assert best is not None
+    if len(tried) > 1:
+        best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
+    return best
+
+
+def _route_once(
+    dataset, link, m: Muscle, bones, scheme: str, qs: np.ndarray, joint_kind: str
+) -> MuscleRouting:
+    """The surfaces of ``m`` with a joint surface of kind ``joint_kind`` (see route_muscle)."""
     mr, dropped = routed_muscle(m)
     core = build(mr)
     n = core.next_admissible(PROBE_LINES, scheme)
     lines = core.lines(n, scheme)
     shares = np.asarray(core.line_shares(n, scheme))
     local, bodies = link.lines_in_body_frames(mr, lines)
-    qs = probe_poses(link) if poses is None else poses
     o, i = link.muscle_bodies(mr)
     # attachment points in each model body's frame, kept outside the surfaces
     keep: dict[str, list[np.ndarray]] = {}
@@ -544,20 +650,21 @@ def route_muscle(
     surfaces: dict[str, WrapSurface] = {}
     notes: list[str] = []
     order = [o, i]
-    share = 100.0
+    share, mean = 100.0, 100.0
     it = 0
     xs_all = [bone_transforms_ground(link, bones, q) for q in qs]
     for it in range(1, MAX_ITERATIONS + 1):
         surf = _ordered(surfaces, order)
         km = routed_model(link, [(f"{m.name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)])
         found: dict[int, list[np.ndarray]] = {}
-        worst = 0.0
+        worst, total = 0.0, 0.0
         for q, xs in zip(qs, xs_all, strict=True):
             paths = padded(paths_in_pose(km, list(range(n)), q, [surf] * n))
-            worst = max(worst, crossings(paths, bones, xs, shares).share_pct)
+            pct = crossings(paths, bones, xs, shares).share_pct
+            worst, total = max(worst, pct), total + pct
             for k, pts in _crossing_points(paths, bones, xs).items():
                 found.setdefault(k, []).extend(pts)
-        share = worst
+        share, mean = worst, total / len(qs)
         if not found:
             break
         if it == MAX_ITERATIONS:
@@ -572,10 +679,16 @@ def route_muscle(
                 continue
             xdb = np.linalg.inv(link.x_db[body])
             regions.setdefault(body, []).extend(np.asarray(pts) @ xdb[:3, :3].T + xdb[:3, 3])
-        surfaces = _fit_regions(dataset, link, m, bones, verts, regions, keep_out, (o, i), surfaces)
+        surfaces = _fit_regions(
+            dataset, link, m, bones, verts, regions, keep_out, (o, i), surfaces, joint_kind=joint_kind
+        )
+        if _same(_ordered(surfaces, order), surf):
+            # a fixed point: the same surfaces give the same crossings, the same regions and so
+            # the same fit again (the share found this round is the final one)
+            break
     if share > 0:
         notes.append(f"after {it} fits, {share:.1f}% of the force still runs through bone in some probe pose")
-    return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes)
+    return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes, mean)
 
 
 def route_dataset(

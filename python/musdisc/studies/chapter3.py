@@ -162,6 +162,11 @@ def _routed(dataset: Dataset, link, m, bones, scheme: str, probe, rom, notes: li
                 "centre_m": [float(v) for v in s.centre],
                 "radius_m": float(s.radius),
                 "region_vertices": int(s.region),
+                **(
+                    {"axis": [float(v) for v in s.axis], "length_m": float(s.length)}
+                    if s.axis is not None
+                    else {}
+                ),
             }
             for s in r.surfaces
         ],
