@@ -128,6 +128,15 @@ def test_validate_writes_the_table_and_the_report(lhdl_manifest, fibre_dir, tmp_
     # the straight lines: psoas and iliacus lines run through the femur in some pose
     through = {s["muscle"]: s["crossing_large_max_pct"] for s in doc["scores"]}
     assert through["psoas_major"] > 50 and through["iliacus"] > 50
+    # per bone mesh: a line crossing several meshes counts on each, so no mesh has more than the
+    # whole muscle's share, and together they hold at least it
+    for s in doc["scores"]:
+        by = s["crossing_large_by_bone_max_pct"]
+        assert all(0 < v <= s["crossing_large_max_pct"] + 1e-9 for v in by.values())
+        total = s["crossing_large_max_pct"]
+        assert sum(by.values()) >= total - 1e-9 if total else not by
+    psoas = next(s for s in doc["scores"] if s["muscle"] == "psoas_major")
+    assert any(k.endswith("(femur)") for k in psoas["crossing_large_by_bone_max_pct"])
 
 
 def test_validate_without_fibre_files_is_an_error(lhdl_manifest, tmp_path, capsys):
@@ -162,6 +171,7 @@ def test_each_row_says_which_targets_it_meets_and_why_not():
     band = (z, z - 0.004, z + 0.004)
     good = MotionResult("good", "hip_flexion_r", a, *band, z + 0.001, z, None, z.copy(), 9, 4)
     bad = MotionResult("bad", "hip_flexion_r", a, *band, z + 0.010, z, z + 0.002, cross, 9, 4)
+    bad.crossing_by_bone_pct = {"femur.vtk (femur)": 40.0, "pelvis.vtk (pelvis)": 10.0}
     v = Validation("d", "straight", [good, bad], [], "f", funnels={"bad": [("via", "brim")]})
     met, why = targets_of(v, good)
     assert met == {"rmse": True, "in_band": True, "no_crossing": True} and why == []
@@ -172,6 +182,7 @@ def test_each_row_says_which_targets_it_meets_and_why_not():
     assert "own bundles are at 2.0 mm (within the target" in text
     assert "band at 0%" in text and "6.0 mm outside" in text
     assert "point-like via 'brim'" in text and "40% of the force" in text and "--routing bone" in text
+    assert "through femur.vtk (femur) up to 40%, pelvis.vtk (pelvis) up to 10%" in text
 
 
 def test_the_report_gives_the_reasons_muscle_by_muscle(validation, tmp_path):

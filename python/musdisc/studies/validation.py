@@ -115,6 +115,8 @@ class MotionResult:
     n_reduced: int
     #: ||M_large - M_reduced|| / ||M_large|| of the hip moments (flexion, adduction, rotation), %
     e_r_hip_moment_pct: np.ndarray | None = None
+    #: "mesh (body)" -> the largest share of the force (%) on lines crossing that bone mesh
+    crossing_by_bone_pct: dict[str, float] = field(default_factory=dict)
 
     def rmse_mm(self, which: str) -> float | None:
         y = getattr(self, f"{which}_m")
@@ -334,12 +336,18 @@ def run_validation(
                 w = np.array([km0.model["muscles"][i]["max_isometric_force"] for i in idx], dtype=float)
                 bundles = _weighted(r0[:, idx, km0.coordinate_index(coord)], w)
             cross = np.full(len(fc.angles_rad), math.nan)
+            by_bone: dict[str, float] = {}
             if bones:
                 idx, shares, surf = info[(m.name, "large")]
+                body_of = {b.name: b.body for b in bones}
                 for k in range(0, len(q), CROSSING_EVERY):
                     paths = padded(paths_in_pose(km, idx, q[k], [surf] * len(idx)))
                     xk = bone_transforms_ground(link, bones, q[k])
-                    cross[k] = crossings(paths, bones, xk, shares).share_pct
+                    ck = crossings(paths, bones, xk, shares)
+                    cross[k] = ck.share_pct
+                    for name, share in ck.by_bone.items():
+                        key = f"{name} ({body_of[name]})"
+                        by_bone[key] = max(by_bone.get(key, 0.0), 100.0 * share)
             results.append(
                 MotionResult(
                     muscle=m.name,
@@ -353,6 +361,7 @@ def run_validation(
                     bundles_m=bundles,
                     crossing_large_pct=cross,
                     e_r_hip_moment_pct=e_r,
+                    crossing_by_bone_pct={k: v for k, v in by_bone.items() if v > 0},
                     n_large=counts[m.name][0],
                     n_reduced=counts[m.name][1],
                 )
@@ -402,8 +411,8 @@ def targets_of(v: Validation, r: MotionResult) -> tuple[dict[str, bool], list[st
     15 (``rmse``: RMSE against the fibres' mean <= TARGET_RMSE_MM; ``in_band``: inside the fibres'
     5-95% band at >= TARGET_IN_BAND of the angles; ``no_crossing``: no force on lines through bone
     at the checked angles), and for each target missed the reasons the data show: the error's sign
-    and where it is largest, the bundles' error for comparison, lines through bone, lines all
-    through one point, the routing's own notes."""
+    and where it is largest, the bundles' error for comparison, lines through bone (and which bone
+    meshes, the largest share on each), lines all through one point, the routing's own notes."""
     rmse, band = r.rmse_mm("large"), r.in_band("large")
     cross = None if np.isnan(r.crossing_large_pct).all() else float(np.nanmax(r.crossing_large_pct))
     met = {
@@ -457,6 +466,15 @@ def targets_of(v: Validation, r: MotionResult) -> tuple[dict[str, bool], list[st
                 f"up to {cross:.0f}% of the force on lines through bone (at "
                 f"{math.degrees(float(r.angles_rad[kc])):.0f} deg)"
                 + (
+                    "; through "
+                    + ", ".join(
+                        f"{k} up to {p:.0f}%"
+                        for k, p in sorted(r.crossing_by_bone_pct.items(), key=lambda kv: -kv[1])
+                    )
+                    if r.crossing_by_bone_pct
+                    else ""
+                )
+                + (
                     "; the lines are straight: route them with --routing bone"
                     if v.routing == "straight"
                     else ""
@@ -494,6 +512,7 @@ def to_json(v: Validation) -> dict:
                 "crossing_large_mean_pct": None
                 if np.isnan(r.crossing_large_pct).all()
                 else float(np.nanmean(r.crossing_large_pct)),
+                "crossing_large_by_bone_max_pct": dict(r.crossing_by_bone_pct),
             }
         )
         met, why = targets_of(v, r)
