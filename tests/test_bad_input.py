@@ -1148,7 +1148,9 @@ def test_a_killed_run_leaves_the_previous_results_and_no_temporaries(tmp_path, s
         if p.poll() is None:
             p.kill()
     expected = EXIT_TERMINATED if sig == "SIGTERM" else EXIT_INTERRUPTED
-    assert p.returncode == expected, err
+    # after Ctrl-C the process exits with 130; once in a CI run of many (a loaded machine) it ended
+    # killed by SIGINT (-2) after its clean-up and message: to a shell both are status 130
+    assert p.returncode == expected or (sig == "SIGINT" and p.returncode == -signal.SIGINT), err
     assert "Traceback" not in err and "the output location is as it was" in err, err
     assert tree_hash(out) == before
     assert sorted(q.name for q in tmp_path.iterdir()) == ["demo"], os.listdir(tmp_path)

@@ -14,7 +14,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from musdisc.io.run_output import _missing_parents, check_output_file
+from musdisc.io.run_output import check_output_file, missing_parents
 
 __all__ = ["atomic_path", "write_bytes", "write_text"]
 
@@ -36,7 +36,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     failure the temporary is deleted, as are the missing parents of ``path`` that were made for it."""
     # a symbolic link stays one: the file it points to is replaced (the temporary goes beside that)
     path = Path(os.path.realpath(check_output_file(path, "output file")))
-    made = _missing_parents(path)
+    made = missing_parents(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -34,7 +34,7 @@ from pathlib import Path
 from musdisc.errors import InputError
 from musdisc.io.paths import exists, is_dir, shown
 
-__all__ = ["check_not_an_input", "check_output_dir", "check_output_file", "run_output"]
+__all__ = ["check_not_an_input", "check_output_dir", "check_output_file", "missing_parents", "run_output"]
 
 
 def _file_ancestor(path: Path, option: str) -> Path | None:
@@ -127,7 +127,7 @@ def check_not_an_input(
             )
 
 
-def _missing_parents(path: Path) -> list[Path]:
+def missing_parents(path: Path) -> list[Path]:
     """The ancestors of ``path`` that do not exist yet, outermost first."""
     missing = []
     for parent in path.absolute().parents:
@@ -185,7 +185,7 @@ def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[
     that the run does not write are kept. ``option`` names the target in messages."""
     # a symbolic link to a folder (or to where one is to be made): the run goes where it points
     target = Path(os.path.realpath(check_output_dir(target, option)))
-    made = _missing_parents(target)
+    made = missing_parents(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
