@@ -16,7 +16,8 @@ met.
 
 MuJoCo (``pip install mujoco``): the myoLegs model of MyoSuite's myo_sim
 (``myo_sim/leg/myolegs.xml``) is found through ``--myolegs``, the ``MUSDISC_MYOLEGS`` environment
-variable or ``~/.cache/musdisc/myo_sim/leg/myolegs.xml``; its mesh geometry is dropped on loading
+variable or ``~/.cache/musdisc/myo_sim/leg/myolegs.xml``, else it is the "myolegs" fragment of the
+installed myo-sim package (``pip install myo-sim``); its mesh geometry is dropped on loading
 (meshes do not enter tendon paths; bodies get unit inertias). Per pose: ``mj_kinematics``,
 ``mj_comPos``, ``mj_tendon`` (the tendon lengths and their Jacobian ``ten_J``, the moment arms up to
 sign), called from Python; its pairs are the (tendon, dof) entries that are non-zero at some pose,
@@ -167,7 +168,10 @@ def load_without_meshes(mujoco, xml: Path, np):
     """The model with its mesh assets and mesh geoms removed (includes resolved relative to their
     file), so that it compiles without the STL files; every body gets an explicit unit inertia in
     place of its meshes' (inertia does not enter kinematics); tendons, sites and wrap geoms stay."""
-    spec = mujoco.MjSpec.from_file(str(xml))
+    return strip_meshes(mujoco, mujoco.MjSpec.from_file(str(xml))).compile()
+
+
+def strip_meshes(mujoco, spec):
     for g in list(spec.geoms):
         if g.type == mujoco.mjtGeom.mjGEOM_MESH:
             spec.delete(g)
@@ -178,7 +182,31 @@ def load_without_meshes(mujoco, xml: Path, np):
             b.explicitinertial = True
             b.mass = 1.0
             b.inertia = [1e-3, 1e-3, 1e-3]
-    return spec.compile()
+    return spec
+
+
+def myolegs_model(mujoco, arg: str | None):
+    """(compiled model, its name) or (None, why not): the myoLegs XML of --myolegs, MUSDISC_MYOLEGS
+    or the cache, else the legs of the installed myo-sim package (``myo_sim``'s "myolegs"
+    fragment: the 80 tendons without the torso scaffold)."""
+    xml = myolegs_path(arg)
+    if xml is not None:
+        try:
+            return load_without_meshes(mujoco, xml, np), xml.name
+        except Exception as e:  # a model this benchmark cannot compile is a skipped peer, not a failure
+            return None, f"{xml} did not compile without its meshes: {e}"
+    try:
+        myo_sim = importlib.import_module("myo_sim")  # optional: pip install myo-sim
+    except ImportError:
+        return None, (
+            "myoLegs not found: pip install myo-sim, pass --myolegs, set MUSDISC_MYOLEGS or put "
+            "MyoSuite's myo_sim at ~/.cache/musdisc/myo_sim"
+        )
+    try:
+        spec = myo_sim.FRAGMENT_SPEC_BUILDERS["myolegs"]()
+        return strip_meshes(mujoco, spec).compile(), f"myo-sim {myo_sim.__version__} myolegs"
+    except Exception as e:  # an incompatible myo-sim is a skipped peer, not a failure
+        return None, f"myo-sim's myolegs did not compile: {e}"
 
 
 def bench_mujoco(arg: str | None, n_poses: int, repeats: int) -> dict:
@@ -186,16 +214,9 @@ def bench_mujoco(arg: str | None, n_poses: int, repeats: int) -> dict:
         mujoco = importlib.import_module("mujoco")  # optional peer
     except ImportError:
         return {"skipped": "mujoco is not installed (pip install mujoco)"}
-    xml = myolegs_path(arg)
-    if xml is None:
-        return {
-            "skipped": "myoLegs not found: pass --myolegs, set MUSDISC_MYOLEGS or put MyoSuite's myo_sim "
-            "at ~/.cache/musdisc/myo_sim"
-        }
-    try:
-        model = load_without_meshes(mujoco, xml, np)
-    except Exception as e:  # a model this benchmark cannot compile is a skipped peer, not a failure
-        return {"skipped": f"{xml} did not compile without its meshes: {e}"}
+    model, name = myolegs_model(mujoco, arg)
+    if model is None:
+        return {"skipped": name}
     data = mujoco.MjData(model)
     rng = np.random.default_rng(0)
     qs = np.tile(model.qpos0, (n_poses, 1))
@@ -235,7 +256,7 @@ def bench_mujoco(arg: str | None, n_poses: int, repeats: int) -> dict:
     pairs = int(spanned.sum())
     t = timed(run, repeats)
     return {
-        "model": xml.name,
+        "model": name,
         "mujoco_version": mujoco.__version__,
         "tendons": int(model.ntendon),
         "dofs": int(model.nv),

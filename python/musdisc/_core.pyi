@@ -168,6 +168,24 @@ class Kinematics:
         (the model's inverse dynamics, or ``tau`` (p, n_coordinates) when given): controls (p, m +
         k), forces (p, m + k) N or N m, strength (p, m) N, tau, status (p,) str, residual (p,)
         N m, iterations (p,)."""
+    def static_optimization_problems(
+        self,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        actuators_json: str,
+        rows: list[int],
+        loads: Array | None = None,
+        load_bodies: list[int] | None = None,
+        muscle_lower: list[float] | None = None,
+        muscle_upper: list[float] | None = None,
+        tau: Array | None = None,
+        muscle_strength: Array | None = None,
+        physiology_json: str | None = None,
+    ) -> dict[str, Any]:
+        """The problems static_optimization solves (same arguments), per frame: matrix (p,
+        len(rows), m + k), rhs (p, len(rows)), lower and upper (m + k,): min sum a^2 s.t. matrix a =
+        rhs, lower <= a <= upper."""
     def joint_reactions(
         self,
         q: Array,
@@ -185,6 +203,12 @@ class Kinematics:
 
 def qp_min_norm(a: Array, tau: Array, lb: Array, ub: Array) -> tuple[Array, str, float, int]:
     """min sum x^2 s.t. a x = tau, lb <= x <= ub; a (m, n): (x (n,), status, residual, iterations)."""
+
+def qp_min_norm_dual(
+    a: Array, tau: Array, lb: Array, ub: Array, warm: Array | None = None
+) -> tuple[Array, str, float, int, Array]:
+    """As qp_min_norm, warm-started from the dual variables ``warm`` (m,) of a previous solution
+    (500 iterations at most, as static optimisation): (x, status, residual, iterations, dual (m,))."""
 
 class TriangleMesh:
     """A triangle surface in a bounding-volume hierarchy (immutable, thread-safe)."""

@@ -3,6 +3,8 @@ known answers, and infeasible frames as outcomes."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -45,3 +47,54 @@ def test_known_answers_and_infeasible_frames():
     assert status == "infeasible" and residual == pytest.approx(1.0)  # muscles cannot push
     x, status, residual, _ = _core.qp_min_norm(a, np.array([4.0]), np.zeros(2), np.ones(2))
     assert status == "infeasible" and residual == pytest.approx(1.0)  # 3 is the most they give
+
+
+def test_problems_are_the_ones_static_optimization_solves():
+    """static_optimization_problems (for benchmarks/bench_peers.py) gives each frame's QP: its muscle
+    columns are the moment arms times max_isometric_force on the balanced rows, and solving it (cold,
+    or warm-started from the previous frame's duals) gives static optimisation's controls."""
+    from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
+    from musdisc.gait.pipeline import actuator_spec, muscle_control_bounds
+    from musdisc.io import shared_data_dir
+    from musdisc.io.loads import read_actuators, read_external_loads
+    from musdisc.io.motion import read_motion
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.multibody.kinematics import KinematicModel
+
+    g = shared_data_dir() / "gait2392"
+    model_path, ik, grf, act = (
+        g / f
+        for f in (
+            "subject01_simbody.osim",
+            "subject01_walk1_ik.mot",
+            "subject01_walk1_grf.xml",
+            "gait2392_SO_Residual_Actuators.xml",
+        )
+    )
+    if not model_path.is_file():
+        pytest.skip(f"{model_path} not found (set MUSDISC_SHARED_DATA)")
+    model = read_osim(model_path)
+    km = KinematicModel(model)
+    times, q, qd, qdd = prepare_coordinates(read_motion(ik), model, 0.5, 0.8, 6.0, tool="analyze")
+    lg, lb = loads_in_ground(km, read_external_loads(grf, model), times, q)
+    acts = json.dumps([actuator_spec(a) for a in read_actuators(act, model)])
+    rows = [i for i, c in enumerate(model["coordinates"]) if not c.get("locked", False)]
+    lower, upper = muscle_control_bounds(model)
+    args = (q, qd, qdd, acts, rows, lg, lb, lower, upper)
+    so = km.core.static_optimization(*args)
+    pr = km.core.static_optimization_problems(*args)
+    a, rhs = np.asarray(pr["matrix"]), np.asarray(pr["rhs"])
+    nm = len(km.muscle_names)
+    assert a.shape == (len(q), len(rows), nm + len(json.loads(acts)))
+    _, arms = km.lengths_and_moment_arms(q)
+    f0 = np.array([m["max_isometric_force"] for m in model["muscles"]])
+    np.testing.assert_allclose(a[:, :, :nm], arms[:, :, rows].transpose(0, 2, 1) * f0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rhs, np.asarray(so["tau"])[:, rows], rtol=0, atol=1e-9)
+    controls = np.asarray(so["controls"])
+    dual = None
+    for p in range(len(q)):
+        x, status, residual, _, dual = _core.qp_min_norm_dual(a[p], rhs[p], pr["lower"], pr["upper"], dual)
+        assert status == so["status"][p] == "solved"
+        np.testing.assert_allclose(x, controls[p], rtol=0, atol=1e-8)
+        x, *_ = _core.qp_min_norm_dual(a[p], rhs[p], pr["lower"], pr["upper"])
+        np.testing.assert_allclose(x, controls[p], rtol=0, atol=1e-8)

@@ -4,7 +4,8 @@
 //! block), which only forward their arguments here.
 use crate::convert::{arr, loads_of, poses_array, states_of};
 use crate::errors::{run, shape_err, ModelError};
-use musdisc_core::gait::{ActuatorSpec, Strength};
+use musdisc_core::gait::{ActuatorSpec, FrameProblem, Strength};
+use musdisc_core::multibody::dynamics::ExternalLoad;
 use musdisc_core::multibody::model::Model;
 use musdisc_core::multibody::muscles::MuscleStrength;
 use numpy::{PyReadonlyArray2, PyReadonlyArray3};
@@ -17,9 +18,34 @@ fn actuators_of(actuators_json: &str) -> PyResult<Vec<ActuatorSpec>> {
     serde_json::from_str(actuators_json).map_err(|e| ModelError::new_err(format!("actuators: {e}")))
 }
 
+/// The checked arguments of static optimisation (Python's arrays copied out).
+struct SoArgs {
+    np: usize,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    acts: Vec<ActuatorSpec>,
+    rows: Vec<usize>,
+    per_frame: Vec<Vec<ExternalLoad>>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    tau: Option<Vec<f64>>,
+    strength: Option<Vec<f64>>,
+    physiology: Option<Vec<MuscleStrength>>,
+}
+
+impl SoArgs {
+    fn strength(&self) -> Strength<'_> {
+        match (&self.strength, &self.physiology) {
+            (Some(f), _) => Strength::PerFrame(f),
+            (_, Some(p)) => Strength::Physiology(p),
+            _ => Strength::Ideal,
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn static_optimization<'py>(
-    py: Python<'py>,
+fn so_args<'py>(
     model: &Arc<Model>,
     q: PyReadonlyArray2<'py, f64>,
     qd: PyReadonlyArray2<'py, f64>,
@@ -33,7 +59,7 @@ pub(crate) fn static_optimization<'py>(
     tau: Option<PyReadonlyArray2<'py, f64>>,
     muscle_strength: Option<PyReadonlyArray2<'py, f64>>,
     physiology_json: Option<String>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<SoArgs> {
     let nmus = model.n_muscles();
     let lower = muscle_lower.unwrap_or_else(|| vec![0.0; nmus]);
     let upper = muscle_upper.unwrap_or_else(|| vec![1.0; nmus]);
@@ -99,24 +125,68 @@ pub(crate) fn static_optimization<'py>(
             "give muscle_strength or physiology_json, not both",
         ));
     }
+    Ok(SoArgs {
+        np,
+        q,
+        qd,
+        qdd,
+        acts,
+        rows,
+        per_frame,
+        lower,
+        upper,
+        tau,
+        strength,
+        physiology,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn static_optimization<'py>(
+    py: Python<'py>,
+    model: &Arc<Model>,
+    q: PyReadonlyArray2<'py, f64>,
+    qd: PyReadonlyArray2<'py, f64>,
+    qdd: PyReadonlyArray2<'py, f64>,
+    actuators_json: String,
+    rows: Vec<usize>,
+    loads: Option<PyReadonlyArray3<'py, f64>>,
+    load_bodies: Option<Vec<usize>>,
+    muscle_lower: Option<Vec<f64>>,
+    muscle_upper: Option<Vec<f64>>,
+    tau: Option<PyReadonlyArray2<'py, f64>>,
+    muscle_strength: Option<PyReadonlyArray2<'py, f64>>,
+    physiology_json: Option<String>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let args = so_args(
+        model,
+        q,
+        qd,
+        qdd,
+        actuators_json,
+        rows,
+        loads,
+        load_bodies,
+        muscle_lower,
+        muscle_upper,
+        tau,
+        muscle_strength,
+        physiology_json,
+    )?;
+    let (np, nmus, nc) = (args.np, model.n_muscles(), model.n_coordinates());
     let m = model.clone();
     let frames = run(py, move || {
-        let s = match (&strength, &physiology) {
-            (Some(f), _) => Strength::PerFrame(f),
-            (_, Some(p)) => Strength::Physiology(p),
-            _ => Strength::Ideal,
-        };
         musdisc_core::gait::static_optimization(
             &m,
-            &q,
-            &qd,
-            &qdd,
-            &per_frame,
-            &acts,
-            (&lower, &upper),
-            &rows,
-            tau.as_deref(),
-            s,
+            &args.q,
+            &args.qd,
+            &args.qdd,
+            &args.per_frame,
+            &args.acts,
+            (&args.lower, &args.upper),
+            &args.rows,
+            args.tau.as_deref(),
+            args.strength(),
         )
     })?;
     let n = frames.first().map(|f| f.controls.len()).unwrap_or(0);
@@ -166,6 +236,82 @@ pub(crate) fn static_optimization<'py>(
         frames.iter().map(|f| f.iterations).collect::<Vec<_>>(),
     )?;
     Ok(d)
+}
+
+/// The per-frame problems of [`static_optimization`] (same arguments): matrix (p, rows, n),
+/// rhs (p, rows), lower and upper (n,) bounds.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn static_optimization_problems<'py>(
+    py: Python<'py>,
+    model: &Arc<Model>,
+    q: PyReadonlyArray2<'py, f64>,
+    qd: PyReadonlyArray2<'py, f64>,
+    qdd: PyReadonlyArray2<'py, f64>,
+    actuators_json: String,
+    rows: Vec<usize>,
+    loads: Option<PyReadonlyArray3<'py, f64>>,
+    load_bodies: Option<Vec<usize>>,
+    muscle_lower: Option<Vec<f64>>,
+    muscle_upper: Option<Vec<f64>>,
+    tau: Option<PyReadonlyArray2<'py, f64>>,
+    muscle_strength: Option<PyReadonlyArray2<'py, f64>>,
+    physiology_json: Option<String>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let args = so_args(
+        model,
+        q,
+        qd,
+        qdd,
+        actuators_json,
+        rows,
+        loads,
+        load_bodies,
+        muscle_lower,
+        muscle_upper,
+        tau,
+        muscle_strength,
+        physiology_json,
+    )?;
+    let np = args.np;
+    let m = model.clone();
+    let pr = run(py, move || {
+        musdisc_core::gait::static_optimization_problems(
+            &m,
+            &args.q,
+            &args.qd,
+            &args.qdd,
+            &args.per_frame,
+            &args.acts,
+            (&args.lower, &args.upper),
+            &args.rows,
+            args.tau.as_deref(),
+            args.strength(),
+        )
+    })?;
+    let (frames, lower, upper) = (pr.frames, pr.lower, pr.upper);
+    let (nr, n) = (args_rows(&frames), lower.len());
+    let d = PyDict::new(py);
+    // row-major (p, rows, n); nalgebra stores column-major
+    let matrix: Vec<f64> = frames
+        .iter()
+        .flat_map(|f| (0..nr).flat_map(move |i| (0..n).map(move |j| f.a[(i, j)])))
+        .collect();
+    d.set_item("matrix", arr(py, &[np, nr, n], matrix))?;
+    d.set_item(
+        "rhs",
+        arr(
+            py,
+            &[np, nr],
+            frames.iter().flat_map(|f| f.rhs.iter().copied()).collect(),
+        ),
+    )?;
+    d.set_item("lower", arr(py, &[n], lower))?;
+    d.set_item("upper", arr(py, &[n], upper))?;
+    Ok(d)
+}
+
+fn args_rows(frames: &[FrameProblem]) -> usize {
+    frames.first().map(|f| f.a.nrows()).unwrap_or(0)
 }
 
 #[allow(clippy::too_many_arguments)]

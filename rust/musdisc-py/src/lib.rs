@@ -29,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(discretise::classify, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(solvers::qp_min_norm, m)?)?;
+    m.add_function(wrap_pyfunction!(solvers::qp_min_norm_dual, m)?)?;
     Ok(())
 }

@@ -159,6 +159,47 @@ impl Kinematics {
         )
     }
 
+    /// The problems that static_optimization solves (same arguments), one per frame: dict with
+    /// matrix (p, len(rows), m + k) (each muscle's moment arms on the rows times its strength,
+    /// then each actuator's generalised forces at unit control), rhs (p, len(rows)) (the
+    /// generalised forces balanced), lower and upper (m + k,) (the bounds): min sum a^2 s.t.
+    /// matrix a = rhs, lower <= a <= upper, for comparing QP solvers on musdisc's own problem.
+    #[pyo3(signature = (q, qd, qdd, actuators_json, rows, loads=None, load_bodies=None, muscle_lower=None, muscle_upper=None, tau=None, muscle_strength=None, physiology_json=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn static_optimization_problems<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        qd: PyReadonlyArray2<'py, f64>,
+        qdd: PyReadonlyArray2<'py, f64>,
+        actuators_json: String,
+        rows: Vec<usize>,
+        loads: Option<PyReadonlyArray3<'py, f64>>,
+        load_bodies: Option<Vec<usize>>,
+        muscle_lower: Option<Vec<f64>>,
+        muscle_upper: Option<Vec<f64>>,
+        tau: Option<PyReadonlyArray2<'py, f64>>,
+        muscle_strength: Option<PyReadonlyArray2<'py, f64>>,
+        physiology_json: Option<String>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        gait::static_optimization_problems(
+            py,
+            &self.inner,
+            q,
+            qd,
+            qdd,
+            actuators_json,
+            rows,
+            loads,
+            load_bodies,
+            muscle_lower,
+            muscle_upper,
+            tau,
+            muscle_strength,
+            physiology_json,
+        )
+    }
+
     /// Joint reactions (p, len(joints), 6): force (N) and moment (N m) on each joint's child body
     /// at the joint frame's origin in the child, in ground, given muscle forces (p, m) and
     /// actuator forces (p, k) (control x optimal force) from static optimisation.

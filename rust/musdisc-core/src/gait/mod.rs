@@ -236,6 +236,231 @@ pub struct SoFrame {
     pub tau: Vec<f64>,
 }
 
+/// The static-optimisation problem of one frame: min sum a^2 subject to `a` a = `rhs` and the
+/// bounds (muscles' activations, then the actuators' controls).
+#[derive(Debug, Clone)]
+pub struct FrameProblem {
+    /// (rows, muscles + actuators): each muscle's moment arms times its strength, each
+    /// actuator's generalised forces at unit control, on the balanced coordinates
+    pub a: DMatrix<f64>,
+    /// the generalised forces balanced (the rows of `tau`)
+    pub rhs: DVector<f64>,
+    /// each muscle's force at activation 1 (N)
+    pub strength: Vec<f64>,
+    /// the generalised forces of every coordinate (nc; projected inverse dynamics or the given tau)
+    pub tau: Vec<f64>,
+}
+
+/// The problems of static optimisation over p frames ([`static_optimization_problems`]).
+#[derive(Debug, Clone)]
+pub struct SoProblems {
+    pub frames: Vec<FrameProblem>,
+    /// the bounds of the muscles' activations, then of the actuators' controls
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+}
+
+/// The inputs of static optimisation over p frames, checked (see [`static_optimization`]).
+struct SoSetup<'a> {
+    model: &'a Model,
+    q: &'a [f64],
+    qd: &'a [f64],
+    qdd: &'a [f64],
+    loads: &'a [Vec<ExternalLoad>],
+    actuators: &'a [ActuatorSpec],
+    rows: &'a [usize],
+    tau: Option<&'a [f64]>,
+    strength: Strength<'a>,
+    np: usize,
+    lb: Vec<f64>,
+    ub: Vec<f64>,
+    independent: Vec<usize>,
+    f0: Vec<f64>,
+}
+
+/// Per-thread scratch space of [`SoSetup::frame`].
+#[derive(Default)]
+struct FrameScratch {
+    ws: Workspace,
+    ma: Vec<f64>,
+    col: Vec<f64>,
+}
+
+impl<'a> SoSetup<'a> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &'a Model,
+        q: &'a [f64],
+        qd: &'a [f64],
+        qdd: &'a [f64],
+        loads: &'a [Vec<ExternalLoad>],
+        actuators: &'a [ActuatorSpec],
+        muscle_bounds: (&[f64], &[f64]),
+        rows: &'a [usize],
+        tau: Option<&'a [f64]>,
+        strength: Strength<'a>,
+    ) -> Result<Self, Error> {
+        let np = check_states(model, q, qd, qdd)?;
+        let (nc, nm) = (model.n_coordinates(), model.n_muscles());
+        if let Some(t) = tau {
+            if t.len() != np * nc {
+                return Err(KinematicsError::PoseShape {
+                    expected: np * nc,
+                    got: t.len(),
+                }
+                .into());
+            }
+        }
+        if let Some(&c) = rows.iter().find(|&&c| c >= nc || model.is_dependent(c)) {
+            if c >= nc {
+                return Err(KinematicsError::Index {
+                    what: "static optimisation row (coordinate)".into(),
+                    index: c,
+                    count: nc,
+                }
+                .into());
+            }
+            let coupler = model
+                .spec
+                .couplers
+                .iter()
+                .find(|k| k.dependent == c)
+                .map(|k| k.name.clone())
+                .unwrap_or_default();
+            return Err(KinematicsError::Joint {
+                joint: coupler,
+                reason: format!(
+                    "coordinate {:?} is the coupler's dependent coordinate: static optimisation \
+                 balances only independent coordinates (OpenSim's unconstrained ones); leave it \
+                 out of the rows",
+                    model.spec.coordinates[c].name
+                ),
+            }
+            .into());
+        }
+        match strength {
+            Strength::PerFrame(f)
+                if f.len() != np * nm || f.iter().any(|v| !v.is_finite() || *v < 0.0) =>
+            {
+                return Err(KinematicsError::PoseShape {
+                    expected: np * nm,
+                    got: f.len(),
+                }
+                .into());
+            }
+            Strength::Physiology(m) if m.len() != nm => {
+                return Err(KinematicsError::PoseShape {
+                    expected: nm,
+                    got: m.len(),
+                }
+                .into());
+            }
+            _ => {}
+        }
+        let independent: Vec<usize> = (0..nc).filter(|&c| !model.is_dependent(c)).collect();
+        let f0: Vec<f64> = model
+            .spec
+            .muscles
+            .iter()
+            .map(|m| m.max_isometric_force)
+            .collect();
+        if muscle_bounds.0.len() != nm || muscle_bounds.1.len() != nm {
+            return Err(KinematicsError::PoseShape {
+                expected: nm,
+                got: muscle_bounds.0.len(),
+            }
+            .into());
+        }
+        let mut lb = muscle_bounds.0.to_vec();
+        let mut ub = muscle_bounds.1.to_vec();
+        for a in actuators {
+            let (l, u) = a.bounds();
+            lb.push(l);
+            ub.push(u);
+        }
+        Ok(SoSetup {
+            model,
+            q,
+            qd,
+            qdd,
+            loads,
+            actuators,
+            rows,
+            tau,
+            strength,
+            np,
+            lb,
+            ub,
+            independent,
+            f0,
+        })
+    }
+
+    /// The problem of frame p.
+    fn frame(&self, p: usize, s: &mut FrameScratch) -> FrameProblem {
+        let model = self.model;
+        let (nc, nm) = (model.n_coordinates(), model.n_muscles());
+        let n = nm + self.actuators.len();
+        s.ma.resize(nc, 0.0);
+        s.col.resize(nc, 0.0);
+        let ws = &mut s.ws;
+        let r = p * nc..(p + 1) * nc;
+        let empty = Vec::new();
+        let l = self.loads.get(p).unwrap_or(&empty);
+        let mut tau = inverse_dynamics_frame(
+            model,
+            &self.q[r.clone()],
+            &self.qd[r.clone()],
+            &self.qdd[r.clone()],
+            l,
+            ws,
+        );
+        project(model, &ws.q, &mut tau);
+        if let Some(t) = self.tau {
+            tau.copy_from_slice(&t[r.clone()]);
+        }
+        // workspace is at q (coupled): muscle moment arms (about an independent coordinate
+        // its dependents' shares included) and actuator columns
+        let d = own_derivatives(model, ws);
+        let mut fm: Vec<f64> = match self.strength {
+            Strength::PerFrame(f) => f[p * nm..(p + 1) * nm].to_vec(),
+            _ => self.f0.clone(),
+        };
+        let qdp = &self.qd[r.clone()];
+        let rows = self.rows;
+        let mut a = DMatrix::zeros(rows.len(), n);
+        for m in 0..nm {
+            let length = model.length_and_moment_arms(m, ws, &mut s.ma);
+            if let Strength::Physiology(phys) = self.strength {
+                // the path's lengthening speed: -sum r_c q'_c over the independent
+                // coordinates (their moment arms include the dependents' shares)
+                let speed: f64 = -self
+                    .independent
+                    .iter()
+                    .map(|&c| s.ma[c] * qdp[c])
+                    .sum::<f64>();
+                fm[m] = phys[m].active_force(length, speed, 1.0);
+            }
+            for (i, &c) in rows.iter().enumerate() {
+                a[(i, m)] = s.ma[c] * fm[m];
+            }
+        }
+        for (k, act) in self.actuators.iter().enumerate() {
+            actuator_column(model, ws, &d, act, &mut s.col);
+            for (i, &c) in rows.iter().enumerate() {
+                a[(i, nm + k)] = s.col[c];
+            }
+        }
+        let rhs = DVector::from_iterator(rows.len(), rows.iter().map(|&c| tau[c]));
+        FrameProblem {
+            a,
+            rhs,
+            strength: fm,
+            tau,
+        }
+    }
+}
+
 /// Static optimisation of p frames (q, qd, qdd (p, nc)); `rows`: the coordinates whose
 /// generalised force is matched (OpenSim's unconstrained ones: neither locked nor a coupler's
 /// dependent coordinate, which is an error here). The generalised forces balanced are the
@@ -258,147 +483,37 @@ pub fn static_optimization(
     tau: Option<&[f64]>,
     strength: Strength<'_>,
 ) -> Result<Vec<SoFrame>, Error> {
-    let np = check_states(model, q, qd, qdd)?;
-    let (nc, nm, na) = (model.n_coordinates(), model.n_muscles(), actuators.len());
-    if let Some(t) = tau {
-        if t.len() != np * nc {
-            return Err(KinematicsError::PoseShape {
-                expected: np * nc,
-                got: t.len(),
-            }
-            .into());
-        }
-    }
-    if let Some(&c) = rows.iter().find(|&&c| c >= nc || model.is_dependent(c)) {
-        if c >= nc {
-            return Err(KinematicsError::Index {
-                what: "static optimisation row (coordinate)".into(),
-                index: c,
-                count: nc,
-            }
-            .into());
-        }
-        let coupler = model
-            .spec
-            .couplers
-            .iter()
-            .find(|k| k.dependent == c)
-            .map(|k| k.name.clone())
-            .unwrap_or_default();
-        return Err(KinematicsError::Joint {
-            joint: coupler,
-            reason: format!(
-                "coordinate {:?} is the coupler's dependent coordinate: static optimisation \
-                 balances only independent coordinates (OpenSim's unconstrained ones); leave it \
-                 out of the rows",
-                model.spec.coordinates[c].name
-            ),
-        }
-        .into());
-    }
-    match strength {
-        Strength::PerFrame(f)
-            if f.len() != np * nm || f.iter().any(|v| !v.is_finite() || *v < 0.0) =>
-        {
-            return Err(KinematicsError::PoseShape {
-                expected: np * nm,
-                got: f.len(),
-            }
-            .into());
-        }
-        Strength::Physiology(m) if m.len() != nm => {
-            return Err(KinematicsError::PoseShape {
-                expected: nm,
-                got: m.len(),
-            }
-            .into());
-        }
-        _ => {}
-    }
-    let independent: Vec<usize> = (0..nc).filter(|&c| !model.is_dependent(c)).collect();
-    let n = nm + na;
-    let f0: Vec<f64> = model
-        .spec
-        .muscles
-        .iter()
-        .map(|m| m.max_isometric_force)
-        .collect();
-    if muscle_bounds.0.len() != nm || muscle_bounds.1.len() != nm {
-        return Err(KinematicsError::PoseShape {
-            expected: nm,
-            got: muscle_bounds.0.len(),
-        }
-        .into());
-    }
-    let mut lb = muscle_bounds.0.to_vec();
-    let mut ub = muscle_bounds.1.to_vec();
-    for a in actuators {
-        let (l, u) = a.bounds();
-        lb.push(l);
-        ub.push(u);
-    }
+    let setup = SoSetup::new(
+        model,
+        q,
+        qd,
+        qdd,
+        loads,
+        actuators,
+        muscle_bounds,
+        rows,
+        tau,
+        strength,
+    )?;
+    let (np, nm) = (setup.np, model.n_muscles());
     // chunks of consecutive frames, warm-started within a chunk; the chunk length is fixed (not
     // derived from the thread count) so that every frame's result is the same on any number of
     // threads or machines (a warm start changes an unsolved frame's iterate)
     let chunk = SO_CHUNK_FRAMES;
     let starts: Vec<usize> = (0..np).step_by(chunk).collect();
-    let empty = Vec::new();
-    let tau_override = tau;
     let out: Vec<Vec<SoFrame>> = starts
         .par_iter()
         .map(|&s| {
-            let mut ws = Workspace::default();
+            let mut scratch = FrameScratch::default();
             let mut warm: Option<Vec<f64>> = None;
-            let mut ma = vec![0.0; nc];
-            let mut col = vec![0.0; nc];
             let mut frames = Vec::new();
             for p in s..(s + chunk).min(np) {
-                let r = p * nc..(p + 1) * nc;
-                let l = loads.get(p).unwrap_or(&empty);
-                let mut tau = inverse_dynamics_frame(
-                    model,
-                    &q[r.clone()],
-                    &qd[r.clone()],
-                    &qdd[r.clone()],
-                    l,
-                    &mut ws,
-                );
-                project(model, &ws.q, &mut tau);
-                if let Some(t) = tau_override {
-                    tau.copy_from_slice(&t[r.clone()]);
-                }
-                // workspace is at q (coupled): muscle moment arms (about an independent coordinate
-                // its dependents' shares included) and actuator columns
-                let d = own_derivatives(model, &ws);
-                let mut fm: Vec<f64> = match strength {
-                    Strength::PerFrame(f) => f[p * nm..(p + 1) * nm].to_vec(),
-                    _ => f0.clone(),
-                };
-                let qdp = &qd[r.clone()];
-                let mut a = DMatrix::zeros(rows.len(), n);
-                for m in 0..nm {
-                    let length = model.length_and_moment_arms(m, &mut ws, &mut ma);
-                    if let Strength::Physiology(phys) = strength {
-                        // the path's lengthening speed: -sum r_c q'_c over the independent
-                        // coordinates (their moment arms include the dependents' shares)
-                        let speed: f64 = -independent.iter().map(|&c| ma[c] * qdp[c]).sum::<f64>();
-                        fm[m] = phys[m].active_force(length, speed, 1.0);
-                    }
-                    for (i, &c) in rows.iter().enumerate() {
-                        a[(i, m)] = ma[c] * fm[m];
-                    }
-                }
-                for (k, act) in actuators.iter().enumerate() {
-                    actuator_column(model, &ws, &d, act, &mut col);
-                    for (i, &c) in rows.iter().enumerate() {
-                        a[(i, nm + k)] = col[c];
-                    }
-                }
-                let t = DVector::from_iterator(rows.len(), rows.iter().map(|&c| tau[c]));
-                let sol = solve(&a, &t, &lb, &ub, warm.as_deref(), 500);
+                let fp = setup.frame(p, &mut scratch);
+                let sol = solve(&fp.a, &fp.rhs, &setup.lb, &setup.ub, warm.as_deref(), 500);
                 if sol.status == Status::Solved {
                     warm = Some(sol.lambda.clone());
                 }
+                let fm = fp.strength;
                 let mut forces: Vec<f64> = (0..nm).map(|m| sol.a[m] * fm[m]).collect();
                 for (k, act) in actuators.iter().enumerate() {
                     forces.push(sol.a[nm + k] * optimal_force(act));
@@ -410,13 +525,51 @@ pub fn static_optimization(
                     status: sol.status,
                     residual: sol.residual,
                     iterations: sol.iterations,
-                    tau,
+                    tau: fp.tau,
                 });
             }
             frames
         })
         .collect();
     Ok(out.concat())
+}
+
+/// The problems that [`static_optimization`] solves (same arguments), one per frame, and their
+/// bounds: for comparing solvers on the same QP.
+#[allow(clippy::too_many_arguments)]
+pub fn static_optimization_problems(
+    model: &Model,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+    loads: &[Vec<ExternalLoad>],
+    actuators: &[ActuatorSpec],
+    muscle_bounds: (&[f64], &[f64]),
+    rows: &[usize],
+    tau: Option<&[f64]>,
+    strength: Strength<'_>,
+) -> Result<SoProblems, Error> {
+    let setup = SoSetup::new(
+        model,
+        q,
+        qd,
+        qdd,
+        loads,
+        actuators,
+        muscle_bounds,
+        rows,
+        tau,
+        strength,
+    )?;
+    let frames = (0..setup.np)
+        .into_par_iter()
+        .map_init(FrameScratch::default, |s, p| setup.frame(p, s))
+        .collect();
+    Ok(SoProblems {
+        frames,
+        lower: setup.lb.clone(),
+        upper: setup.ub.clone(),
+    })
 }
 
 /// Reaction force and moment (6) at each of `joints` (indices into the model's joints) on the
