@@ -421,14 +421,21 @@ impl<'a> SoSetup<'a> {
         }
         // workspace is at q (coupled): muscle moment arms (about an independent coordinate
         // its dependents' shares included) and actuator columns
+        let rows = self.rows;
+        let mut a = DMatrix::zeros(rows.len(), n);
         let d = own_derivatives(model, ws);
+        for (k, act) in self.actuators.iter().enumerate() {
+            actuator_column(model, ws, &d, act, &mut s.col);
+            for (i, &c) in rows.iter().enumerate() {
+                a[(i, nm + k)] = s.col[c];
+            }
+        }
+        drop(d);
         let mut fm: Vec<f64> = match self.strength {
             Strength::PerFrame(f) => f[p * nm..(p + 1) * nm].to_vec(),
             _ => self.f0.clone(),
         };
         let qdp = &self.qd[r.clone()];
-        let rows = self.rows;
-        let mut a = DMatrix::zeros(rows.len(), n);
         for m in 0..nm {
             let length = model.length_and_moment_arms(m, ws, &mut s.ma);
             if let Strength::Physiology(phys) = self.strength {
@@ -443,12 +450,6 @@ impl<'a> SoSetup<'a> {
             }
             for (i, &c) in rows.iter().enumerate() {
                 a[(i, m)] = s.ma[c] * fm[m];
-            }
-        }
-        for (k, act) in self.actuators.iter().enumerate() {
-            actuator_column(model, ws, &d, act, &mut s.col);
-            for (i, &c) in rows.iter().enumerate() {
-                a[(i, nm + k)] = s.col[c];
             }
         }
         let rhs = DVector::from_iterator(rows.len(), rows.iter().map(|&c| tau[c]));

@@ -25,6 +25,7 @@ use crate::error::{Error, KinematicsError};
 use crate::geom::{rigid_inverse, vee, P3};
 use nalgebra::{Matrix3, Matrix4, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
+use std::borrow::Cow;
 
 /// An external load on a body: force (N), its point of application (m) and a free torque (N m),
 /// all in ground.
@@ -48,19 +49,25 @@ struct Jacobians {
 /// each coordinate moving on its own, the workspace's forward kinematics given: the forward
 /// kinematics' derivative with respect to a coupler's independent coordinate includes its
 /// dependent's share (the path Jacobian needs it), taken out here.
-pub fn own_derivatives(model: &Model, ws: &Workspace) -> Vec<Matrix4<f64>> {
+pub fn own_derivatives<'w>(model: &Model, ws: &'w Workspace) -> Cow<'w, [Matrix4<f64>]> {
     let nc = model.n_coordinates();
+    let slopes = model.coupler_slopes(&ws.q);
+    if slopes.is_empty() {
+        return Cow::Borrowed(&ws.dxg); // no coupler: the forward kinematics' own (no copy)
+    }
     let mut d = ws.dxg.clone();
-    for (dep, ind, slope) in model.coupler_slopes(&ws.q) {
+    for (dep, ind, slope) in slopes {
         for b in 0..model.n_bodies() {
             let share = d[b * nc + dep] * slope;
             d[b * nc + ind] -= share;
         }
     }
-    d
+    Cow::Owned(d)
 }
 
-fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace) -> Jacobians {
+/// The Jacobians at q (the workspace left there); the transform derivatives are kept only when
+/// `keep_d` (a copy of the workspace's).
+fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace, keep_d: bool) -> Jacobians {
     model.forward(q, ws);
     let (nb, nc) = (model.n_bodies(), model.n_coordinates());
     let d = own_derivatives(model, ws);
@@ -76,6 +83,7 @@ fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace) -> Jacobians {
             jw[b * nc + j] = vee(&(dj.fixed_view::<3, 3>(0, 0) * rt));
         }
     }
+    let d = if keep_d { d.into_owned() } else { Vec::new() };
     Jacobians { jv, jw, d }
 }
 
@@ -133,9 +141,9 @@ pub fn body_motion(
     let h = 1e-5 / scale;
     let qp: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a + h * v).collect();
     let qm: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a - h * v).collect();
-    let jp = jacobians(model, &qp, ws);
-    let jm = jacobians(model, &qm, ws);
-    let j0 = jacobians(model, &q, ws); // leaves the workspace at q
+    let jp = jacobians(model, &qp, ws, false);
+    let jm = jacobians(model, &qm, ws, false);
+    let j0 = jacobians(model, &q, ws, true); // leaves the workspace at q
     let mut acc = vec![P3::zeros(); nb];
     let mut omega = vec![P3::zeros(); nb];
     let mut alpha = vec![P3::zeros(); nb];
