@@ -93,9 +93,30 @@ pub fn generalised_force_into(
     out: &mut [f64],
 ) {
     let c_i = pose.apply(Body::Insertion, c_i);
-    let pts = moved(lines, pose, ws);
     let l = lines.path_len;
     let (mut fo, mut mo, mut fi, mut mi) = (P3::zeros(), P3::zeros(), P3::zeros(), P3::zeros());
+    if l == 2 && refs.is_empty() {
+        // origin to insertion without via points: the insertion end moves, and its direction is
+        // the origin's negated (-v / |v| = -(v / |v|) exactly), so one normalisation per line and
+        // no moved copy of the points (the same numbers as the general loop below)
+        let (bo, bi) = (lines.bodies[0], lines.bodies[1]);
+        for k in 0..lines.n {
+            let p = lines.line(k);
+            let (po, pi) = (pose.apply(bo, &p[0]), pose.apply(bi, &p[1]));
+            let eo = (pi - po).normalize();
+            let (eo, ei) = (eo * lines.shares[k], -eo * lines.shares[k]);
+            fo += eo;
+            mo += (po - c_o).cross(&eo);
+            fi += ei;
+            mi += (pi - c_i).cross(&ei);
+        }
+        let (fo, mo, fi, mi) = (fo * u, mo * u, fi * u, mi * u);
+        for (d, v) in [fo, mo, fi, mi].iter().enumerate() {
+            out[3 * d..3 * d + 3].copy_from_slice(v.as_slice());
+        }
+        return;
+    }
+    let pts = moved(lines, pose, ws);
     for k in 0..lines.n {
         let (po, eo, pi, ei) = ends(&pts[k * l..(k + 1) * l]);
         let (eo, ei) = (eo * lines.shares[k], ei * lines.shares[k]);

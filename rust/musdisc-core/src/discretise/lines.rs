@@ -265,6 +265,10 @@ impl MuscleGeometry {
             .iter()
             .map(|b| self.granularity(b, scheme))
             .collect();
+        if g.len() == 1 && n % g[0] == 0 {
+            // one bundle takes every line (what the loop below gives, without n steps)
+            return Ok(vec![n]);
+        }
         let mut m = g.clone();
         let used: usize = m.iter().sum();
         if used > n {
