@@ -253,30 +253,35 @@ def _osqp(a_mat, rhs, lo, hi, ref, repeats) -> dict:
     out: dict = {"version": _version("osqp"), "settings": {"eps": 1e-9, "polish": True}}
     for warm in (False, True):
         keep: list = []
+        statuses: list = []
 
-        def one_pass(warm=warm, keep=keep):
+        def one_pass(warm=warm, keep=keep, statuses=statuses):
             times = []
             keep.clear()
+            statuses.clear()
             solver = None
             for p in range(n):
                 lu = np.concatenate([rhs[p], lo]), np.concatenate([rhs[p], hi])
+                ax = mats[p].data.copy()  # OSQP may scale the arrays it is given in place
                 t = time.perf_counter()
                 if solver is None or not warm:
                     solver = osqp.OSQP()
-                    solver.setup(P=sparse.identity(nv, format="csc"), q=np.zeros(nv), A=mats[p], l=lu[0],
-                                 u=lu[1], **settings)
+                    solver.setup(P=sparse.identity(nv, format="csc"), q=np.zeros(nv), A=mats[p].copy(),
+                                 l=lu[0], u=lu[1], **settings)
                 else:
-                    solver.update(Ax=mats[p].data, l=lu[0], u=lu[1])
+                    solver.update(Ax=ax, l=lu[0], u=lu[1])
                 res = solver.solve()
                 times.append(time.perf_counter() - t)
                 # a copy: res.x is the solver's own buffer, overwritten by the next solve
                 keep.append(np.array(res.x) if res.x is not None else np.full(nv, np.nan))
+                statuses.append(str(res.info.status))
             return times
 
         s = per_frame_best(one_pass, n, repeats)
         kind = "warm" if warm else "cold"
         out[f"{kind}_us_per_frame"] = 1e6 * s
         out[f"{kind}_max_abs_difference"] = float(np.nanmax(np.abs(np.asarray(keep) - ref)))
+        out[f"{kind}_statuses"] = {st: statuses.count(st) for st in sorted(set(statuses))}
     out["us_per_frame"] = out["warm_us_per_frame"]
     return out
 
