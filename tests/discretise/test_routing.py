@@ -86,9 +86,12 @@ def _crossing(link, bones, km, n, surf, shares, q):
 
 
 def test_routing_takes_the_iliacus_lines_off_the_bones(lhdl):
-    """Straight, every iliacus line passes through the femur in most poses; routed, the share of
-    the force through bone falls at every probe pose of the range of motion, and the routing's own
-    figure is what the check finds."""
+    """Straight, every iliacus line passes through the femur in most poses; routed, no line crosses
+    bone at any probe pose of the range of motion: the lines tunnelling through the ilium between
+    the iliac fossa and the brim via point go over a pelvic sphere (found by the routing's try with
+    spheres up to LARGE_RADIUS_M while fitting), the hip-centred and femoral spheres take the
+    rest."""
+
     ds, link, bones = lhdl
     m = ds.muscle("iliacus")
     r = route_muscle(ds, link, m, bones=bones)
@@ -100,8 +103,9 @@ def test_routing_takes_the_iliacus_lines_off_the_bones(lhdl):
     ks, kr = routed_model(link, straight), routed_model(link, routed)
     before = np.array([_crossing(link, bones, ks, n, [], shares, q) for q in qs])
     after = np.array([_crossing(link, bones, kr, n, r.surfaces, shares, q) for q in qs])
-    assert before.max() == pytest.approx(1.0) and after.max() < 0.5 * before.max()
-    assert (after <= before + 1e-12).mean() > 0.9
+    assert before.max() == pytest.approx(1.0) and after.max() == 0.0 and r.crossing_pct == 0.0
+    (pelvic,) = [s for s in r.surfaces if s.body == "pelvis"]
+    assert any("spheres up to" in n for n in r.notes) and pelvic.kind == "sphere"
 
 
 def test_routed_moment_arms_are_minus_dl_dq(lhdl):

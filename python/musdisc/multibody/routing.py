@@ -54,7 +54,9 @@ __all__ = [
     "CLEARANCE_M",
     "CYLINDER_ASPECT",
     "JOINT_SURFACES",
+    "LARGE_RADIUS_M",
     "MAX_ITERATIONS",
+    "MAX_RADIUS_M",
     "REGION_RADIUS_M",
     "MuscleRouting",
     "WrapSurface",
@@ -83,6 +85,11 @@ CYLINDER_ASPECT = 2.5
 MAX_ITERATIONS = 6
 #: a surface fitted to a bone region larger than this is no wrap surface of that bone (not used)
 MAX_RADIUS_M = 0.04
+#: where lines still cross with MAX_RADIUS_M by the same share in every probe pose (segments
+#: within one body, which no joint angle moves), the fit is tried once more allowing spheres up
+#: to this radius (a gently curved bone region: the LHDL ilium between the iliac fossa and the
+#: brim fits a 74 mm sphere to 0.6 mm), kept only if it leaves less force through bone
+LARGE_RADIUS_M = 0.08
 #: crossing points closer than this to the centre of the joint the muscle spans get the joint sphere
 JOINT_REGION_M = 0.045
 #: lines per muscle used to find and fit the surfaces
@@ -523,7 +530,17 @@ def _joint_cylinder(dataset, link, m, bones, verts, near, keep_out, joint: str) 
 
 
 def _fit_regions(
-    dataset, link, m, bones, verts, regions, keep_out, order, previous=None, joint_kind="sphere"
+    dataset,
+    link,
+    m,
+    bones,
+    verts,
+    regions,
+    keep_out,
+    order,
+    previous=None,
+    joint_kind="sphere",
+    max_radius=MAX_RADIUS_M,
 ) -> dict[str, WrapSurface]:
     """One surface per body region; two that overlap become one, fitted to both regions and fixed
     to the insertion body. Crossing points near the spanned joint's centre go to the joint sphere,
@@ -565,7 +582,7 @@ def _fit_regions(
         v = _region_vertices(dataset, link, bones, verts, body, np.asarray(pts), body)
         if len(v) >= 10:
             sf = fit_surface(f"{m.name}_wrap_{body}", body, v, keep_out.get(body, np.empty((0, 3))))
-            if sf.radius <= MAX_RADIUS_M:
+            if sf.radius <= max_radius:
                 surfaces[body] = sf
     if o in surfaces and i in surfaces:
         so, si = surfaces[o], surfaces[i]
@@ -611,24 +628,45 @@ def route_muscle(
     joint surface in :data:`JOINT_SURFACES`, and keeps the fit leaving the least force through
     bone in the worst probe pose (to 0.1%; ties: the first kind, the sphere: on LHDL the cylinder
     ties for gluteus maximus, with a better flexion moment arm but a reduced representation whose
-    hip moment jumps as lines start and stop wrapping, see the README)."""
+    hip moment jumps as lines start and stop wrapping, see the README); where lines still cross by
+    the same share in every probe pose, the kept kind is fitted once more with spheres up to
+    :data:`LARGE_RADIUS_M`, kept only if it leaves less force through bone."""
     bones = bone_meshes(dataset) if bones is None else bones
     qs = probe_poses(link) if poses is None else poses
     best: MuscleRouting | None = None
     tried = []
+    best_kind = JOINT_SURFACES[0]
     for kind in JOINT_SURFACES:
         r = _route_once(dataset, link, m, bones, scheme, qs, kind)
         tried.append(f"{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
         if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
-            best = r
+            best, best_kind = r, kind
     assert best is not None
+    if best.crossing_pct > 0 and best.crossing_pct - best.mean_crossing_pct < 0.05:
+        # the same share through bone in every probe pose: lines crossing within one body (between
+        # two points of one bone), which no joint angle changes, so a larger surface of that bone
+        # holds in every pose
+        r = _route_once(dataset, link, m, bones, scheme, qs, best_kind, max_radius=LARGE_RADIUS_M)
+        tried.append(
+            f"{best_kind} with spheres up to {1e3 * LARGE_RADIUS_M:.0f} mm {r.crossing_pct:.1f}% "
+            f"(mean {r.mean_crossing_pct:.1f}%)"
+        )
+        if round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
+            best = r
     if len(tried) > 1:
         best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
     return best
 
 
 def _route_once(
-    dataset, link, m: Muscle, bones, scheme: str, qs: np.ndarray, joint_kind: str
+    dataset,
+    link,
+    m: Muscle,
+    bones,
+    scheme: str,
+    qs: np.ndarray,
+    joint_kind: str,
+    max_radius: float = MAX_RADIUS_M,
 ) -> MuscleRouting:
     """The surfaces of ``m`` with a joint surface of kind ``joint_kind`` (see route_muscle)."""
     mr, dropped = routed_muscle(m)
@@ -680,7 +718,17 @@ def _route_once(
             xdb = np.linalg.inv(link.x_db[body])
             regions.setdefault(body, []).extend(np.asarray(pts) @ xdb[:3, :3].T + xdb[:3, 3])
         surfaces = _fit_regions(
-            dataset, link, m, bones, verts, regions, keep_out, (o, i), surfaces, joint_kind=joint_kind
+            dataset,
+            link,
+            m,
+            bones,
+            verts,
+            regions,
+            keep_out,
+            (o, i),
+            surfaces,
+            joint_kind=joint_kind,
+            max_radius=max_radius,
         )
         if _same(_ordered(surfaces, order), surf):
             # a fixed point: the same surfaces give the same crossings, the same regions and so
