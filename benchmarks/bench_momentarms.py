@@ -272,6 +272,16 @@ def bench_mujoco(arg: str | None, n_poses: int, repeats: int) -> dict:
     }
 
 
+def machine(load_before: tuple[float, float, float]) -> dict:
+    """The machine and its load averages before (given) and after (now) a run, for the JSON."""
+    return {
+        "cpus": os.cpu_count(),
+        "processor": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "python": platform.python_version(),
+        "load_average_before": load_before,
+        "load_average_after": os.getloadavg(),
+    }
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poses", type=int, default=1000)
@@ -331,13 +341,7 @@ def main(argv=None) -> int:
             ours = unwrapped[0][key]["us_per_pair"]
             out[f"mujoco_over_{unwrapped[0]['model']}_{key}"] = mj["us_per_pair"] / ours
     out["targets"] = targets
-    out["machine"] = {
-        "cpus": os.cpu_count(),
-        "processor": f"{platform.machine()} {platform.processor() or ''}".strip(),
-        "python": platform.python_version(),
-        "load_average_before": load_before,
-        "load_average_after": os.getloadavg(),
-    }
+    out["machine"] = machine(load_before)
     print(json.dumps(out, indent=1))
     return 0
 

@@ -40,7 +40,6 @@ import importlib
 import importlib.metadata
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -326,13 +325,7 @@ def main(argv=None) -> int:
     load_before = os.getloadavg()
     out = {"moment_arms": moment_arms(args), "static_optimisation_one_frame": static_optimisation(args)}
     out["targets"] = targets(out)
-    out["machine"] = {
-        "cpus": os.cpu_count(),
-        "processor": f"{platform.machine()} {platform.processor() or ''}".strip(),
-        "python": platform.python_version(),
-        "load_average_before": load_before,
-        "load_average_after": os.getloadavg(),
-    }
+    out["machine"] = bma.machine(load_before)
     print(json.dumps(out, indent=1))
     return 0
 
