@@ -1013,3 +1013,94 @@ def test_an_unrepresented_wrap_object_is_refused_unless_allowed(tmp_path):
     with pytest.warns(OpenSimWarning, match="allowed: results that depend on it are marked"):
         md = read_osim(path, allow_unrepresented=True)
     assert any("glmax1_r" in u for u in md["unrepresented"])
+
+
+# --------------------------------------------------------------------------- a model's <defaults>
+
+#: properties removed from two arm26 muscles and one coordinate, given instead by <defaults>
+_DEFAULTS_BLOCK = """<defaults>
+ <Thelen2003Muscle name="default">
+  <max_isometric_force>1234</max_isometric_force>
+  <optimal_fiber_length>0.123</optimal_fiber_length>
+  <tendon_slack_length>0.111</tendon_slack_length>
+  <max_contraction_velocity>7</max_contraction_velocity>
+ </Thelen2003Muscle>
+ <Coordinate name="default"><default_value>0.3</default_value></Coordinate>
+ <Millard2012EquilibriumMuscle name="default">
+  <max_isometric_force>55</max_isometric_force>
+ </Millard2012EquilibriumMuscle>
+</defaults>"""
+_DEFAULTED = ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
+              "max_contraction_velocity")
+
+
+def _arm26_with_defaults(tmp_path):
+    """arm26 with a <defaults> block, TRIlat and BRA without the defaulted properties (TRIlat keeps
+    its own max_isometric_force), r_elbow_flex without its default_value."""
+    import re
+
+    src = shared_data_dir() / "opensim_models" / "arm26.osim"
+    if not src.is_file():
+        pytest.skip(f"{src} not found (set MUSDISC_SHARED_DATA)")
+    text = src.read_text(encoding="utf-8")
+
+    def strip(text: str, start: str, end: str, tags) -> str:
+        i = text.index(start)
+        j = text.index(end, i)
+        block = text[i:j]
+        for tag in tags:
+            block = re.sub(rf"\s*<{tag}>[^<]*</{tag}>", "", block, count=1)
+        return text[:i] + block + text[j:]
+
+    text = strip(text, '<Thelen2003Muscle name="TRIlat">', "</Thelen2003Muscle>", _DEFAULTED[1:])
+    text = strip(text, '<Thelen2003Muscle name="BRA">', "</Thelen2003Muscle>", _DEFAULTED)
+    text = strip(text, '<Coordinate name="r_elbow_flex">', "</Coordinate>", ["default_value"])
+    text = text.replace('<Model name="arm26">', '<Model name="arm26">\n' + _DEFAULTS_BLOCK, 1)
+    p = tmp_path / "arm26_defaults.osim"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def test_model_defaults_fill_what_objects_omit(tmp_path):
+    """An object's own property wins; an omitted one takes its type's <defaults> object (not
+    another type's, not OpenSim's built-in default)."""
+    md = read_osim(_arm26_with_defaults(tmp_path))
+    muscles = {m["name"]: m for m in md["muscles"]}
+    bra, trilat, trilong = muscles["BRA"], muscles["TRIlat"], muscles["TRIlong"]
+    assert [bra[k] for k in _DEFAULTED] == [1234.0, 0.123, 0.111, 7.0]
+    assert trilat["max_isometric_force"] == pytest.approx(624.3)  # its own
+    assert [trilat[k] for k in _DEFAULTED[1:]] == [0.123, 0.111, 7.0]
+    assert trilong["max_isometric_force"] == pytest.approx(798.52)  # untouched
+    coords = {c["name"]: c for c in md["coordinates"]}
+    assert coords["r_elbow_flex"]["default"] == 0.3
+    assert coords["r_shoulder_elev"]["default"] == 0.0
+
+
+@OPENSIM
+def test_model_defaults_equal_opensims(osim, tmp_path):
+    """The same file in OpenSim 4.6: every muscle's parameters and every coordinate's default."""
+    p = _arm26_with_defaults(tmp_path)
+    md = read_osim(p)
+    facts = model_facts(p)
+    theirs = {m["name"]: m for m in facts["muscles"]}
+    for m in md["muscles"]:
+        for key in (*_DEFAULTED, "pennation_angle"):
+            assert m[key] == pytest.approx(theirs[m["name"]][key], rel=1e-12), (m["name"], key)
+    theirs_c = {c["name"]: c for c in facts["coordinates"]}
+    for c in md["coordinates"]:
+        assert c["default"] == pytest.approx(theirs_c[c["name"]]["default_value"], abs=1e-12), c["name"]
+    assert theirs["BRA"]["max_isometric_force"] == 1234.0  # the check is not vacuous
+
+
+def test_a_defaults_block_that_multiplies_the_model_is_refused(tmp_path):
+    """A <defaults> object with very many properties, on very many objects: refused by name."""
+    props = "".join(f"<p{i}>1</p{i}>" for i in range(3000))
+    bodies = "".join(f'<Body name="b{i}"><mass>1</mass></Body>' for i in range(400))
+    p = tmp_path / "big.osim"
+    p.write_text(f"""<?xml version="1.0"?><OpenSimDocument Version="40600"><Model name="m">
+<defaults><Body name="default">{props}</Body></defaults>
+<Ground name="ground"/><BodySet name="bodyset"><objects>{bodies}</objects></BodySet>
+</Model></OpenSimDocument>""",
+                 encoding="utf-8")
+    with pytest.raises(MalformedFileError, match=r"big\.osim line 2: the <defaults> block would add"):
+        read_osim(p)

@@ -22,6 +22,11 @@ Structure (every list is in the order of the file unless said otherwise)::
                   "properties": {...}, "curves": {...}, "points": [...]}],
      "warnings": [str, ...]}
 
+Defaults
+    A property an object omits takes the value of its type's object in the model's
+    ``<defaults>`` block, if it has one (as OpenSim registers those objects as its types'
+    templates, :func:`apply_model_defaults`), else OpenSim 4.6's built-in default, given below.
+
 Bodies
     Index 0 is ground (``mass`` 0, zero ``com`` and ``inertia``); then the ``<BodySet>`` in
     order. ``inertia`` is about the centre of mass, in the body frame (OpenSim's convention).
@@ -464,6 +469,7 @@ class _Reader:
                 "the re-saved file."
             )
         self.model = model
+        apply_model_defaults(self.path, model)
         self.bodies_xml = self.collect_bodies()
         self.frames = self.collect_frames()
         joint_set = model.child("JointSet")
@@ -998,6 +1004,69 @@ def _xyz_angles(r: np.ndarray) -> list[float]:
         a = math.atan2(r[2, 1], r[1, 1])
         c = 0.0
     return [a, b, c]
+
+
+#: the most elements a ``<defaults>`` block may add to a model (a guard against a block that
+#: would multiply the file's size: real models add a few hundred)
+_MAX_DEFAULT_ELEMENTS = 1_000_000
+
+
+def _copy_node(node: Node, parent: Node) -> tuple[Node, int]:
+    """A deep copy of ``node`` under ``parent`` (iterative: no recursion limit) and its size."""
+    root = Node(node.tag, dict(node.attrib), node.line, parent)
+    root._text = list(node._text)
+    count = 1
+    stack = [(node, root)]
+    while stack:
+        src, dst = stack.pop()
+        for c in src.children:
+            cc = Node(c.tag, dict(c.attrib), c.line, dst)
+            cc._text = list(c._text)
+            dst.children.append(cc)
+            count += 1
+            stack.append((c, cc))
+    return root, count
+
+
+def apply_model_defaults(path: Path, model: Node) -> int:
+    """Give every object of the model the properties it omits from its type's object in the
+    model's ``<defaults>`` block, as OpenSim 4.6 does (``Object::updateDefaultObjectsFromXMLNode``
+    registers each ``<defaults>`` object as the template of its type, and an object read from the
+    file starts as a copy of its type's template). Without this, an omitted property would take
+    OpenSim's built-in default and not the file's (for example ``max_isometric_force`` 1000 N
+    instead of the ``<defaults>`` value). ``appliesForce`` is not added where the object says
+    ``isDisabled`` (the older spelling, which OpenSim converts). The copies keep the line numbers
+    of the ``<defaults>`` block, so an error in one names that line. Changes ``model`` in place
+    and returns the number of properties added."""
+    block = model.child("defaults")
+    if block is None or not block.children:
+        return 0
+    templates = {t.tag: t for t in block.children}
+    targets: list[tuple[Node, Node]] = []
+    stack = [c for c in model.children if c is not block]
+    while stack:  # the file's own elements only: copies are not templated again
+        node = stack.pop()
+        template = templates.get(node.tag)
+        if template is not None:
+            targets.append((node, template))
+        stack.extend(node.children)
+    added = elements = 0
+    for node, template in targets:
+        have = {c.tag for c in node.children}
+        for prop in template.children:
+            if prop.tag in have or (prop.tag == "appliesForce" and "isDisabled" in have):
+                continue
+            copy, size = _copy_node(prop, node)
+            elements += size
+            if elements > _MAX_DEFAULT_ELEMENTS:
+                raise MalformedFileError(
+                    f"{path} line {block.line}: the <defaults> block would add more than "
+                    f"{_MAX_DEFAULT_ELEMENTS:,} elements to the model's objects; a real model's "
+                    "defaults add a few hundred. Check the <defaults> block."
+                )
+            node.children.append(copy)
+            added += 1
+    return added
 
 
 def read_osim(path: str | Path, *, allow_unrepresented: bool = False) -> dict:
