@@ -1154,3 +1154,52 @@ def test_a_killed_run_leaves_the_previous_results_and_no_temporaries(tmp_path, s
     assert "Traceback" not in err and "the output location is as it was" in err, err
     assert tree_hash(out) == before
     assert sorted(q.name for q in tmp_path.iterdir()) == ["demo"], os.listdir(tmp_path)
+
+
+def test_a_run_killed_by_sigkill_is_cleaned_up_by_the_next_run(tmp_path, capsys):
+    """``kill -9`` (or the out-of-memory killer) during ``musdisc demo`` leaves the run's temporary
+    folder beside the output (nothing can clean up); the next run into the same output removes it,
+    says so, and writes a complete set."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from musdisc.io.run_output import MARKER
+
+    out = tmp_path / "demo"
+    before = _previous_run(out)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "musdisc", "demo", "--out", str(out), "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        # wait until the run writes into its temporary folder (a wait, not a timed assertion),
+        # then freeze it there and kill it
+        deadline = time.monotonic() + 600
+        while not [q for q in tmp_path.iterdir() if q.name.endswith(".tmp") and (q / MARKER).exists()]:
+            assert p.poll() is None, "the demo ended before it could be killed"
+            assert time.monotonic() < deadline, "the demo never started writing"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGSTOP)
+        stale = [q for q in tmp_path.iterdir() if q.name.endswith(".tmp")]
+        assert p.poll() is None and len(stale) == 1, os.listdir(tmp_path)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=600)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == -signal.SIGKILL
+    assert stale[0].is_dir()  # what a SIGKILL leaves
+    assert tree_hash(out) == before  # the previous results are as they were
+    code, err = run(["demo", "--out", str(out), "--no-progress"], capsys)
+    assert code == 0, err
+    assert f"removed {stale[0]}" in err and "killed before it could clean up" in err, err
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["demo"], os.listdir(tmp_path)
+    names = {"convergence.json", "figures", "geometry.npz", "muscles.csv", "report.html", "sweep.csv"}
+    assert names <= {q.name for q in out.iterdir()} and MARKER not in os.listdir(out)
+    assert "previous report" not in (out / "report.html").read_text()
+    assert any((out / "figures").iterdir())

@@ -8,7 +8,14 @@ import pytest
 
 from musdisc.errors import InputError
 from musdisc.io.atomic import write_text
-from musdisc.io.run_output import check_output_dir, check_output_file, run_output
+from musdisc.io.run_output import (
+    MARKER,
+    StaleOutputWarning,
+    check_output_dir,
+    check_output_file,
+    remove_stale,
+    run_output,
+)
 
 
 def tree(folder):
@@ -20,7 +27,8 @@ def tree(folder):
 def test_a_new_folder_appears_whole(tmp_path):
     out = tmp_path / "a" / "b" / "run"
     with run_output(out) as tmp:
-        assert tmp.parent == out.parent and tmp.is_dir() and not any(tmp.iterdir())
+        assert tmp.parent == out.parent and tmp.is_dir()
+        assert [p.name for p in tmp.iterdir()] == [MARKER]  # the marker only: not swapped in
         (tmp / "x.txt").write_text("x")
         assert not out.exists()
     assert tree(out) == {"x.txt": b"x"}
@@ -165,3 +173,119 @@ def test_a_failed_file_write_leaves_no_new_folders(tmp_path):
             tmp.write_text("half")
             raise RuntimeError("boom")
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == ["a"]  # a was there
+
+
+# -- a run killed with no chance to clean up (SIGKILL): the next run removes its temporary folder ---
+
+_CHILD = """
+import os, signal, sys
+from musdisc.io.run_output import run_output
+with run_output(sys.argv[1]) as tmp:
+    (tmp / "half.csv").write_text("half a result")
+    print(tmp, flush=True)
+    if sys.argv[2] == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    sys.stdin.read()  # "wait": alive until the test closes stdin
+"""
+
+
+def _child(target, how):
+    """A process writing a run into ``target``: killed by SIGKILL inside run_output ("kill"), or
+    alive inside it until its stdin is closed ("wait"); returns it and its temporary folder."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    p = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, str(target), how],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout is not None
+    tmp = Path(p.stdout.readline().strip())
+    if how == "kill":
+        p.communicate()
+    return p, tmp
+
+
+def test_the_folder_of_a_killed_run_is_removed_by_the_next_run(tmp_path):
+    import signal
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "x.txt").write_text("old")
+    p, stale = _child(out, "kill")
+    assert p.returncode == -signal.SIGKILL
+    assert stale.is_dir() and (stale / "half.csv").exists()  # what SIGKILL leaves
+    with pytest.warns(StaleOutputWarning, match=r"removed .*\.run\..*\.tmp.*that was killed"):
+        with run_output(out) as tmp:
+            (tmp / "x.txt").write_text("new")
+    assert not os.path.lexists(stale)
+    assert tree(out) == {"x.txt": b"new"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_the_folder_of_a_running_run_is_kept(tmp_path):
+    out = tmp_path / "run"
+    p, live = _child(out, "wait")
+    try:
+        assert remove_stale(out) == []
+        with run_output(out) as tmp:
+            (tmp / "x.txt").write_text("mine")
+        assert live.is_dir() and (live / "half.csv").read_text() == "half a result"
+    finally:
+        p.communicate("")  # it finishes its run
+    assert p.returncode == 0 and not live.exists()
+    assert tree(out) == {"half.csv": b"half a result", "x.txt": b"mine"}
+
+
+def test_only_our_marked_folders_of_dead_processes_are_removed(tmp_path):
+    """A killed run's folder is removed; folders named like temporaries but without the marker,
+    with a marker that names another folder, target or host, a marker that is a link, a link to a
+    dead run's folder, and another target's temporaries are all kept."""
+    import json
+    import shutil
+
+    out = tmp_path / "run"
+    _, stale = _child(out, "kill")
+    marker = json.loads((stale / MARKER).read_text())
+    kept = []
+
+    def like(name, marker_text=None, **changes):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "data.csv").write_text("someone's")
+        if marker_text is not None:
+            (d / MARKER).write_text(marker_text)
+        else:
+            (d / MARKER).write_text(json.dumps({**marker, "folder": name, **changes}))
+        kept.append(d)
+        return d
+
+    like(".run.aaaaaaaa.tmp", marker_text="")  # empty marker
+    (tmp_path / ".run.bbbbbbbb.tmp").mkdir()  # no marker at all
+    kept.append(tmp_path / ".run.bbbbbbbb.tmp")
+    like(".run.cccccccc.tmp", folder="elsewhere")  # a marker copied from another folder
+    like(".run.dddddddd.tmp", target="other")
+    like(".run.eeeeeeee.old", host="another-host")
+    like(".run.ffffffff.tmp", pid=os.getpid())  # this process: running
+    like(".run.gggggggg.tmp", marker_text="not json")
+    like(".run.hhhhhhhh.tmp", tool="something else")
+    like(".other.iiiiiiii.tmp")  # another target's
+    like(".run.jjjjjjjjj.tmp")  # not mkdtemp's name
+    link_marker = like(".run.kkkkkkkk.tmp", marker_text=None)
+    (link_marker / MARKER).unlink()
+    (link_marker / MARKER).symlink_to(stale / MARKER)
+    aside = tmp_path / "aside"
+    shutil.copytree(stale, aside)
+    (aside / MARKER).write_text(json.dumps({**marker, "folder": ".run.llllllll.tmp"}))
+    (tmp_path / ".run.llllllll.tmp").symlink_to(aside)
+    (tmp_path / ".run.mmmmmmmm.tmp").write_text("a file")
+    before = {d: sorted(os.listdir(d)) for d in kept}
+    with pytest.warns(StaleOutputWarning):
+        assert remove_stale(out) == [stale]
+    assert not os.path.lexists(stale)
+    assert {d: sorted(os.listdir(d)) for d in kept} == before
+    assert (tmp_path / ".run.llllllll.tmp").is_symlink() and (aside / "half.csv").exists()
+    assert (tmp_path / ".run.mmmmmmmm.tmp").read_text() == "a file"

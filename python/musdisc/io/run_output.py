@@ -15,6 +15,14 @@ mixture. An existing ``out`` stays the same folder: a symbolic link to it stays 
 goes where it points), and a shell or process whose working folder it is (``musdisc report .``)
 is not left in a deleted folder.
 
+A run killed with no chance to clean up (SIGKILL, the machine's out-of-memory killer, a power
+cut) leaves its temporary folder beside the target. Each temporary folder therefore holds a marker
+file (:data:`MARKER`: the folder's and the target's names, the host, the process id, its start time
+and the boot's id), and the next run into the same target removes the temporary folders of that
+target whose marker says they belong to a process of this host that no longer runs
+(:func:`remove_stale`). A folder without a readable marker that matches, or of another host, or of
+a process still running, is never touched.
+
 Single files (``lines --out``, ``momentarms --out``, ``build --osim``) are written with
 :func:`musdisc.io.atomic.atomic_path`, which checks the target with :func:`check_output_file`.
 A target that cannot be a folder (an existing file, a path under a file) or a file (an existing
@@ -25,16 +33,30 @@ raised before any work.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import shutil
+import socket
+import stat
 import tempfile
+import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from musdisc.errors import InputError
+from musdisc.errors import InputError, MusdiscWarning
 from musdisc.io.paths import exists, is_dir, shown
 
-__all__ = ["check_not_an_input", "check_output_dir", "check_output_file", "missing_parents", "run_output"]
+__all__ = [
+    "MARKER",
+    "StaleOutputWarning",
+    "check_not_an_input",
+    "check_output_dir",
+    "check_output_file",
+    "missing_parents",
+    "remove_stale",
+    "run_output",
+]
 
 
 def _file_ancestor(path: Path, option: str) -> Path | None:
@@ -144,10 +166,153 @@ def _permissions(folder: Path) -> None:
     os.chmod(folder, 0o777 & ~umask)
 
 
+#: the marker file in a run's temporary folder (and in the folder the old entries go aside to)
+MARKER = ".musdisc-run"
+#: what the marker's "tool" says
+_TOOL = "musdisc run_output"
+#: the names of the temporaries beside a target NAME: mkdtemp's ``.NAME.xxxxxxxx.tmp`` / ``.old``
+_TEMP_NAME = r"\.{name}\.[A-Za-z0-9_]{{8}}\.(?:tmp|old)"
+
+
+class StaleOutputWarning(MusdiscWarning):
+    """The temporary folder of an earlier run that was killed (its process is gone) was removed."""
+
+
+def _read_small(path: str, limit: int = 1 << 20) -> str | None:
+    """The text of a small file (None: unreadable or larger than ``limit``)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError:
+        return None
+    return data.decode("utf-8", "replace") if len(data) <= limit else None
+
+
+def _boot_id() -> str | None:
+    text = _read_small("/proc/sys/kernel/random/boot_id")
+    return text.strip() if text else None
+
+
+def _process_start(pid: int) -> tuple[str, str] | None:
+    """(state, start time in clock ticks after boot) of process ``pid`` from /proc (None: not
+    readable, e.g. not Linux or no such process)."""
+    text = _read_small(f"/proc/{pid}/stat")
+    if not text or ")" not in text:
+        return None
+    fields = text[text.rindex(")") + 2:].split()  # after "pid (comm) ": state is field 3
+    return (fields[0], fields[19]) if len(fields) > 19 else None
+
+
+def _marker(folder: Path, target: Path) -> dict:
+    pid = os.getpid()
+    start = _process_start(pid)
+    return {
+        "tool": _TOOL,
+        "folder": folder.name,
+        "target": target.name,
+        "host": socket.gethostname(),
+        "pid": pid,
+        "start": start[1] if start else None,
+        "boot": _boot_id(),
+    }
+
+
+def _mark(folder: Path, target: Path) -> None:
+    """Writes the marker that lets a later run tell the folder is a dead run's (:func:`remove_stale`)."""
+    (folder / MARKER).write_text(json.dumps(_marker(folder, target)), encoding="utf-8")
+
+
+def _pid_gone(pid: int, start: str | None) -> bool:
+    """True if no process ``pid`` runs on this host, or the one that does is another process
+    (another start time) or a zombie; False when it may be the one that wrote the marker."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        pass  # it runs, as another user
+    except (OSError, OverflowError, ValueError):
+        return False  # cannot tell
+    now = _process_start(pid)
+    if now is None:
+        return False
+    state, started = now
+    return state in ("Z", "X") or (start is not None and started != start)
+
+
+def _is_stale(folder: Path, target: Path) -> dict | None:
+    """The marker of ``folder`` if it is a temporary of ``target`` made by a run on this host whose
+    process no longer runs; None for anything else (kept)."""
+    try:
+        st = os.lstat(folder)
+    except OSError:
+        return None
+    if not stat.S_ISDIR(st.st_mode):  # a link or a file: not ours
+        return None
+    marker = folder / MARKER
+    try:
+        mst = os.lstat(marker)
+    except OSError:
+        return None
+    if not stat.S_ISREG(mst.st_mode) or mst.st_size > 4096:
+        return None
+    text = _read_small(str(marker), 4096)
+    try:
+        m = json.loads(text) if text else None
+    except ValueError:
+        return None
+    if not isinstance(m, dict) or m.get("tool") != _TOOL:
+        return None
+    if m.get("folder") != folder.name or m.get("target") != target.name:
+        return None
+    pid = m.get("pid")
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0 or m.get("host") != socket.gethostname():
+        return None
+    boot = _boot_id()
+    if boot is not None and isinstance(m.get("boot"), str) and m["boot"] != boot:
+        return m  # written before the last boot: that process is gone
+    if pid == os.getpid():
+        return None  # ours (another run into the same target in this process)
+    start = m.get("start")
+    return m if _pid_gone(pid, start if isinstance(start, str) else None) else None
+
+
+def remove_stale(target: str | os.PathLike) -> list[Path]:
+    """Removes the temporary folders beside ``target`` that runs into it left when they were killed
+    with no chance to clean up (their marker names this host and a process that no longer runs);
+    returns them. Anything else beside ``target`` is left alone. Each removal is a
+    :class:`StaleOutputWarning`."""
+    target = Path(target)
+    pattern = re.compile(_TEMP_NAME.format(name=re.escape(target.name)))
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return []
+    removed = []
+    for name in sorted(names):
+        if not pattern.fullmatch(name):
+            continue
+        folder = target.parent / name
+        m = _is_stale(folder, target)
+        if m is None:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        if not os.path.lexists(folder):
+            removed.append(folder)
+            warnings.warn(
+                f"removed {shown(folder)}, the temporary folder of an earlier run into {shown(target)} "
+                f"(process {m['pid']}) that was killed before it could clean up",
+                StaleOutputWarning,
+                stacklevel=3,
+            )
+    return removed
+
+
 def _swap(tmp: Path, target: Path) -> None:
     """Puts the entries of ``tmp`` into ``target`` (renamed in whole when it does not exist); on a
     failure half-way every rename is undone, so that ``target`` is as before."""
     if not os.path.lexists(target):
+        (tmp / MARKER).unlink(missing_ok=True)
         os.rename(tmp, target)
         return
     # entry by entry, so that target stays the same folder (a link to it, a process's working
@@ -156,7 +321,10 @@ def _swap(tmp: Path, target: Path) -> None:
     moved_aside: list[str] = []
     moved_in: list[str] = []
     try:
+        _mark(aside, target)
         for entry in sorted(tmp.iterdir()):
+            if entry.name == MARKER:
+                continue
             dest = target / entry.name
             if os.path.lexists(dest):
                 os.rename(dest, aside / entry.name)
@@ -173,12 +341,15 @@ def _swap(tmp: Path, target: Path) -> None:
         shutil.rmtree(aside, ignore_errors=True)
         raise
     shutil.rmtree(aside, ignore_errors=True)
+    (tmp / MARKER).unlink(missing_ok=True)
     os.rmdir(tmp)
 
 
 @contextlib.contextmanager
 def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[Path]:
-    """Yields an empty temporary folder beside ``target``; on success it replaces ``target``.
+    """Yields a temporary folder beside ``target`` (empty but for :data:`MARKER`, which is not
+    swapped in); on success it replaces ``target``. The temporary folders that killed runs into
+    ``target`` left are removed first (:func:`remove_stale`).
 
     On failure (any exception) the temporary folder is deleted, as are the missing parents of
     ``target`` that were made for it, and ``target`` is untouched. Files of an existing ``target``
@@ -186,10 +357,13 @@ def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[
     # a symbolic link to a folder (or to where one is to be made): the run goes where it points
     target = Path(os.path.realpath(check_output_dir(target, option)))
     made = missing_parents(target)
+    if not made:
+        remove_stale(target)  # the temporary folders of killed runs into target
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         _permissions(tmp)
+        _mark(tmp, target)
         yield tmp
         _swap(tmp, target)
     except BaseException:
