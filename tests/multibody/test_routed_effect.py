@@ -2,7 +2,8 @@
 convergence study over routed lines: straight lines through the model give the straight sweep's
 numbers; a routed line's moment about the hip centre is -dL/dq times its tension (finite
 differences of its routed length); the study routes a dataset with routing = "bone" and its
-crossing check sees the routed paths; the Chapter 4 study refuses routed manifests."""
+crossing check sees the routed paths (the Chapter 4 study over routed paths:
+tests/studies/test_study.py)."""
 
 from __future__ import annotations
 
@@ -196,28 +197,6 @@ def test_a_routed_dataset_without_bone_meshes_is_refused(tmp_path, lhdl_manifest
     assert main(["convergence", str(p), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "needs bone meshes" in err and 'routing = "straight"' in err and not out.exists()
-
-
-def test_the_chapter4_study_refuses_a_routed_manifest(tmp_path, capsys):
-    from pathlib import Path
-
-    from musdisc.cli import main
-    from musdisc.io import shared_data_dir
-
-    if not (shared_data_dir() / "tlem2").is_dir() or not (shared_data_dir() / "gait2392").is_dir():
-        pytest.skip("tlem2 or gait2392 data not found (set MUSDISC_SHARED_DATA)")
-    examples = Path(__file__).resolve().parents[2] / "examples"
-    leg = (examples / "tlem2_leg.toml").read_text()
-    assert 'build = "tlem2"' in leg
-    (tmp_path / "leg.toml").write_text(leg.replace('build = "tlem2"', 'build = "tlem2"\nrouting = "bone"'))
-    study = (examples / "tlem2_walking.toml").read_text()
-    assert 'manifest = "tlem2_leg.toml"' in study
-    p = tmp_path / "s.toml"
-    p.write_text(study.replace('manifest = "tlem2_leg.toml"', f'manifest = "{tmp_path / "leg.toml"}"'))
-    out = tmp_path / "o"
-    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
-    err = capsys.readouterr().err
-    assert 'routing = "bone"' in err and "[[group]] 1" in err and not out.exists(), err
 
 
 def _sphere_mesh(centre: np.ndarray, radius: float, n: int = 600):

@@ -839,3 +839,172 @@ def test_landmark_fit_recovers_the_rigid_transform():
     g.landmarks = {"femur": {n: np.array([0.0, -0.1 * k, 0.0]) for k, n in enumerate(body)}}
     with pytest.raises(InputError, match="collinear"):
         _manifest_link(cfg, g, SimpleNamespace(landmarks=data), model, "s.toml [[group]] 1")
+
+
+#: the routed TLEM study's muscles: the short head of biceps femoris (its straight lines cut the
+#: femoral condyles; the routing's cylinder about the knee axis leaves none through bone) and the
+#: anterior gluteus medius (a sphere on the femur; 20% of its force still through bone)
+ROUTED_MUSCLES = ("biceps_femoris_caput_breve", "gluteus_medius_anterior")
+
+
+def _routed_tlem_files(tmp_path: Path, frames: str = "manifest") -> Path:
+    """The TLEM example with its manifest routed around bone (``routing = "bone"``) and two muscles."""
+    leg = ROOT / "examples" / "tlem2_leg.toml"
+    text = leg.read_text()
+    assert 'frames = "ground"' in text
+    manifest = tmp_path / "tlem2_leg_routed.toml"
+    manifest.write_text(text.replace('frames = "ground"', 'frames = "ground"\nrouting = "bone"'))
+    study = TLEM_EXAMPLE.read_text()
+    old = 'manifest = "tlem2_leg.toml"\nframes = "manifest"'
+    assert old in study
+    muscles = ", ".join(f'"{m}"' for m in ROUTED_MUSCLES)
+    p = tmp_path / "routed.toml"
+    p.write_text(study.replace(old, f'manifest = "{manifest}"\nframes = "{frames}"\nmuscles = [{muscles}]'))
+    return p
+
+
+@pytest.fixture(scope="module")
+def routed_tlem_study(tmp_path_factory):
+    for d in ("gait2392/subject01_simbody.osim", "tlem2/tables_csv", "tlem2/bones_stl"):
+        if not (shared_data_dir() / d).exists():
+            pytest.skip(f"{d} not found (set MUSDISC_SHARED_DATA)")
+    d = tmp_path_factory.mktemp("routed_tlem")
+    out = d / "out"
+    assert main(["study", str(_routed_tlem_files(d)), "--out", str(out), "--no-progress"]) == 0
+    return d, out, json.loads((out / "study.json").read_text())
+
+
+def _crossing_shares(km, names: list[str], link, bones, qs) -> list[float]:
+    """The share (%) of the named muscles' force on lines crossing a bone mesh, pose by pose, with
+    the paths of model ``km`` (wrap arcs sampled) and the bones moved by ``link``'s model."""
+    from musdisc.discretise.crossing import crossings
+    from musdisc.multibody.routing import WrapSurface, bone_transforms_ground, padded, sample_wrap_arcs
+
+    idx = [km.muscle_index(n) for n in names]
+    body_names = km.body_names
+    surfaces = []
+    for k in idx:
+        surfaces.append(
+            [
+                WrapSurface(
+                    w["name"],
+                    body_names[w["body"]],
+                    "sphere" if w["type"] == "WrapSphere" else "cylinder",
+                    np.asarray(w["offset"]["translation"], float),
+                    float(w["radius"]),
+                    None if w["type"] == "WrapSphere" else _axis(w["offset"]["orientation"]),
+                )
+                for w in km.model["muscles"][k].get("wraps", [])
+            ]
+        )
+    index = {b: j for j, b in enumerate(body_names)}
+    out = []
+    for q in qs:
+        x = km.body_transforms(q)[0]
+        paths = []
+        for k, surf in zip(idx, surfaces, strict=True):
+            bodies, pts = km.core.path_points(k, [float(v) for v in q])
+            paths.append(sample_wrap_arcs(np.asarray(pts), list(bodies), x, surf, index))
+        out.append(crossings(padded(paths), bones, bone_transforms_ground(link, bones, q)).share_pct)
+    return out
+
+
+def _axis(orientation) -> np.ndarray:
+    """The z axis of OpenSim's body-fixed X-Y-Z rotation Rx(a) Ry(b) Rz(c): a cylinder's axis."""
+    a, b, _ = orientation
+    return np.array([np.sin(b), -np.sin(a) * np.cos(b), np.cos(a) * np.cos(b)])
+
+
+def test_routed_study_wraps_every_line_and_crosses_no_bone_where_the_routing_says_so(routed_tlem_study):
+    """routing = "bone" in the manifest: the study fits wrap surfaces to TLEM's bone meshes, takes
+    the optimal counts from the routed sweep and writes every line of every level over the fitted
+    surfaces; the routed lines of the muscle whose routing leaves no force through bone cross no
+    mesh at any probe pose (its straight lines do), the other's stay within the share it reports."""
+    from musdisc.discretise.crossing import bone_meshes
+    from musdisc.io.manifest import load_manifest
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.multibody.rom import link_dataset
+    from musdisc.multibody.routing import probe_poses
+
+    d, out, res = routed_tlem_study
+    assert sorted(res["muscles"]) == sorted(ROUTED_MUSCLES)
+    ds = load_manifest(d / "tlem2_leg_routed.toml")
+    link = link_dataset(ds)
+    bones = bone_meshes(ds)
+    qs = probe_poses(link)
+    kinds = set()
+    for k, level in enumerate(("Mod1", "Mod2", "Mod3", "Mod4", "Mod5")):
+        md = read_osim(out / f"{level}.osim")
+        for m, v in res["muscles"].items():
+            surf = [s["name"] for s in v["routing"]["surfaces"]]
+            kinds |= {s["kind"] for s in v["routing"]["surfaces"]}
+            lines = [mu for mu in md["muscles"] if mu["name"].rsplit("_", 1)[0] == m]
+            assert len(lines) == v["levels"][k]
+            assert surf and all([w["name"] for w in mu["wraps"]] == surf for mu in lines), m
+    assert kinds == {"sphere", "cylinder"}
+    md["wrapping"] = "geodesic"  # Mod5, as the study runs the TLEM leg
+    km = KinematicModel(md, str(out / "Mod5.osim"))
+    straight = KinematicModel(
+        dict(md, muscles=[{k: v for k, v in mu.items() if k != "wraps"} for mu in md["muscles"]]),
+        "straight",
+    )
+    for m, v in res["muscles"].items():
+        names = [mu["name"] for mu in md["muscles"] if mu["name"].rsplit("_", 1)[0] == m]
+        routed = _crossing_shares(km, names, link, bones, qs)
+        claimed = v["routing"]["probe_crossing_pct"]
+        if claimed == 0.0:
+            assert max(routed) == 0.0, m
+            assert max(_crossing_shares(straight, names, link, bones, qs)) > 50.0, m
+        else:
+            assert 0.0 < max(routed) <= max(claimed, 100.0 / len(names)) + 1e-9, (m, max(routed))
+
+
+@pytest.mark.opensim
+def test_routed_study_models_load_in_opensim_with_our_moment_arms(routed_tlem_study):
+    """OpenSim 4.6 loads the routed study's Mod5 (the TLEM leg with the fitted WrapSphere and
+    WrapCylinder and a PathWrapSet on every routed line) and gives musdisc's moment arms (musdisc
+    computing the wrapping as OpenSim does) at poses across the walking range."""
+    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+    from musdisc.multibody.kinematics import KinematicModel
+    from oracles.opensim_runs import pristine_opensim_defaults
+
+    _, out, res = routed_tlem_study
+    path = out / "Mod5.osim"
+    km = KinematicModel.from_osim(path)
+    assert km.model.get("wrapping", "opensim") == "opensim"
+    rng = np.random.default_rng(5)
+    qs = rng.uniform(km.ranges[:, 0] * 0.4, km.ranges[:, 1] * 0.4, (4, len(km.coordinate_names)))
+    _, ours = km.lengths_and_moment_arms(qs)
+    worst, n, wrapped = 0.0, 0, 0
+    with pristine_opensim_defaults(path):
+        model = osim.Model(str(path))
+        state = model.initSystem()
+        coords = model.getCoordinateSet()
+        muscles = model.getMuscles()
+        for p, q in enumerate(qs):
+            for c, v in zip(km.coordinate_names, q, strict=True):
+                coords.get(c).setValue(state, float(v), False)
+            model.realizePosition(state)
+            for mi, name in enumerate(km.muscle_names):
+                if name.rsplit("_", 1)[0] not in res["muscles"]:
+                    continue
+                wrapped += len(km.core.path_points(mi, [float(v) for v in q])[0]) > 2
+                for c in km.spanned(mi):
+                    r = muscles.get(name).computeMomentArm(state, coords.get(km.coordinate_names[c]))
+                    worst = max(worst, abs(r - ours[p, mi, c]))
+                    n += 1
+    assert n >= 40 and wrapped > 0 and worst < 1e-6, (n, wrapped, worst)
+
+
+def test_routed_study_refuses_a_manifest_mapped_onto_another_model(tmp_path, capsys):
+    """routing = "bone" fits the surfaces in the manifest's own kinematic model: a group whose data
+    are mapped onto the study model (frames "ground" or "body") is refused before any work."""
+    if not (shared_data_dir() / "tlem2" / "bones_stl").is_dir():
+        pytest.skip("tlem2 data not found (set MUSDISC_SHARED_DATA)")
+    out = tmp_path / "o"
+    p = _routed_tlem_files(tmp_path, frames="ground")
+    assert main(["study", str(p), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert 'routing = "bone"' in err and "frames = 'ground'" in err and 'use frames = "manifest"' in err, err
+    assert "[[group]] 1" in err and not out.exists()

@@ -72,6 +72,7 @@ __all__ = [
     "routed_model",
     "route_muscle",
     "routing_of",
+    "routing_summary",
     "sample_wrap_arcs",
 ]
 
@@ -191,6 +192,33 @@ def routing_of(dataset: Dataset) -> str:
     return r
 
 
+def routing_summary(r: MuscleRouting) -> dict:
+    """The routing of one muscle as JSON (``convergence.json`` and ``study.json`` per muscle)."""
+    return {
+        "routing": "bone",
+        "surfaces": [
+            {
+                "name": s.name,
+                "body": s.body,
+                "kind": s.kind,
+                "centre_m": [float(v) for v in s.centre],
+                "radius_m": float(s.radius),
+                "region_vertices": int(s.region),
+                **(
+                    {"axis": [float(v) for v in s.axis], "length_m": float(s.length)}
+                    if s.axis is not None
+                    else {}
+                ),
+            }
+            for s in r.surfaces
+        ],
+        "dropped_vias": list(r.dropped_vias),
+        "fits": r.iterations,
+        "probe_crossing_pct": float(r.crossing_pct),
+        "notes": list(r.notes),
+    }
+
+
 def routed_muscle(m: Muscle) -> tuple[Muscle, list[str]]:
     """The muscle without its single-point via areas (the wrap surfaces replace them)."""
     keep = tuple(
@@ -263,6 +291,19 @@ def _distances(s: WrapSurface, p: np.ndarray) -> np.ndarray:
 # paths
 
 
+#: muscle properties of the routed lines of a model without muscles (they do not enter the paths)
+_PATH_TEMPLATE = {
+    "class": "Thelen2003Muscle",
+    "max_isometric_force": 1.0,
+    "optimal_fiber_length": 0.1,
+    "tendon_slack_length": 0.1,
+    "pennation_angle": 0.0,
+    "max_contraction_velocity": 10.0,
+    "properties": {},
+    "curves": {},
+}
+
+
 def routed_model(link, specs: list[tuple[str, np.ndarray, list[str], list[WrapSurface]]], base=None):
     """A :class:`~musdisc.multibody.kinematics.KinematicModel`: the link's model with its muscles
     replaced by ``specs`` (name, points (L, 3) m in the model body frames, their model bodies,
@@ -271,7 +312,13 @@ def routed_model(link, specs: list[tuple[str, np.ndarray, list[str], list[WrapSu
 
     model = copy.deepcopy(base if base is not None else link.km.model)
     names = link.km.body_names
-    template = {k: v for k, v in model["muscles"][0].items() if k not in ("points", "wraps", "name")}
+    # the lines' muscle properties do not enter their paths: the model's first muscle's, or a
+    # placeholder for a model without muscles (the landmark-built TLEM leg)
+    template = (
+        {k: v for k, v in model["muscles"][0].items() if k not in ("points", "wraps", "name")}
+        if model["muscles"]
+        else dict(_PATH_TEMPLATE)
+    )
     muscles = []
     for name, pts, bodies, surfaces in specs:
         mu: dict = dict(template, name=name)

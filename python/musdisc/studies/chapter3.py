@@ -149,32 +149,10 @@ def _routed(dataset: Dataset, link, m, bones, scheme: str, probe, rom, notes: li
     dataset as digitised), and the bone poses there."""
     from musdisc.discretise.crossing import bone_transforms
     from musdisc.multibody.routed_effect import RoutedSweep, reference_pose
-    from musdisc.multibody.routing import route_muscle
+    from musdisc.multibody.routing import route_muscle, routing_summary
 
     r = route_muscle(dataset, link, m, bones=bones, scheme=scheme, poses=probe)
-    info = {
-        "routing": "bone",
-        "surfaces": [
-            {
-                "name": s.name,
-                "body": s.body,
-                "kind": s.kind,
-                "centre_m": [float(v) for v in s.centre],
-                "radius_m": float(s.radius),
-                "region_vertices": int(s.region),
-                **(
-                    {"axis": [float(v) for v in s.axis], "length_m": float(s.length)}
-                    if s.axis is not None
-                    else {}
-                ),
-            }
-            for s in r.surfaces
-        ],
-        "dropped_vias": list(r.dropped_vias),
-        "fits": r.iterations,
-        "probe_crossing_pct": float(r.crossing_pct),
-        "notes": list(r.notes),
-    }
+    info = routing_summary(r)
     if not r.surfaces:
         info["notes"].append("no line crosses bone at any probe pose: the straight sweep is kept")
         return {"routing": info}

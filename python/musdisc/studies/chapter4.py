@@ -32,6 +32,17 @@ bundle whose origin is nearest its own (bundles without wraps: straight lines th
 areas). The lines of TLEM's "WS" parts wrap over their Table A5 cylinder
 (:data:`musdisc.studies.tlem_elements.WRAPS`), and Mod1 and Mod5 are also run straight
 (``study.json`` ``without_wrapping``, first trial).
+
+**Routed around bone** (a manifest group whose ``[kinematics]`` sets ``routing = "bone"``, with
+bone meshes and ``frames = "manifest"``): each of its muscles gets wrap surfaces fitted to the
+meshes (:func:`musdisc.multibody.routing.route_muscle`) over the probe poses of its model and the
+study's walking poses; its optimal counts come from the routed sweep over the walking poses
+(:class:`musdisc.multibody.routed_effect.RoutedSweep`, as ``musdisc convergence --routing
+bone``), and every line of every level wraps the fitted surfaces, written as WrapSphere /
+WrapCylinder objects of their bodies with a PathWrapSet per line (as ``musdisc build --routing
+bone``; for a TLEM "WS" part in place of its Table A5 cylinder). A muscle whose straight lines
+cross no bone in any probe pose keeps them. ``study.json`` records each routed muscle's surfaces
+and the share of force still through bone at the worst probe pose (``muscles.<m>.routing``).
 """
 
 from __future__ import annotations
@@ -88,6 +99,12 @@ class StudyMuscle:
     template: dict = field(default_factory=dict)
     #: a merge: each bundle's template (length at the default pose, fibre and tendon slack lengths)
     bundle_templates: tuple[dict, ...] = ()
+    #: a routed manifest group (``routing = "bone"``): the manifest's dataset, whose bone meshes the
+    #: wrap surfaces are fitted to
+    dataset: Any = None
+    #: its fitted wrap surfaces (:class:`musdisc.multibody.routing.MuscleRouting`; set by the
+    #: discretisation; None: straight lines)
+    routing: Any = None
 
 
 def _ground_link(model: dict, model_path: Path, bodies: dict | None = None, x_db: dict | None = None):
@@ -311,6 +328,7 @@ def _manifest_muscles(cfg: StudyConfig, g: Group, model: dict, where: str) -> li
                 facts=facts[m.name] if facts is not None else None,
                 tlem_folder=str(tlem) if tlem is not None else None,
                 template=template,
+                dataset=ds if g.routing == "bone" else None,
             )
         )
     return out
@@ -387,22 +405,29 @@ def _discretise(cfg: StudyConfig, km, poses, bar) -> tuple[dict, dict]:
     qs = np.array([p.q for p in poses])
     jtype = {j["name"]: j.get("type", "") for j in km.model["joints"]}
     per_muscle, cores = {}, {}
+    probes: dict[int, tuple] = {}
     for s in cfg.muscles:
         m, link = s.muscle, s.link
         bar.set_postfix_str(m.name)
         core = build_core(m)
-        cores[m.name] = core
         # a weld (TLEM's patella on the tibia, the fixed subtalar joint) is not a joint a muscle moves
         centres = [c for c in link.joint_centres(m) if not jtype.get(c.name, "").startswith("Weld")]
-        res = core.convergence(
-            s.force_N,
-            poses=link.transforms(m, qs),
+        kw: dict[str, Any] = dict(
             refs=np.array([c.point for c in centres]).reshape(-1, 3),
             ref_bodies=[c.side for c in centres],
             tolerance=cfg.tolerance,
             scheme=cfg.scheme,
             about_refs=bool(centres),
         )
+        routing, res = None, None
+        if s.dataset is not None:
+            sweep, routing = _routed_sweep(cfg, s, qs, probes)
+            if sweep is not None:
+                core = sweep.core
+                res = sweep.convergence(s.force_N, **kw)
+        if res is None:
+            res = core.convergence(s.force_N, poses=link.transforms(m, qs), **kw)
+        cores[m.name] = core
         conv = [r["n_converged"] if r["n_converged"] is not None else r["n_large"] for r in res]
         n5 = max(conv)
         explicit = bool(cfg.lines) and m.name in (cfg.lines or {})
@@ -421,9 +446,42 @@ def _discretise(cfg: StudyConfig, km, poses, bar) -> tuple[dict, dict]:
             else level_counts(core, 1, n5, cfg.levels, cfg.scheme),
             "levels_from": "study file" if explicit else "convergence",
             "joint_centres": [c.name for c in centres],
+            **({"routing": routing} if routing is not None else {}),
         }
         bar.update(1)
     return per_muscle, cores
+
+
+def _routed_sweep(cfg: StudyConfig, s: StudyMuscle, qs: np.ndarray, probes: dict) -> tuple[Any, dict]:
+    """A routed study muscle: its wrap surfaces fitted to the manifest's bone meshes over the probe
+    poses of its model (the ROM study's and intermediate angles, :func:`musdisc.multibody.routing.
+    probe_poses`) and the study's walking poses ``qs``, then the routed sweep over ``qs``
+    (:class:`musdisc.multibody.routed_effect.RoutedSweep`), as ``musdisc convergence --routing
+    bone``. Sets ``s.routing``; returns (the sweep, or None where no straight line crosses bone in
+    any probe pose and the straight sweep is kept; the routing as study.json records it)."""
+    from musdisc.discretise.crossing import bone_meshes
+    from musdisc.multibody.routed_effect import RoutedSweep
+    from musdisc.multibody.routing import probe_poses, route_muscle, routing_summary
+
+    key = id(s.dataset)
+    if key not in probes:
+        probe = probe_poses(s.link)
+        if probe.shape[1] == qs.shape[1]:
+            probe = np.vstack([probe, qs])
+        probes[key] = (bone_meshes(s.dataset), probe)
+    bones, probe = probes[key]
+    r = route_muscle(s.dataset, s.link, s.muscle, bones=bones, scheme=cfg.scheme, poses=probe)
+    info = routing_summary(r)
+    if not r.surfaces:
+        s.routing = None
+        info["notes"].append("no line crosses bone at any probe pose: the straight lines are kept")
+        return None, info
+    s.routing = r
+    if s.facts is not None and s.facts.wraps:
+        info["notes"].append(
+            f"the lines wrap these surfaces in place of TLEM's Table A5 cylinder {', '.join(s.facts.wraps)}"
+        )
+    return RoutedSweep(s.link, s.muscle, r, qs), info
 
 
 def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool = True) -> list:
@@ -453,6 +511,10 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
         props = {"pennation_angle_at_optimal": facts.pennation_rad}
         line_wraps = facts.wraps if wraps else ()
         base = (facts.fibre_length_m, facts.tendon_slack_length_m)
+    if s.routing is not None:
+        # routed: every line over the muscle's fitted surfaces, the paths its sweep computed (they
+        # take the place of TLEM's Table A5 cylinder for a "WS" part)
+        line_wraps = tuple(w.name for w in s.routing.surfaces) if wraps else ()
     template = s.replaces[0] if s.replaces else None
 
     def props_of(tpl: dict, sel: np.ndarray) -> tuple[dict, ...]:
@@ -561,11 +623,35 @@ def _published(cfg: StudyConfig, model: dict, tmp: Path, base: Path):
     return f"published ({cfg.model.stem}, {len(counts)} muscles)", cfg.model, counts, []
 
 
+def _base_with_surfaces(base: Path, surfaces: list, folder: Path) -> Path:
+    """``base`` with the routed muscles' wrap surfaces on their bodies, written in ``folder``."""
+    from musdisc.io.osim.reader import read_osim
+    from musdisc.multibody.routing import base_with_surfaces
+
+    have = {b["name"] for b in read_osim(base)["bodies"]}
+    missing = sorted({w.body for w in surfaces} - have)
+    if missing:
+        raise InputError(
+            f"{base}: the routed lines' wrap surfaces are fixed to {', '.join(missing)}, which this model "
+            "lacks (the surfaces were fitted in the manifest's own kinematic model); run the routed study "
+            'with body_match = true, or set routing = "straight" in the manifest'
+        )
+    return base_with_surfaces(base, folder / f"{Path(base).stem}_routed.osim", surfaces)
+
+
 def _level_models(cfg: StudyConfig, per_muscle: dict, cores: dict, tmp: Path, base: Path, level_names):
-    """Writes Mod1..Mod5 on ``base``: [(name, path, counts)]."""
+    """Writes Mod1..Mod5 on ``base`` (with the routed muscles' wrap surfaces): [(name, path, counts)]."""
+    with tempfile.TemporaryDirectory(prefix="musdisc-study-") as tmp_base:
+        return _write_levels(cfg, per_muscle, cores, tmp, base, level_names, Path(tmp_base))
+
+
+def _write_levels(cfg, per_muscle, cores, tmp: Path, base: Path, level_names, tmp_base: Path):
     from musdisc.io.osim.writer import write_discretised_osim
 
     kept = [] if cfg.body_match else [mu for mu in _base_muscles(cfg)]
+    surfaces = [w for s in cfg.muscles if s.routing is not None for w in s.routing.surfaces]
+    if surfaces:
+        base = _base_with_surfaces(base, surfaces, tmp_base)
     out = []
     for k, name in enumerate(level_names):
         dm, counts = [], {}

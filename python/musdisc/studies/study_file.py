@@ -65,8 +65,9 @@ Every check runs before any work (:func:`load_study`): files, the trials' coordi
 model's, cycles inside the windows, patterns that match nothing, bundles of one merge on different
 bodies or with different paths, a muscle in two groups, manifest bodies the model lacks, landmarks
 missing for a fit, joints the model lacks, explicit line counts, a manifest whose ``[kinematics]``
-sets ``routing = "bone"`` (the study's convergence and Mod1-Mod5 models use the chapter's straight
-lines; lines routed around bone are not built into them). Each error names the study file,
+sets ``routing = "bone"`` without bone meshes or in a group whose frames are not ``"manifest"`` (the
+wrap surfaces are fitted in the manifest's own kinematic model; the routed study: the docstring of
+:mod:`musdisc.studies.chapter4`). Each error names the study file,
 its table (``[[trial]] 2 ('ss3')``, ``[[group]] 1 ('glmax_l')``) and key.
 """
 
@@ -136,6 +137,9 @@ class Group:
     transform: dict[str, np.ndarray] = field(default_factory=dict)
     landmarks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     replaces: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: manifest: its [kinematics] routing, "straight" or "bone" (lines over wrap surfaces fitted to
+    #: the bone meshes, :mod:`musdisc.multibody.routing`)
+    routing: str = "straight"
 
     @property
     def where(self) -> str:
@@ -501,17 +505,6 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
     assert mp is not None
     g.manifest = mp
     ds = load_dataset(mp)
-    from musdisc.multibody.routing import routing_of
-
-    if routing_of(ds) == "bone":
-        raise InputError(
-            f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone", and the Chapter 4 study does '
-            "not route lines around bone: its optimal line counts would need the routed generalised "
-            "forces (musdisc convergence computes them) and its Mod1-Mod5 models the wrap surfaces "
-            "fitted per muscle on every line (musdisc build --routing bone writes them), which the "
-            'study does not do yet; set routing = "straight" in the manifest (or drop the key) to '
-            "run the study on the chapter's straight lines"
-        )
     names = [m.name for m in ds.muscles]
     g.members = _match(path, where, g.patterns, names, str(mp)) if g.patterns else tuple(names)
     g.name = str(gt.get("name", mp.stem))
@@ -523,6 +516,21 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
             f'{path}: {where} frames = "manifest" but {mp.name} has no [kinematics] table; give '
             'frames = "ground" '
             'or "body", or a transform or landmarks per body'
+        )
+    from musdisc.multibody.routing import routing_of
+
+    g.routing = routing_of(ds)
+    if g.routing == "bone" and g.frames != "manifest":
+        raise InputError(
+            f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone" and the group has frames = '
+            f"{g.frames!r}: the study fits the wrap surfaces to the bone meshes in the manifest's own "
+            'kinematic model, not on a model its data are mapped onto; use frames = "manifest", or set '
+            'routing = "straight" in the manifest (or drop the key) for the chapter\'s straight lines'
+        )
+    if g.routing == "bone" and not ds.meshes:
+        raise InputError(
+            f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone" but has no bone meshes '
+            '([[bodies]] meshes = [...]) to route the lines around; add them, or set routing = "straight"'
         )
     model_bodies = [b["name"] for b in model["bodies"]]
     g.bodies = dict(gt.get("bodies", {}))
