@@ -1203,3 +1203,96 @@ def test_a_run_killed_by_sigkill_is_cleaned_up_by_the_next_run(tmp_path, capsys)
     assert names <= {q.name for q in out.iterdir()} and MARKER not in os.listdir(out)
     assert "previous report" not in (out / "report.html").read_text()
     assert any((out / "figures").iterdir())
+
+
+# -- a folder output whose entry would replace an input: refused, inputs and output unchanged -------
+_SWEEP_AS_POINTS = (('csv = "disc_to_point_origin.csv"', 'csv = "sweep.csv"'),)
+FOLDER_OUTPUT_INPUTS: dict[str, Case] = {
+    "convergence --out holds a points file named like an output": Case(
+        "convergence {m} --muscle disc_to_point --out {dir}",
+        ("--out", "this run writes sweep.csv there", "is the points file of muscle", "another folder"),
+        {"sweep.csv": (SYNTHETIC / "disc_to_point_origin.csv").read_text()},
+        manifest=_SWEEP_AS_POINTS,
+    ),
+}
+CASES.update(FOLDER_OUTPUT_INPUTS)
+
+
+@pytest.mark.parametrize("name", sorted(FOLDER_OUTPUT_INPUTS))
+def test_a_folder_output_that_would_replace_an_input(name, tmp_path, capsys, monkeypatch):
+    test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+def test_the_swap_refuses_an_entry_that_would_replace_an_input(tmp_path, capsys, monkeypatch):
+    """The names checked before the run miss one (here: none is known): the run's entries are
+    checked against the files it read before anything is renamed; exit 2, nothing changed."""
+    from musdisc import cli
+
+    monkeypatch.setattr(cli, "CONVERGENCE_OUTPUTS", ())
+    work = tmp_path / "work"
+    shutil.copytree(SYNTHETIC, work)
+    manifest = work / "synthetic.toml"
+    old, new = _SWEEP_AS_POINTS[0]
+    manifest.write_text(manifest.read_text().replace(old, new))
+    shutil.copyfile(work / "disc_to_point_origin.csv", work / "sweep.csv")
+    before = tree_hash(work)
+    code, err = run(["convergence", str(manifest), "--muscle", "disc_to_point", "--out", str(work)], capsys)
+    assert code == 2 and "Traceback" not in err, err
+    said = f"--out {work}: this run writes sweep.csv there, and {work / 'sweep.csv'} is the points file"
+    assert said in err, err
+    assert tree_hash(work) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
+
+
+def test_gait_refuses_to_replace_the_loads_datafile_in_its_output_folder(tmp_path, capsys):
+    """``musdisc gait ... --out DIR`` where DIR holds the ExternalLoads' datafile under the name of
+    one of gait's results (joint_reaction.sto): read through the xml, so found at the swap."""
+    from walking_data import ACT, GRF, IK, MODEL
+
+    for f in (MODEL, IK, GRF, ACT):
+        if not f.exists():
+            pytest.skip(f"shared data not found: {f}")
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    for f in (MODEL, IK, ACT):
+        shutil.copyfile(f, run_dir / f.name)
+    shutil.copyfile(GRF.with_suffix(".mot"), run_dir / "joint_reaction.sto")
+    xml = GRF.read_text()
+    assert "<datafile> subject01_walk1_grf.mot </datafile>" in xml
+    (run_dir / GRF.name).write_text(xml.replace("subject01_walk1_grf.mot", "joint_reaction.sto"))
+    before = tree_hash(run_dir)
+    argv = [
+        "gait", str(run_dir / MODEL.name), "--ik", str(run_dir / IK.name),
+        "--external-loads", str(run_dir / GRF.name), "--actuators", str(run_dir / ACT.name),
+        "--t0", "0.5", "--t1", "0.6", "--out", str(run_dir), "--no-progress",
+    ]  # fmt: skip
+    code, err = run(argv, capsys)
+    assert code == 2 and "Traceback" not in err, err
+    assert "this run writes joint_reaction.sto there" in err and "is the motion file it reads" in err, err
+    assert tree_hash(run_dir) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_study_refuses_to_replace_its_actuator_set_in_its_output_folder(tmp_path, capsys, monkeypatch):
+    """A study given the study_actuators.xml of an earlier run in its --out folder (the run writes
+    that name, with the reserves): refused before the work, the folder unchanged."""
+    from walking_data import ACT
+
+    study = ROOT / "examples" / "gait2392_walking.toml"
+    if not ACT.exists():
+        pytest.skip(f"shared data not found: {ACT}")
+    monkeypatch.setenv("MUSDISC_SHARED_DATA", str(shared_data_dir()))
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    shutil.copyfile(ACT, run_dir / "study_actuators.xml")
+    old = 'actuators = "${MUSDISC_SHARED_DATA}/gait2392/gait2392_SO_Residual_Actuators.xml"'
+    text = study.read_text()
+    assert old in text and "reserves = 1.0" in text
+    p = tmp_path / "study.toml"
+    p.write_text(text.replace(old, f'actuators = "{run_dir / "study_actuators.xml"}"'))
+    before = tree_hash(run_dir)
+    code, err = run(["study", str(p), "--out", str(run_dir), "--no-progress"], capsys)
+    assert code == 2 and "Traceback" not in err, err
+    assert "this run writes study_actuators.xml there" in err and "is the actuator set it reads" in err, err
+    assert tree_hash(run_dir) == before
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["run", "study.toml"]

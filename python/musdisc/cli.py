@@ -185,10 +185,25 @@ def cmd_effect(args) -> int:
     return 0
 
 
+#: the entries a run of each command writes into its folder: checked before the run against its
+#: inputs (musdisc.io.run_output.check_outputs; the swap checks every entry the run wrote, too)
+CONVERGENCE_OUTPUTS = ("convergence.json", "geometry.npz", "muscles.csv", "sweep.csv")
+GAIT_OUTPUTS = (
+    "inverse_dynamics.sto", "so_activation.sto", "so_force.sto", "joint_reaction.sto", "summary.json",
+    "gait.html", "figures",
+)
+STUDY_OUTPUTS = (
+    "study.json", "report.html", "peaks.csv", "lines_per_muscle.csv", "figures", "study_actuators.xml",
+    "published.osim",
+)
+
+
 def cmd_convergence(args) -> int:
+    from musdisc.io.run_output import check_outputs
     from musdisc.studies.chapter3 import run_dataset
 
     ds = _load(args.dataset)
+    check_outputs(args.out, CONVERGENCE_OUTPUTS, "--out", _dataset_inputs(ds))
     res = run_dataset(
         ds,
         args.out,
@@ -321,9 +336,13 @@ def cmd_gait(args) -> int:
 
     from musdisc.gait.pipeline import run_gait, write_gait
     from musdisc.io.osim.reader import read_osim
-    from musdisc.io.run_output import run_output
+    from musdisc.io.run_output import check_outputs, run_output
     from musdisc.report.gait import write_gait_report
 
+    inputs = [("model", args.model), ("motion (--ik)", args.ik), ("ExternalLoads file", args.external_loads)]
+    if args.actuators:
+        inputs.append(("actuator set", args.actuators))
+    check_outputs(args.out, GAIT_OUTPUTS, "--out", inputs)
     bar = tqdm(
         total=2, desc="gait", unit="step", disable=args.no_progress if hasattr(args, "no_progress") else True
     )
@@ -368,10 +387,14 @@ def cmd_gait(args) -> int:
 
 
 def cmd_study(args) -> int:
+    from musdisc.io.run_output import check_outputs
     from musdisc.report.study import write_study_report
     from musdisc.studies.chapter4 import load_study, run_study
 
     cfg = load_study(args.study)
+    levels = tuple(f"Mod{k + 1}.osim" for k in range(len(cfg.levels) + 2))
+    inputs = [("model", cfg.model)] + ([("actuator set", cfg.actuators)] if cfg.actuators else [])
+    check_outputs(args.out, STUDY_OUTPUTS + levels, "--out", inputs)
     res = run_study(cfg, args.out, progress=not args.no_progress, report=write_study_report)
     for row in res["levels"]:
         peaks = "  ".join(
@@ -836,13 +859,15 @@ def _sigterm_raises():
 
 def main(argv: list[str] | None = None) -> int:
     from musdisc.errors import MusdiscError
+    from musdisc.io.paths import recording_reads
 
     args = parser().parse_args(argv)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         code, error = 2, None
         try:
-            with _sigterm_raises():
+            # the files the command reads are noted: no output of its run may replace one
+            with _sigterm_raises(), recording_reads():
                 code = args.func(args)
             sys.stdout.flush()  # a closed pipe shows here, not at exit
         except (KeyboardInterrupt, Terminated) as e:

@@ -7,14 +7,22 @@ at (a name too long for the file system, a loop of symbolic links, a folder on t
 be searched, a NUL character) is an :class:`InputError` naming what the path is (the file's role,
 the manifest key or the option) and the fix, never an ``OSError``; a file that does not exist is
 ``False`` for the tests and a :class:`MissingFileError` for the reads.
+
+Inside :func:`recording_reads` (the command line runs every command inside it) each file read
+through :func:`read_bytes` and :func:`read_text`, and each one given to :func:`note_read` (the
+readers of other libraries: STL, .npz, .mat), is noted, so that a run's output never replaces a
+file the run read (:func:`musdisc.io.run_output.check_outputs`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import re
 import stat
+from collections.abc import Iterator
+from contextvars import ContextVar
 from pathlib import Path
 
 from musdisc.errors import InputError, MissingFileError
@@ -159,8 +167,37 @@ def is_dir(path: str | os.PathLike[str], what: str) -> bool:
     return st is not None and stat.S_ISDIR(st.st_mode)
 
 
+#: (what, path) of the files read inside :func:`recording_reads` (None: not recording)
+_READS: ContextVar[list[tuple[str, Path]] | None] = ContextVar("musdisc_reads", default=None)
+
+
+@contextlib.contextmanager
+def recording_reads() -> Iterator[list[tuple[str, Path]]]:
+    """Notes the files read inside (what they are, their path) in the list it yields."""
+    reads: list[tuple[str, Path]] = []
+    token = _READS.set(reads)
+    try:
+        yield reads
+    finally:
+        _READS.reset(token)
+
+
+def note_read(path: str | os.PathLike[str], what: str) -> None:
+    """Notes that ``path`` (``what``: "motion file", "the model", ...) is an input of the run being
+    recorded (:func:`recording_reads`; nothing outside it)."""
+    reads = _READS.get()
+    if reads is not None and os.fspath(path) != "":
+        reads.append((what, Path(path)))
+
+
+def reads_so_far() -> list[tuple[str, Path]]:
+    """The files noted so far by the :func:`recording_reads` around the caller ([] outside one)."""
+    return list(_READS.get() or ())
+
+
 def read_bytes(path: str | os.PathLike[str], what: str) -> bytes:
     """The bytes of the file ``path``; MissingFileError or InputError (naming ``what``) on an OSError."""
+    note_read(path, what)
     try:
         return Path(path).read_bytes()
     except (OSError, ValueError) as exc:
@@ -171,6 +208,7 @@ def read_text(path: str | os.PathLike[str], what: str, encoding: str = "utf-8") 
     """The text of the file ``path``, newlines translated as :meth:`Path.read_text` does
     (``UnicodeDecodeError`` propagates for the reader to name);
     MissingFileError or InputError (naming ``what``) on an OSError."""
+    note_read(path, what)
     try:
         return Path(path).read_text(encoding=encoding)
     except (OSError, ValueError) as exc:

@@ -15,6 +15,12 @@ mixture. An existing ``out`` stays the same folder: a symbolic link to it stays 
 goes where it points), and a shell or process whose working folder it is (``musdisc report .``)
 is not left in a deleted folder.
 
+An entry of the run whose namesake in ``out`` is a file the run read (or a folder holding one:
+``--out DIR`` where DIR holds the study's model named like a level model, the motion in
+``DIR/figures/``) would replace that input: :func:`check_outputs` refuses it, naming both, before
+anything is renamed (the command line checks the names it knows before the work, too). The run's
+inputs are the files read inside :func:`musdisc.io.paths.recording_reads`.
+
 A run killed with no chance to clean up (SIGKILL, the machine's out-of-memory killer, a power
 cut) leaves its temporary folder beside the target. Each temporary folder therefore holds a marker
 file (:data:`MARKER`: the folder's and the target's names, the host, the process id, its start time
@@ -45,7 +51,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from musdisc.errors import InputError, MusdiscWarning
-from musdisc.io.paths import exists, is_dir, shown
+from musdisc.io.paths import exists, is_dir, reads_so_far, shown
 
 __all__ = [
     "MARKER",
@@ -53,6 +59,7 @@ __all__ = [
     "check_not_an_input",
     "check_output_dir",
     "check_output_file",
+    "check_outputs",
     "missing_parents",
     "remove_stale",
     "run_output",
@@ -147,6 +154,61 @@ def check_not_an_input(
                 f"{option} {shown(Path(path))} is {what} ({shown(Path(inp))}), which this command "
                 f"reads: the results would replace it; give {option} another file name"
             )
+
+
+def _replaces(dest: Path, inp: Path) -> bool:
+    """True if renaming ``dest`` aside (and deleting it) would take the input ``inp`` away: it is
+    the same file, or a folder (not a link to one) that holds it."""
+    with contextlib.suppress(OSError, ValueError):
+        if os.path.samefile(dest, inp):
+            return True
+    try:
+        if not stat.S_ISDIR(os.lstat(dest).st_mode):
+            return False
+        inside = os.path.realpath(inp)
+        folder = os.path.realpath(dest)
+    except (OSError, ValueError):
+        return False
+    return inside.startswith(folder.rstrip(os.sep) + os.sep)
+
+
+def check_outputs(
+    target: str | os.PathLike,
+    names: Iterable[str],
+    option: str = "--out",
+    inputs: Iterable[tuple[str, str | os.PathLike]] = (),
+    *,
+    skip: Path | None = None,
+) -> None:
+    """InputError if one of the entries ``names`` a run writes into the folder ``target`` would
+    replace one of its inputs: ``inputs`` ((what, path) pairs) and the files read so far
+    (:func:`musdisc.io.paths.reads_so_far`), except those under ``skip`` (the run's temporary
+    folder: files it wrote and read back)."""
+    target = Path(target)
+    if not is_dir(target, option):
+        return  # a new folder replaces nothing
+    seen: list[tuple[str, Path]] = []
+    skip_real = os.path.realpath(skip) + os.sep if skip is not None else None
+    for what, inp in [*inputs, *reads_so_far()]:
+        p = Path(inp)
+        if skip_real is not None and os.path.realpath(p).startswith(skip_real):
+            continue
+        seen.append((what.removeprefix("the "), p))
+    if not seen:
+        return
+    for name in names:
+        dest = target / name
+        if not os.path.lexists(dest):
+            continue
+        for what, inp in seen:
+            if _replaces(dest, inp):
+                same = os.path.realpath(dest) == os.path.realpath(inp)
+                inside = "" if same else f", which holds {shown(inp)}"
+                raise InputError(
+                    f"{option} {shown(target)}: this run writes {name} there, and {shown(dest)}{inside} is "
+                    f"the {what} it reads ({shown(inp)}): the results would replace it; give {option} "
+                    f"another folder, or move the input out of {shown(target)}"
+                )
 
 
 def missing_parents(path: Path) -> list[Path]:
@@ -308,9 +370,11 @@ def remove_stale(target: str | os.PathLike) -> list[Path]:
     return removed
 
 
-def _swap(tmp: Path, target: Path) -> None:
+def _swap(tmp: Path, target: Path, option: str = "--out") -> None:
     """Puts the entries of ``tmp`` into ``target`` (renamed in whole when it does not exist); on a
-    failure half-way every rename is undone, so that ``target`` is as before."""
+    failure half-way every rename is undone, so that ``target`` is as before. An entry that would
+    replace an input of the run is an InputError before anything is renamed (:func:`check_outputs`)."""
+    check_outputs(target, sorted(n for n in os.listdir(tmp) if n != MARKER), option, skip=tmp)
     if not os.path.lexists(target):
         (tmp / MARKER).unlink(missing_ok=True)
         os.rename(tmp, target)
@@ -365,7 +429,7 @@ def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[
         _permissions(tmp)
         _mark(tmp, target)
         yield tmp
-        _swap(tmp, target)
+        _swap(tmp, target, option)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         for parent in reversed(made):

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from musdisc.errors import MalformedFileError, MissingFileError
-from musdisc.io.paths import is_file, read_text
+from musdisc.io.paths import is_file, note_read, read_text
 from musdisc.report.layout import number
 
 __all__ = [
@@ -72,6 +72,7 @@ def load_run(out_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
         raise MalformedFileError(f"{jpath}: not valid JSON: {exc}") from exc
     if not isinstance(conv, dict) or not isinstance(conv.get("muscles"), list):
         raise MalformedFileError(f"{jpath}: no 'muscles' list at the top level")
+    note_read(gpath, "run folder's file")  # an input of the run (musdisc.io.run_output.check_outputs)
     try:
         with np.load(gpath, allow_pickle=False) as z:
             geom = {k: np.asarray(z[k]) for k in z.files}

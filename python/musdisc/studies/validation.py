@@ -148,6 +148,9 @@ class Validation:
 def _mat(path: Path, key: str):
     import scipy.io
 
+    from musdisc.io.paths import note_read
+
+    note_read(path, "fibre results file")  # an input of the run (musdisc.io.run_output.check_outputs)
     try:
         return scipy.io.loadmat(str(path), squeeze_me=True, struct_as_record=False)[key]
     except (OSError, ValueError, KeyError, TypeError) as e:

@@ -37,6 +37,9 @@ __all__ = [
 def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
+    from musdisc.io.paths import note_read
+
+    note_read(path, "mesh file")  # an input of the run (musdisc.io.run_output.check_outputs)
     try:
         tm = trimesh.load(str(path), force="mesh", process=True)
     except Exception as exc:  # trimesh raises many kinds of errors for broken files
