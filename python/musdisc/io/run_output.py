@@ -187,20 +187,20 @@ def check_outputs(
     target = Path(target)
     if not is_dir(target, option):
         return  # a new folder replaces nothing
-    seen: list[tuple[str, Path]] = []
+    seen: dict[Path, str] = {}  # each input once (a model read by several steps), as first named
     skip_real = os.path.realpath(skip) + os.sep if skip is not None else None
     for what, inp in [*inputs, *reads_so_far()]:
         p = Path(inp)
         if skip_real is not None and os.path.realpath(p).startswith(skip_real):
             continue
-        seen.append((what.removeprefix("the "), p))
+        seen.setdefault(p, what.removeprefix("the "))
     if not seen:
         return
     for name in names:
         dest = target / name
         if not os.path.lexists(dest):
             continue
-        for what, inp in seen:
+        for inp, what in seen.items():
             if _replaces(dest, inp):
                 same = os.path.realpath(dest) == os.path.realpath(inp)
                 inside = "" if same else f", which holds {shown(inp)}"
