@@ -11,6 +11,7 @@ from musdisc.discretise.crossing import bone_meshes, crossings
 from musdisc.multibody.routing import (
     CLEARANCE_M,
     WrapSurface,
+    attachment_cylinder,
     bone_transforms_ground,
     fit_surface,
     line_specs,
@@ -46,6 +47,30 @@ def test_attachment_points_stay_outside_the_surface():
     keep = np.array([[0.0, 0.0, 0.025]])  # an attachment inside the region's sphere
     s = fit_surface("w", "femur", _sphere_points(c, r), keep)
     assert s.radius == pytest.approx(0.025 - CLEARANCE_M, abs=1e-9) and not s.contains(keep).any()
+
+
+def test_an_attachment_cylinder_encloses_a_long_region_and_leaves_the_nearest_attachment_out():
+    """A long bone region (a condyle-like bulge on a 15 mm shaft, 120 mm along z) whose sphere
+    would be far too large, and an attachment 10 mm beyond its end just outside the bulge's
+    radius: the cylinder encloses every region vertex by the clearance, keeps the attachment
+    (and a via point) outside by at least as much, runs along the region; a farther attachment
+    inside its radius does not count (its lines pass unwrapped), one as close as the bulge does."""
+    rng = np.random.default_rng(2)
+    z = rng.uniform(0.0, 0.12, 3000)
+    phi = rng.uniform(0, 2 * np.pi, 3000)
+    r = 0.015 + 0.02 * np.clip((z - 0.08) / 0.04, 0, 1) * (np.cos(phi) > 0)  # a lateral bulge
+    v = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    near = np.array([[0.042, 0.0, 0.13], [0.041, 0.003, 0.131]])
+    far = np.array([[0.005, 0.0, -0.3]])  # the other end's attachment, inside any such cylinder
+    via = np.array([[0.0, -0.045, 0.06]])
+    s = attachment_cylinder("c", "femur", v, [(far, False), (near, False), (via, True)])
+    assert s is not None and s.kind == "cylinder"
+    assert s.contains(v).all()
+    assert not s.contains(np.vstack([near, via]), margin=CLEARANCE_M).any()
+    assert abs(s.axis @ [0.0, 0.0, 1.0]) > np.cos(np.radians(15))
+    assert s.length > 0.12
+    # an attachment inside the bulge leaves no margin: no cylinder
+    assert attachment_cylinder("c", "femur", v, [(np.array([[0.03, 0.0, 0.11]]), False)]) is None
 
 
 def test_a_cylinder_frame_has_its_axis_as_z():

@@ -101,6 +101,12 @@ PROBE_ANGLES = 7
 ROUTINGS = ("straight", "bone")
 #: whether elongated regions get cylinders (off: spheres only)
 CYLINDERS = False
+#: whether a region whose sphere exceeds the largest radius gets a cylinder about its long axis
+#: instead, kept clear of the attachment area nearest it (:func:`attachment_cylinder`)
+ATTACHMENT_CYLINDERS = True
+#: the largest tilt (deg) of such a cylinder's axis from the region's long axis, and offset (m)
+CYLINDER_TILT_DEG = 10.0
+CYLINDER_OFFSET_M = 0.03
 #: whether single-point via areas are dropped (off: the manifest's via points are kept)
 DROP_POINT_VIAS = False
 #: the surfaces tried for the crossing regions near the spanned joint's centre, the one leaving the
@@ -631,6 +637,18 @@ def _fit_regions(
             sf = fit_surface(f"{m.name}_wrap_{body}", body, v, keep_out.get(body, np.empty((0, 3))))
             if sf.radius <= max_radius:
                 surfaces[body] = sf
+            elif ATTACHMENT_CYLINDERS:
+                areas = [(k, via) for b, k, via in attachment_areas(link, m) if b == body]
+                for j, part in enumerate(_clusters(np.asarray(pts))):
+                    vp = _region_vertices(dataset, link, bones, verts, body, part, body)
+                    if len(vp) < 10:
+                        continue
+                    label = body if j == 0 else f"{body}:{j}"
+                    sp = fit_surface(f"{m.name}_wrap_{label}", body, vp, keep_out.get(body, np.empty((0, 3))))
+                    if sp.radius > max_radius:
+                        sp = attachment_cylinder(f"{m.name}_wrap_{label}", body, vp, areas)
+                    if sp is not None:
+                        surfaces[label] = sp
     if o in surfaces and i in surfaces:
         so, si = surfaces[o], surfaces[i]
         # both in the insertion body's frame as digitised (the CT pose)
@@ -647,6 +665,96 @@ def _fit_regions(
     return surfaces
 
 
+def attachment_areas(link, m: Muscle) -> list[tuple[str, np.ndarray, bool]]:
+    """Each attachment and via area of ``m`` as (model body, its points (k, 3) in that body's model
+    frame, the pose as digitised; whether it is a via area)."""
+    out = []
+    for a in (*m.origins, *m.insertions, *m.vias):
+        body = link.body_map.get(a.body, a.body)
+        x = np.linalg.inv(link.x_db[body])
+        out.append((body, np.asarray(a.points, float) @ x[:3, :3].T + x[:3, 3], a in m.vias))
+    return out
+
+
+def attachment_cylinder(
+    name: str,
+    body: str,
+    v: np.ndarray,
+    areas: list[tuple[np.ndarray, bool]],
+    max_radius: float = LARGE_RADIUS_M,
+) -> WrapSurface | None:
+    """A cylinder about a bone region ``v`` (k, 3) (body frame) whose sphere is too large: lines
+    running along the bone to an attachment beside it (the LHDL gluteus maximus' iliotibial lines
+    past the lateral femoral condyle). Its axis is searched about the region's long axis (tilts up
+    to :data:`CYLINDER_TILT_DEG`, offsets up to :data:`CYLINDER_OFFSET_M` across it) for the largest
+    margin between the region, which it encloses by CLEARANCE_M, and the points of the
+    attachment area nearest the region and of every via area on the body (``areas``: the body's
+    areas, each with whether it is a via area), which stay outside by CLEARANCE_M (OpenSim wraps
+    no path whose end lies within the radius of the infinite axis; lines to areas farther away
+    that lie inside it pass unwrapped);
+    None when no axis leaves that margin or the radius would exceed ``max_radius``."""
+    if not areas:
+        return None
+    mean = v.mean(axis=0)
+    _, _, vt = np.linalg.svd(v - mean, full_matrices=False)
+    axis0, e1, e2 = vt[0], vt[1], vt[2]
+    ends = [a for a, via in areas if not via]
+    if not ends:
+        return None
+    nearest = min(ends, key=lambda a: float(np.min(np.linalg.norm(a[:, None] - v[None], axis=2))))
+    keep = np.vstack([nearest, *[a for a, via in areas if via]])
+    # the search on at most 800 of the region's vertices, the radius from all of them
+    vs = v[:: max(1, len(v) // 800)]
+    tilts = np.radians(np.arange(-CYLINDER_TILT_DEG, CYLINDER_TILT_DEG + 1e-9, 5.0))
+    offs = np.arange(-CYLINDER_OFFSET_M, CYLINDER_OFFSET_M + 1e-12, 0.002)
+    best = None
+    for t1 in tilts:
+        for t2 in tilts:
+            a = axis0 + np.tan(t1) * e1 + np.tan(t2) * e2
+            a /= np.linalg.norm(a)
+            f1 = e1 - (e1 @ a) * a
+            f1 /= np.linalg.norm(f1)
+            f2 = np.cross(a, f1)
+            # distances from every axis of this direction through mean + x f1 + y f2
+            dv = vs - mean
+            pv = np.column_stack([dv @ f1, dv @ f2])
+            dk = keep - mean
+            pk = np.column_stack([dk @ f1, dk @ f2])
+            for x in offs:
+                c2 = np.column_stack([np.full_like(offs, x), offs])
+                rv = np.linalg.norm(pv[None] - c2[:, None], axis=2).max(axis=1)
+                rk = np.linalg.norm(pk[None] - c2[:, None], axis=2).min(axis=1)
+                j = int(np.argmax(rk - rv))
+                if best is None or rk[j] - rv[j] > best[0]:
+                    best = (float(rk[j] - rv[j]), float(rv[j]), a, mean + x * f1 + offs[j] * f2)
+    assert best is not None
+    _, _, a, c = best
+    d = v - c
+    rv = np.linalg.norm(d - np.outer(d @ a, a), axis=1)
+    dk = keep - c
+    margin = float(np.linalg.norm(dk - np.outer(dk @ a, a), axis=1).min() - rv.max())
+    radius = float(rv.max()) + CLEARANCE_M
+    if margin < 2 * CLEARANCE_M or radius > max_radius:
+        return None
+    h = d @ a
+    c = c + 0.5 * (h.max() + h.min()) * a
+    rms = float(np.std(rv))
+    return WrapSurface(name, body, "cylinder", c, radius, a, float(np.ptp(h)) + 0.04, len(v), rms)
+
+
+def _clusters(p: np.ndarray, gap: float = 0.02) -> list[np.ndarray]:
+    """Crossing points ``p`` (k, 3) split where no point lies within ``gap`` of another (single
+    linkage), the largest group first."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    if len(p) < 2:
+        return [p]
+    sel = p[:: max(1, len(p) // 2000)]
+    lab = fcluster(linkage(sel, "single"), gap, criterion="distance")
+    groups = [sel[lab == k] for k in np.unique(lab)]
+    return sorted(groups, key=len, reverse=True)
+
+
 def _same(a: list[WrapSurface], b: list[WrapSurface]) -> bool:
     """Whether two lists of surfaces are the same surfaces (kind, body, centre, axis, size)."""
 
@@ -658,8 +766,13 @@ def _same(a: list[WrapSurface], b: list[WrapSurface]) -> bool:
 
 
 def _ordered(surfaces: dict[str, WrapSurface], order) -> list[WrapSurface]:
-    """Path order: the origin body's surface, the joint sphere, the insertion body's."""
-    return [surfaces[k] for k in (order[0], "joint", order[1]) if k in surfaces]
+    """Path order: the origin body's surfaces, the joint sphere, the insertion body's."""
+
+    def of(body: str) -> list[str]:
+        keys = [k for k in surfaces if k == body or k.startswith(f"{body}:")]
+        return sorted(keys, key=lambda k: (k != body, k))
+
+    return [surfaces[k] for k in (*of(order[0]), "joint", *of(order[1])) if k in surfaces]
 
 
 def route_muscle(
