@@ -64,7 +64,7 @@ def test_an_attachment_cylinder_encloses_a_long_region_and_leaves_the_nearest_at
     far = np.array([[0.005, 0.0, -0.3]])  # the other end's attachment, inside any such cylinder
     via = np.array([[0.0, -0.045, 0.06]])
     s = attachment_cylinder("c", "femur", v, [(far, False), (near, False), (via, True)])
-    assert s is not None and s.kind == "cylinder"
+    assert s is not None and s.kind == "cylinder" and s.axis is not None
     assert s.contains(v).all()
     assert not s.contains(np.vstack([near, via]), margin=CLEARANCE_M).any()
     assert abs(s.axis @ [0.0, 0.0, 1.0]) > np.cos(np.radians(15))
