@@ -943,7 +943,8 @@ def test_routed_study_wraps_every_line_and_crosses_no_bone_where_the_routing_say
             assert len(lines) == v["levels"][k]
             assert surf and all([w["name"] for w in mu["wraps"]] == surf for mu in lines), m
     assert kinds == {"sphere", "cylinder"}
-    md["wrapping"] = "geodesic"  # Mod5, as the study runs the TLEM leg
+    md = read_osim(out / "Mod5.osim")
+    md["wrapping"] = "geodesic"  # as the study runs the TLEM leg
     km = KinematicModel(md, str(out / "Mod5.osim"))
     straight = KinematicModel(
         dict(md, muscles=[{k: v for k, v in mu.items() if k != "wraps"} for mu in md["muscles"]]),
