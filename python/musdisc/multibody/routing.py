@@ -705,30 +705,41 @@ def attachment_cylinder(
     keep = np.vstack([nearest, *[a for a, via in areas if via]])
     # the search on at most 800 of the region's vertices, the radius from all of them
     vs = v[:: max(1, len(v) // 800)]
-    tilts = np.radians(np.arange(-CYLINDER_TILT_DEG, CYLINDER_TILT_DEG + 1e-9, 5.0))
-    offs = np.arange(-CYLINDER_OFFSET_M, CYLINDER_OFFSET_M + 1e-12, 0.002)
-    best = None
-    for t1 in tilts:
-        for t2 in tilts:
+
+    def search(pairs, grid):
+        """The best (margin, tilts, offset, axis, centre) over the axes of the tilt ``pairs``
+        (rad about e1, e2) through the cross-section offsets ``grid`` (g, 2) m."""
+        out = None
+        for t1, t2 in pairs:
             a = axis0 + np.tan(t1) * e1 + np.tan(t2) * e2
             a /= np.linalg.norm(a)
             f1 = e1 - (e1 @ a) * a
             f1 /= np.linalg.norm(f1)
             f2 = np.cross(a, f1)
-            # distances from every axis of this direction through mean + x f1 + y f2
-            dv = vs - mean
-            pv = np.column_stack([dv @ f1, dv @ f2])
-            dk = keep - mean
-            pk = np.column_stack([dk @ f1, dk @ f2])
-            for x in offs:
-                c2 = np.column_stack([np.full_like(offs, x), offs])
-                rv = np.linalg.norm(pv[None] - c2[:, None], axis=2).max(axis=1)
-                rk = np.linalg.norm(pk[None] - c2[:, None], axis=2).min(axis=1)
-                j = int(np.argmax(rk - rv))
-                if best is None or rk[j] - rv[j] > best[0]:
-                    best = (float(rk[j] - rv[j]), float(rv[j]), a, mean + x * f1 + offs[j] * f2)
-    assert best is not None
-    _, _, a, c = best
+            pv = np.column_stack([(vs - mean) @ f1, (vs - mean) @ f2])
+            pk = np.column_stack([(keep - mean) @ f1, (keep - mean) @ f2])
+            rv = np.sqrt(((pv[None] - grid[:, None]) ** 2).sum(axis=2)).max(axis=1)
+            rk = np.sqrt(((pk[None] - grid[:, None]) ** 2).sum(axis=2)).min(axis=1)
+            j = int(np.argmax(rk - rv))
+            if out is None or rk[j] - rv[j] > out[0]:
+                out = (float(rk[j] - rv[j]), (t1, t2), grid[j], a, mean + grid[j, 0] * f1 + grid[j, 1] * f2)
+        assert out is not None
+        return out
+
+    def square(centre, half: float, step: float) -> np.ndarray:
+        x = np.arange(-half, half + 1e-12, step)
+        return np.array([(centre[0] + u, centre[1] + w) for u in x for w in x])
+
+    # coarse (5 deg, 5 mm), then fine (1.25 deg, 1 mm) about the best coarse axis
+    tilts = np.radians(np.arange(-CYLINDER_TILT_DEG, CYLINDER_TILT_DEG + 1e-9, 5.0))
+    coarse = square((0.0, 0.0), CYLINDER_OFFSET_M, 0.005)
+    _, (t1, t2), g, _, _ = search([(x, y) for x in tilts for y in tilts], coarse)
+    fine = np.radians(np.arange(-2, 3) * 1.25)
+    lim = np.radians(CYLINDER_TILT_DEG)
+    pairs = {(float(np.clip(t1 + x, -lim, lim)), float(np.clip(t2 + y, -lim, lim)))
+             for x in fine for y in fine}
+    best = search(sorted(pairs), square(g, 0.005, 0.001))
+    _, _, _, a, c = best
     d = v - c
     rv = np.linalg.norm(d - np.outer(d @ a, a), axis=1)
     dk = keep - c
