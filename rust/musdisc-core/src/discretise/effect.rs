@@ -58,6 +58,158 @@ pub const fn y_len(k: usize) -> usize {
 #[derive(Debug, Default)]
 pub struct Workspace {
     moved: Vec<P3>,
+    straight: Straight,
+}
+
+/// Lines in SIMD lanes of this width (the kernel's partial sums): 4 f64, two SSE2 registers.
+const LANES: usize = 4;
+
+/// Straight lines (origin to insertion, no via points) in blocks of [`LANES`] lines, each block
+/// a structure of arrays (origin points relative to the origin centroid, origin points,
+/// insertion points in the reference pose, shares); the last block padded with lines of zero
+/// share.
+#[derive(Debug, Default)]
+struct Straight {
+    blocks: Vec<Block>,
+    /// per block in one pose: the moved insertion points and share / length
+    moved: Vec<Moved>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Moved {
+    q: [[f64; LANES]; 3],
+    w: [f64; LANES],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Block {
+    a: [[f64; LANES]; 3],
+    o: [[f64; LANES]; 3],
+    i: [[f64; LANES]; 3],
+    s: [f64; LANES],
+}
+
+/// Padding: a unit-length line of zero share, which adds exactly zero to every sum.
+const PAD: Block = Block {
+    a: [[0.0; LANES]; 3],
+    o: [[0.0; LANES]; 3],
+    i: [[1.0; LANES], [0.0; LANES], [0.0; LANES]],
+    s: [0.0; LANES],
+};
+
+impl Straight {
+    fn fill(&mut self, lines: &Lines, c_o: &P3) {
+        self.blocks.clear();
+        self.blocks.resize(lines.n.div_ceil(LANES), PAD);
+        self.moved.resize(self.blocks.len(), Moved::default());
+        let chunks = lines
+            .points
+            .chunks(2 * LANES)
+            .zip(lines.shares.chunks(LANES));
+        for (b, (points, shares)) in self.blocks.iter_mut().zip(chunks) {
+            for (j, (p, &s)) in points.chunks_exact(2).zip(shares).enumerate() {
+                for d in 0..3 {
+                    b.a[d][j] = p[0][d] - c_o[d];
+                    b.o[d][j] = p[0][d];
+                    b.i[d][j] = p[1][d];
+                }
+                b.s[j] = s;
+            }
+        }
+    }
+
+    /// Y of the lines in every pose into `out` (12 per pose), force `u` per line, with the
+    /// widest vectors the CPU has: AVX where the CPU has it (detected at run time), else SSE2.
+    /// The same operations in the same order either way, so the same numbers on every machine.
+    fn y_poses(&mut self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: `y_poses_avx` only needs the CPU to support AVX, which was just checked.
+            unsafe { self.y_poses_avx(u, poses, c_i, out) };
+            return;
+        }
+        self.y_poses_any(u, poses, c_i, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    fn y_poses_avx(&mut self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
+        self.y_poses_any(u, poses, c_i, out);
+    }
+
+    #[inline(always)]
+    fn y_poses_any(&mut self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
+        let yl = y_len(0);
+        for (pose, o) in poses.iter().zip(out.chunks_exact_mut(yl)) {
+            let y = Self::y(&self.blocks, &mut self.moved, pose, c_i);
+            for (d, v) in y.iter().enumerate() {
+                for j in 0..3 {
+                    o[3 * d + j] = v[j] * u;
+                }
+            }
+        }
+    }
+
+    /// [F_o, M_o, F_i, M_i] / u of the lines in `pose` (insertion centroid `c_i` in the
+    /// reference pose): per line, the insertion point moved, one square root and one division.
+    /// Two passes over the blocks: first the moved insertion points and the factors
+    /// share / length (short independent iterations, so that the square roots and divisions of
+    /// several blocks are under way at once), then the sums. Partial sums over lanes
+    /// k mod LANES, added in lane order at the end (the same numbers for any thread count).
+    #[inline(always)]
+    fn y(blocks: &[Block], moved: &mut [Moved], pose: &Pose, c_i: &P3) -> [P3; 4] {
+        let r = &pose.rotation;
+        let t = &pose.translation;
+        let ci = r * c_i + t;
+        let (r00, r01, r02) = (r[(0, 0)], r[(0, 1)], r[(0, 2)]);
+        let (r10, r11, r12) = (r[(1, 0)], r[(1, 1)], r[(1, 2)]);
+        let (r20, r21, r22) = (r[(2, 0)], r[(2, 1)], r[(2, 2)]);
+        for (b, m) in blocks.iter().zip(moved.iter_mut()) {
+            let ([ox, oy, oz], [ix, iy, iz], s) = (&b.o, &b.i, &b.s);
+            for j in 0..LANES {
+                // the insertion point in the pose, and the line from the origin point to it
+                let qx = r00 * ix[j] + r01 * iy[j] + r02 * iz[j] + t.x;
+                let qy = r10 * ix[j] + r11 * iy[j] + r12 * iz[j] + t.y;
+                let qz = r20 * ix[j] + r21 * iy[j] + r22 * iz[j] + t.z;
+                let (vx, vy, vz) = (qx - ox[j], qy - oy[j], qz - oz[j]);
+                m.w[j] = s[j] / (vx * vx + vy * vy + vz * vz).sqrt();
+                m.q[0][j] = qx;
+                m.q[1][j] = qy;
+                m.q[2][j] = qz;
+            }
+        }
+        let z = [0.0; LANES];
+        let (mut fx, mut fy, mut fz) = (z, z, z);
+        let (mut mox, mut moy, mut moz) = (z, z, z);
+        let (mut mix, mut miy, mut miz) = (z, z, z);
+        for (b, m) in blocks.iter().zip(moved.iter()) {
+            let ([ax, ay, az], [ox, oy, oz], [qx, qy, qz], w) = (&b.a, &b.o, &m.q, &m.w);
+            for j in 0..LANES {
+                let (vx, vy, vz) = (qx[j] - ox[j], qy[j] - oy[j], qz[j] - oz[j]);
+                let (ex, ey, ez) = (vx * w[j], vy * w[j], vz * w[j]);
+                fx[j] += ex;
+                fy[j] += ey;
+                fz[j] += ez;
+                // (p_o - c_o) x e_o
+                mox[j] += ay[j] * ez - az[j] * ey;
+                moy[j] += az[j] * ex - ax[j] * ez;
+                moz[j] += ax[j] * ey - ay[j] * ex;
+                // (p_i - c_i) x e_i with e_i = -e_o
+                let (dx, dy, dz) = (qx[j] - ci.x, qy[j] - ci.y, qz[j] - ci.z);
+                mix[j] += ey * dz - ez * dy;
+                miy[j] += ez * dx - ex * dz;
+                miz[j] += ex * dy - ey * dx;
+            }
+        }
+        let sum = |v: [f64; LANES]| v.iter().fold(0.0, |a, b| a + b);
+        let f = P3::new(sum(fx), sum(fy), sum(fz));
+        [
+            f,
+            P3::new(sum(mox), sum(moy), sum(moz)),
+            -f,
+            P3::new(sum(mix), sum(miy), sum(miz)),
+        ]
+    }
 }
 
 /// The unit directions at the origin and insertion ends of line `k`, with the end points.
@@ -152,6 +304,31 @@ pub fn generalised_force_into(
         out[12 + 6 * r..15 + 6 * r].copy_from_slice(mox.as_slice());
         out[15 + 6 * r..18 + 6 * r].copy_from_slice(mix.as_slice());
     }
+}
+
+/// Y for `lines` in every pose of `poses`, force `u` on every line, no extra reference points,
+/// written into `out` (poses.len() * 12, pose-major). Lines without via points go through one
+/// vectorised kernel for all poses; others pose by pose through [`generalised_force_into`].
+pub fn generalised_force_poses(
+    lines: &Lines,
+    u: f64,
+    poses: &[Pose],
+    c_o: &P3,
+    c_i: &P3,
+    ws: &mut Workspace,
+    out: &mut [f64],
+) {
+    let yl = y_len(0);
+    if lines.path_len != 2 || lines.bodies != [Body::Origin, Body::Insertion] {
+        for (p, pose) in poses.iter().enumerate() {
+            let o = &mut out[p * yl..(p + 1) * yl];
+            generalised_force_into(lines, u, pose, c_o, c_i, &[], ws, o);
+        }
+        return;
+    }
+    ws.straight.fill(lines, c_o);
+    ws.straight
+        .y_poses(u, poses, c_i, &mut out[..poses.len() * yl]);
 }
 
 pub fn generalised_force(

@@ -194,6 +194,41 @@ fn residuals(it: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// Number of samples of the arc-length table of a fitted line.
 const ARC_TABLE: usize = 1025;
+/// The table's spacing in t, 1 / (ARC_TABLE - 1): exact, the intervals being a power of two.
+const ARC_SPACING: f64 = 1.0 / (ARC_TABLE - 1) as f64;
+const _: () = assert!((ARC_TABLE - 1).is_power_of_two());
+
+/// `tab.partition_point(|&a| a < target)` for a non-decreasing table: the same index, counted
+/// without branches in a window of [`ARC_WINDOW`] entries around the guess `fraction * (len - 1)`
+/// (`fraction` = target / the last entry: where a uniform table has it, and a line of order 1 has
+/// a table uniform to rounding), after checking that the answer lies in the window; otherwise (a
+/// strongly curved line) the binary search. Any `fraction` gives the same index.
+#[inline(always)]
+fn arc_partition_point(tab: &[f64], target: f64, fraction: f64) -> usize {
+    const W: usize = ARC_WINDOW;
+    let len = tab.len();
+    if len > W && fraction > 0.0 {
+        // saturating float-to-int cast (fraction > 0.0 excludes NaN)
+        let guess = (fraction * (len - 1) as f64) as usize;
+        let lo = guess.saturating_sub(1).min(len - W);
+        // the answer is in lo..=lo + W iff every entry below lo is < target and every entry from
+        // lo + W on is >= target
+        let below = lo == 0 || tab[lo - 1] < target;
+        let above = lo + W == len || tab[lo + W] >= target;
+        if below && above {
+            let window: &[f64; W] = tab[lo..lo + W].try_into().expect("W entries");
+            return lo
+                + window
+                    .iter()
+                    .map(|&a| usize::from(a < target))
+                    .sum::<usize>();
+        }
+    }
+    tab.partition_point(|&a| a < target)
+}
+
+/// Entries of the arc-length table counted around the guessed index (see [`arc_partition_point`]).
+const ARC_WINDOW: usize = 4;
 
 /// Line approximation: x(t), y(t), z(t) polynomials of order 1-3 in t in [0, 1].
 #[derive(Debug, Clone)]
@@ -215,6 +250,7 @@ pub struct LineFit {
 }
 
 impl LineFit {
+    #[inline]
     pub fn eval(&self, t: f64) -> P3 {
         let mut p = P3::zeros();
         let mut tk = 1.0;
@@ -226,21 +262,26 @@ impl LineFit {
     }
 
     /// Point at fraction `s` in [0, 1] of the arc length.
+    #[inline]
     pub fn at_arc_fraction(&self, s: f64) -> P3 {
         self.eval(self.t_at_arc_fraction(s))
     }
 
+    #[inline(always)]
     pub fn t_at_arc_fraction(&self, s: f64) -> f64 {
-        let target = s.clamp(0.0, 1.0) * self.arc_length;
+        let s = s.clamp(0.0, 1.0);
+        let target = s * self.arc_length;
         let tab = &self.arc_table;
-        let k = tab.partition_point(|&a| a < target).clamp(1, tab.len() - 1);
+        let k = arc_partition_point(tab, target, s).clamp(1, tab.len() - 1);
         let (a0, a1) = (tab[k - 1], tab[k]);
         let f = if a1 > a0 {
             (target - a0) / (a1 - a0)
         } else {
             0.0
         };
-        ((k - 1) as f64 + f) / (tab.len() - 1) as f64
+        // x / 1024 is exactly x * (1 / 1024): a power of two (ARC_SPACING), one division fewer
+        debug_assert_eq!(tab.len(), ARC_TABLE);
+        ((k - 1) as f64 + f) * ARC_SPACING
     }
 
     fn build_arc_table(&mut self) {
@@ -774,6 +815,39 @@ mod tests {
             0.0,
             epsilon = 1e-9
         );
+    }
+
+    #[test]
+    fn arc_partition_point_is_the_binary_search() {
+        // uniform, strongly non-uniform (a curved line's), flat runs and a single entry
+        let uniform: Vec<f64> = (0..1025).map(|i| i as f64 * 0.05 / 1024.0).collect();
+        let curved: Vec<f64> = (0..1025).map(|i| (i as f64 / 1024.0).powi(4)).collect();
+        let flat: Vec<f64> = (0..40).map(|i| (i / 7) as f64).collect();
+        for tab in [uniform, curved, flat, vec![0.0]] {
+            let total = *tab.last().unwrap();
+            let mut targets: Vec<f64> = (0..=600).map(|j| j as f64 / 600.0 * total).collect();
+            targets.extend(tab.iter().copied());
+            targets.extend([-1.0, 0.0, total, 2.0 * total + 1.0, f64::NAN, f64::INFINITY]);
+            for t in targets {
+                let want = tab.partition_point(|&a| a < t);
+                for fraction in [t / total, 0.5, 0.0, f64::NAN, 3.0] {
+                    let got = arc_partition_point(&tab, t, fraction);
+                    assert_eq!(got, want, "target {t} fraction {fraction}");
+                }
+            }
+        }
+        // the line's own lookup on a curved (cubic) fit
+        let f = |t: f64| P3::new(0.01 + 0.05 * t, 0.04 * t * t, -0.03 * t.powi(3));
+        let pts: Vec<P3> = (0..30).map(|i| f(i as f64 / 29.0)).collect();
+        let fit = fit_line(&pts, 3, true, &FitOptions::default()).unwrap();
+        for j in 0..=997 {
+            let target = (j as f64 / 997.0) * fit.arc_length;
+            let want = fit.arc_table.partition_point(|&a| a < target);
+            assert_eq!(
+                arc_partition_point(&fit.arc_table, target, j as f64 / 997.0),
+                want
+            );
+        }
     }
 
     #[test]

@@ -24,7 +24,7 @@
 //! the integer allocation of lines does not change the bundles' shares (u = F / n whenever
 //! m_b / n = w_b / W); see [`Lines::shares`].
 use super::fit::{classify, fit_shape, ClassifyOptions, Fit, FitOptions, Shape};
-use super::sampling::{sample, strip_count, Samples, Scheme};
+use super::sampling::{sample_into, strip_count, Samples, Scheme};
 use crate::error::{Error, FitError, LinesError};
 use crate::geom::P3;
 
@@ -206,7 +206,18 @@ impl MuscleGeometry {
                 .map(|b| {
                     let path = g.path(b);
                     let pairs = g.granularity(&g.bundles[b], scheme);
-                    sample_path(&path, ORIENTATION_SAMPLES, scheme, pairs, None).1
+                    let mut used = Vec::new();
+                    let mut ws = LinesWorkspace::default();
+                    sample_path_into(
+                        &path,
+                        ORIENTATION_SAMPLES,
+                        scheme,
+                        pairs,
+                        None,
+                        &mut ws,
+                        &mut used,
+                    );
+                    used
                 })
                 .collect();
             g.orders[scheme_slot(scheme)] = orders;
@@ -333,47 +344,72 @@ impl MuscleGeometry {
 
     /// Generates n lines: `n * path_len()` points, line-major (line 0's path, then line 1's ...).
     pub fn lines(&self, n: usize, scheme: Scheme) -> Result<Lines, LinesError> {
+        let mut out = Lines::default();
+        self.lines_into(n, scheme, &mut LinesWorkspace::default(), &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::lines`] into `out`, reusing its buffers and the scratch space `ws` (a batch
+    /// allocates nothing per line count once they have held its largest n). On error `out`
+    /// holds no valid lines.
+    pub fn lines_into(
+        &self,
+        n: usize,
+        scheme: Scheme,
+        ws: &mut LinesWorkspace,
+        out: &mut Lines,
+    ) -> Result<(), LinesError> {
         let alloc = self.allocate(n, scheme)?;
         let l = self.path_len();
-        let mut points = Vec::with_capacity(n * l);
-        let mut shares = Vec::with_capacity(n);
+        out.n = n;
+        out.path_len = l;
+        out.points.clear();
+        out.points.reserve(n * l);
+        out.shares.clear();
+        out.shares.reserve(n);
         let wsum: f64 = self.bundles.iter().map(|b| b.weight).sum();
         if n == 1 {
-            shares.push(1.0);
-            points.push(self.origin_centroid);
+            out.shares.push(1.0);
+            out.points.push(self.origin_centroid);
             for (v, _) in &self.vias {
-                points.push(v.centroid());
+                out.points.push(v.centroid());
             }
-            points.push(self.insertion_centroid);
+            out.points.push(self.insertion_centroid);
         } else {
+            let mut used = Vec::new(); // stays empty: the orders are given
             for (bi, (b, &m)) in self.bundles.iter().zip(&alloc).enumerate() {
                 let path = self.path(bi);
                 let pairs = self.granularity(b, scheme);
                 let orders = &self.orders[scheme_slot(scheme)][bi];
-                let (cols, _) = sample_path(&path, m, scheme, pairs, Some(orders));
+                sample_path_into(&path, m, scheme, pairs, Some(orders), ws, &mut used);
+                let cols = &ws.cols[..path.len()];
                 // the bundle carries the share w_b / W of the force, spread evenly over its lines;
                 // as a factor of the mean force per line F / n
                 let share = n as f64 * b.weight / wsum / m as f64;
-                for k in 0..m {
-                    for c in &cols {
-                        points.push(c[k]);
+                let base = out.points.len();
+                out.points.resize(base + m * l, P3::zeros());
+                let lines = out.points[base..].chunks_exact_mut(l);
+                if let [o, i] = cols {
+                    // origin to insertion: the common case, without the loop over the path
+                    for ((line, o), i) in lines.zip(&o[..m]).zip(&i[..m]) {
+                        line[0] = *o;
+                        line[1] = *i;
                     }
-                    shares.push(share);
+                } else {
+                    for (k, line) in lines.enumerate() {
+                        for (p, c) in line.iter_mut().zip(cols) {
+                            *p = c[k];
+                        }
+                    }
                 }
+                out.shares.resize(out.shares.len() + m, share);
             }
         }
-        let mut bodies = vec![Body::Origin];
-        bodies.extend(self.vias.iter().map(|(_, b)| *b));
-        bodies.push(Body::Insertion);
-        let lines = Lines {
-            n,
-            path_len: l,
-            points,
-            bodies,
-            shares,
-        };
-        lines.check()?;
-        Ok(lines)
+        out.bodies.clear();
+        out.bodies.push(Body::Origin);
+        out.bodies.extend(self.vias.iter().map(|(_, b)| *b));
+        out.bodies.push(Body::Insertion);
+        out.check()
     }
 }
 
@@ -442,45 +478,77 @@ fn best_order(prev: &[P3], next: &Samples) -> usize {
     best.1
 }
 
-fn apply_order(next: &Samples, k: usize) -> Vec<P3> {
-    candidates(next)[k]
-        .iter()
-        .map(|&j| next.points[j])
-        .collect()
+/// `next`'s samples in candidate order `k` of [`candidates`], into `out` (without building the
+/// candidates; as is or reversed, `next`'s points are swapped into `out`, not copied).
+fn apply_order_into(next: &mut Samples, k: usize, out: &mut Vec<P3>) {
+    if k < 2 {
+        if k == 1 {
+            next.points.reverse();
+        }
+        std::mem::swap(&mut next.points, out);
+        return;
+    }
+    let pts = &next.points;
+    out.clear();
+    match k {
+        2 => {
+            for &(a, b) in groups(&next.strip).iter().rev() {
+                out.extend_from_slice(&pts[a..b]);
+            }
+        }
+        _ => {
+            for &(a, b) in &groups(&next.strip) {
+                out.extend(pts[a..b].iter().rev());
+            }
+        }
+    }
 }
 
-/// Samples of every area of a path with m points each, in the order given by `orders` (one per
-/// edge of the path), or in the least-squared-length order when `orders` is None; returns the
-/// orders used.
-fn sample_path(
+/// Scratch space of line generation: the ordered samples of every area of a path, and one
+/// area's samples before ordering.
+#[derive(Debug, Default)]
+pub struct LinesWorkspace {
+    cols: Vec<Vec<P3>>,
+    samples: Samples,
+}
+
+/// Samples of every area of a path with m points each, into `ws.cols[..path.len()]`, in the
+/// order given by `orders` (one per edge of the path), or in the least-squared-length order when
+/// `orders` is None; the orders chosen are appended to `used` (None only).
+fn sample_path_into(
     path: &[&Fit],
     m: usize,
     scheme: Scheme,
     pairs: usize,
     orders: Option<&[usize]>,
-) -> (Vec<Vec<P3>>, Vec<usize>) {
+    ws: &mut LinesWorkspace,
+    used: &mut Vec<usize>,
+) {
     // every plane of the path gets the strip count of the first one
     let n_strips = path.iter().find_map(|f| match f {
         Fit::Plane(p) => Some(strip_count(p, m)),
         _ => None,
     });
-    let mut cols: Vec<Vec<P3>> = Vec::with_capacity(path.len());
-    let mut used = Vec::with_capacity(path.len().saturating_sub(1));
+    if ws.cols.len() < path.len() {
+        ws.cols.resize_with(path.len(), Vec::new);
+    }
     for (e, f) in path.iter().enumerate() {
         let per = if f.shape() == Shape::Plane { 1 } else { pairs };
-        let s = sample(f, m, scheme, per, n_strips);
-        if e == 0 {
-            cols.push(s.points);
-            continue;
-        }
-        let k = match orders {
-            Some(o) => o[e - 1],
-            None => best_order(&cols[e - 1], &s),
+        sample_into(f, m, scheme, per, n_strips, &mut ws.samples);
+        let k = if e == 0 {
+            0
+        } else {
+            match orders {
+                Some(o) => o[e - 1],
+                None => {
+                    let k = best_order(&ws.cols[e - 1], &ws.samples);
+                    used.push(k);
+                    k
+                }
+            }
         };
-        used.push(k);
-        cols.push(apply_order(&s, k));
+        apply_order_into(&mut ws.samples, k, &mut ws.cols[e]);
     }
-    (cols, used)
 }
 
 /// Resolution at which the orientation of every correspondence is decided, once for all n, so
@@ -488,7 +556,7 @@ fn sample_path(
 const ORIENTATION_SAMPLES: usize = 64;
 
 /// n lines of action; each a polyline of `path_len` points (origin, vias, insertion).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Lines {
     pub n: usize,
     pub path_len: usize,
@@ -516,14 +584,16 @@ impl Lines {
     }
 
     fn check(&self) -> Result<(), LinesError> {
-        for k in 0..self.n {
-            let p = self.line(k);
-            for j in 1..p.len() {
-                if (p[j] - p[j - 1]).norm() < 1e-12 {
+        let lines = self.points.chunks_exact(self.path_len).take(self.n);
+        for (k, p) in lines.enumerate() {
+            for (j, s) in p.windows(2).enumerate() {
+                // the square root only near zero: norm < 1e-12 needs norm^2 < 1.0001e-24
+                let d = s[1] - s[0];
+                if d.norm_squared() < 1.0001e-24 && d.norm() < 1e-12 {
                     return Err(LinesError::ZeroLength {
                         line: k,
-                        from: j - 1,
-                        to: j,
+                        from: j,
+                        to: j + 1,
                     });
                 }
             }

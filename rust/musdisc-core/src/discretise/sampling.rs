@@ -46,16 +46,6 @@ pub struct Samples {
     pub n_strips: usize,
 }
 
-impl Samples {
-    fn single(p: P3) -> Self {
-        Samples {
-            points: vec![p],
-            strip: vec![0],
-            n_strips: 1,
-        }
-    }
-}
-
 /// Samples `fit` with `m` points. `pairs`: under `Strips`, the number of points per strip
 /// position of a line (2 when the line is paired with a plane, so that every point on the line
 /// corresponds to two points on the plane).
@@ -70,33 +60,51 @@ pub fn sample(
     pairs: usize,
     n_strips: Option<usize>,
 ) -> Samples {
+    let mut s = Samples::default();
+    sample_into(fit, m, scheme, pairs, n_strips, &mut s);
+    s
+}
+
+/// [`sample`] into `out`, reusing its buffers (points and lines allocate nothing once `out` has
+/// held m samples).
+pub fn sample_into(
+    fit: &Fit,
+    m: usize,
+    scheme: Scheme,
+    pairs: usize,
+    n_strips: Option<usize>,
+    out: &mut Samples,
+) {
+    out.points.clear();
+    out.strip.clear();
     if m <= 1 {
-        return Samples::single(fit.centroid());
+        out.points.push(fit.centroid());
+        out.strip.push(0);
+        out.n_strips = 1;
+        return;
     }
     match fit {
-        Fit::Point(p) => Samples {
-            points: vec![p.centroid; m],
-            strip: (0..m).collect(),
-            n_strips: m,
-        },
-        Fit::Line(l) => sample_line(l, m, scheme, pairs),
-        Fit::Plane(p) => match scheme {
-            Scheme::Strips => sample_plane_strips(p, m),
-            Scheme::EqualArea => {
-                sample_plane_equal_area(p, m, n_strips.unwrap_or_else(|| strip_count(p, m)))
+        Fit::Point(p) => {
+            out.points.resize(m, p.centroid);
+            out.strip.extend(0..m);
+            out.n_strips = m;
+        }
+        Fit::Line(l) => sample_line(l, m, scheme, pairs, out),
+        Fit::Plane(p) => {
+            *out = match scheme {
+                Scheme::Strips => sample_plane_strips(p, m),
+                Scheme::EqualArea => {
+                    sample_plane_equal_area(p, m, n_strips.unwrap_or_else(|| strip_count(p, m)))
+                }
             }
-        },
+        }
     }
 }
 
-fn sample_line(l: &LineFit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
+/// Samples of a line into `s` (cleared by the caller).
+fn sample_line(l: &LineFit, m: usize, scheme: Scheme, pairs: usize, s: &mut Samples) {
     let pairs = pairs.max(1);
     let k = m / pairs; // positions along the line
-    let mut s = Samples {
-        points: Vec::with_capacity(m),
-        strip: Vec::with_capacity(m),
-        n_strips: 0,
-    };
     match scheme {
         Scheme::Strips => {
             let k = k.max(1);
@@ -116,14 +124,18 @@ fn sample_line(l: &LineFit, m: usize, scheme: Scheme, pairs: usize) -> Samples {
         }
         Scheme::EqualArea => {
             s.n_strips = m;
-            for j in 0..m {
-                s.points
-                    .push(l.at_arc_fraction((j as f64 + 0.5) / m as f64));
-                s.strip.push(j);
+            // the parameter t of every sample first (independent lookups, kept in x), then the
+            // points: l.at_arc_fraction of each fraction
+            s.points.resize(m, P3::zeros());
+            for (j, p) in s.points.iter_mut().enumerate() {
+                p.x = l.t_at_arc_fraction((j as f64 + 0.5) / m as f64);
             }
+            for p in s.points.iter_mut() {
+                *p = l.eval(p.x);
+            }
+            s.strip.extend(0..m);
         }
     }
-    s
 }
 
 /// Extent [lo, hi] of the polygon along v on the chord u = const.
