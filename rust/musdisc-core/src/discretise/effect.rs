@@ -71,14 +71,6 @@ const LANES: usize = 4;
 #[derive(Debug, Default)]
 struct Straight {
     blocks: Vec<Block>,
-    /// per block in one pose: the moved insertion points and share / length
-    moved: Vec<Moved>,
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-struct Moved {
-    q: [[f64; LANES]; 3],
-    w: [f64; LANES],
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -101,7 +93,6 @@ impl Straight {
     fn fill(&mut self, lines: &Lines, c_o: &P3) {
         self.blocks.clear();
         self.blocks.resize(lines.n.div_ceil(LANES), PAD);
-        self.moved.resize(self.blocks.len(), Moved::default());
         let chunks = lines
             .points
             .chunks(2 * LANES)
@@ -121,7 +112,7 @@ impl Straight {
     /// Y of the lines in every pose into `out` (12 per pose), force `u` per line, with the
     /// widest vectors the CPU has: AVX where the CPU has it (detected at run time), else SSE2.
     /// The same operations in the same order either way, so the same numbers on every machine.
-    fn y_poses(&mut self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
+    fn y_poses(&self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx") {
             // SAFETY: `y_poses_avx` only needs the CPU to support AVX, which was just checked.
@@ -133,15 +124,15 @@ impl Straight {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx")]
-    fn y_poses_avx(&mut self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
+    fn y_poses_avx(&self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
         self.y_poses_any(u, poses, c_i, out);
     }
 
     #[inline(always)]
-    fn y_poses_any(&mut self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
+    fn y_poses_any(&self, u: f64, poses: &[Pose], c_i: &P3, out: &mut [f64]) {
         let yl = y_len(0);
         for (pose, o) in poses.iter().zip(out.chunks_exact_mut(yl)) {
-            let y = Self::y(&self.blocks, &mut self.moved, pose, c_i);
+            let y = Self::y(&self.blocks, pose, c_i);
             for (d, v) in y.iter().enumerate() {
                 for j in 0..3 {
                     o[3 * d + j] = v[j] * u;
@@ -152,41 +143,31 @@ impl Straight {
 
     /// [F_o, M_o, F_i, M_i] / u of the lines in `pose` (insertion centroid `c_i` in the
     /// reference pose): per line, the insertion point moved, one square root and one division.
-    /// Two passes over the blocks: first the moved insertion points and the factors
-    /// share / length (short independent iterations, so that the square roots and divisions of
-    /// several blocks are under way at once), then the sums. Partial sums over lanes
-    /// k mod LANES, added in lane order at the end (the same numbers for any thread count).
+    /// One pass over the blocks (a first pass for the square roots and divisions alone, their
+    /// results stored, measured 1.8x slower). Partial sums over lanes k mod LANES, added in lane
+    /// order at the end (the same numbers for any thread count).
     #[inline(always)]
-    fn y(blocks: &[Block], moved: &mut [Moved], pose: &Pose, c_i: &P3) -> [P3; 4] {
+    fn y(blocks: &[Block], pose: &Pose, c_i: &P3) -> [P3; 4] {
         let r = &pose.rotation;
         let t = &pose.translation;
         let ci = r * c_i + t;
         let (r00, r01, r02) = (r[(0, 0)], r[(0, 1)], r[(0, 2)]);
         let (r10, r11, r12) = (r[(1, 0)], r[(1, 1)], r[(1, 2)]);
         let (r20, r21, r22) = (r[(2, 0)], r[(2, 1)], r[(2, 2)]);
-        for (b, m) in blocks.iter().zip(moved.iter_mut()) {
-            let ([ox, oy, oz], [ix, iy, iz], s) = (&b.o, &b.i, &b.s);
+        let z = [0.0; LANES];
+        let (mut fx, mut fy, mut fz) = (z, z, z);
+        let (mut mox, mut moy, mut moz) = (z, z, z);
+        let (mut mix, mut miy, mut miz) = (z, z, z);
+        for b in blocks {
+            let ([ax, ay, az], [ox, oy, oz], [ix, iy, iz], s) = (&b.a, &b.o, &b.i, &b.s);
             for j in 0..LANES {
                 // the insertion point in the pose, and the line from the origin point to it
                 let qx = r00 * ix[j] + r01 * iy[j] + r02 * iz[j] + t.x;
                 let qy = r10 * ix[j] + r11 * iy[j] + r12 * iz[j] + t.y;
                 let qz = r20 * ix[j] + r21 * iy[j] + r22 * iz[j] + t.z;
                 let (vx, vy, vz) = (qx - ox[j], qy - oy[j], qz - oz[j]);
-                m.w[j] = s[j] / (vx * vx + vy * vy + vz * vz).sqrt();
-                m.q[0][j] = qx;
-                m.q[1][j] = qy;
-                m.q[2][j] = qz;
-            }
-        }
-        let z = [0.0; LANES];
-        let (mut fx, mut fy, mut fz) = (z, z, z);
-        let (mut mox, mut moy, mut moz) = (z, z, z);
-        let (mut mix, mut miy, mut miz) = (z, z, z);
-        for (b, m) in blocks.iter().zip(moved.iter()) {
-            let ([ax, ay, az], [ox, oy, oz], [qx, qy, qz], w) = (&b.a, &b.o, &m.q, &m.w);
-            for j in 0..LANES {
-                let (vx, vy, vz) = (qx[j] - ox[j], qy[j] - oy[j], qz[j] - oz[j]);
-                let (ex, ey, ez) = (vx * w[j], vy * w[j], vz * w[j]);
+                let w = s[j] / (vx * vx + vy * vy + vz * vz).sqrt();
+                let (ex, ey, ez) = (vx * w, vy * w, vz * w);
                 fx[j] += ex;
                 fy[j] += ey;
                 fz[j] += ez;
@@ -195,7 +176,7 @@ impl Straight {
                 moy[j] += az[j] * ex - ax[j] * ez;
                 moz[j] += ax[j] * ey - ay[j] * ex;
                 // (p_i - c_i) x e_i with e_i = -e_o
-                let (dx, dy, dz) = (qx[j] - ci.x, qy[j] - ci.y, qz[j] - ci.z);
+                let (dx, dy, dz) = (qx - ci.x, qy - ci.y, qz - ci.z);
                 mix[j] += ey * dz - ez * dy;
                 miy[j] += ez * dx - ex * dz;
                 miz[j] += ex * dy - ey * dx;
