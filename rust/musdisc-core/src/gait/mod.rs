@@ -4,16 +4,16 @@
 //! With CoordinateCouplerConstraints the balance is on the independent coordinates (see
 //! [`crate::multibody::dynamics`]).
 use crate::error::{Error, KinematicsError};
-use crate::geom::{rigid_inverse, vee, P3};
+use crate::geom::P3;
 use crate::multibody::dynamics::{
-    body_motion, check_states, inertial_wrench, inverse_dynamics_frame, own_derivatives, project,
-    ExternalLoad,
+    body_motion, check_states, for_point_jacobian, inertial_wrench, inverse_dynamics_frame,
+    project, ExternalLoad,
 };
 use crate::multibody::kinematics::Workspace;
 use crate::multibody::model::{frame_matrix, Model};
 use crate::multibody::muscles::MuscleStrength;
-use crate::solvers::qp::{solve, Status};
-use nalgebra::{DMatrix, DVector, Matrix4, Vector3};
+use crate::solvers::qp::{solve_columns, Columns, Status};
+use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
 use serde::Deserialize;
 
@@ -155,23 +155,9 @@ fn optimal_force(act: &ActuatorSpec) -> f64 {
     }
 }
 
-fn angular_jacobian(model: &Model, ws: &Workspace, d: &[Matrix4<f64>], b: usize, j: usize) -> P3 {
-    let nc = model.n_coordinates();
-    let rt = ws.xg[b].fixed_view::<3, 3>(0, 0).transpose();
-    vee(&(d[b * nc + j].fixed_view::<3, 3>(0, 0) * rt))
-}
-
 /// Column of generalised forces of actuator `act` at unit control on every coordinate moving on
-/// its own (workspace at the frame's q; `d` its [`own_derivatives`]), projected onto the
-/// independent coordinates.
-fn actuator_column(
-    model: &Model,
-    ws: &Workspace,
-    d: &[Matrix4<f64>],
-    act: &ActuatorSpec,
-    col: &mut [f64],
-) {
-    let nc = model.n_coordinates();
+/// its own (workspace at the frame's q), projected onto the independent coordinates.
+fn actuator_column(model: &Model, ws: &Workspace, act: &ActuatorSpec, col: &mut [f64]) {
     col.iter_mut().for_each(|v| *v = 0.0);
     let of = optimal_force(act);
     match unit_load(ws, act) {
@@ -185,11 +171,8 @@ fn actuator_column(
             point,
             direction,
         }) => {
-            let local = rigid_inverse(&ws.xg[body]) * point.push(1.0);
             let f = direction * of;
-            for &j in model.body_dependencies(body) {
-                col[j] += f.dot(&(d[body * nc + j] * local).xyz());
-            }
+            for_point_jacobian(model, ws, body, &point, |j, _, vp| col[j] += f.dot(vp));
         }
         Some(UnitLoad::Torque {
             body_a,
@@ -197,12 +180,12 @@ fn actuator_column(
             axis,
         }) => {
             let t = axis * of;
-            for &j in model.body_dependencies(body_a) {
-                col[j] += t.dot(&angular_jacobian(model, ws, d, body_a, j));
-            }
-            for &j in model.body_dependencies(body_b) {
-                col[j] -= t.dot(&angular_jacobian(model, ws, d, body_b, j));
-            }
+            for_point_jacobian(model, ws, body_a, &P3::zeros(), |j, w, _| {
+                col[j] += t.dot(w)
+            });
+            for_point_jacobian(model, ws, body_b, &P3::zeros(), |j, w, _| {
+                col[j] -= t.dot(w)
+            });
         }
     }
     project(model, &ws.q, col);
@@ -274,7 +257,10 @@ struct SoSetup<'a> {
     np: usize,
     lb: Vec<f64>,
     ub: Vec<f64>,
-    independent: Vec<usize>,
+    /// whether each coordinate is a coupler's dependent one
+    dependent: Vec<bool>,
+    /// for each muscle, (row, index among its spanned coordinates) of every row it spans
+    muscle_rows: Vec<Vec<(usize, usize)>>,
     f0: Vec<f64>,
 }
 
@@ -282,7 +268,6 @@ struct SoSetup<'a> {
 #[derive(Default)]
 struct FrameScratch {
     ws: Workspace,
-    ma: Vec<f64>,
     col: Vec<f64>,
 }
 
@@ -357,7 +342,16 @@ impl<'a> SoSetup<'a> {
             }
             _ => {}
         }
-        let independent: Vec<usize> = (0..nc).filter(|&c| !model.is_dependent(c)).collect();
+        let dependent: Vec<bool> = (0..nc).map(|c| model.is_dependent(c)).collect();
+        let muscle_rows = (0..nm)
+            .map(|m| {
+                let spanned = model.spanned(m);
+                rows.iter()
+                    .enumerate()
+                    .filter_map(|(i, c)| spanned.iter().position(|s| s == c).map(|k| (i, k)))
+                    .collect()
+            })
+            .collect();
         let f0: Vec<f64> = model
             .spec
             .muscles
@@ -391,17 +385,16 @@ impl<'a> SoSetup<'a> {
             np,
             lb,
             ub,
-            independent,
+            dependent,
+            muscle_rows,
             f0,
         })
     }
 
-    /// The problem of frame p.
-    fn frame(&self, p: usize, s: &mut FrameScratch) -> FrameProblem {
+    /// The problem of frame p, A by its non-zero entries.
+    fn frame(&self, p: usize, s: &mut FrameScratch) -> Frame {
         let model = self.model;
         let (nc, nm) = (model.n_coordinates(), model.n_muscles());
-        let n = nm + self.actuators.len();
-        s.ma.resize(nc, 0.0);
         s.col.resize(nc, 0.0);
         let ws = &mut s.ws;
         let r = p * nc..(p + 1) * nc;
@@ -420,46 +413,64 @@ impl<'a> SoSetup<'a> {
             tau.copy_from_slice(&t[r.clone()]);
         }
         // workspace is at q (coupled): muscle moment arms (about an independent coordinate
-        // its dependents' shares included) and actuator columns
+        // its dependents' shares included) and actuator columns, muscles first; only the
+        // non-zero entries (a muscle's column has entries only in the rows of its spanned
+        // coordinates)
         let rows = self.rows;
-        let mut a = DMatrix::zeros(rows.len(), n);
-        let d = own_derivatives(model, ws);
-        for (k, act) in self.actuators.iter().enumerate() {
-            actuator_column(model, ws, &d, act, &mut s.col);
-            for (i, &c) in rows.iter().enumerate() {
-                a[(i, nm + k)] = s.col[c];
-            }
-        }
-        drop(d);
+        let mut a = Columns::with_rows(rows.len());
         let mut fm: Vec<f64> = match self.strength {
             Strength::PerFrame(f) => f[p * nm..(p + 1) * nm].to_vec(),
             _ => self.f0.clone(),
         };
         let qdp = &self.qd[r.clone()];
         for m in 0..nm {
-            let length = model.length_and_moment_arms(m, ws, &mut s.ma);
+            let length = model.length_and_spanned_arms(m, ws);
+            let arms = model.spanned_arms_of(ws);
             if let Strength::Physiology(phys) = self.strength {
                 // the path's lengthening speed: -sum r_c q'_c over the independent
                 // coordinates (their moment arms include the dependents' shares)
-                let speed: f64 = -self
-                    .independent
+                let speed: f64 = -model
+                    .spanned(m)
                     .iter()
-                    .map(|&c| s.ma[c] * qdp[c])
+                    .zip(arms)
+                    .filter(|(&c, _)| !self.dependent[c])
+                    .map(|(&c, &r)| r * qdp[c])
                     .sum::<f64>();
                 fm[m] = phys[m].active_force(length, speed, 1.0);
             }
-            for (i, &c) in rows.iter().enumerate() {
-                a[(i, m)] = s.ma[c] * fm[m];
+            for &(i, k) in &self.muscle_rows[m] {
+                let v = arms[k] * fm[m];
+                if v != 0.0 {
+                    a.push(i, v);
+                }
             }
+            a.end_column();
+        }
+        for act in self.actuators {
+            actuator_column(model, ws, act, &mut s.col);
+            for (i, &c) in rows.iter().enumerate() {
+                if s.col[c] != 0.0 {
+                    a.push(i, s.col[c]);
+                }
+            }
+            a.end_column();
         }
         let rhs = DVector::from_iterator(rows.len(), rows.iter().map(|&c| tau[c]));
-        FrameProblem {
+        Frame {
             a,
             rhs,
             strength: fm,
             tau,
         }
     }
+}
+
+/// [`FrameProblem`] with A by its non-zero entries.
+struct Frame {
+    a: Columns,
+    rhs: DVector<f64>,
+    strength: Vec<f64>,
+    tau: Vec<f64>,
 }
 
 /// Static optimisation of p frames (q, qd, qdd (p, nc)); `rows`: the coordinates whose
@@ -510,7 +521,7 @@ pub fn static_optimization(
             let mut frames = Vec::new();
             for p in s..(s + chunk).min(np) {
                 let fp = setup.frame(p, &mut scratch);
-                let sol = solve(&fp.a, &fp.rhs, &setup.lb, &setup.ub, warm.as_deref(), 500);
+                let sol = solve_columns(&fp.a, &fp.rhs, &setup.lb, &setup.ub, warm.as_deref(), 500);
                 if sol.status == Status::Solved {
                     warm = Some(sol.lambda.clone());
                 }
@@ -564,7 +575,15 @@ pub fn static_optimization_problems(
     )?;
     let frames = (0..setup.np)
         .into_par_iter()
-        .map_init(FrameScratch::default, |s, p| setup.frame(p, s))
+        .map_init(FrameScratch::default, |s, p| {
+            let f = setup.frame(p, s);
+            FrameProblem {
+                a: f.a.to_dense(),
+                rhs: f.rhs,
+                strength: f.strength,
+                tau: f.tau,
+            }
+        })
         .collect();
     Ok(SoProblems {
         frames,

@@ -3,7 +3,9 @@
 //! `tau = sum_b J_v,b^T m_b (a_b - g) + J_w,b^T (I_b alpha_b + w_b x I_b w_b) - sum_e J_e^T F_e`.
 //!
 //! Body Jacobians come from the exact first derivatives of the forward kinematics (joint
-//! functions included, so coupled translations such as gait2392's knee are exact); the velocity
+//! functions included, so coupled translations such as gait2392's knee are exact), formed from
+//! the coordinates' twists in ground (omega, v): omega for the angular Jacobian, omega x p + v
+//! for a point p of the body; the velocity
 //! products dJ/dt qdot are directional derivatives of the Jacobians along qdot, by a central
 //! difference of step 1e-5 / max(1, |qdot|_inf) (relative error ~1e-10).
 //!
@@ -22,10 +24,9 @@
 use super::kinematics::{check_poses, Workspace};
 use super::model::Model;
 use crate::error::{Error, KinematicsError};
-use crate::geom::{rigid_inverse, vee, P3};
-use nalgebra::{Matrix3, Matrix4, Rotation3, Unit, Vector3};
+use crate::geom::{rigid_inverse, P3};
+use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
-use std::borrow::Cow;
 
 /// An external load on a body: force (N), its point of application (m) and a free torque (N m),
 /// all in ground.
@@ -38,53 +39,46 @@ pub struct ExternalLoad {
 }
 
 /// Per body: linear (of the COM) and angular Jacobians (3 x nc, as `Vec<P3>` indexed b * nc + j),
-/// and the derivatives of the body transforms, each coordinate moving on its own.
+/// each coordinate moving on its own.
 struct Jacobians {
     jv: Vec<P3>,
     jw: Vec<P3>,
-    d: Vec<Matrix4<f64>>,
 }
 
-/// Derivatives (nb * nc, indexed b * nc + j) of every body's transform in ground with respect to
-/// each coordinate moving on its own, the workspace's forward kinematics given: the forward
-/// kinematics' derivative with respect to a coupler's independent coordinate includes its
-/// dependent's share (the path Jacobian needs it), taken out here.
-pub fn own_derivatives<'w>(model: &Model, ws: &'w Workspace) -> Cow<'w, [Matrix4<f64>]> {
-    let nc = model.n_coordinates();
-    let slopes = model.coupler_slopes(&ws.q);
-    if slopes.is_empty() {
-        return Cow::Borrowed(&ws.dxg); // no coupler: the forward kinematics' own (no copy)
-    }
-    let mut d = ws.dxg.clone();
-    for (dep, ind, slope) in slopes {
-        for b in 0..model.n_bodies() {
-            let share = d[b * nc + dep] * slope;
-            d[b * nc + ind] -= share;
-        }
-    }
-    Cow::Owned(d)
-}
-
-/// The Jacobians at q (the workspace left there); the transform derivatives are kept only when
-/// `keep_d` (a copy of the workspace's).
-fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace, keep_d: bool) -> Jacobians {
-    model.forward(q, ws);
+/// The Jacobians at q (the workspace left there), from the coordinates' twists in ground: the
+/// angular Jacobian of a body about a coordinate is the sum of the twists' omega that move it,
+/// the linear one (of its centre of mass c) the sum of omega x c + v.
+fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace) -> Jacobians {
+    model.forward_positions(q, ws);
     let (nb, nc) = (model.n_bodies(), model.n_coordinates());
-    let d = own_derivatives(model, ws);
     let mut jv = vec![P3::zeros(); nb * nc];
     let mut jw = vec![P3::zeros(); nb * nc];
     for b in 0..nb {
-        let c = Vector3::from(model.spec.bodies[b].com).push(1.0);
-        let x = ws.xg[b];
-        let rt = x.fixed_view::<3, 3>(0, 0).transpose();
-        for &j in model.body_dependencies(b) {
-            let dj = d[b * nc + j];
-            jv[b * nc + j] = (dj * c).xyz();
-            jw[b * nc + j] = vee(&(dj.fixed_view::<3, 3>(0, 0) * rt));
+        let com = (ws.xg[b] * Vector3::from(model.spec.bodies[b].com).push(1.0)).xyz();
+        for &(c, t) in model.body_twists(b) {
+            let (w, v) = &ws.twists[t];
+            jw[b * nc + c] += w;
+            jv[b * nc + c] += w.cross(&com) + v;
         }
     }
-    let d = if keep_d { d.into_owned() } else { Vec::new() };
-    Jacobians { jv, jw, d }
+    Jacobians { jv, jw }
+}
+
+/// The velocity of the point `point` (ground) fixed to body `b` per unit of each coordinate
+/// moving on its own, and the body's angular velocity: `f(coordinate, omega, v_point)` for every
+/// twist that moves the body (a coordinate may come twice: sum); the workspace's forward
+/// kinematics given.
+pub(crate) fn for_point_jacobian(
+    model: &Model,
+    ws: &Workspace,
+    b: usize,
+    point: &P3,
+    mut f: impl FnMut(usize, &P3, &P3),
+) {
+    for &(c, t) in model.body_twists(b) {
+        let (w, v) = &ws.twists[t];
+        f(c, w, &(w.cross(point) + v));
+    }
 }
 
 /// One frame's state with every coupler's dependent coordinate following its independent one.
@@ -122,8 +116,6 @@ pub struct BodyMotion {
     pub alpha: Vec<P3>,
     jv: Vec<P3>,
     jw: Vec<P3>,
-    /// derivatives of the body transforms, each coordinate on its own (b * nc + j)
-    d: Vec<Matrix4<f64>>,
 }
 
 /// The motion of every body for the state (q, qd, qdd) of one frame, its dependent coordinates
@@ -141,9 +133,9 @@ pub fn body_motion(
     let h = 1e-5 / scale;
     let qp: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a + h * v).collect();
     let qm: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a - h * v).collect();
-    let jp = jacobians(model, &qp, ws, false);
-    let jm = jacobians(model, &qm, ws, false);
-    let j0 = jacobians(model, &q, ws, true); // leaves the workspace at q
+    let jp = jacobians(model, &qp, ws);
+    let jm = jacobians(model, &qm, ws);
+    let j0 = jacobians(model, &q, ws); // leaves the workspace at q
     let mut acc = vec![P3::zeros(); nb];
     let mut omega = vec![P3::zeros(); nb];
     let mut alpha = vec![P3::zeros(); nb];
@@ -162,7 +154,6 @@ pub fn body_motion(
         alpha,
         jv: j0.jv,
         jw: j0.jw,
-        d: j0.d,
     }
 }
 
@@ -282,12 +273,9 @@ pub fn inverse_dynamics_frame(
         }
     }
     for l in loads {
-        let b = l.body;
-        let local = to_local(ws, b, &l.point);
-        for &j in model.body_dependencies(b) {
-            let jp_col = (bm.d[b * nc + j] * local).xyz();
-            tau[j] -= l.force.dot(&jp_col) + l.torque.dot(&bm.jw[b * nc + j]);
-        }
+        for_point_jacobian(model, ws, l.body, &l.point, |j, w, vp| {
+            tau[j] -= l.force.dot(vp) + l.torque.dot(w);
+        });
     }
     tau
 }

@@ -19,7 +19,7 @@
 use super::model::{Joint, Model, PointKind, Wrap, Wrapping};
 use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
-use crate::geom::{homogeneous, rigid_inverse, skew, P3};
+use crate::geom::{homogeneous, rigid_inverse, P3};
 use nalgebra::{Matrix3, Matrix4, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
 
@@ -30,16 +30,12 @@ const CONDITIONAL_TOL: f64 = 1e-5;
 #[derive(Debug, Clone, Default)]
 pub struct Workspace {
     pub(crate) xg: Vec<Matrix4<f64>>,
-    /// dxg[b * nc + c]: derivative of body b's transform in ground with respect to coordinate c
-    /// (filled by `forward`, for the dynamics; the moment arms use the twists)
-    pub(crate) dxg: Vec<Matrix4<f64>>,
     /// ground twist (omega, v) of each joint coordinate ([`Model`]'s twist indices): the
     /// derivative of a point p fixed below the joint is omega x p + v
-    twists: Vec<(P3, P3)>,
+    pub(crate) twists: Vec<(P3, P3)>,
     /// the slope d dependent / d independent of each coupler at the pose
     slopes: Vec<f64>,
-    /// scratch of the joint transforms: the axes' rotations and the coordinates' joint twists
-    rots: Vec<(Matrix3<f64>, usize, P3, f64)>,
+    /// scratch of the joint transforms: the coordinates' joint twists
     joint_twists: Vec<(P3, P3)>,
     pts: Vec<P3>,
     /// body of each active point (tangent points of wraps included)
@@ -94,29 +90,24 @@ const NO_WRAP: usize = usize::MAX;
 const WRAP_LENGTH_TOLERANCE: f64 = 0.0005;
 
 impl Model {
-    /// Joint transform X_FM, the twist (omega_F, v_F) of each of its coordinates in the F frame
-    /// (`ws.joint_twists`, in the order of `j.coords`: d X_FM / dq X_FM^-1 = [omega_F x, v_F]),
-    /// and, with `derivatives`, the derivatives d X_FM / dq into `d`.
-    fn joint_transform(
-        &self,
-        j: &Joint,
-        q: &[f64],
-        ws: &mut Workspace,
-        derivatives: bool,
-        d: &mut Vec<(usize, Matrix4<f64>)>,
-    ) -> Matrix4<f64> {
-        d.clear();
-        ws.rots.clear();
+    /// Joint transform X_FM and the twist (omega_F, v_F) of each of its coordinates in the F frame
+    /// (`ws.joint_twists`, in the order of `j.coords`: d X_FM / dq X_FM^-1 = [omega_F x, v_F]).
+    fn joint_transform(&self, j: &Joint, q: &[f64], ws: &mut Workspace) -> Matrix4<f64> {
         ws.joint_twists.clear();
         ws.joint_twists
             .resize(j.coords.len(), (P3::zeros(), P3::zeros()));
         let mut t = P3::zeros();
+        // omega_F of a coordinate: sum over its rotation axes k of dv_k (R_1 ... R_k-1) a_k;
+        // v_F = dt/dq - omega_F x t
+        let mut r = Matrix3::identity();
         for a in &j.axes {
             let x = a.coord.map(|c| q[c]).unwrap_or(0.0);
             let (v, dv) = a.f.eval(x);
             if a.rotation {
-                let r = *Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix();
-                ws.rots.push((r, a.slot, a.axis, dv));
+                if a.slot != usize::MAX {
+                    ws.joint_twists[a.slot].0 += (r * a.axis) * dv;
+                }
+                r *= *Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix();
             } else {
                 t += a.axis * v;
                 if a.slot != usize::MAX {
@@ -124,54 +115,16 @@ impl Model {
                 }
             }
         }
-        if derivatives {
-            for (i, &c) in j.coords.iter().enumerate() {
-                let mut dr = Matrix3::zeros();
-                for (k, (_, ck, axis, dv)) in ws.rots.iter().enumerate() {
-                    if *ck != i {
-                        continue;
-                    }
-                    let mut prod = Matrix3::identity();
-                    for (n, (ri, _, _, _)) in ws.rots.iter().enumerate() {
-                        prod *= if n == k { skew(axis) * ri * *dv } else { *ri };
-                    }
-                    dr += prod;
-                }
-                let mut m = Matrix4::zeros();
-                m.fixed_view_mut::<3, 3>(0, 0).copy_from(&dr);
-                m.fixed_view_mut::<3, 1>(0, 3)
-                    .copy_from(&ws.joint_twists[i].1);
-                d.push((c, m));
-            }
-        }
-        // omega_F of a coordinate: sum over its rotation axes k of dv_k (R_1 ... R_k-1) a_k;
-        // v_F = dt/dq - omega_F x t
-        let mut r = Matrix3::identity();
-        for (ri, slot, axis, dv) in &ws.rots {
-            if *slot != usize::MAX {
-                ws.joint_twists[*slot].0 += (r * axis) * *dv;
-            }
-            r *= ri;
-        }
         for (w, v) in ws.joint_twists.iter_mut() {
             *v -= w.cross(&t);
         }
         homogeneous(&r, &t)
     }
 
-    /// Forward kinematics with derivatives into the workspace: body transforms, coordinate
-    /// twists, coupler slopes and the dense transform derivatives (for the dynamics).
-    pub(crate) fn forward(&self, q: &[f64], ws: &mut Workspace) {
-        self.forward_with(q, ws, true);
-    }
-
-    /// Forward kinematics for paths and moment arms: body transforms, twists and slopes only.
+    /// Forward kinematics into the workspace: body transforms, the coordinates' twists in ground
+    /// and the coupler slopes (paths, moment arms and the dynamics' Jacobians need no more).
     pub(crate) fn forward_positions(&self, q: &[f64], ws: &mut Workspace) {
-        self.forward_with(q, ws, false);
-    }
-
-    fn forward_with(&self, q: &[f64], ws: &mut Workspace, derivatives: bool) {
-        let (nb, nc) = (self.n_bodies(), self.n_coordinates());
+        let nb = self.n_bodies();
         ws.q.clear();
         ws.q.extend_from_slice(q);
         self.couple(&mut ws.q);
@@ -184,13 +137,8 @@ impl Model {
         ws.xg.resize(nb, Matrix4::identity());
         ws.twists.clear();
         ws.twists.resize(self.n_twists, (P3::zeros(), P3::zeros()));
-        if derivatives {
-            ws.dxg.clear();
-            ws.dxg.resize(nb * nc, Matrix4::zeros());
-        }
-        let mut d = Vec::new();
         for j in &self.joints {
-            let xfm = self.joint_transform(j, &q, ws, derivatives, &mut d);
+            let xfm = self.joint_transform(j, &q, ws);
             let tail = j.x_po * xfm * j.x_co_inv; // parent body -> child body
             let xp = ws.xg[j.parent];
             ws.xg[j.child] = xp * tail;
@@ -202,30 +150,13 @@ impl Model {
                 let wg = rh * w;
                 ws.twists[j.twist0 + i] = (wg, rh * v + th.cross(&wg));
             }
-            if !derivatives {
-                continue;
-            }
-            for &c in &self.body_deps[j.parent] {
-                ws.dxg[j.child * nc + c] = ws.dxg[j.parent * nc + c] * tail;
-            }
-            // a coupler's dependent coordinate moves with its independent one: the derivative of
-            // a transform with respect to the independent coordinate includes the dependent's share
-            for (c, dm) in &d {
-                let dx = head * dm * j.x_co_inv;
-                ws.dxg[j.child * nc + c] += dx;
-                for (k, cp) in self.couplers.iter().enumerate() {
-                    if cp.dependent == *c {
-                        ws.dxg[j.child * nc + cp.independent] += dx * ws.slopes[k];
-                    }
-                }
-            }
         }
         ws.q = q;
     }
 
     /// Transforms of every body in ground for pose q: nb 4x4 matrices.
     pub fn body_transforms(&self, q: &[f64], ws: &mut Workspace) -> Vec<Matrix4<f64>> {
-        self.forward(q, ws);
+        self.forward_positions(q, ws);
         ws.xg.clone()
     }
 
@@ -660,6 +591,18 @@ impl Model {
             }
         }
         len
+    }
+
+    /// Path length (m) of muscle m, and -dL/dq about its spanned coordinates (in the order of
+    /// [`Model::spanned`]) into the workspace ([`Model::spanned_arms_of`]), as
+    /// [`Model::length_and_moment_arms`]. At the pose whose forward kinematics the workspace holds.
+    pub fn length_and_spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
+        self.spanned_arms(m, ws)
+    }
+
+    /// The moment arms of the last [`Model::length_and_spanned_arms`].
+    pub fn spanned_arms_of<'w>(&self, ws: &'w Workspace) -> &'w [f64] {
+        &ws.arms
     }
 
     /// Path length (m) of muscle m, and -dL/dq for every coordinate into `ma` (len nc; zero for

@@ -348,6 +348,9 @@ pub struct Model {
     pub(super) wrapping: Wrapping,
     /// number of joint-coordinate twists (see [`Joint::twist0`])
     pub(super) n_twists: usize,
+    /// for each body, (coordinate, twist index) of every joint coordinate on its chain to ground,
+    /// by coordinate: the twists that move it, each coordinate moving on its own
+    pub(super) body_twists: Vec<Vec<(usize, usize)>>,
     /// every (muscle, spanned coordinate) pair, muscle by muscle, and where each muscle's start
     pub(super) pairs: Vec<(usize, usize)>,
     pub(super) pair_start: Vec<usize>,
@@ -727,11 +730,26 @@ impl Model {
             pairs.extend(p.spanned.iter().map(|&c| (m, c)));
         }
         pair_start.push(pairs.len());
+        let body_twists: Vec<Vec<(usize, usize)>> = ancestors
+            .iter()
+            .map(|a| {
+                let mut t: Vec<(usize, usize)> = a
+                    .iter()
+                    .flat_map(|&ji| {
+                        let j = &joints[ji];
+                        j.coords.iter().enumerate().map(|(i, &c)| (c, j.twist0 + i))
+                    })
+                    .collect();
+                t.sort_unstable();
+                t
+            })
+            .collect();
         Ok(Model {
             spec,
             joints,
             paths,
             body_deps,
+            body_twists,
             couplers,
             wrapping,
             n_twists,
@@ -806,6 +824,14 @@ impl Model {
 
     pub fn body_dependencies(&self, body: usize) -> &[usize] {
         &self.body_deps[body]
+    }
+
+    /// (coordinate, twist index into the workspace's twists) of every joint coordinate on the
+    /// chain of `body` to ground, by coordinate: a point p fixed to the body moves at
+    /// omega x p + v per unit of the coordinate, (omega, v) the twist, each coordinate moving on
+    /// its own (a coupler's dependent coordinate not following).
+    pub(crate) fn body_twists(&self, body: usize) -> &[(usize, usize)] {
+        &self.body_twists[body]
     }
 
     /// Bodies whose chain to ground passes through `body` (itself included).

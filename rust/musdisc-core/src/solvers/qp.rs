@@ -48,8 +48,9 @@ fn clip(s: f64, l: f64, u: f64) -> f64 {
 }
 
 /// A by columns, only the non-zero entries (static optimisation's A is sparse: a muscle has
-/// moment arms about the few coordinates it spans).
-struct Columns {
+/// moment arms about the few coordinates it spans); the rows of a column increasing.
+#[derive(Debug, Clone, Default)]
+pub struct Columns {
     /// start of column k's entries in `rows`/`vals`: start[k]..start[k + 1]
     start: Vec<usize>,
     rows: Vec<usize>,
@@ -58,7 +59,48 @@ struct Columns {
 }
 
 impl Columns {
-    fn new(a: &DMatrix<f64>) -> Self {
+    /// No columns yet, `m` rows: add them with [`Columns::push`] and [`Columns::end_column`].
+    pub fn with_rows(m: usize) -> Self {
+        let mut c = Columns::default();
+        c.clear(m);
+        c
+    }
+    /// Empties the columns (keeping the buffers), `m` rows.
+    pub fn clear(&mut self, m: usize) {
+        self.start.clear();
+        self.start.push(0);
+        self.rows.clear();
+        self.vals.clear();
+        self.m = m;
+    }
+    /// Adds entry (row, v) to the current column: rows increasing, v not zero (zeros are left
+    /// out, as [`Columns::new`] does).
+    pub fn push(&mut self, row: usize, v: f64) {
+        debug_assert!(row < self.m && v != 0.0);
+        debug_assert!(
+            self.rows.len() == *self.start.last().unwrap_or(&0)
+                || self.rows.last().is_some_and(|&r| r < row)
+        );
+        self.rows.push(row);
+        self.vals.push(v);
+    }
+    /// Closes the current column.
+    pub fn end_column(&mut self) {
+        self.start.push(self.rows.len());
+    }
+    /// The dense m x n matrix.
+    pub fn to_dense(&self) -> DMatrix<f64> {
+        let mut a = DMatrix::zeros(self.m, self.n());
+        for k in 0..self.n() {
+            let (ri, v) = self.col(k);
+            for (&i, &x) in ri.iter().zip(v) {
+                a[(i, k)] = x;
+            }
+        }
+        a
+    }
+    /// The non-zero entries of the dense `a`.
+    pub fn new(a: &DMatrix<f64>) -> Self {
         let (m, n) = (a.nrows(), a.ncols());
         let mut start = Vec::with_capacity(n + 1);
         let (mut rows, mut vals) = (Vec::with_capacity(m * n), Vec::with_capacity(m * n));
@@ -87,8 +129,13 @@ impl Columns {
         let r = self.start[k]..self.start[k + 1];
         (&self.rows[r.clone()], &self.vals[r])
     }
-    fn n(&self) -> usize {
+    /// Number of columns.
+    pub fn n(&self) -> usize {
         self.start.len() - 1
+    }
+    /// Number of rows.
+    pub fn m(&self) -> usize {
+        self.m
     }
     /// out = A^T y
     fn tr_mul(&self, y: &DVector<f64>, out: &mut DVector<f64>) {
@@ -111,23 +158,23 @@ impl Columns {
             }
         }
     }
-    /// H = A_F A_F^T over the columns `free` (m x m, both triangles), by rank-one updates of
-    /// the lower triangle.
-    fn gram(&self, free: &[usize], h: &mut DMatrix<f64>) {
-        let m = self.m;
+    /// The lower triangle of H = A_F A_F^T over the columns `free` (m x m; the upper triangle
+    /// zero), by rank-one updates, and the envelope of each row: `first[i]` the first column
+    /// of row i's non-zeros (H[i][j] = 0 for j < first[i]; first[i] <= i).
+    fn gram(&self, free: &[usize], h: &mut DMatrix<f64>, first: &mut [usize]) {
         h.fill(0.0);
+        for (i, f) in first.iter_mut().enumerate() {
+            *f = i;
+        }
         for &k in free {
             let (ri, v) = self.col(k);
+            let Some(&top) = ri.first() else { continue };
             for (p, (&j, &cj)) in ri.iter().zip(v).enumerate() {
+                first[j] = first[j].min(top);
                 // rows are increasing: entries p.. are on or below the diagonal of column j
                 for (&i, &ci) in ri[p..].iter().zip(&v[p..]) {
                     h[(i, j)] += ci * cj;
                 }
-            }
-        }
-        for j in 0..m {
-            for i in j + 1..m {
-                h[(j, i)] = h[(i, j)];
             }
         }
     }
@@ -154,11 +201,14 @@ fn dual(
     lambda.dot(tau) - phi
 }
 
-/// Solves h d = r (Cholesky of the symmetric positive definite h; `l` a buffer of m * m, the
-/// factor's rows stored contiguously so that every inner product runs over two contiguous
-/// slices); false when a pivot is not positive (as nalgebra's `cholesky`).
+/// Solves h d = r (Cholesky of the symmetric positive definite h, its lower triangle; `l` a
+/// buffer of m * m, the factor's rows stored contiguously so that every inner product runs over
+/// two contiguous slices); false when a pivot is not positive (as nalgebra's `cholesky`).
+/// `first` is h's envelope ([`Columns::gram`]): the factor's row j has non-zeros only from
+/// column first[j] (no fill outside the envelope), so only those are formed and read.
 fn cholesky_solve(
     h: &DMatrix<f64>,
+    first: &[usize],
     l: &mut [f64],
     inv: &mut [f64],
     r: &DVector<f64>,
@@ -166,15 +216,17 @@ fn cholesky_solve(
 ) -> bool {
     let m = h.nrows();
     for j in 0..m {
+        let fj = first[j];
         let (above, rest) = l.split_at_mut(j * m);
         let lj = &mut rest[..m];
         // row j of L: l[j][k] for k < j (times the reciprocal of pivot k), then the pivot
-        for k in 0..j {
-            let lk = &above[k * m..k * m + k];
-            let v = h[(j, k)] - dot(&lj[..k], lk);
+        for k in fj..j {
+            let lo = fj.max(first[k]);
+            let lk = &above[k * m + lo..k * m + k];
+            let v = h[(j, k)] - dot(&lj[lo..k], lk);
             lj[k] = v * inv[k];
         }
-        let djj = h[(j, j)] - dot(&lj[..j], &lj[..j]);
+        let djj = h[(j, j)] - dot(&lj[fj..j], &lj[fj..j]);
         if djj.is_nan() || djj <= 0.0 {
             return false;
         }
@@ -183,17 +235,60 @@ fn cholesky_solve(
     }
     // L y = r, then L^T d = y
     for i in 0..m {
-        let li = &l[i * m..i * m + i];
-        d[i] = (r[i] - dot(li, &d.as_slice()[..i])) * inv[i];
+        let fi = first[i];
+        let li = &l[i * m + fi..i * m + i];
+        d[i] = (r[i] - dot(li, &d.as_slice()[fi..i])) * inv[i];
     }
     for i in (0..m).rev() {
         let mut v = d[i];
         for k in i + 1..m {
-            v -= l[k * m + i] * d[k];
+            if first[k] <= i {
+                v -= l[k * m + i] * d[k];
+            }
         }
         d[i] = v * inv[i];
     }
     true
+}
+
+/// sum_i phi_i(s_i + t g_i) (see [`dual`]): the even and the odd terms summed apart, then added.
+#[inline]
+fn trial_phi(s: &[f64], g: &[f64], t: f64, lb: &[f64], ub: &[f64]) -> f64 {
+    let n = s.len();
+    let (s, g, lb, ub) = (&s[..n], &g[..n], &lb[..n], &ub[..n]);
+    let term = |i: usize| {
+        let si = s[i] + t * g[i];
+        let xi = clip(si, lb[i], ub[i]);
+        si * xi - 0.5 * xi * xi
+    };
+    let (mut even, mut odd) = (0.0, 0.0);
+    let mut i = 0;
+    while i + 1 < n {
+        even += term(i);
+        odd += term(i + 1);
+        i += 2;
+    }
+    if i < n {
+        even += term(i);
+    }
+    even + odd
+}
+
+/// s_t = s + t g and x_t = clip(s_t, lb, ub), the values [`trial_phi`] sums.
+fn trial_point(
+    s: &DVector<f64>,
+    g: &DVector<f64>,
+    t: f64,
+    lb: &[f64],
+    ub: &[f64],
+    st: &mut DVector<f64>,
+    xt: &mut DVector<f64>,
+) {
+    for i in 0..s.len() {
+        let si = s[i] + t * g[i];
+        st[i] = si;
+        xt[i] = clip(si, lb[i], ub[i]);
+    }
 }
 
 /// a . b with four partial sums (independent dependency chains).
@@ -225,9 +320,19 @@ pub fn solve(
     warm: Option<&[f64]>,
     max_iter: usize,
 ) -> Solution {
-    let (m, n) = (a.nrows(), a.ncols());
-    let dense = a;
-    let a = &Columns::new(dense);
+    solve_columns(&Columns::new(a), tau, lb, ub, warm, max_iter)
+}
+
+/// [`solve`] with A given by its non-zero entries.
+pub fn solve_columns(
+    a: &Columns,
+    tau: &DVector<f64>,
+    lb: &[f64],
+    ub: &[f64],
+    warm: Option<&[f64]>,
+    max_iter: usize,
+) -> Solution {
+    let (m, n) = (a.m(), a.n());
     let scale = tau.amax().max(1.0);
     let tol = 1e-9 * scale;
     let mut lambda = match warm {
@@ -242,6 +347,7 @@ pub fn solve(
     let mut h = DMatrix::zeros(m, m);
     let mut l = vec![0.0; m * m];
     let mut inv = vec![0.0; m];
+    let mut first = vec![0; m];
     let mut gs = DVector::zeros(n);
     let mut step = DVector::zeros(m);
     let mut free: Vec<usize> = Vec::with_capacity(n);
@@ -271,13 +377,15 @@ pub fn solve(
             status = Status::Infeasible;
             break;
         }
-        a.gram(&free, &mut h);
+        a.gram(&free, &mut h, &mut first);
         let reg = 1e-14 * h.trace().max(1e-300);
         for i in 0..m {
             h[(i, i)] += reg;
         }
-        if !cholesky_solve(&h, &mut l, &mut inv, &r, &mut step) {
-            match h.clone().svd(true, true).pseudo_inverse(1e-12 * scale) {
+        if !cholesky_solve(&h, &first, &mut l, &mut inv, &r, &mut step) {
+            let mut full = h.clone();
+            full.fill_upper_triangle_with_lower_triangle();
+            match full.svd(true, true).pseudo_inverse(1e-12 * scale) {
                 Ok(p) => step = p * &r,
                 Err(_) => {
                     status = Status::NumericalFailure;
@@ -300,25 +408,21 @@ pub fn solve(
         let mut accepted = false;
         let rnorm = r.norm();
         for _ in 0..60 {
-            let mut phi = [0.0; 2];
-            for i in 0..n {
-                let si = s[i] + t * gs[i];
-                let xi = clip(si, lb[i], ub[i]);
-                st[i] = si;
-                xt[i] = xi;
-                phi[i & 1] += si * xi - 0.5 * xi * xi;
-            }
-            let phi = phi[0] + phi[1];
+            let phi = trial_phi(s.as_slice(), gs.as_slice(), t, lb, ub);
             let dt = ltau + t * dtau - phi;
             // sufficient ascent of the dual, or (near the solution, where D is flat to rounding)
             // a smaller residual
             let ascent = dt >= d + 1e-4 * t * slope;
             let flat = slope <= 1e-10 * d.abs().max(1.0);
             let closer = flat && {
+                trial_point(&s, &gs, t, lb, ub, &mut st, &mut xt);
                 a.residual(tau, &xt, &mut rt);
                 rt.norm() < 0.5 * rnorm
             };
             if ascent || closer {
+                if !closer {
+                    trial_point(&s, &gs, t, lb, ub, &mut st, &mut xt);
+                }
                 lambda.axpy(t, &step, 1.0);
                 std::mem::swap(&mut s, &mut st);
                 std::mem::swap(&mut x, &mut xt);
@@ -389,20 +493,29 @@ mod tests {
         assert!((r - (&y - &a * &x)).amax() < 1e-14);
         let free: Vec<usize> = (0..n).filter(|k| k % 3 != 1).collect();
         let mut h = DMatrix::zeros(m, m);
-        cols.gram(&free, &mut h);
+        let mut first = vec![0; m];
+        cols.gram(&free, &mut h, &mut first);
         let af = DMatrix::from_fn(m, free.len(), |i, k| a[(i, free[k])]);
         let hd = &af * af.transpose();
-        assert!((&h - &hd).amax() < 1e-14);
+        assert!((&h - hd.lower_triangle()).amax() < 1e-14);
         for i in 0..m {
+            assert!(first[i] <= i);
+            assert!((0..first[i]).all(|j| hd[(i, j)] == 0.0));
             h[(i, i)] += 1.0;
         }
         let (mut l, mut inv, mut d) = (vec![0.0; m * m], vec![0.0; m], DVector::zeros(m));
-        assert!(cholesky_solve(&h, &mut l, &mut inv, &y, &mut d));
-        let want = h.clone().cholesky().unwrap().solve(&y);
+        assert!(cholesky_solve(&h, &first, &mut l, &mut inv, &y, &mut d));
+        let mut full = h.clone();
+        full.fill_upper_triangle_with_lower_triangle();
+        let want = full.clone().cholesky().unwrap().solve(&y);
+        assert!((&d - &want).amax() < 1e-12);
+        // a dense envelope gives the same
+        let dense = vec![0; m];
+        assert!(cholesky_solve(&h, &dense, &mut l, &mut inv, &y, &mut d));
         assert!((&d - want).amax() < 1e-12);
         // not positive definite: refused, as nalgebra's
         h[(0, 0)] = -1.0;
-        assert!(!cholesky_solve(&h, &mut l, &mut inv, &y, &mut d));
+        assert!(!cholesky_solve(&h, &first, &mut l, &mut inv, &y, &mut d));
     }
 
     #[test]
