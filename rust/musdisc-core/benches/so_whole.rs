@@ -13,24 +13,8 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 use std::time::Instant;
 
-#[repr(C)]
-struct Timespec {
-    sec: i64,
-    nsec: i64,
-}
-
-extern "C" {
-    fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-}
-
-/// CPU time of the process (all threads), s.
-fn cpu_seconds() -> f64 {
-    let mut ts = Timespec { sec: 0, nsec: 0 };
-    // SAFETY: clock_gettime writes one timespec (two C longs on x86_64/aarch64 Linux) into the
-    // valid, exclusively borrowed struct; CLOCK_PROCESS_CPUTIME_ID = 2.
-    unsafe { clock_gettime(2, &mut ts) };
-    ts.sec as f64 + 1e-9 * ts.nsec as f64
-}
+mod cpu_time;
+use cpu_time::cpu_seconds;
 
 #[derive(Deserialize)]
 struct Inputs {
