@@ -356,7 +356,15 @@ def _read_mesh(path: Path) -> object:
 
 
 def _osim_seeds() -> dict[str, bytes]:
-    out = {"handmade.osim": _test_module("io/test_osim_reader.py").HAND_MODEL.encode()}
+    reader_tests = _test_module("io/test_osim_reader.py")
+    hand = reader_tests.HAND_MODEL
+    out = {
+        "handmade.osim": hand.encode(),
+        # the same with a <defaults> block (muscles and coordinates that omit properties take it)
+        "handmade_defaults.osim": hand.replace(
+            '<Model name="handmade">', '<Model name="handmade">\n' + reader_tests._DEFAULTS_BLOCK, 1
+        ).encode(),
+    }
     for rel in (
         "gait2392/subject01_simbody.osim",
         "opensim_models/arm26.osim",
