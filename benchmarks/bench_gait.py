@@ -23,9 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the test oracles; musdisc is the installed package
 
 from musdisc.gait.pipeline import muscle_control_bounds, run_gait  # noqa: E402
-from musdisc.io import shared_data_dir  # noqa: E402
 from musdisc.io.osim.reader import read_osim  # noqa: E402
 from musdisc.multibody.kinematics import KinematicModel  # noqa: E402
+from walking_data import ACT, GRF, IK, MODEL  # noqa: E402
 
 
 def split_muscles(model: dict, k: int) -> dict:
@@ -56,16 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-opensim", action="store_true")
     ap.add_argument("--lines-per-muscle", type=int, default=11)
     args = ap.parse_args(argv)
-    g = shared_data_dir() / "gait2392"
-    model_path, ik, grf, act = (
-        g / f
-        for f in (
-            "subject01_simbody.osim",
-            "subject01_walk1_ik.mot",
-            "subject01_walk1_grf.xml",
-            "gait2392_SO_Residual_Actuators.xml",
-        )
-    )
+    model_path, ik, grf, act = MODEL, IK, GRF, ACT
     model = read_osim(model_path)
     kw = dict(actuators_xml=act, t0=0.5, t1=1.6, lowpass=6.0, model=model)
     r = run_gait(model_path, ik, grf, **kw)

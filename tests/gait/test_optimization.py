@@ -55,22 +55,15 @@ def test_problems_are_the_ones_static_optimization_solves():
     or warm-started from the previous frame's duals) gives static optimisation's controls."""
     from musdisc.gait.inputs import loads_in_ground, prepare_coordinates
     from musdisc.gait.pipeline import actuator_spec, muscle_control_bounds
-    from musdisc.io import shared_data_dir
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.io.motion import read_motion
     from musdisc.io.osim.reader import read_osim
     from musdisc.multibody.kinematics import KinematicModel
+    from walking_data import ACT as act
+    from walking_data import GRF as grf
+    from walking_data import IK as ik
+    from walking_data import MODEL as model_path
 
-    g = shared_data_dir() / "gait2392"
-    model_path, ik, grf, act = (
-        g / f
-        for f in (
-            "subject01_simbody.osim",
-            "subject01_walk1_ik.mot",
-            "subject01_walk1_grf.xml",
-            "gait2392_SO_Residual_Actuators.xml",
-        )
-    )
     if not model_path.is_file():
         pytest.skip(f"{model_path} not found (set MUSDISC_SHARED_DATA)")
     model = read_osim(model_path)
