@@ -203,6 +203,14 @@ fn ends(p: &[P3]) -> (P3, P3, P3, P3) {
 }
 
 /// Moves the path points of `lines` into the workspace for `pose`.
+/// Writes Y = u [F_o, M_o, F_i, M_i] (the sums over the lines of unit tension, scaled by the
+/// force u) into `out[..12]`.
+fn write_y(out: &mut [f64], u: f64, sums: [P3; 4]) {
+    for (d, v) in sums.iter().enumerate() {
+        out[3 * d..3 * d + 3].copy_from_slice((v * u).as_slice());
+    }
+}
+
 fn moved<'a>(lines: &Lines, pose: &Pose, ws: &'a mut Workspace) -> &'a [P3] {
     ws.moved.clear();
     for k in 0..lines.n {
@@ -243,10 +251,7 @@ pub fn generalised_force_into(
             fi += ei;
             mi += (pi - c_i).cross(&ei);
         }
-        let (fo, mo, fi, mi) = (fo * u, mo * u, fi * u, mi * u);
-        for (d, v) in [fo, mo, fi, mi].iter().enumerate() {
-            out[3 * d..3 * d + 3].copy_from_slice(v.as_slice());
-        }
+        write_y(out, u, [fo, mo, fi, mi]);
         return;
     }
     let pts = moved(lines, pose, ws);
@@ -258,10 +263,7 @@ pub fn generalised_force_into(
         fi += ei;
         mi += (pi - c_i).cross(&ei);
     }
-    let (fo, mo, fi, mi) = (fo * u, mo * u, fi * u, mi * u);
-    for (d, v) in [fo, mo, fi, mi].iter().enumerate() {
-        out[3 * d..3 * d + 3].copy_from_slice(v.as_slice());
-    }
+    write_y(out, u, [fo, mo, fi, mi]);
     if refs.is_empty() {
         return;
     }
