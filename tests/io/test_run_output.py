@@ -289,3 +289,106 @@ def test_only_our_marked_folders_of_dead_processes_are_removed(tmp_path):
     assert {d: sorted(os.listdir(d)) for d in kept} == before
     assert (tmp_path / ".run.llllllll.tmp").is_symlink() and (aside / "half.csv").exists()
     assert (tmp_path / ".run.mmmmmmmm.tmp").read_text() == "a file"
+
+
+# -- single files (musdisc.io.atomic): a killed write's temporary goes with the next write ---------
+
+_FILE_CHILD = """
+import os, signal, sys
+from musdisc.io.atomic import atomic_path
+with atomic_path(sys.argv[1]) as tmp:
+    tmp.write_text("half a file")
+    print(tmp, flush=True)
+    if sys.argv[2] == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    sys.stdin.read()  # "wait": alive until the test closes stdin
+"""
+
+
+def _file_child(target, how):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    p = subprocess.Popen(
+        [sys.executable, "-c", _FILE_CHILD, str(target), how],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout is not None
+    tmp = Path(p.stdout.readline().strip())
+    if how == "kill":
+        p.communicate()
+    return p, tmp
+
+
+def test_the_temporary_file_of_a_killed_write_is_removed_by_the_next_write(tmp_path):
+    import signal
+
+    out = tmp_path / "lines.csv"
+    out.write_text("old")
+    p, stale = _file_child(out, "kill")
+    assert p.returncode == -signal.SIGKILL
+    own = stale.with_name(stale.name[: -len(".tmp")] + ".own")
+    assert stale.read_text() == "half a file" and own.is_file()  # what SIGKILL leaves
+    assert out.read_text() == "old"
+    with pytest.warns(StaleOutputWarning, match=r"removed .*\.lines\.csv\..*\.tmp.*that was killed"):
+        write_text(out, "new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lines.csv"]
+    assert out.read_text() == "new"
+
+
+def test_only_dead_writes_temporary_files_are_removed(tmp_path):
+    """A live write's temporary is kept; so are temporaries without a marker, one whose marker
+    names another file, and a temporary that is a link (its stale marker goes); a marker whose
+    temporary was never made goes without a word."""
+    import json
+    import shutil
+
+    out = tmp_path / "m.csv"
+    p, live = _file_child(out, "wait")
+    try:
+        _, stale = _file_child(out, "kill")
+        own = stale.with_name(stale.name[: -len(".tmp")] + ".own")
+        marker = json.loads(own.read_text())
+        (tmp_path / ".m.csv.aaaaaaaa.tmp").write_text("no marker")
+        (tmp_path / ".m.csv.bbbbbbbb.tmp").write_text("another file's marker")
+        (tmp_path / ".m.csv.bbbbbbbb.own").write_text(json.dumps({**marker, "folder": ".x.cccccccc.tmp"}))
+        (tmp_path / "elsewhere").write_text("not a temporary")
+        (tmp_path / ".m.csv.dddddddd.tmp").symlink_to(tmp_path / "elsewhere")
+        (tmp_path / ".m.csv.dddddddd.own").write_text(json.dumps({**marker, "folder": ".m.csv.dddddddd.tmp"}))
+        shutil.copy(own, tmp_path / ".m.csv.eeeeeeee.own")  # killed before its temporary was made
+        (tmp_path / ".m.csv.eeeeeeee.own").write_text(json.dumps({**marker, "folder": ".m.csv.eeeeeeee.tmp"}))
+        with pytest.warns(StaleOutputWarning) as caught:
+            write_text(out, "mine")
+        assert len(caught) == 1 and stale.name in str(caught[0].message)
+        left = sorted(q.name for q in tmp_path.iterdir())
+        assert stale.name not in left and own.name not in left
+        assert ".m.csv.dddddddd.own" not in left and ".m.csv.eeeeeeee.own" not in left
+        assert (tmp_path / ".m.csv.dddddddd.tmp").is_symlink() and (tmp_path / "elsewhere").read_text()
+        for kept in (".m.csv.aaaaaaaa.tmp", ".m.csv.bbbbbbbb.tmp", ".m.csv.bbbbbbbb.own"):
+            assert kept in left
+        assert live.read_text() == "half a file"
+    finally:
+        p.communicate("")  # it finishes its write
+    assert p.returncode == 0 and not live.exists() and out.read_text() == "half a file"
+
+
+def test_a_write_over_a_file_the_run_read_is_refused(tmp_path):
+    from musdisc.io.paths import read_bytes, recording_reads
+
+    model = tmp_path / "model.osim"
+    model.write_text("<OpenSimDocument/>")
+    with recording_reads():
+        read_bytes(model, "the model")
+        with pytest.raises(InputError, match=r"model\.osim there, and that is the model it reads"):
+            write_text(model, "results")
+        # a file the run wrote into its temporary folder and read back may be written again
+        with run_output(tmp_path / "run") as tmp:
+            write_text(tmp / "a.csv", "1")
+            read_bytes(tmp / "a.csv", "the run's own file")
+            write_text(tmp / "a.csv", "2")
+    assert model.read_text() == "<OpenSimDocument/>"
+    assert (tmp_path / "run" / "a.csv").read_text() == "2"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.osim", "run"]

@@ -413,3 +413,39 @@ def test_a_home_folder_that_does_not_exist_is_named(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "[[trial]] 0 ('walk1') ik" in err and "home folder is unknown" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def _tree(folder: Path) -> dict:
+    return {
+        str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None for p in sorted(folder.rglob("*"))
+    }
+
+
+@pytest.mark.parametrize("where", ["study", "model"])
+def test_an_output_that_would_replace_an_input_is_refused(study, tmp_path, capsys, where):
+    """--out holding the study file under the name of a file the run writes (summary.json), or the
+    model in a folder it writes (figures/): refused, exit 2, --out as it was (the run writes into
+    --out itself, to resume, so it is checked before the work and again once the inputs are read)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    text = study.read_text()
+    if where == "study":
+        study_file = out / "summary.json"
+        study_file.write_text(text)
+        message = "summary.json there"
+    else:
+        model = Path(os.path.expandvars("${MUSDISC_SHARED_DATA}/gait2392/subject01_simbody.osim"))
+        (out / "figures").mkdir()
+        (out / "figures" / model.name).write_bytes(model.read_bytes())
+        study_file = tmp_path / "study.toml"
+        old = 'model = "${MUSDISC_SHARED_DATA}/gait2392/subject01_simbody.osim"'
+        assert old in text
+        study_file.write_text(text.replace(old, f'model = "{out / "figures" / model.name}"'))
+        message = "writes figures there"
+    before = _tree(out)
+    args = ["--out", str(out), "--samples", str(N), "--workers", "0", "--no-progress"]
+    code = main(["montecarlo", str(study_file), *args])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert message in err and "give --out another folder" in err, err
+    assert _tree(out) == before

@@ -29,8 +29,15 @@ target whose marker says they belong to a process of this host that no longer ru
 (:func:`remove_stale`). A folder without a readable marker that matches, or of another host, or of
 a process still running, is never touched.
 
-Single files (``lines --out``, ``momentarms --out``, ``build --osim``) are written with
-:func:`musdisc.io.atomic.atomic_path`, which checks the target with :func:`check_output_file`.
+Single files (``lines --out``, ``momentarms --out``, ``build --osim``, and every file a Monte
+Carlo run writes into its ``--out``) are written with :func:`musdisc.io.atomic.atomic_path`, which
+checks the target with :func:`check_output_file`, writes a temporary file beside it and renames it
+over the target. Its marker cannot go inside the file (that is the output), so it is a file of its
+own beside it (``.NAME.xxxxxxxx.own`` for ``.NAME.xxxxxxxx.tmp``, written before the temporary is
+made), and the next write of the same target removes a dead process's pair
+(:func:`remove_stale_files`), as for folders. Just before the rename the target is checked against
+the files the run read (:func:`musdisc.io.paths.reads_so_far`, outside the run's own temporary
+folders): a run never writes a file over one of its inputs.
 A target that cannot be a folder (an existing file, a path under a file) or a file (an existing
 folder, a path under a file) is an :class:`~musdisc.errors.InputError` naming the path and the fix,
 raised before any work.
@@ -39,6 +46,7 @@ raised before any work.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import json
 import os
 import re
@@ -62,7 +70,9 @@ __all__ = [
     "check_outputs",
     "missing_parents",
     "remove_stale",
+    "remove_stale_files",
     "run_output",
+    "run_temporaries",
 ]
 
 
@@ -234,10 +244,23 @@ MARKER = ".musdisc-run"
 _TOOL = "musdisc run_output"
 #: the names of the temporaries beside a target NAME: mkdtemp's ``.NAME.xxxxxxxx.tmp`` / ``.old``
 _TEMP_NAME = r"\.{name}\.[A-Za-z0-9_]{{8}}\.(?:tmp|old)"
+#: the marker beside a temporary file ``.NAME.xxxxxxxx.tmp`` (musdisc.io.atomic): mkstemp's
+#: ``.NAME.xxxxxxxx.own``
+FILE_MARKER_SUFFIX = ".own"
+_FILE_MARKER_NAME = r"\.{name}\.[A-Za-z0-9_]{{8}}\.own"
+#: the temporary folders of the runs under way in this context (run_output): files a run wrote
+#: there and read back are not inputs a later write could replace
+_RUN_TEMPS: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar("musdisc_run_temps", default=())
+
+
+def run_temporaries() -> tuple[str, ...]:
+    """The real paths of the temporary folders of the :func:`run_output` blocks around the caller."""
+    return _RUN_TEMPS.get()
 
 
 class StaleOutputWarning(MusdiscWarning):
-    """The temporary folder of an earlier run that was killed (its process is gone) was removed."""
+    """The temporary folder (or file) of an earlier run that was killed (its process is gone) was
+    removed."""
 
 
 def _read_small(path: str, limit: int = 1 << 20) -> str | None:
@@ -266,6 +289,8 @@ def _process_start(pid: int) -> tuple[str, str] | None:
 
 
 def _marker(folder: Path, target: Path) -> dict:
+    """The marker of the temporary ``folder`` (or file) beside ``target``: "folder" is the
+    temporary's name."""
     pid = os.getpid()
     start = _process_start(pid)
     return {
@@ -282,6 +307,11 @@ def _marker(folder: Path, target: Path) -> dict:
 def _mark(folder: Path, target: Path) -> None:
     """Writes the marker that lets a later run tell the folder is a dead run's (:func:`remove_stale`)."""
     (folder / MARKER).write_text(json.dumps(_marker(folder, target)), encoding="utf-8")
+
+
+def file_marker(tmp: Path, target: Path) -> str:
+    """The text of the marker beside the temporary file ``tmp`` of ``target`` (musdisc.io.atomic)."""
+    return json.dumps(_marker(tmp, target))
 
 
 def _pid_gone(pid: int, start: str | None) -> bool:
@@ -311,7 +341,12 @@ def _is_stale(folder: Path, target: Path) -> dict | None:
         return None
     if not stat.S_ISDIR(st.st_mode):  # a link or a file: not ours
         return None
-    marker = folder / MARKER
+    return _stale_marker(folder / MARKER, folder.name, target)
+
+
+def _stale_marker(marker: Path, name: str, target: Path) -> dict | None:
+    """The content of ``marker`` if it is a regular file saying that the temporary ``name`` of
+    ``target`` was made by a process of this host that no longer runs; None for anything else."""
     try:
         mst = os.lstat(marker)
     except OSError:
@@ -325,7 +360,7 @@ def _is_stale(folder: Path, target: Path) -> dict | None:
         return None
     if not isinstance(m, dict) or m.get("tool") != _TOOL:
         return None
-    if m.get("folder") != folder.name or m.get("target") != target.name:
+    if m.get("folder") != name or m.get("target") != target.name:
         return None
     pid = m.get("pid")
     if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0 or m.get("host") != socket.gethostname():
@@ -363,6 +398,47 @@ def remove_stale(target: str | os.PathLike) -> list[Path]:
             removed.append(folder)
             warnings.warn(
                 f"removed {shown(folder)}, the temporary folder of an earlier run into {shown(target)} "
+                f"(process {m['pid']}) that was killed before it could clean up",
+                StaleOutputWarning,
+                stacklevel=3,
+            )
+    return removed
+
+
+def remove_stale_files(target: str | os.PathLike) -> list[Path]:
+    """Removes the temporary files beside the file ``target`` that writes of it left when they
+    were killed with no chance to clean up (musdisc.io.atomic: ``.NAME.xxxxxxxx.tmp`` whose marker
+    ``.NAME.xxxxxxxx.own`` names this host and a process that no longer runs), with their markers;
+    returns the temporaries. A temporary without such a marker, or that is not a regular file, is
+    left alone (its marker, if stale, goes). Each removal is a :class:`StaleOutputWarning`."""
+    target = Path(target)
+    pattern = re.compile(_FILE_MARKER_NAME.format(name=re.escape(target.name)))
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return []
+    removed = []
+    for name in sorted(names):
+        if not pattern.fullmatch(name):
+            continue
+        marker = target.parent / name
+        tmp = marker.with_name(name[: -len(FILE_MARKER_SUFFIX)] + ".tmp")
+        m = _stale_marker(marker, tmp.name, target)
+        if m is None:
+            continue
+        try:
+            regular = stat.S_ISREG(os.lstat(tmp).st_mode)
+        except OSError:
+            regular = False  # killed before the temporary was made: only the marker is left
+        if regular:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        with contextlib.suppress(OSError):
+            marker.unlink()
+        if regular and not os.path.lexists(tmp):
+            removed.append(tmp)
+            warnings.warn(
+                f"removed {shown(tmp)}, the temporary file of an earlier write of {shown(target)} "
                 f"(process {m['pid']}) that was killed before it could clean up",
                 StaleOutputWarning,
                 stacklevel=3,
@@ -425,6 +501,7 @@ def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[
         remove_stale(target)  # the temporary folders of killed runs into target
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    token = _RUN_TEMPS.set((*_RUN_TEMPS.get(), os.path.realpath(tmp)))
     try:
         _permissions(tmp)
         _mark(tmp, target)
@@ -436,3 +513,5 @@ def run_output(target: str | os.PathLike, *, option: str = "--out") -> Iterator[
             with contextlib.suppress(OSError):
                 parent.rmdir()  # only if still empty
         raise
+    finally:
+        _RUN_TEMPS.reset(token)

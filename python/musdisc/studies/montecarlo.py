@@ -151,6 +151,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from musdisc.errors import InputError, MalformedFileError, MissingFileError, ModelError
+from musdisc.io.run_output import check_outputs
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -180,6 +181,10 @@ __all__ = [
 
 #: components of each joint's contact force, BW: three in the output frame, then the magnitude
 COMPONENTS = ("Fx", "Fy", "Fz", "F")
+#: what a run writes into its --out (the report: report.html and figures/)
+MONTECARLO_OUTPUTS = (
+    "samples.csv", "run.json", "batches", "summary.json", "outputs.csv", "report.html", "figures"
+)
 SUMMARY_SCHEMA = "musdisc.montecarlo/2"
 KINDS = ("max_force", "landmark", "attachment", "lines")
 #: the landmarks of the TLEM leg a ``landmark`` input may move: (segment, Table A2 name); the hip
@@ -2177,6 +2182,10 @@ def run_montecarlo(
         )
     fingerprint = cfg.fingerprint()
     run_json = out / "run.json"
+    # the run writes into out itself (to resume): no entry it writes may replace an input (the
+    # study file now, the model and motions once prepare has read them; each file's write checks
+    # too, musdisc.io.atomic)
+    check_outputs(out, MONTECARLO_OUTPUTS, "--out", [("the study file", cfg.path)])
     if resume:
         if not run_json.is_file():
             raise InputError(
@@ -2226,6 +2235,7 @@ def _run(
     run_json = out / "run.json"
     t_prepare = time.perf_counter()
     ctx = prepare(cfg)
+    check_outputs(out, MONTECARLO_OUTPUTS, "--out")  # against every file prepare read
     t_start = time.perf_counter()
     x = sample_table(cfg, ctx.columns)
     baseline = evaluate(ctx, [c.nominal for c in ctx.columns])
