@@ -189,7 +189,7 @@ with run_output(sys.argv[1]) as tmp:
 """
 
 
-def _child(target, how):
+def _child(target, how, script=_CHILD):
     """A process writing a run into ``target``: killed by SIGKILL inside run_output ("kill"), or
     alive inside it until its stdin is closed ("wait"); returns it and its temporary folder."""
     import subprocess
@@ -197,7 +197,7 @@ def _child(target, how):
     from pathlib import Path
 
     p = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(target), how],
+        [sys.executable, "-c", script, str(target), how],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
@@ -306,21 +306,8 @@ with atomic_path(sys.argv[1]) as tmp:
 
 
 def _file_child(target, how):
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    p = subprocess.Popen(
-        [sys.executable, "-c", _FILE_CHILD, str(target), how],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    assert p.stdout is not None
-    tmp = Path(p.stdout.readline().strip())
-    if how == "kill":
-        p.communicate()
-    return p, tmp
+    """As :func:`_child`, for a file written through atomic_path."""
+    return _child(target, how, _FILE_CHILD)
 
 
 def test_the_temporary_file_of_a_killed_write_is_removed_by_the_next_write(tmp_path):

@@ -29,6 +29,7 @@ from musdisc.io.run_output import (
     missing_parents,
     remove_stale_files,
     run_temporaries,
+    same_file,
 )
 
 __all__ = ["atomic_path", "write_bytes", "write_text"]
@@ -107,10 +108,7 @@ def _check_not_read(path: Path) -> None:
     for what, inp in reads_so_far():
         if temps and os.path.realpath(inp).startswith(temps):
             continue  # a file the run wrote and read back
-        same = False
-        with contextlib.suppress(OSError, ValueError):
-            same = os.path.samefile(path, inp)
-        if same:
+        if same_file(path, inp):
             raise InputError(
                 f"{shown(path)}: this run writes its {path.name} there, and that is the "
                 f"{what.removeprefix('the ')} it reads ({shown(inp)}): the results would replace it; "

@@ -73,6 +73,7 @@ __all__ = [
     "remove_stale_files",
     "run_output",
     "run_temporaries",
+    "same_file",
 ]
 
 
@@ -156,22 +157,25 @@ def check_not_an_input(
     if not os.path.lexists(path):
         return
     for what, inp in inputs:
-        same = False
-        with contextlib.suppress(OSError, ValueError):
-            same = os.path.samefile(path, inp)
-        if same:
+        if same_file(path, inp):
             raise InputError(
                 f"{option} {shown(Path(path))} is {what} ({shown(Path(inp))}), which this command "
                 f"reads: the results would replace it; give {option} another file name"
             )
 
 
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """True if ``a`` and ``b`` are the same existing file (False when either cannot be looked at)."""
+    with contextlib.suppress(OSError, ValueError):
+        return os.path.samefile(a, b)
+    return False
+
+
 def _replaces(dest: Path, inp: Path) -> bool:
     """True if renaming ``dest`` aside (and deleting it) would take the input ``inp`` away: it is
     the same file, or a folder (not a link to one) that holds it."""
-    with contextlib.suppress(OSError, ValueError):
-        if os.path.samefile(dest, inp):
-            return True
+    if same_file(dest, inp):
+        return True
     try:
         if not stat.S_ISDIR(os.lstat(dest).st_mode):
             return False
@@ -380,29 +384,35 @@ def remove_stale(target: str | os.PathLike) -> list[Path]:
     returns them. Anything else beside ``target`` is left alone. Each removal is a
     :class:`StaleOutputWarning`."""
     target = Path(target)
-    pattern = re.compile(_TEMP_NAME.format(name=re.escape(target.name)))
-    try:
-        names = os.listdir(target.parent)
-    except OSError:
-        return []
     removed = []
-    for name in sorted(names):
-        if not pattern.fullmatch(name):
-            continue
-        folder = target.parent / name
+    for folder in _beside(target, _TEMP_NAME):
         m = _is_stale(folder, target)
         if m is None:
             continue
         shutil.rmtree(folder, ignore_errors=True)
         if not os.path.lexists(folder):
             removed.append(folder)
-            warnings.warn(
-                f"removed {shown(folder)}, the temporary folder of an earlier run into {shown(target)} "
-                f"(process {m['pid']}) that was killed before it could clean up",
-                StaleOutputWarning,
-                stacklevel=3,
-            )
+            _warn_removed(folder, "folder", f"run into {shown(target)}", m)
     return removed
+
+
+def _beside(target: Path, name_pattern: str) -> list[Path]:
+    """The entries beside ``target`` whose names match ``name_pattern`` (a template of ``name``)."""
+    pattern = re.compile(name_pattern.format(name=re.escape(target.name)))
+    try:
+        names = os.listdir(target.parent)
+    except OSError:
+        return []
+    return [target.parent / n for n in sorted(names) if pattern.fullmatch(n)]
+
+
+def _warn_removed(tmp: Path, kind: str, what: str, marker: dict) -> None:
+    warnings.warn(
+        f"removed {shown(tmp)}, the temporary {kind} of an earlier {what} (process {marker['pid']}) "
+        "that was killed before it could clean up",
+        StaleOutputWarning,
+        stacklevel=4,
+    )
 
 
 def remove_stale_files(target: str | os.PathLike) -> list[Path]:
@@ -412,17 +422,9 @@ def remove_stale_files(target: str | os.PathLike) -> list[Path]:
     returns the temporaries. A temporary without such a marker, or that is not a regular file, is
     left alone (its marker, if stale, goes). Each removal is a :class:`StaleOutputWarning`."""
     target = Path(target)
-    pattern = re.compile(_FILE_MARKER_NAME.format(name=re.escape(target.name)))
-    try:
-        names = os.listdir(target.parent)
-    except OSError:
-        return []
     removed = []
-    for name in sorted(names):
-        if not pattern.fullmatch(name):
-            continue
-        marker = target.parent / name
-        tmp = marker.with_name(name[: -len(FILE_MARKER_SUFFIX)] + ".tmp")
+    for marker in _beside(target, _FILE_MARKER_NAME):
+        tmp = marker.with_name(marker.name[: -len(FILE_MARKER_SUFFIX)] + ".tmp")
         m = _stale_marker(marker, tmp.name, target)
         if m is None:
             continue
@@ -437,12 +439,7 @@ def remove_stale_files(target: str | os.PathLike) -> list[Path]:
             marker.unlink()
         if regular and not os.path.lexists(tmp):
             removed.append(tmp)
-            warnings.warn(
-                f"removed {shown(tmp)}, the temporary file of an earlier write of {shown(target)} "
-                f"(process {m['pid']}) that was killed before it could clean up",
-                StaleOutputWarning,
-                stacklevel=3,
-            )
+            _warn_removed(tmp, "file", f"write of {shown(target)}", m)
     return removed
 
 
