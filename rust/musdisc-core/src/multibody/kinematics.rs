@@ -694,12 +694,34 @@ pub fn lengths_and_spanned_moment_arms(
 }
 
 /// Runs `f` on a rayon pool of `threads` threads (the global pool for None or when a pool cannot
-/// be made); results never depend on the thread count, only the time does.
+/// be made); results never depend on the thread count, only the time does. The pools are made
+/// once per thread count and kept (a call from Python with `threads=` would otherwise spawn and
+/// join its threads every time: 0.1-1 ms, a few percent of a 1,000-pose moment-arm call).
 pub fn on_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> T {
-    match threads.map(|n| rayon::ThreadPoolBuilder::new().num_threads(n).build()) {
-        Some(Ok(pool)) => pool.install(f),
-        _ => f(),
+    match threads.and_then(pool_of) {
+        Some(pool) => pool.install(f),
+        None => f(),
     }
+}
+
+/// The kept pool of `n` threads (made on first use; None if it cannot be made).
+fn pool_of(n: usize) -> Option<std::sync::Arc<rayon::ThreadPool>> {
+    use std::sync::{Arc, Mutex, OnceLock};
+    static POOLS: OnceLock<Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>>> = OnceLock::new();
+    let pools = POOLS.get_or_init(|| Mutex::new(Vec::new()));
+    // a panic while the lock was held leaves the list as it was: still usable
+    let mut pools = pools.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, pool)) = pools.iter().find(|(k, _)| *k == n) {
+        return Some(Arc::clone(pool));
+    }
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .ok()?,
+    );
+    pools.push((n, Arc::clone(&pool)));
+    Some(pool)
 }
 
 /// Body transforms in ground (p, bodies, 4, 4), row-major.
@@ -716,4 +738,23 @@ pub fn body_transforms(model: &Model, q: &[f64]) -> Result<Vec<f64>, Error> {
         })
         .collect();
     Ok(rows.concat())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_thread_count_gets_one_kept_pool_of_that_size() {
+        let a = pool_of(3).expect("a pool of 3 threads");
+        let b = pool_of(3).expect("the same pool");
+        assert!(std::sync::Arc::ptr_eq(&a, &b));
+        assert_eq!(a.current_num_threads(), 3);
+        assert_eq!(on_threads(Some(3), rayon::current_num_threads), 3);
+        assert_eq!(on_threads(Some(1), rayon::current_num_threads), 1);
+        assert!(!std::sync::Arc::ptr_eq(
+            &a,
+            &pool_of(1).expect("a pool of 1 thread")
+        ));
+    }
 }
