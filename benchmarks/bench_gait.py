@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the test oracles; musdisc is the inst
 from musdisc.gait.pipeline import muscle_control_bounds, run_gait  # noqa: E402
 from musdisc.io.osim.reader import read_osim  # noqa: E402
 from musdisc.multibody.kinematics import KinematicModel  # noqa: E402
-from walking_data import ACT, GRF, IK, MODEL  # noqa: E402
+from walking_data import ACT, GRF, IK, MODEL, WINDOW  # noqa: E402
 
 
 def split_muscles(model: dict, k: int) -> dict:
@@ -58,7 +58,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     model_path, ik, grf, act = MODEL, IK, GRF, ACT
     model = read_osim(model_path)
-    kw = dict(actuators_xml=act, t0=0.5, t1=1.6, lowpass=6.0, model=model)
+    t0, t1 = WINDOW
+    kw = dict(actuators_xml=act, t0=t0, t1=t1, lowpass=6.0, model=model)
     r = run_gait(model_path, ik, grf, **kw)
     n = len(r.times)
     # musdisc: best of 5 runs of each analysis on the prepared inputs
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
     from musdisc.io.loads import read_actuators, read_external_loads
     from musdisc.io.motion import read_motion
 
-    _, q, qd, qdd = prepare_coordinates(read_motion(ik), big, 0.5, 1.6, 6.0, tool="analyze")
+    _, q, qd, qdd = prepare_coordinates(read_motion(ik), big, t0, t1, 6.0, tool="analyze")
     loads = read_external_loads(grf, big)
     lg, lb = loads_in_ground(km, loads, r.times, q)
     acts = json.dumps([actuator_spec(a) for a in read_actuators(act, big)])
@@ -105,15 +106,15 @@ def main(argv=None) -> int:
         else:
             from oracles.opensim_runs import run_inverse_dynamics, run_joint_reaction, run_static_optimization
 
-            idr = run_inverse_dynamics(model_path, ik, grf, 0.5, 1.6, 6.0, refresh=True, cache=False)
-            so = run_static_optimization(model_path, ik, grf, act, 0.5, 1.6, 6.0, refresh=True, cache=False)
+            idr = run_inverse_dynamics(model_path, ik, grf, t0, t1, 6.0, refresh=True, cache=False)
+            so = run_static_optimization(model_path, ik, grf, act, t0, t1, 6.0, refresh=True, cache=False)
             jr = run_joint_reaction(
                 model_path,
                 ik,
                 grf,
                 so.forces,
-                0.5,
-                1.6,
+                t0,
+                t1,
                 ["hip_r", "knee_r", "ankle_r"],
                 ["child"] * 3,
                 ["ground"] * 3,

@@ -47,10 +47,12 @@ from pathlib import Path
 
 import numpy as np
 
-# bench_momentarms beside this file (run as a script or as python -m benchmarks.bench_peers)
-_HERE = str(Path(__file__).resolve().parent)
-if _HERE not in sys.path:
-    sys.path.insert(0, _HERE)
+# bench_momentarms beside this file (run as a script or as python -m benchmarks.bench_peers), and
+# the tests' list of the walk's files (tests/walking_data.py); musdisc is the installed package
+_HERE = Path(__file__).resolve().parent
+for _path in (str(_HERE), str(_HERE.parent / "tests")):
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
 
 import bench_momentarms as bma  # noqa: E402
 from musdisc import _core  # noqa: E402
@@ -97,24 +99,16 @@ def walk_problem():
     from musdisc.io.motion import read_motion
     from musdisc.io.osim.reader import read_osim
     from musdisc.multibody.kinematics import KinematicModel
+    from walking_data import ACT, GRF, IK, MODEL, WINDOW
 
-    g = shared_data_dir() / "gait2392"
-    paths = [
-        g / f
-        for f in (
-            "subject01_simbody.osim",
-            "subject01_walk1_ik.mot",
-            "subject01_walk1_grf.xml",
-            "gait2392_SO_Residual_Actuators.xml",
-        )
-    ]
+    paths = [MODEL, IK, GRF, ACT]
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
         return None, f"not found: {', '.join(missing)}"
     model_path, ik, grf, act = paths
     model = read_osim(model_path)
     km = KinematicModel(model, source=str(model_path))
-    times, q, qd, qdd = prepare_coordinates(read_motion(ik), model, 0.5, 1.6, 6.0, tool="analyze")
+    times, q, qd, qdd = prepare_coordinates(read_motion(ik), model, *WINDOW, 6.0, tool="analyze")
     q, qd, qdd = km.couple_states(q, qd, qdd)
     lg, lb = loads_in_ground(km, read_external_loads(grf, model), times, q)
     acts = json.dumps([actuator_spec(a) for a in read_actuators(act, model)])
