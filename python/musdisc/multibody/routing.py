@@ -41,12 +41,11 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from musdisc.discretise.crossing import END_MARGIN_M, Bone, bone_meshes, crossings, trimmed_segments
+from musdisc.discretise.crossing import END_MARGIN_M, Bone, bone_meshes, trimmed_segments
 from musdisc.discretise.lines import build
 from musdisc.model import Dataset, Muscle
 
@@ -316,33 +315,44 @@ def routed_model(link, specs: list[tuple[str, np.ndarray, list[str], list[WrapSu
     wrap surfaces in path order)."""
     from musdisc.multibody.kinematics import KinematicModel
 
-    model = copy.deepcopy(base if base is not None else link.km.model)
+    src = base if base is not None else link.km.model
+    # the base model without its muscles (replaced below), copied so the new model shares nothing
+    # with it
+    model = copy.deepcopy({k: v for k, v in src.items() if k != "muscles"})
     names = link.km.body_names
     # the lines' muscle properties do not enter their paths: the model's first muscle's, or a
     # placeholder for a model without muscles (the landmark-built TLEM leg)
-    template = (
-        {k: v for k, v in model["muscles"][0].items() if k not in ("points", "wraps", "name")}
-        if model["muscles"]
+    template = copy.deepcopy(
+        {k: v for k, v in src["muscles"][0].items() if k not in ("points", "wraps", "name")}
+        if src["muscles"]
         else dict(_PATH_TEMPLATE)
     )
+    # each surface's wrap object once (the lines share them; the model is only read)
+    wraps: dict[int, dict] = {}
     muscles = []
     for name, pts, bodies, surfaces in specs:
         mu: dict = dict(template, name=name)
+        index = [names.index(b) for b in bodies]
         mu["points"] = [
             {
                 "name": f"{name}-P{j + 1}",
                 "type": "fixed",
-                "body": names.index(b),
+                "body": index[j],
                 "frame_offset": None,
-                "location": [float(x) for x in p],
+                "location": p,
             }
-            for j, (p, b) in enumerate(zip(pts, bodies, strict=True))
+            for j, p in enumerate(np.asarray(pts, dtype=float).tolist())
         ]
+        if len(index) != len(mu["points"]):
+            raise ValueError(f"{name}: {len(mu['points'])} points but {len(index)} bodies")
         if surfaces:
-            mu["wraps"] = [s.model_dict(names.index(s.body)) for s in surfaces]
+            for sf in surfaces:
+                if id(sf) not in wraps:
+                    wraps[id(sf)] = sf.model_dict(names.index(sf.body))
+            mu["wraps"] = [wraps[id(sf)] for sf in surfaces]
         muscles.append(mu)
     model["muscles"] = muscles
-    return KinematicModel(json.loads(json.dumps(model)), source=link.km.source)
+    return KinematicModel(model, source=link.km.source)
 
 
 def sample_wrap_arcs(
@@ -356,24 +366,99 @@ def sample_wrap_arcs(
     """The path ``points`` (k, 3) in ground with the geodesic between each pair of consecutive
     tangent points on one wrap surface sampled every ``step_m`` (great-circle arc on a sphere,
     helix on a cylinder); ``x_bodies`` (n_bodies, 4, 4) the body transforms of the pose."""
-    out = [points[0]]
-    for k in range(1, len(points)):
-        a, b = points[k - 1], points[k]
-        for s in surfaces:
-            bi = body_index[s.body]
-            if bodies[k - 1] != bi or bodies[k] != bi:
-                continue
-            x = x_bodies[bi]
-            xi = np.linalg.inv(x)
-            la, lb = xi[:3, :3] @ a + xi[:3, 3], xi[:3, :3] @ b + xi[:3, 3]
-            da, db = _distances(s, la[None])[0], _distances(s, lb[None])[0]
-            if abs(da - s.radius) > 1e-6 or abs(db - s.radius) > 1e-6:
-                continue
-            arc = _arc(s, la, lb, step_m)
-            out.extend(arc @ x[:3, :3].T + x[:3, 3])
-            break
-        out.append(b)
-    return np.array(out)
+    return sample_wrap_arcs_many([(list(bodies), points)], x_bodies, surfaces, body_index, step_m)[0]
+
+
+def sample_wrap_arcs_many(
+    paths: list[tuple[list[int], np.ndarray]],
+    x_bodies: np.ndarray,
+    surfaces: list[WrapSurface],
+    body_index: dict[str, int],
+    step_m: float = 0.002,
+) -> list[np.ndarray]:
+    """:func:`sample_wrap_arcs` of several paths (each (its points' bodies, points (k, 3) in
+    ground)) over the same ``surfaces``, all at once: each segment whose two ends lie on one
+    surface (within 1e-6 m of its radius in its body's frame, the first such surface in the
+    list) gets the interior samples of that surface's geodesic between them."""
+    if not paths:
+        return []
+    pts = np.vstack([np.asarray(p, dtype=float).reshape(-1, 3) for _, p in paths])
+    bod = np.concatenate([np.asarray(b, dtype=np.int64).reshape(-1) for b, _ in paths])
+    lens = np.array([len(b) for b, _ in paths])
+    if len(bod) != len(pts) or (lens < 1).any():
+        raise ValueError("sample_wrap_arcs: every path needs one body per point and at least one point")
+    off = np.concatenate([[0], np.cumsum(lens)])
+    n = len(pts)
+    # segment g joins points g and g + 1 of one path
+    inner = np.ones(max(n - 1, 0), dtype=bool)
+    inner[off[1:-1] - 1] = False
+    which = np.full(max(n - 1, 0), -1)
+    local: list[np.ndarray | None] = []
+    for j, sf in enumerate(surfaces):
+        on_body = bod == body_index[sf.body]
+        both = inner & on_body[:-1] & on_body[1:] & (which < 0)
+        if not both.any():
+            local.append(None)
+            continue
+        xi = np.linalg.inv(x_bodies[body_index[sf.body]])
+        lp = pts @ xi[:3, :3].T + xi[:3, 3]
+        on = np.abs(_distances(sf, lp) - sf.radius) <= 1e-6
+        which[both & on[:-1] & on[1:]] = j
+        local.append(lp)
+    cnt = np.zeros(n, dtype=np.int64)  # samples inserted before each point
+    samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (segments, their counts, points)
+    for j, sf in enumerate(surfaces):
+        seg = np.flatnonzero(which == j)
+        if not len(seg):
+            continue
+        lp = local[j]
+        assert lp is not None
+        k, arc = _arcs(sf, lp[seg], lp[seg + 1], step_m)
+        x = x_bodies[body_index[sf.body]]
+        cnt[seg + 1] = k
+        samples.append((seg, k, arc @ x[:3, :3].T + x[:3, 3]))
+    if not samples:
+        return [pts[a:b].copy() for a, b in zip(off[:-1], off[1:], strict=True)]
+    pos = np.arange(n) + np.cumsum(cnt)  # each point's place in the output
+    out = np.empty((n + int(cnt.sum()), 3))
+    out[pos] = pts
+    for seg, k, arc in samples:
+        start = np.repeat(pos[seg + 1] - k, k)
+        within = np.arange(len(arc)) - np.repeat(np.cumsum(k) - k, k)
+        out[start + within] = arc
+    return [out[pos[a] : pos[b - 1] + 1] for a, b in zip(off[:-1], off[1:], strict=True)]
+
+
+def _arcs(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Interior samples of the geodesics from a[i] to b[i] (m, 3) on surface s (body frame): how
+    many for each (m,) and all of them in order ((sum, 3)); as :func:`_arc` one by one."""
+    if s.kind == "sphere":
+        u, w = (a - s.centre) / s.radius, (b - s.centre) / s.radius
+        ang = np.arccos(np.clip(np.einsum("ij,ij->i", u, w), -1, 1))
+        k = np.maximum((ang * s.radius / step).astype(np.int64), 1) - 1
+        k[ang < 1e-9] = 0
+        i = np.repeat(np.arange(len(a)), k)
+        t = (np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k + 1, k)
+        ai = ang[i]
+        pts = (np.sin((1 - t) * ai)[:, None] * u[i] + np.sin(t * ai)[:, None] * w[i]) / np.sin(ai)[:, None]
+        return k, s.centre + s.radius * pts
+    assert s.axis is not None
+    ax = s.axis
+    ra, rb = a - s.centre, b - s.centre
+    ha, hb = ra @ ax, rb @ ax
+    pa, pb = ra - ha[:, None] * ax, rb - hb[:, None] * ax
+    e1 = pa / np.linalg.norm(pa, axis=1)[:, None]
+    e2 = np.cross(ax, e1)
+    phi = np.arctan2(np.einsum("ij,ij->i", pb, e2), np.einsum("ij,ij->i", pb, e1))
+    k = np.maximum((np.hypot(phi * s.radius, hb - ha) / step).astype(np.int64), 1) - 1
+    i = np.repeat(np.arange(len(a)), k)
+    t = (np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k + 1, k)
+    ang = t * phi[i]
+    return k, (
+        s.centre
+        + s.radius * (np.cos(ang)[:, None] * e1[i] + np.sin(ang)[:, None] * e2[i])
+        + (ha[i] + t * (hb[i] - ha[i]))[:, None] * ax
+    )
 
 
 def _arc(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
@@ -411,10 +496,19 @@ def paths_in_pose(
     """The routed paths (ground, m) of model muscles ``muscles`` at pose ``q``, wrap arcs sampled."""
     x = km.body_transforms(q)[0]
     index = {b: k for k, b in enumerate(km.body_names)}
-    out = []
-    for m, surf in zip(muscles, surfaces, strict=True):
-        bodies, pts = km.core.path_points(m, [float(v) for v in q])
-        out.append(sample_wrap_arcs(np.asarray(pts), list(bodies), x, surf, index))
+    qq = [float(v) for v in q]
+    raw = [km.core.path_points(m, qq) for m in muscles]
+    # the lines over the same surfaces sampled together
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for j, surf in enumerate(surfaces):
+        groups.setdefault(tuple(id(sf) for sf in surf), []).append(j)
+    out: list[np.ndarray] = [np.empty((0, 3))] * len(muscles)
+    for js in groups.values():
+        sampled = sample_wrap_arcs_many(
+            [(list(raw[j][0]), np.asarray(raw[j][1])) for j in js], x, surfaces[js[0]], index
+        )
+        for j, p in zip(js, sampled, strict=True):
+            out[j] = p
     return out
 
 
@@ -455,22 +549,30 @@ def bone_transforms_ground(link, bones: tuple[Bone, ...], q: np.ndarray) -> list
     return out
 
 
-def _crossing_points(paths: np.ndarray, bones, xs) -> dict[int, list[np.ndarray]]:
-    """Points (in each bone's digitised frame) where lines cross bone ``k``: the meetings and the
-    middle of each inside stretch."""
+def _crossing_points(
+    paths: np.ndarray, bones, xs, shares: np.ndarray
+) -> tuple[float, dict[int, list[np.ndarray]]]:
+    """The share (%) of the force (line ``shares``) on lines crossing a bone, as
+    :func:`musdisc.discretise.crossing.crossings` counts it, and the points (in each bone's
+    digitised frame) where lines cross bone ``k``: the meetings and the middle of each inside
+    stretch."""
     a, b = trimmed_segments(paths, END_MARGIN_M)
     n, s = a.shape[:2]
     a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+    w = np.asarray(shares, dtype=np.float64)
+    w = w / w.sum() if w.sum() > 0 else w
+    crosses = np.zeros(n, dtype=bool)
     out: dict[int, list[np.ndarray]] = {}
     for k, (bone, x) in enumerate(zip(bones, xs, strict=True)):
         if x is None:
             continue
-        xi = np.linalg.inv(x)
+        xi = np.linalg.inv(np.asarray(x, dtype=np.float64))
         la = np.ascontiguousarray(a @ xi[:3, :3].T + xi[:3, 3])
         lb = np.ascontiguousarray(b @ xi[:3, :3].T + xi[:3, 3])
         counts, t = bone.mesh.segment_hits(la, lb)
-        counts = np.asarray(counts)
+        counts = np.asarray(counts, dtype=np.int64)
         per_line = counts.reshape(n, s).sum(axis=1)
+        crosses |= per_line >= 2
         off = np.concatenate([[0], np.cumsum(counts)])
         for j in np.flatnonzero(counts):
             if per_line[j // s] < 2:
@@ -480,7 +582,7 @@ def _crossing_points(paths: np.ndarray, bones, xs) -> dict[int, list[np.ndarray]
             pts = [la[j] + tau * d for tau in tt]
             pts += [la[j] + 0.5 * (tt[i] + tt[i + 1]) * d for i in range(len(tt) - 1)]
             out.setdefault(k, []).extend(pts)
-    return out
+    return 100.0 * float(w[crosses].sum()), out
 
 
 def _region_vertices(dataset, link, bones, verts, body: str, pts: np.ndarray, frame: str) -> np.ndarray:
@@ -490,12 +592,17 @@ def _region_vertices(dataset, link, bones, verts, body: str, pts: np.ndarray, fr
 
     xdb = np.linalg.inv(link.x_db[body])
     to_frame = np.linalg.inv(link.x_db[frame]) @ link.x_db[body]
+    pts = np.asarray(pts, dtype=float)
     tree = KDTree(pts)
+    # only the vertices inside the points' bounding box grown by the radius can be that near
+    lo, hi = pts.min(axis=0) - REGION_RADIUS_M, pts.max(axis=0) + REGION_RADIUS_M
     out = []
     for k in verts.get(body, []):
         mesh = next(me for me in dataset.meshes if me.name == bones[k].name)
         vv = mesh.vertices @ xdb[:3, :3].T + xdb[:3, 3]
-        near = tree.query(vv, distance_upper_bound=REGION_RADIUS_M)[0] < np.inf
+        box = np.flatnonzero(((vv >= lo) & (vv <= hi)).all(axis=1))
+        near = np.zeros(len(vv), dtype=bool)
+        near[box] = tree.query(vv[box], distance_upper_bound=REGION_RADIUS_M)[0] < np.inf
         out.append(vv[near] @ to_frame[:3, :3].T + to_frame[:3, 3])
     return np.vstack(out) if out else np.empty((0, 3))
 
@@ -693,6 +800,8 @@ def attachment_cylinder(
     no path whose end lies within the radius of the infinite axis; lines to areas farther away
     that lie inside it pass unwrapped);
     None when no axis leaves that margin or the radius would exceed ``max_radius``."""
+    from scipy.spatial import ConvexHull
+
     if not areas:
         return None
     mean = v.mean(axis=0)
@@ -718,8 +827,12 @@ def attachment_cylinder(
             f2 = np.cross(a, f1)
             pv = np.column_stack([(vs - mean) @ f1, (vs - mean) @ f2])
             pk = np.column_stack([(keep - mean) @ f1, (keep - mean) @ f2])
-            rv = np.sqrt(((pv[None] - grid[:, None]) ** 2).sum(axis=2)).max(axis=1)
-            rk = np.sqrt(((pk[None] - grid[:, None]) ** 2).sum(axis=2)).min(axis=1)
+            # the farthest region point from any offset is a vertex of the region's convex hull
+            # (the same maximum from far fewer points); squared distances, one square root after
+            # the maximum and minimum (the same numbers: the square root is monotonic)
+            pv = pv[ConvexHull(pv).vertices]
+            rv = np.sqrt(_sq_dist(grid, pv).max(axis=1))
+            rk = np.sqrt(_sq_dist(grid, pk).min(axis=1))
             j = int(np.argmax(rk - rv))
             if out is None or rk[j] - rv[j] > out[0]:
                 out = (float(rk[j] - rv[j]), (t1, t2), grid[j], a, mean + grid[j, 0] * f1 + grid[j, 1] * f2)
@@ -753,6 +866,11 @@ def attachment_cylinder(
     return WrapSurface(name, body, "cylinder", c, radius, a, float(np.ptp(h)) + 0.04, len(v), rms)
 
 
+def _sq_dist(g: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(len(g), len(p)) squared distances between 2D points g and p."""
+    return (p[None, :, 0] - g[:, None, 0]) ** 2 + (p[None, :, 1] - g[:, None, 1]) ** 2
+
+
 def _clusters(p: np.ndarray, gap: float = 0.02) -> list[np.ndarray]:
     """Crossing points ``p`` (k, 3) split where no point lies within ``gap`` of another (single
     linkage), the largest group first."""
@@ -766,14 +884,16 @@ def _clusters(p: np.ndarray, gap: float = 0.02) -> list[np.ndarray]:
     return sorted(groups, key=len, reverse=True)
 
 
+def _key(s: WrapSurface) -> tuple:
+    """What makes a surface the surface it is (kind, body, centre, axis, size; the name too, which
+    its path points' names carry)."""
+    ax = () if s.axis is None else tuple(np.asarray(s.axis, float).tolist())
+    return (s.kind, s.body, tuple(np.asarray(s.centre, float).tolist()), ax, s.radius, s.length, s.name)
+
+
 def _same(a: list[WrapSurface], b: list[WrapSurface]) -> bool:
     """Whether two lists of surfaces are the same surfaces (kind, body, centre, axis, size)."""
-
-    def key(s: WrapSurface) -> tuple:
-        ax = () if s.axis is None else tuple(np.asarray(s.axis, float).tolist())
-        return (s.kind, s.body, tuple(np.asarray(s.centre, float).tolist()), ax, s.radius, s.length)
-
-    return [key(s) for s in a] == [key(s) for s in b]
+    return [_key(s)[:6] for s in a] == [_key(s)[:6] for s in b]
 
 
 def _ordered(surfaces: dict[str, WrapSurface], order) -> list[WrapSurface]:
@@ -807,8 +927,9 @@ def route_muscle(
     best: MuscleRouting | None = None
     tried = []
     best_kind = JOINT_SURFACES[0]
+    memo: dict = {}  # the probe lines' crossings over each set of surfaces met (_route_once)
     for kind in JOINT_SURFACES:
-        r = _route_once(dataset, link, m, bones, scheme, qs, kind)
+        r = _route_once(dataset, link, m, bones, scheme, qs, kind, memo=memo)
         tried.append(f"{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
         if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
             best, best_kind = r, kind
@@ -817,7 +938,7 @@ def route_muscle(
         # the same share through bone in every probe pose: lines crossing within one body (between
         # two points of one bone), which no joint angle changes, so a larger surface of that bone
         # holds in every pose
-        r = _route_once(dataset, link, m, bones, scheme, qs, best_kind, max_radius=LARGE_RADIUS_M)
+        r = _route_once(dataset, link, m, bones, scheme, qs, best_kind, max_radius=LARGE_RADIUS_M, memo=memo)
         tried.append(
             f"{best_kind} with spheres up to {1e3 * LARGE_RADIUS_M:.0f} mm {r.crossing_pct:.1f}% "
             f"(mean {r.mean_crossing_pct:.1f}%)"
@@ -838,6 +959,7 @@ def _route_once(
     qs: np.ndarray,
     joint_kind: str,
     max_radius: float = MAX_RADIUS_M,
+    memo: dict | None = None,
 ) -> MuscleRouting:
     """The surfaces of ``m`` with a joint surface of kind ``joint_kind`` (see route_muscle)."""
     mr, dropped = routed_muscle(m)
@@ -862,18 +984,24 @@ def _route_once(
     share, mean = 100.0, 100.0
     it = 0
     xs_all = [bone_transforms_ground(link, bones, q) for q in qs]
+    memo = {} if memo is None else memo
     for it in range(1, MAX_ITERATIONS + 1):
         surf = _ordered(surfaces, order)
-        km = routed_model(link, [(f"{m.name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)])
-        found: dict[int, list[np.ndarray]] = {}
-        worst, total = 0.0, 0.0
-        for q, xs in zip(qs, xs_all, strict=True):
-            paths = padded(paths_in_pose(km, list(range(n)), q, [surf] * n))
-            pct = crossings(paths, bones, xs, shares).share_pct
-            worst, total = max(worst, pct), total + pct
-            for k, pts in _crossing_points(paths, bones, xs).items():
-                found.setdefault(k, []).extend(pts)
-        share, mean = worst, total / len(qs)
+        key = tuple(_key(s) for s in surf)
+        if key not in memo:
+            # the probe lines over these surfaces in every probe pose (the same surfaces give the
+            # same paths: fits of other joint kinds reach them too, from the straight lines on)
+            km = routed_model(link, [(f"{m.name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)])
+            found: dict[int, list[np.ndarray]] = {}
+            worst, total = 0.0, 0.0
+            for q, xs in zip(qs, xs_all, strict=True):
+                paths = padded(paths_in_pose(km, list(range(n)), q, [surf] * n))
+                pct, points = _crossing_points(paths, bones, xs, shares)
+                worst, total = max(worst, pct), total + pct
+                for k, pts in points.items():
+                    found.setdefault(k, []).extend(pts)
+            memo[key] = (found, worst, total / len(qs))
+        found, share, mean = memo[key]
         if not found:
             break
         if it == MAX_ITERATIONS:
