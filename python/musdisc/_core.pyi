@@ -210,6 +210,14 @@ def qp_min_norm_dual(
     """As qp_min_norm, warm-started from the dual variables ``warm`` (m,) of a previous solution
     (500 iterations at most, as static optimisation): (x, status, residual, iterations, dual (m,))."""
 
+def path_points_many(
+    kinematics: Kinematics, muscles: list[int], poses: Array
+) -> tuple[npt.NDArray[np.int64], Array, npt.NDArray[np.int64]]:
+    """The paths of model muscles ``muscles`` at every pose of ``poses`` (p, n_coordinates), as
+    ``Kinematics.path_points`` gives each: (bodies (N,) int64, points (N, 3) m in ground, offsets
+    (p * len(muscles) + 1,) int64), muscle ``muscles[j]`` at pose i being rows
+    ``offsets[i * len(muscles) + j]`` to ``offsets[i * len(muscles) + j + 1]``."""
+
 class TriangleMesh:
     """A triangle surface in a bounding-volume hierarchy (immutable, thread-safe)."""
 

@@ -11,6 +11,7 @@ from musdisc.discretise.crossing import bone_meshes, crossings
 from musdisc.multibody.routing import (
     CLEARANCE_M,
     WrapSurface,
+    _arc,
     attachment_cylinder,
     bone_transforms_ground,
     fit_surface,
@@ -21,6 +22,7 @@ from musdisc.multibody.routing import (
     route_muscle,
     routed_model,
     sample_wrap_arcs,
+    sample_wrap_arcs_many,
 )
 
 
@@ -96,6 +98,49 @@ def test_the_arc_between_tangent_points_is_the_great_circle():
     assert np.allclose(inner[:, 2], 0.0)  # in the plane of the two tangent points and the centre
 
 
+def test_arcs_of_many_paths_at_once_are_each_paths_own():
+    """Sampling many paths together (a sphere on body 1, a cylinder on body 2, paths with and
+    without tangent points on them) gives every path the samples it gets alone, each sample on its
+    surface, and leaves the paths' own points in place."""
+    sph = WrapSurface("s", "b1", "sphere", np.array([0.01, 0.0, 0.0]), 0.02)
+    ax = np.array([0.0, 0.6, 0.8])
+    cyl = WrapSurface("c", "b2", "cylinder", np.array([0.0, 0.1, 0.0]), 0.015, ax, 0.2)
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    x = np.stack([np.eye(4)] * 3)
+    x[2, :3, :3], x[2, :3, 3] = rot, [0.02, -0.01, 0.03]  # body 2 moved: arcs in its frame
+
+    def on_cyl(phi, h):
+        e1 = np.cross(ax, [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(ax, e1)
+        local = cyl.centre + 0.015 * (np.cos(phi) * e1 + np.sin(phi) * e2) + h * ax
+        return rot @ local + x[2, :3, 3]
+
+    t1, t2 = sph.centre + 0.02 * np.array([1.0, 0.0, 0.0]), sph.centre + 0.02 * np.array([0.0, 0.6, 0.8])
+    paths = [
+        ([0, 1, 1, 0], np.array([[0.05, -0.05, 0.0], t1, t2, [-0.05, 0.05, 0.0]])),
+        ([0, 0], np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])),
+        ([0, 2, 2, 1, 1, 0], np.array([[0.2, 0, 0], on_cyl(0.1, 0), on_cyl(2.0, 0.03), t2, t1, [0, 0, 0.1]])),
+        ([1, 1], np.array([t1, [0.3, 0.0, 0.0]])),  # one end on the sphere only: no arc
+    ]
+    many = sample_wrap_arcs_many(paths, x, [sph, cyl], {"b1": 1, "b2": 2}, 0.001)
+    for (b, p), got in zip(paths, many, strict=True):
+        alone = sample_wrap_arcs(p, b, x, [sph, cyl], {"b1": 1, "b2": 2}, 0.001)
+        np.testing.assert_array_equal(got, alone)
+        assert all(any(np.allclose(q, g) for g in got) for q in p)  # the path's points kept
+    assert len(many[1]) == 2 and len(many[3]) == 2 and len(many[0]) > 20
+    arc_s = many[0][2:-2]
+    np.testing.assert_allclose(np.linalg.norm(arc_s - sph.centre, axis=1), 0.02, atol=1e-12)
+    np.testing.assert_allclose(arc_s, _arc(sph, t1, t2, 0.001), atol=1e-15)  # one arc at a time
+    # the cylinder's samples of path 2, back in body 2's frame, lie on the cylinder
+    g = many[2][1:-1]
+    local = (g[np.abs(np.linalg.norm(g - sph.centre, axis=1) - 0.02) > 1e-9] - x[2, :3, 3]) @ rot
+    d = local - cyl.centre
+    r = np.linalg.norm(d - np.outer(d @ ax, ax), axis=1)
+    assert len(local) > 20
+    np.testing.assert_allclose(r, 0.015, atol=1e-12)
+
+
 @pytest.fixture(scope="module")
 def lhdl(lhdl_manifest):
     import musdisc
@@ -155,6 +200,31 @@ def test_routed_moment_arms_are_minus_dl_dq(lhdl):
     # and some lines do wrap in some pose (the test is not of straight lines only)
     n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(12) for qq in q]
     assert max(n_pts) > len(specs[0][1])
+
+
+def test_path_points_of_many_lines_and_poses_in_one_call_are_path_points(lhdl):
+    """The batch entry point (path_points_many) gives, line by line and pose by pose, the bodies
+    and points of Kinematics.path_points (lines over the gluteus medius' trochanter sphere)."""
+    from musdisc import _core
+
+    ds, link, bones = lhdl
+    m = ds.muscle("gluteus_medius")
+    r = route_muscle(ds, link, m, bones=bones)
+    specs, _ = line_specs(link, m, r, 9)
+    km = routed_model(link, specs)
+    qs = probe_poses(link)[::3]
+    muscles = [4, 0, 8, 2]
+    bodies, pts, off = _core.path_points_many(km.core, muscles, qs)
+    assert len(off) == len(qs) * len(muscles) + 1
+    wrapped = 0
+    for i, q in enumerate(qs):
+        for j, k in enumerate(muscles):
+            b, p = km.core.path_points(k, [float(v) for v in q])
+            a, e = off[i * len(muscles) + j], off[i * len(muscles) + j + 1]
+            assert list(bodies[a:e]) == list(b)
+            np.testing.assert_array_equal(pts[a:e], p)
+            wrapped += len(b) > len(specs[k][1])
+    assert wrapped > 0
 
 
 def test_the_joint_axis_is_the_hips_flexion_axis(lhdl):

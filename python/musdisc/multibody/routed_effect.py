@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from musdisc import _core
 from musdisc.errors import InputError, ParameterError
 from musdisc.model import Muscle
 
@@ -240,25 +241,22 @@ class RoutedSweep:
             shares.append(sh)
             offsets.append(offsets[-1] + n)
         km = routed_model(self.link, specs)
+        # every line's path in every pose in one call (the same numbers as path_points line by line)
+        m_all = len(specs)
+        bodies_all, pts_all, off_all = _core.path_points_many(km.core, list(range(m_all)), self.qs)
+        bodies_all, off_all = np.asarray(bodies_all), np.asarray(off_all)
+        if not np.isin(bodies_all, [self._bo, self._bi]).all():
+            raise InputError(
+                f"{self.muscle.name}: a routed line has a path point on a body other than its "
+                "origin and insertion bodies; the generalised force needs both bones only"
+            )
         flat, side, offs = [], [], []
-        allowed = {self._bo, self._bi}
-        for p, q in enumerate(self.qs):
-            qq = [float(v) for v in q]
-            pts, bodies, off = [], [], [0]
-            for k in range(len(specs)):
-                b, x = km.core.path_points(k, qq)
-                if not allowed.issuperset(b):
-                    raise InputError(
-                        f"{self.muscle.name}: a routed line has a path point on a body other than its "
-                        "origin and insertion bodies; the generalised force needs both bones only"
-                    )
-                pts.append(x)
-                bodies += b
-                off.append(off[-1] + len(b))
+        for p in range(len(self.qs)):
+            o = off_all[p * m_all : (p + 1) * m_all + 1]
             to_d = self._to_d[p]
-            flat.append(np.vstack(pts) @ to_d[:3, :3].T + to_d[:3, 3])
-            side.append(np.asarray(bodies) == self._bi)
-            offs.append(np.asarray(off))
+            flat.append(np.asarray(pts_all[o[0] : o[-1]]) @ to_d[:3, :3].T + to_d[:3, 3])
+            side.append(bodies_all[o[0] : o[-1]] == self._bi)
+            offs.append(o - o[0])
         for j, n in enumerate(todo):
             a, b = offsets[j], offsets[j + 1]
             self._cache[(scheme, n)] = _Paths(
@@ -276,21 +274,20 @@ class RoutedSweep:
     def sampled_lines(self, n: int, scheme: str, p: int) -> np.ndarray:
         """The n routed lines in pose p with their wrap arcs sampled (padded (n, L, 3), dataset
         frame fixed to the origin body), for the bone-crossing check."""
-        from musdisc.multibody.routing import padded, sample_wrap_arcs
+        from musdisc.multibody.routing import padded, sample_wrap_arcs_many
 
         link = self.link
         index = {b: k for k, b in enumerate(link.km.body_names)}
         surfaces = list(getattr(self.routing, "surfaces", []))
         to_d, to_g = self._to_d[p], np.linalg.inv(self._to_d[p])
         pp = self.paths(n, scheme)
-        out = []
-        for k in range(len(pp.shares)):
-            pts, ins = pp.line(p, k)
-            g = pts @ to_g[:3, :3].T + to_g[:3, 3]
-            bodies = [self._bi if s else self._bo for s in ins]
-            s = sample_wrap_arcs(g, bodies, self._x[p], surfaces, index)
-            out.append(s @ to_d[:3, :3].T + to_d[:3, 3])
-        return padded(out)
+        # the whole pose in ground, every line sampled at once
+        g = pp.flat[p] @ to_g[:3, :3].T + to_g[:3, 3]
+        bodies = np.where(pp.side[p], self._bi, self._bo)
+        o = pp.off[p]
+        lines = [(bodies[o[k] : o[k + 1]].tolist(), g[o[k] : o[k + 1]]) for k in range(len(pp.shares))]
+        sampled = sample_wrap_arcs_many(lines, self._x[p], surfaces, index)
+        return padded([s @ to_d[:3, :3].T + to_d[:3, 3] for s in sampled])
 
     def drawn_lines(self, n: int, scheme: str) -> np.ndarray | None:
         """The n routed lines, arcs sampled, at the pose of the dataset as digitised (padded

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,6 +74,7 @@ __all__ = [
     "routing_of",
     "routing_summary",
     "sample_wrap_arcs",
+    "sample_wrap_arcs_many",
 ]
 
 #: bone vertices within this distance of a crossing point make up the region a surface is fitted to
@@ -370,7 +372,7 @@ def sample_wrap_arcs(
 
 
 def sample_wrap_arcs_many(
-    paths: list[tuple[list[int], np.ndarray]],
+    paths: list[tuple[Sequence[int] | np.ndarray, np.ndarray]],
     x_bodies: np.ndarray,
     surfaces: list[WrapSurface],
     body_index: dict[str, int],
@@ -496,17 +498,20 @@ def paths_in_pose(
     """The routed paths (ground, m) of model muscles ``muscles`` at pose ``q``, wrap arcs sampled."""
     x = km.body_transforms(q)[0]
     index = {b: k for k, b in enumerate(km.body_names)}
-    qq = [float(v) for v in q]
-    raw = [km.core.path_points(m, qq) for m in muscles]
+    from musdisc import _core
+
+    bodies, pts, off = _core.path_points_many(
+        km.core, [int(m) for m in muscles], np.asarray(q, dtype=float).reshape(1, -1)
+    )
+    pts = np.asarray(pts)
+    raw = [(bodies[a:b], pts[a:b]) for a, b in zip(off[:-1], off[1:], strict=True)]
     # the lines over the same surfaces sampled together
     groups: dict[tuple[int, ...], list[int]] = {}
     for j, surf in enumerate(surfaces):
         groups.setdefault(tuple(id(sf) for sf in surf), []).append(j)
     out: list[np.ndarray] = [np.empty((0, 3))] * len(muscles)
     for js in groups.values():
-        sampled = sample_wrap_arcs_many(
-            [(list(raw[j][0]), np.asarray(raw[j][1])) for j in js], x, surfaces[js[0]], index
-        )
+        sampled = sample_wrap_arcs_many([raw[j] for j in js], x, surfaces[js[0]], index)
         for j, p in zip(js, sampled, strict=True):
             out[j] = p
     return out

@@ -5,8 +5,9 @@
 //! exceptions of `musdisc.errors`, with the error's fields as attributes (`errors`).
 //!
 //! One file per concept: `discretise` (fits, `Muscle`, `sweep`), `multibody` (`Kinematics`),
-//! `gait` (static optimisation and joint reactions, methods of `Kinematics`) and `solvers`
-//! (`qp_min_norm`). This file only registers them.
+//! `gait` (static optimisation and joint reactions, methods of `Kinematics`), `paths` (many
+//! muscles' path points at many poses in one call) and `solvers` (`qp_min_norm`). This file
+//! only registers them.
 use pyo3::prelude::*;
 
 mod convert;
@@ -15,6 +16,7 @@ mod discretise;
 mod errors;
 mod gait;
 mod multibody;
+mod paths;
 mod solvers;
 
 #[pymodule]
@@ -23,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<discretise::Muscle>()?;
     m.add_class::<multibody::Kinematics>()?;
     m.add_class::<crossing::TriangleMesh>()?;
+    m.add_function(wrap_pyfunction!(paths::path_points_many, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_point, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_line, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_plane, m)?)?;

@@ -21,6 +21,13 @@ pub(crate) struct Kinematics {
     inner: Arc<Model>,
 }
 
+impl Kinematics {
+    /// The model (for the batch entry points of other files, e.g. `paths`).
+    pub(crate) fn model(&self) -> Arc<Model> {
+        self.inner.clone()
+    }
+}
+
 #[pymethods]
 impl Kinematics {
     #[new]
