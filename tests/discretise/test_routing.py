@@ -328,21 +328,30 @@ def test_the_manifest_routing_key(tmp_path, lhdl_manifest):
 
 @pytest.mark.opensim
 def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest, tmp_path, monkeypatch):
+    """All four muscles, gluteus maximus' attachment cylinder along the femur included: OpenSim
+    4.6 loads the routed model and its moment arms are musdisc's (to 1e-6 m; they agree to about
+    1e-15 m), in poses where the lines wrap every kind of surface (the test counts tangent points
+    on the gluteus maximus' femoral cylinder and joint sphere and on psoas' pelvic cylinder)."""
     osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
     from musdisc.cli import main
     from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.multibody.routing import _xyz_rotation
 
     out = tmp_path / "routed.osim"
     args = ["build", str(lhdl_manifest), "--lines", "6", "--routing", "bone", "--osim", str(out)]
-    assert main([*args, "--muscle", "gluteus_medius", "--muscle", "iliacus", "--muscle", "psoas_major"]) == 0
+    assert main(args) == 0
     assert "WrapSphere" in out.read_text() and "WrapCylinder" in out.read_text()  # psoas: the pelvic cylinder
     monkeypatch.chdir(tmp_path)
     model = osim.Model(str(out))
     state = model.initSystem()
     km = KinematicModel.from_osim(out)
+    assert {km.muscle_names[k].rsplit("_", 1)[0] for k in range(len(km.muscle_names))} >= {
+        "gluteus_maximus", "gluteus_medius", "iliacus", "psoas_major"
+    }
     coords = model.getCoordinateSet()
     rng = np.random.default_rng(4)
     worst, n, wrapped = 0.0, 0, 0
+    on_surface: dict[str, int] = {}
     for _ in range(8):
         q = km.default_pose.copy()
         q[6:9] = rng.uniform(-0.5, 0.5, 3)
@@ -350,12 +359,26 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
             coords.get(name).setValue(state, float(q[i]), False)
         model.realizePosition(state)
         _, ma = km.lengths_and_moment_arms(q)
+        x = km.body_transforms(q)[0]
         for k in range(model.getMuscles().getSize()):
             mu = model.getMuscles().get(k)
             mi = km.muscle_index(mu.getName())
-            wrapped += len(km.core.path_points(mi, [float(v) for v in q])[0]) > 3
+            _, pts = km.core.path_points(mi, [float(v) for v in q])
+            wrapped += len(pts) > 3
+            for w in km.model["muscles"][mi].get("wraps", []):
+                xi = np.linalg.inv(x[w["body"]])
+                d = np.asarray(pts) @ xi[:3, :3].T + xi[:3, 3] - np.asarray(w["offset"]["translation"])
+                if w["type"] == "WrapCylinder":
+                    ax = _xyz_rotation(*w["offset"]["orientation"])[:, 2]
+                    d = d - np.outer(d @ ax, ax)
+                hits = int((np.abs(np.linalg.norm(d, axis=1) - w["radius"]) < 1e-9).sum())
+                on_surface[w["name"]] = on_surface.get(w["name"], 0) + hits
             for c in km.spanned(mi):
                 r = mu.computeMomentArm(state, coords.get(km.coordinate_names[c]))
                 worst = max(worst, abs(r - ma[0, mi, c]))
                 n += 1
-    assert n > 100 and wrapped > 0 and worst < 1e-6
+    assert n > 200 and wrapped > 0 and worst < 1e-6
+    kinds = {w["name"]: w["type"] for mu in km.model["muscles"] for w in mu.get("wraps", [])}
+    assert kinds["gluteus_maximus_wrap_femur_r"] == kinds["psoas_major_wrap_joint"] == "WrapCylinder"
+    for name in ("gluteus_maximus_wrap_femur_r", "gluteus_maximus_wrap_joint", "psoas_major_wrap_joint"):
+        assert on_surface.get(name, 0) > 0, (name, on_surface)
