@@ -371,7 +371,12 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
                 if w["type"] == "WrapCylinder":
                     ax = _xyz_rotation(*w["offset"]["orientation"])[:, 2]
                     d = d - np.outer(d @ ax, ax)
-                hits = int((np.abs(np.linalg.norm(d, axis=1) - w["radius"]) < 1e-9).sum())
+                if w["type"] == "WrapEllipsoid":
+                    # |x / dims| in the ellipsoid's frame; OpenSim's tangent points meet it to ~4e-5
+                    e = d @ _xyz_rotation(*w["offset"]["orientation"]) / np.asarray(w["dimensions"])
+                    hits = int((np.abs(np.linalg.norm(e, axis=1) - 1.0) < 1e-4).sum())
+                else:
+                    hits = int((np.abs(np.linalg.norm(d, axis=1) - w["radius"]) < 1e-9).sum())
                 on_surface[w["name"]] = on_surface.get(w["name"], 0) + hits
             for c in km.spanned(mi):
                 r = mu.computeMomentArm(state, coords.get(km.coordinate_names[c]))
@@ -382,3 +387,163 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
     assert kinds["gluteus_maximus_wrap_femur_r"] == kinds["psoas_major_wrap_joint"] == "WrapCylinder"
     for name in ("gluteus_maximus_wrap_femur_r", "gluteus_maximus_wrap_joint", "psoas_major_wrap_joint"):
         assert on_surface.get(name, 0) > 0, (name, on_surface)
+
+
+def _plate(semi=(0.05, 0.008, 0.025), centre=(0.0, 0.10, 0.0)):
+    """A closed flat bone plate (an icosphere scaled to the semi-axes ``semi``): vertices, faces."""
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=3)
+    return np.asarray(s.vertices) * np.asarray(semi) + np.asarray(centre), np.asarray(s.faces)
+
+
+def test_an_ellipsoid_encloses_a_flat_elongated_region_and_leaves_attachments_outside():
+    """A flat elongated bone region (100 x 16 x 50 mm) whose sphere is far over the largest radius:
+    the ellipsoid has the region's principal axes (its longest along the plate's long axis),
+    encloses every vertex by the clearance; with an attachment 5 mm beyond the plate's end (inside
+    the enclosing ellipsoid) it is moved and shrunk to leave that point outside by the clearance and
+    still encloses most of the region; an attachment at the region's centre leaves no ellipsoid."""
+    from musdisc.multibody.routing import ELLIPSOID_MIN_ENCLOSED, MAX_RADIUS_M, fit_ellipsoid
+
+    v, _ = _plate()
+    assert fit_surface("w", "ground", v, np.empty((0, 3))).radius > MAX_RADIUS_M
+    far = np.array([[0.0, 0.16, 0.0], [0.01, 0.16, 0.01]])
+    s = fit_ellipsoid("e", "ground", v, far)
+    assert s is not None and s.kind == "ellipsoid" and s.dims is not None and s.frame is not None
+    np.testing.assert_allclose(s.frame.T @ s.frame, np.eye(3), atol=1e-12)
+    assert abs(s.frame[:, int(np.argmax(s.dims))] @ [1.0, 0.0, 0.0]) > 0.999
+    assert abs(s.frame[:, int(np.argmin(s.dims))] @ [0.0, 1.0, 0.0]) > 0.999
+    assert s.contains(v).all() and not s.contains(far, margin=CLEARANCE_M).any()
+    near = np.vstack([far, [[0.0505, 0.10, 0.0]]])
+    assert s.contains(near[-1:], margin=CLEARANCE_M).all()
+    t = fit_ellipsoid("e", "ground", v, near)
+    assert t is not None and not t.contains(near, margin=CLEARANCE_M).any()
+    assert t.contains(v).mean() >= ELLIPSOID_MIN_ENCLOSED
+    assert fit_ellipsoid("e", "ground", v, np.array([[0.0, 0.10, 0.0]])) is None
+
+
+def _plate_lines() -> tuple[np.ndarray, np.ndarray]:
+    """Nine lines' origins above the plate (ground) and insertions below it (the link)."""
+    g = np.stack(np.meshgrid(np.linspace(-0.01, 0.01, 3), np.linspace(-0.01, 0.01, 3)), -1).reshape(-1, 2)
+    origins = np.column_stack([g[:, 0] + 0.003, np.full(len(g), 0.16), g[:, 1] + 0.002])
+    return origins, np.column_stack([g[:, 0], np.full(len(g), -0.05), g[:, 1]])
+
+
+def _plate_model(origins, inserts, s, wraps: bool):
+    """Ground and a link on a pin (z) at the origin, one muscle per line from ``origins`` (ground)
+    to ``inserts`` (link), over wrap surface ``s`` (fixed to ground) if ``wraps``."""
+    from musdisc.multibody.kinematics import KinematicModel
+
+    base = {
+        "name": "plate",
+        "gravity": [0, -9.81, 0],
+        "bodies": [
+            {"name": "ground", "mass": 0.0, "com": [0, 0, 0], "inertia": [0] * 6},
+            {"name": "link", "mass": 1.0, "com": [0, -0.2, 0], "inertia": [0.01, 0.01, 0.01, 0, 0, 0]},
+        ],
+        "coordinates": [
+            {"name": "q", "joint": 0, "default": 0.0, "range": [-1.5, 1.5], "locked": False,
+             "clamped": True, "motion_type": "rotational"},
+        ],
+        "joints": [
+            {
+                "name": "pin", "type": "CustomJoint", "parent": 0, "child": 1,
+                "parent_offset": {"translation": [0, 0, 0], "orientation": [0, 0, 0]},
+                "child_offset": {"translation": [0, 0, 0], "orientation": [0, 0, 0]},
+                "axes": [{"kind": "rotation", "axis": [0.0, 0.0, 1.0], "coordinates": [0],
+                          "function": {"type": "Linear", "slope": 1.0, "intercept": 0.0}}],
+            }
+        ],
+    }
+    base["muscles"] = [
+        {
+            "class": "Thelen2003Muscle", "max_isometric_force": 100.0, "optimal_fiber_length": 0.1,
+            "tendon_slack_length": 0.1, "pennation_angle": 0.0,
+            "name": f"m{k}",
+            "points": [
+                {"name": "o", "type": "fixed", "body": 0, "location": list(map(float, o))},
+                {"name": "i", "type": "fixed", "body": 1, "location": list(map(float, i))},
+            ],
+            **({"wraps": [s.model_dict(0)]} if wraps else {}),
+        }
+        for k, (o, i) in enumerate(zip(origins, inserts, strict=True))
+    ]
+    return KinematicModel(base)
+
+
+def test_lines_over_the_fitted_ellipsoid_no_longer_cross_the_plate():
+    """Straight lines from points above a flat bone plate (fixed to ground) to a link swinging
+    below it all pass through the plate; over the ellipsoid fitted to it (a WrapEllipsoid computed
+    as OpenSim does, its arcs sampled along the plane section OpenSim's path follows) none does,
+    at any pose, and the sampled arcs lie on the ellipsoid."""
+    from musdisc import _core
+    from musdisc.discretise.crossing import Bone
+    from musdisc.multibody.routing import _ellipsoid_norm, fit_ellipsoid
+
+    v, f = _plate()
+    origins, inserts = _plate_lines()
+    s = fit_ellipsoid("plate_wrap", "ground", v, origins)
+    assert s is not None and s.contains(v).all()
+    bone = (Bone("plate", "ground", _core.TriangleMesh(np.ascontiguousarray(v), np.ascontiguousarray(f))),)
+
+    straight, routed = _plate_model(origins, inserts, s, False), _plate_model(origins, inserts, s, True)
+    n = len(origins)
+    for q in np.linspace(-0.3, 0.3, 5):
+        qq = np.array([q])
+        p0 = padded(paths_in_pose(straight, list(range(n)), qq, [[]] * n))
+        assert crossings(p0, bone, [np.eye(4)], np.ones(n)).share_pct == pytest.approx(100.0)
+        paths = paths_in_pose(routed, list(range(n)), qq, [[s]] * n)
+        assert all(len(p) > 4 for p in paths)  # every line wraps, its arc sampled
+        assert crossings(padded(paths), bone, [np.eye(4)], np.ones(n)).share_pct == 0.0
+        for p in paths:
+            np.testing.assert_allclose(_ellipsoid_norm(s, p[1:-1]), 1.0, atol=1e-4)
+
+
+@pytest.mark.opensim
+def test_opensim_wraps_the_fitted_ellipsoid_as_musdisc_does():
+    """The fitted ellipsoid as OpenSim 4.6 builds it from the wrap object musdisc writes (its
+    dimensions, translation and xyz_body_rotation): the plate lines' lengths and moment arms over
+    it are musdisc's, at poses where every line wraps."""
+    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+    from musdisc.multibody.routing import fit_ellipsoid
+
+    v, _ = _plate()
+    origins, inserts = _plate_lines()
+    s = fit_ellipsoid("plate_wrap", "ground", v, origins)
+    assert s is not None
+    km = _plate_model(origins, inserts, s, True)
+    w = s.model_dict(0)
+    model = osim.Model()
+    link = osim.Body("link", 1.0, osim.Vec3(0, -0.2, 0), osim.Inertia(0.01, 0.01, 0.01))
+    model.addBody(link)
+    zero = osim.Vec3(0)
+    pin = osim.PinJoint("pin", model.getGround(), zero, zero, link, zero, zero)
+    pin.updCoordinate().setName("q")
+    model.addJoint(pin)
+    ell = osim.WrapEllipsoid()
+    ell.setName("plate_wrap")
+    ell.set_dimensions(osim.Vec3(*w["dimensions"]))
+    ell.set_translation(osim.Vec3(*w["offset"]["translation"]))
+    ell.set_xyz_body_rotation(osim.Vec3(*w["offset"]["orientation"]))
+    model.updGround().addWrapObject(ell)
+    muscles = []
+    for k, (o, i) in enumerate(zip(origins, inserts, strict=True)):
+        mu = osim.Thelen2003Muscle(f"m{k}", 100.0, 0.1, 0.1, 0.0)
+        mu.addNewPathPoint("o", model.getGround(), osim.Vec3(*o))
+        mu.addNewPathPoint("i", link, osim.Vec3(*i))
+        mu.updGeometryPath().addPathWrap(ell)
+        model.addForce(mu)
+        muscles.append(mu)
+    state = model.initSystem()
+    coord = model.getCoordinateSet().get("q")
+    worst_l = worst_r = 0.0
+    for q in np.linspace(-0.3, 0.3, 5):
+        coord.setValue(state, float(q))
+        model.realizePosition(state)
+        ln, ma = km.lengths_and_moment_arms(np.array([q]))
+        for k, mu in enumerate(muscles):
+            assert len(km.core.path_points(k, [float(q)])[1]) == 4  # origin, two tangent points, insertion
+            worst_l = max(worst_l, abs(mu.getLength(state) - ln[0, k]))
+            worst_r = max(worst_r, abs(mu.computeMomentArm(state, coord) - ma[0, k, 0]))
+    print(f"OpenSim - musdisc over the ellipsoid: length {worst_l:.1e} m, moment arm {worst_r:.1e} m")
+    assert worst_l < 1e-9 and worst_r < 1e-6, (worst_l, worst_r)

@@ -23,6 +23,11 @@ For each muscle (:func:`route_muscle`):
    hip's flexion axis) fixed to its parent body (the pelvis), its radius the largest leaving every
    attachment and via point outside (their distance from the axis), as OpenSim models wrap psoas
    over the pelvic brim and femoral head;
+   a body's region whose sphere exceeds :data:`MAX_RADIUS_M` is split into parts, each a sphere or
+   an attachment cylinder (:func:`attachment_cylinder`); with :data:`ELLIPSOIDS` (off), where
+   neither fits, an **ellipsoid** about the part's principal axes (:func:`fit_ellipsoid`, OpenSim's
+   WrapEllipsoid), or else the part is cut into slabs along its long axis
+   (:data:`ELLIPSOID_SLAB_M`), each a sphere or an ellipsoid;
 4. repeated until no probe line crosses a bone or :data:`MAX_ITERATIONS` is reached.
 
 A sphere is the wrap object whose OpenSim path is the shortest path (a geodesic), so a line over
@@ -63,6 +68,7 @@ __all__ = [
     "base_with_surfaces",
     "build_routed_osim",
     "bone_transforms_ground",
+    "fit_ellipsoid",
     "joint_axis",
     "line_specs",
     "padded",
@@ -108,6 +114,23 @@ ATTACHMENT_CYLINDERS = True
 #: the largest tilt (deg) of such a cylinder's axis from the region's long axis, and offset (m)
 CYLINDER_TILT_DEG = 10.0
 CYLINDER_OFFSET_M = 0.03
+#: whether a region part that neither a sphere nor an attachment cylinder fits gets an ellipsoid
+#: about its principal axes (:func:`fit_ellipsoid`), or slabs of it spheres or ellipsoids (off: on
+#: LHDL it took gluteus maximus' worst probe pose from 67.0% to 60.5% through bone but its flexion
+#: moment-arm RMSE from 11.5 to 21.2 mm and the force through bone over the motions from 71% to
+#: 73%; see the README)
+ELLIPSOIDS = False
+#: the ellipsoid's centre is searched this far (m) from the region's box centre along each axis
+ELLIPSOID_OFFSET_M = 0.02
+ELLIPSOID_OFFSET_STEP_M = 0.005
+#: a part no ellipsoid fits is cut into slabs this thick (m) along its long axis, each fitted
+#: with a sphere or an ellipsoid (0: not cut)
+ELLIPSOID_SLAB_M = 0.04
+#: a path point lies on an ellipsoid when |x / dims| is within this of 1 (OpenSim's tangent
+#: points over a WrapEllipsoid meet it to about 4e-5)
+ELLIPSOID_ON_SURFACE = 1e-4
+#: the least share of the region's vertices an ellipsoid must enclose to be kept
+ELLIPSOID_MIN_ENCLOSED = 0.5
 #: whether single-point via areas are dropped (off: the manifest's via points are kept)
 DROP_POINT_VIAS = False
 #: the surfaces tried for the crossing regions near the spanned joint's centre, the one leaving the
@@ -118,10 +141,15 @@ DROP_POINT_VIAS = False
 JOINT_SURFACES = ("sphere", "cylinder")
 
 
+#: the OpenSim wrap object of each kind of surface
+_OSIM_TYPE = {"sphere": "WrapSphere", "cylinder": "WrapCylinder", "ellipsoid": "WrapEllipsoid"}
+
+
 @dataclass(frozen=True)
 class WrapSurface:
-    """A wrap surface fixed to model body ``body``: a sphere (``centre``, ``radius``) or a
-    cylinder (``centre`` on its axis, unit ``axis``, ``radius``, ``length``), metres, in the body's
+    """A wrap surface fixed to model body ``body``: a sphere (``centre``, ``radius``), a
+    cylinder (``centre`` on its axis, unit ``axis``, ``radius``, ``length``) or an ellipsoid
+    (``centre``, semi-axes ``dims`` along the columns of ``frame``), metres, in the body's
     frame. ``region`` counts the bone vertices it was fitted to; ``rms_m`` the fit's residual."""
 
     name: str
@@ -133,16 +161,24 @@ class WrapSurface:
     length: float = 0.0
     region: int = 0
     rms_m: float = 0.0
+    #: an ellipsoid's semi-axes (3,) m along the columns of ``frame`` (3, 3), its axes in the
+    #: body frame (a rotation); ``radius`` is then its largest semi-axis
+    dims: np.ndarray | None = None
+    frame: np.ndarray | None = None
 
     def orientation(self) -> list[float]:
-        """Body-fixed X-Y-Z angles (rad) of the frame whose z is the cylinder's axis."""
-        if self.axis is None:
+        """Body-fixed X-Y-Z angles (rad) of the frame whose z is the cylinder's axis (an
+        ellipsoid's: its own axes)."""
+        if self.frame is not None:
+            r = np.asarray(self.frame, dtype=float)
+        elif self.axis is None:
             return [0.0, 0.0, 0.0]
-        z = self.axis / np.linalg.norm(self.axis)
-        x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        r = np.column_stack([x, y, z])
+        else:
+            z = self.axis / np.linalg.norm(self.axis)
+            x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
+            x /= np.linalg.norm(x)
+            y = np.cross(z, x)
+            r = np.column_stack([x, y, z])
         # R = Rx(a) Ry(b) Rz(c)
         b = np.arcsin(np.clip(r[0, 2], -1.0, 1.0))
         a = np.arctan2(-r[1, 2], r[2, 2])
@@ -153,7 +189,7 @@ class WrapSurface:
         """The wrap object as :func:`musdisc.io.osim.reader.read_osim` describes one."""
         d = {
             "name": self.name,
-            "type": "WrapSphere" if self.kind == "sphere" else "WrapCylinder",
+            "type": _OSIM_TYPE[self.kind],
             "body": int(body_index),
             "offset": {"translation": [float(v) for v in self.centre], "orientation": self.orientation()},
             "quadrant": "all",
@@ -164,10 +200,17 @@ class WrapSurface:
         }
         if self.kind == "cylinder":
             d["length"] = float(self.length)
+        if self.kind == "ellipsoid":
+            assert self.dims is not None
+            d["dimensions"] = [float(v) for v in self.dims]
+            del d["radius"]
         return d
 
     def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Whether points ``p`` (k, 3) in the body frame lie inside the surface grown by ``margin``."""
+        """Whether points ``p`` (k, 3) in the body frame lie inside the surface grown by ``margin``
+        (an ellipsoid: each semi-axis grown by ``margin``)."""
+        if self.kind == "ellipsoid":
+            return _ellipsoid_norm(self, p, margin) < 1.0
         d = np.asarray(p, dtype=float) - self.centre
         if self.kind == "cylinder":
             assert self.axis is not None
@@ -214,6 +257,14 @@ def routing_summary(r: MuscleRouting) -> dict:
                 **(
                     {"axis": [float(v) for v in s.axis], "length_m": float(s.length)}
                     if s.axis is not None
+                    else {}
+                ),
+                **(
+                    {
+                        "semi_axes_m": [float(v) for v in s.dims],
+                        "axes": np.asarray(s.frame, float).T.tolist(),
+                    }
+                    if s.dims is not None and s.frame is not None
                     else {}
                 ),
             }
@@ -286,7 +337,19 @@ def fit_surface(name: str, body: str, v: np.ndarray, keep_out: np.ndarray) -> Wr
     return dataclasses.replace(surf, radius=max(radius, 1e-3), rms_m=rms)
 
 
+def _ellipsoid_norm(s: WrapSurface, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """|x / (dims + margin)| of points ``p`` (k, 3) (body frame) in ellipsoid ``s``'s axes: below 1
+    inside the ellipsoid with each semi-axis grown by ``margin``, 1 on it."""
+    assert s.dims is not None and s.frame is not None
+    y = (np.asarray(p, dtype=float).reshape(-1, 3) - s.centre) @ np.asarray(s.frame, float)
+    return np.linalg.norm(y / (np.asarray(s.dims, float) + margin), axis=1)
+
+
 def _distances(s: WrapSurface, p: np.ndarray) -> np.ndarray:
+    """Distances of points ``p`` from a sphere's centre or a cylinder's axis; for an ellipsoid its
+    radius times :func:`_ellipsoid_norm` (``radius`` on the surface)."""
+    if s.kind == "ellipsoid":
+        return s.radius * _ellipsoid_norm(s, p)
     d = np.asarray(p, dtype=float) - s.centre
     if s.kind == "cylinder":
         assert s.axis is not None
@@ -381,7 +444,8 @@ def sample_wrap_arcs_many(
     """:func:`sample_wrap_arcs` of several paths (each (its points' bodies, points (k, 3) in
     ground)) over the same ``surfaces``, all at once: each segment whose two ends lie on one
     surface (within 1e-6 m of its radius in its body's frame, the first such surface in the
-    list) gets the interior samples of that surface's geodesic between them."""
+    list; an ellipsoid: within :data:`ELLIPSOID_ON_SURFACE` of it, scaled) gets the interior samples
+    of that surface's geodesic between them (an ellipsoid: the plane section OpenSim follows)."""
     if not paths:
         return []
     pts = np.vstack([np.asarray(p, dtype=float).reshape(-1, 3) for _, p in paths])
@@ -404,7 +468,11 @@ def sample_wrap_arcs_many(
             continue
         xi = np.linalg.inv(x_bodies[body_index[sf.body]])
         lp = pts @ xi[:3, :3].T + xi[:3, 3]
-        on = np.abs(_distances(sf, lp) - sf.radius) <= 1e-6
+        if sf.kind == "ellipsoid":
+            # OpenSim's ellipsoid tangent points meet the surface to its solver's tolerance
+            on = np.abs(_ellipsoid_norm(sf, lp) - 1.0) <= ELLIPSOID_ON_SURFACE
+        else:
+            on = np.abs(_distances(sf, lp) - sf.radius) <= 1e-6
         which[both & on[:-1] & on[1:]] = j
         local.append(lp)
     cnt = np.zeros(n, dtype=np.int64)  # samples inserted before each point
@@ -415,7 +483,13 @@ def sample_wrap_arcs_many(
             continue
         lp = local[j]
         assert lp is not None
-        k, arc = _arcs(sf, lp[seg], lp[seg + 1], step_m)
+        if sf.kind == "ellipsoid":
+            # OpenSim's path over an ellipsoid lies in the plane of its tangent points and the
+            # path point before them (the segment into the wrap is tangent in that plane)
+            before = np.where(np.isin(seg, off[:-1]), seg, seg - 1)
+            k, arc = _ellipsoid_arcs(sf, lp[seg], lp[seg + 1], lp[before], step_m)
+        else:
+            k, arc = _arcs(sf, lp[seg], lp[seg + 1], step_m)
         x = x_bodies[body_index[sf.body]]
         cnt[seg + 1] = k
         samples.append((seg, k, arc @ x[:3, :3].T + x[:3, 3]))
@@ -461,6 +535,42 @@ def _arcs(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> tuple[np
         + s.radius * (np.cos(ang)[:, None] * e1[i] + np.sin(ang)[:, None] * e2[i])
         + (ha[i] + t * (hb[i] - ha[i]))[:, None] * ax
     )
+
+
+def _ellipsoid_arcs(
+    s: WrapSurface, a: np.ndarray, b: np.ndarray, p: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interior samples of the arcs from a[i] to b[i] (m, 3) on ellipsoid s (body frame) along the
+    section of the plane through a[i], b[i] and the path point p[i] before a[i] (OpenSim's
+    ``CalcDistanceOnEllipsoid`` follows that section), in the direction the segment p -> a enters
+    it: how many for each and all of them in order. In the ellipsoid's scaled coordinates (x /
+    dims) the section is a circle of the unit sphere; the samples are equally spaced on it."""
+    assert s.dims is not None and s.frame is not None
+    dims, fr = np.asarray(s.dims, float), np.asarray(s.frame, float)
+    ua, ub, up = ((x - s.centre) @ fr / dims for x in (a, b, p))
+    n = np.cross(ub - ua, up - ua)
+    nn = np.linalg.norm(n, axis=1)
+    # p on the line a-b (or a = p): the plane through the centre
+    flat = nn < 1e-12
+    n[flat] = np.cross(ua[flat], ub[flat]) if flat.any() else n[flat]
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    c = np.einsum("ij,ij->i", n, ua)[:, None] * n
+    e1 = ua - c
+    rho = np.linalg.norm(e1, axis=1)
+    e1 /= np.maximum(rho, 1e-300)[:, None]
+    e2 = np.cross(n, e1)
+    # the direction of travel at a: that of p -> a
+    sign = np.where(np.einsum("ij,ij->i", e2, ua - up) < 0, -1.0, 1.0)
+    e2 *= sign[:, None]
+    wb = ub - c
+    phi = np.mod(np.arctan2(np.einsum("ij,ij->i", wb, e2), np.einsum("ij,ij->i", wb, e1)), 2 * np.pi)
+    k = np.maximum((phi * rho * dims.max() / step).astype(np.int64), 1) - 1
+    k[phi < 1e-9] = 0
+    i = np.repeat(np.arange(len(a)), k)
+    t = (np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k + 1, k)
+    ang = t * phi[i]
+    u = c[i] + rho[i, None] * (np.cos(ang)[:, None] * e1[i] + np.sin(ang)[:, None] * e2[i])
+    return k, s.centre + (u * dims) @ fr.T
 
 
 def _arc(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
@@ -759,6 +869,22 @@ def _fit_regions(
                     sp = fit_surface(f"{m.name}_wrap_{label}", body, vp, keep_out.get(body, np.empty((0, 3))))
                     if sp.radius > max_radius:
                         sp = attachment_cylinder(f"{m.name}_wrap_{label}", body, vp, areas)
+                        if sp is None and ELLIPSOIDS:
+                            ko = np.vstack([keep_out.get(body, np.empty((0, 3))), *[k for k, _ in areas]])
+                            sp = fit_ellipsoid(f"{m.name}_wrap_{label}", body, vp, ko)
+                            if sp is None and ELLIPSOID_SLAB_M > 0:
+                                for jj, piece in enumerate(_slabs(np.asarray(part), ELLIPSOID_SLAB_M)):
+                                    vq = _region_vertices(dataset, link, bones, verts, body, piece, body)
+                                    if len(vq) < 10:
+                                        continue
+                                    lq = f"{label}:s{jj}"
+                                    sq = fit_surface(
+                                        f"{m.name}_wrap_{lq}", body, vq, keep_out.get(body, np.empty((0, 3)))
+                                    )
+                                    if sq.radius > max_radius:
+                                        sq = fit_ellipsoid(f"{m.name}_wrap_{lq}", body, vq, ko)
+                                    if sq is not None:
+                                        surfaces[lq] = sq
                     if sp is not None:
                         surfaces[label] = sp
     if o in surfaces and i in surfaces:
@@ -871,6 +997,101 @@ def attachment_cylinder(
     return WrapSurface(name, body, "cylinder", c, radius, a, float(np.ptp(h)) + 0.04, len(v), rms)
 
 
+def fit_ellipsoid(
+    name: str,
+    body: str,
+    v: np.ndarray,
+    keep_out: np.ndarray,
+    max_semi_axis: float = LARGE_RADIUS_M,
+) -> WrapSurface | None:
+    """An ellipsoid about a bone region ``v`` (k, 3) (body frame) whose sphere is too large and that
+    no attachment cylinder fits (an elongated, flattish bone patch: the LHDL posterior ilium under
+    gluteus maximus). Its axes are the region's principal axes, its semi-axes in the ratio of the
+    region's half extents along them (at least 5 mm); its centre is searched over offsets up to
+    :data:`ELLIPSOID_OFFSET_M` along each axis from the region's bounding-box centre, and at each the
+    ellipsoid is grown to enclose the region with each semi-axis CLEARANCE_M to spare, or shrunk
+    until every point of ``keep_out`` (the muscle's attachment and via points on the body) lies
+    outside it grown by CLEARANCE_M (OpenSim wraps no path whose end lies inside); the offset whose
+    ellipsoid encloses the most region vertices is kept (ties: the smaller ellipsoid). None when
+    it encloses less than :data:`ELLIPSOID_MIN_ENCLOSED` of them or a semi-axis exceeds
+    ``max_semi_axis``."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    v = np.asarray(v, dtype=float)
+    mean = v.mean(axis=0)
+    _, _, vt = np.linalg.svd(v - mean, full_matrices=False)
+    frame = vt.T.copy()
+    if np.linalg.det(frame) < 0:
+        frame[:, 2] *= -1.0
+    y = (v - mean) @ frame
+    lo, hi = y.min(axis=0), y.max(axis=0)
+    shape = np.maximum(0.5 * (hi - lo), 0.005)
+    box = 0.5 * (lo + hi)
+    # the largest |x / shape| over the region is reached at a vertex of its convex hull
+    try:
+        hull = y[ConvexHull(y).vertices]
+    except QhullError:  # a flat region (coplanar points): all of them
+        hull = y
+    yk = (np.asarray(keep_out, float).reshape(-1, 3) - mean) @ frame
+    sub = y[:: max(1, len(y) // 2000)]
+
+    def norms(p: np.ndarray, c: np.ndarray, scale: np.ndarray) -> np.ndarray:
+        """|(p - c) / scale| for every centre c (m, 3) and point p (k, 3): (m, k)."""
+        return np.sqrt((((p[None] - c[:, None]) / scale[:, None]) ** 2).sum(axis=2))
+
+    def search(cs: np.ndarray):
+        """The best (centre, semi-axes) over the centres ``cs`` (m, 3), or None."""
+        ks, inside = [], []
+        for c in np.array_split(cs, max(1, len(cs) // 32)):
+            one = np.broadcast_to(shape, c.shape)
+            k = norms(hull, c, one).max(axis=1)
+            if len(yk):
+                # the largest scale leaving every keep-out point outside by CLEARANCE_M
+                # (dims = k shape + CLEARANCE_M <= (k + CLEARANCE_M / min(shape)) shape)
+                k = np.minimum(k, norms(yk, c, one).min(axis=1) - 2.0 * CLEARANCE_M / shape.min())
+            ks.append(k)
+            inside.append((norms(sub, c, np.maximum(k, 1e-9)[:, None] * shape) <= 1.0 + 1e-9).mean(axis=1))
+        k, enclosed = np.concatenate(ks), np.concatenate(inside)
+        dims = k[:, None] * shape + CLEARANCE_M
+        ok = (dims.max(axis=1) <= max_semi_axis) & (dims.min(axis=1) >= 0.003) & (k > 0)
+        ok &= enclosed >= ELLIPSOID_MIN_ENCLOSED
+        if not ok.any():
+            return None
+        # the most region vertices enclosed (to 0.1%), then the smallest
+        j = np.flatnonzero(ok)[np.lexsort((np.prod(dims[ok], axis=1), -np.round(enclosed[ok], 3)))[0]]
+        return cs[j], dims[j]
+
+    def grid(centre: np.ndarray, half: float, step: float) -> np.ndarray:
+        x = np.arange(-half, half + 1e-12, step)
+        return centre + np.stack(np.meshgrid(x, x, x, indexing="ij"), -1).reshape(-1, 3)
+
+    # coarse (twice the step over the whole offset range), then the step about the best coarse centre
+    best = search(grid(box, ELLIPSOID_OFFSET_M, 2.0 * ELLIPSOID_OFFSET_STEP_M))
+    if best is None:
+        return None
+    fine = search(grid(best[0], 2.0 * ELLIPSOID_OFFSET_STEP_M, ELLIPSOID_OFFSET_STEP_M))
+    best = fine if fine is not None else best
+    c, dims = best
+    centre = mean + frame @ c
+    d = np.linalg.norm((y - c) / dims, axis=1)
+    rms = float(np.std(d) * dims.mean())
+    return WrapSurface(name, body, "ellipsoid", centre, float(dims.max()),
+                       region=len(v), rms_m=rms, dims=dims, frame=frame)
+
+
+def _slabs(p: np.ndarray, width: float) -> list[np.ndarray]:
+    """Points ``p`` (k, 3) cut into slabs ``width`` thick along their first principal axis."""
+    if len(p) < 2:
+        return [p]
+    mean = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - mean, full_matrices=False)
+    h = (p - mean) @ vt[0]
+    n = max(1, int(np.ceil(np.ptp(h) / width)))
+    edges = np.linspace(h.min(), h.max(), n + 1)
+    lab = np.clip(np.searchsorted(edges, h, side="right") - 1, 0, n - 1)
+    return [p[lab == k] for k in range(n) if (lab == k).any()]
+
+
 def _sq_dist(g: np.ndarray, p: np.ndarray) -> np.ndarray:
     """(len(g), len(p)) squared distances between 2D points g and p."""
     return (p[None, :, 0] - g[:, None, 0]) ** 2 + (p[None, :, 1] - g[:, None, 1]) ** 2
@@ -893,6 +1114,8 @@ def _key(s: WrapSurface) -> tuple:
     """What makes a surface the surface it is (kind, body, centre, axis, size; the name too, which
     its path points' names carry)."""
     ax = () if s.axis is None else tuple(np.asarray(s.axis, float).tolist())
+    if s.frame is not None and s.dims is not None:
+        ax = (*np.asarray(s.frame, float).ravel().tolist(), *np.asarray(s.dims, float).tolist())
     return (s.kind, s.body, tuple(np.asarray(s.centre, float).tolist()), ax, s.radius, s.length, s.name)
 
 
@@ -1081,8 +1304,8 @@ def line_specs(
 
 
 def base_with_surfaces(base, out, surfaces: list[WrapSurface]):
-    """Writes ``base`` (an OpenSim 4 file) with ``surfaces`` as WrapSphere / WrapCylinder objects
-    of their bodies' ``<WrapObjectSet>`` to ``out``."""
+    """Writes ``base`` (an OpenSim 4 file) with ``surfaces`` as WrapSphere / WrapCylinder /
+    WrapEllipsoid objects of their bodies' ``<WrapObjectSet>`` to ``out``."""
     import xml.etree.ElementTree as ET
     from pathlib import Path
 
@@ -1104,11 +1327,15 @@ def base_with_surfaces(base, out, surfaces: list[WrapSurface]):
         objects = wos.find("objects")
         if objects is None:
             objects = ET.SubElement(wos, "objects")
-        el = ET.SubElement(objects, "WrapSphere" if s.kind == "sphere" else "WrapCylinder", {"name": s.name})
+        el = ET.SubElement(objects, _OSIM_TYPE[s.kind], {"name": s.name})
         ET.SubElement(el, "xyz_body_rotation").text = " ".join(repr(float(v)) for v in s.orientation())
         ET.SubElement(el, "translation").text = " ".join(repr(float(v)) for v in s.centre)
         ET.SubElement(el, "quadrant").text = "all"
-        ET.SubElement(el, "radius").text = repr(float(s.radius))
+        if s.kind == "ellipsoid":
+            assert s.dims is not None
+            ET.SubElement(el, "dimensions").text = " ".join(repr(float(v)) for v in s.dims)
+        else:
+            ET.SubElement(el, "radius").text = repr(float(s.radius))
         if s.kind == "cylinder":
             ET.SubElement(el, "length").text = repr(float(s.length))
         if wos.find("groups") is None:
