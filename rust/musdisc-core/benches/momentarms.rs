@@ -2,6 +2,10 @@
 //! a raw float64 file (p x n_coordinates, row-major): `MUSDISC_BENCH_MODEL=model.json
 //! MUSDISC_BENCH_POSES=q.bin cargo bench --bench momentarms`. Skips with a message when the
 //! variables are unset (the models are shared data, not in the repository).
+//!
+//! A model with wrap objects is timed twice: as read, and with every path's wraps removed (the
+//! same paths, points and poses), so that the cost of wrapping per pair is measured on the same
+//! model (`wrapped_over_unwrapped`, CPU time).
 use musdisc_core::multibody::kinematics::{
     lengths_and_moment_arms, lengths_and_spanned_moment_arms,
 };
@@ -19,7 +23,18 @@ fn main() {
         eprintln!("momentarms: set MUSDISC_BENCH_MODEL and MUSDISC_BENCH_POSES; skipped");
         return;
     };
-    let model = Model::from_json(&std::fs::read_to_string(model).unwrap()).unwrap();
+    let text = std::fs::read_to_string(model).unwrap();
+    let model = Model::from_json(&text).unwrap();
+    // the same model with its paths' wraps removed
+    let mut value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut wraps = 0;
+    for m in value["muscles"].as_array_mut().unwrap() {
+        if let Some(w) = m.get_mut("wraps").and_then(|w| w.as_array_mut()) {
+            wraps += w.len();
+            w.clear();
+        }
+    }
+    let unwrapped = Model::from_json(&value.to_string()).unwrap();
     let bytes = std::fs::read(poses).unwrap();
     let q: Vec<f64> = bytes
         .chunks_exact(8)
@@ -38,30 +53,47 @@ fn main() {
         let bytes: Vec<u8> = l.iter().chain(&r).flat_map(|v| v.to_le_bytes()).collect();
         std::fs::write(out, bytes).unwrap();
     }
-    for (name, sparse) in [("dense", false), ("sparse", true)] {
-        let mut times = Vec::new();
-        let mut cpu = Vec::new();
-        for _ in 0..reps {
-            let (t0, c0) = (Instant::now(), cpu_seconds());
-            let r = if sparse {
-                lengths_and_spanned_moment_arms(&model, &q).unwrap()
-            } else {
-                lengths_and_moment_arms(&model, &q).unwrap()
-            };
-            std::hint::black_box(r);
-            times.push(t0.elapsed().as_secs_f64());
-            cpu.push(cpu_seconds() - c0);
+    let mut sparse_cpu = Vec::new();
+    let variants: &[(&str, &Model)] = if wraps > 0 {
+        &[("as read", &model), ("removed", &unwrapped)]
+    } else {
+        &[("none", &model)]
+    };
+    for &(kind, model) in variants {
+        for (name, sparse) in [("dense", false), ("sparse", true)] {
+            let mut times = Vec::new();
+            let mut cpu = Vec::new();
+            for _ in 0..reps {
+                let (t0, c0) = (Instant::now(), cpu_seconds());
+                let r = if sparse {
+                    lengths_and_spanned_moment_arms(model, &q).unwrap()
+                } else {
+                    lengths_and_moment_arms(model, &q).unwrap()
+                };
+                std::hint::black_box(r);
+                times.push(t0.elapsed().as_secs_f64());
+                cpu.push(cpu_seconds() - c0);
+            }
+            times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            cpu.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            let (med, cmed) = (times[times.len() / 2], cpu[cpu.len() / 2]);
+            let per = |s: f64| 1e6 * s / (np * pairs) as f64;
+            if sparse {
+                sparse_cpu.push(per(cmed));
+            }
+            println!(
+                "{{\"output\": \"{name}\", \"wraps\": \"{kind}\", \"poses\": {np}, \"pairs\": {pairs}, \"threads\": {}, \"median_s\": {med:.6}, \"best_s\": {:.6}, \"us_per_pair\": {:.5}, \"cpu_us_per_pair\": {:.5}}}",
+                rayon::current_num_threads(),
+                times[0],
+                per(med),
+                per(cmed),
+            );
         }
-        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        cpu.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        let (med, cmed) = (times[times.len() / 2], cpu[cpu.len() / 2]);
-        let per = |s: f64| 1e6 * s / (np * pairs) as f64;
+    }
+    if let [wrapped, unwrapped] = sparse_cpu[..] {
         println!(
-            "{{\"output\": \"{name}\", \"poses\": {np}, \"pairs\": {pairs}, \"threads\": {}, \"median_s\": {med:.6}, \"best_s\": {:.6}, \"us_per_pair\": {:.5}, \"cpu_us_per_pair\": {:.5}}}",
-            rayon::current_num_threads(),
-            times[0],
-            per(med),
-            per(cmed),
+            "{{\"wrap_objects\": {wraps}, \"wrapped_over_unwrapped\": {:.3}}}",
+            wrapped / unwrapped
         );
     }
 }

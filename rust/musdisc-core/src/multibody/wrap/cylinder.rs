@@ -69,6 +69,11 @@ const TANGENCY_THRESHOLD: f64 = 0.1 * (PI / 180.0);
 const WRAP_SEGMENT_LENGTH: f64 = 0.002;
 /// Half-length of the generator segment on which a tangent point may slide (m).
 const SLIDE_HALF_LENGTH: f64 = 10.0;
+/// [`iterate_tangent_heights`] hands over to OpenSim's loop when a step exceeds this many times
+/// its first step: for fixed adjustment flags and sample count the step is affine in the heights,
+/// so rounding is amplified by about as much as the steps grow, and bounding their growth bounds
+/// it.
+const STEP_GROWTH: f64 = 4.0;
 
 /// OpenSim's `p0`: the point of the axis line its helpers use.
 fn axis_point() -> P3 {
@@ -445,8 +450,11 @@ fn spiral_path(
 /// Only rounding differs from OpenSim's operations (~1e-16 m in the heights, which the iteration
 /// does not amplify: it contracts). n is recomputed from the helix length at every step, as
 /// OpenSim does; any degenerate geometry (a point on the generator, a line parallel to it, a
-/// non-finite value) or a step longer than the previous one (the iteration not contracting, where
-/// it would amplify rounding) stops this early and leaves the rest to OpenSim's loop.
+/// non-finite value) or a step longer than [`STEP_GROWTH`] times the first (the iteration not
+/// contracting, where it would amplify rounding) stops this early and leaves the rest to
+/// OpenSim's loop. (Until issue 14's wrap17 branch it stopped at the first step longer than the
+/// previous one, which happens in most of Rajagopal2016's gastrocnemius wraps when one tangent
+/// point stops adjusting before the other: OpenSim's loop then did ~26 of its restarts per call.)
 fn iterate_tangent_heights(
     radius: f64,
     p1: &P3,
@@ -481,7 +489,8 @@ fn iterate_tangent_heights(
     // n is kept while the squared length stays clearly inside [n, n + 1) x 2 mm squared, else
     // recomputed as OpenSim does
     let (mut lo2, mut hi2) = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut last_step = f64::INFINITY;
+    // the largest step allowed: STEP_GROWTH times the first one (see below)
+    let mut max_step = f64::INFINITY;
     while *iterations < MAX_ITERATIONS {
         let axial = z2 - z1;
         let length2 = x * x + axial * axial;
@@ -541,13 +550,17 @@ fn iterate_tangent_heights(
         if !(adjust1 || adjust2) || !(new_z1.is_finite() && new_z2.is_finite()) {
             break;
         }
-        // a step longer than the previous one: the iteration is not contracting here (it may
-        // diverge and amplify rounding); OpenSim's loop takes it from here
+        // a step more than STEP_GROWTH times the first one: the iteration is not contracting
+        // here (it may diverge and amplify rounding); OpenSim's loop takes it from here. (The
+        // steps need not shrink monotonically: they grow for a while when one tangent point
+        // stops adjusting and the other carries on, or while the coupling turns them.)
         let step = (new_z1 - z1).abs() + (new_z2 - z2).abs();
-        if step > last_step {
+        if step > max_step {
             break;
         }
-        last_step = step;
+        if max_step == f64::INFINITY {
+            max_step = STEP_GROWTH * step;
+        }
         z1 = new_z1;
         z2 = new_z2;
         *iterations += 1;
