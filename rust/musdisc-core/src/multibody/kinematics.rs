@@ -380,6 +380,11 @@ impl Model {
                         continue; // both tangent points of one wrap object
                     }
                     let (p1, p2) = (local(&ws.pts[pt1]), local(&ws.pts[pt2]));
+                    // a segment that cannot wrap: the same action, no result to keep
+                    if let Some(action) = wrap::reject(&w.object, &p1, &p2) {
+                        results[i] = action;
+                        continue;
+                    }
                     let (action, res, flag, surface) = wrap::wrap_line_for_path(
                         &w.object,
                         w.method,

@@ -146,6 +146,68 @@ pub fn wrap_line(
     )
 }
 
+/// Points farther than this from the cylinder's origin (m) are left to [`wrap_line`] by
+/// [`reject`] (its error bounds assume bounded coordinates).
+const REJECT_MAX_DISTANCE: f64 = 10.0;
+/// [`reject`] decides only for segments whose squared sine to the axis is at least this (OpenSim
+/// calls the lines parallel below 2e-13; near that its closest points are ill-conditioned).
+const REJECT_MIN_SINE_SQUARED: f64 = 1e-10;
+/// [`reject`]'s margins on the squared distance of the segment's line to the axis: relative to r^2
+/// and absolute (m^2), far above the rounding of OpenSim's closest points (see [`reject`]).
+const REJECT_RELATIVE_MARGIN: f64 = 1e-9;
+const REJECT_ABSOLUTE_MARGIN: f64 = 1e-18;
+
+/// A cheap decision of [`wrap_line`]'s outcome for segments that cannot wrap: `Some(action)`
+/// when [`wrap_line`] returns `InsideRadius` or `NoWrap` for this segment (its result is then
+/// not used by a path: OpenSim's PathWrap keeps its previous wrap), `None` when only the full
+/// algorithm can tell. Never `Some` for a segment [`wrap_line`] wraps.
+///
+/// * Inside: [`wrap_line`]'s test is `CalcDistanceSquaredPointToLine(p, (0, 0, -1), z) < r^2`,
+///   which for a finite point is exactly `x^2 + y^2` (the axis direction is exactly (0, 0, 1):
+///   the z component cancels to 0, x and y pass through).
+/// * Miss: the distance of the segment's line to the axis is `|x1 dy - y1 dx| / |(dx, dy)|`;
+///   `intersects` in [`wrap_line`] needs the distance of its closest points (OpenSim's
+///   `IntersectLines`) below r. Those closest points carry errors of about eps |p1 - p3| / sin
+///   along each line (sin the sine of the angle between the segment and the axis), which change
+///   the squared distance only to second order, (eps |p| / sin)^2 < 1e-20 m^2 for |p| <= 10 m
+///   and sin^2 >= 1e-10, plus the rounding of the lines' directions, below 1e-15 m. So a squared
+///   distance above r^2 (1 + 1e-9) + 1e-18 m^2 means OpenSim's test fails too; closer, or for
+///   points beyond 10 m or segments nearly parallel to the axis, `None`.
+/// * A missing segment is `NoWrap` unconstrained; with a quadrant, when p1 or p2 is on the
+///   active side and both on the same side (otherwise OpenSim may still wrap it, or tests the
+///   closest point's side, or always wraps when neither point is on the active side).
+pub(crate) fn reject(radius: f64, quadrant: Quadrant, p1: &P3, p2: &P3) -> Option<Action> {
+    let bound = REJECT_MAX_DISTANCE * REJECT_MAX_DISTANCE;
+    // (false for NaN or infinite coordinates)
+    if !(p1.norm_squared() <= bound && p2.norm_squared() <= bound) {
+        return None;
+    }
+    let r_squared = radius * radius;
+    if p1.x * p1.x + p1.y * p1.y < r_squared || p2.x * p2.x + p2.y * p2.y < r_squared {
+        return Some(Action::InsideRadius);
+    }
+    let (dx, dy, dz) = (p2.x - p1.x, p2.y - p1.y, p2.z - p1.z);
+    let horizontal = dx * dx + dy * dy;
+    if !(horizontal >= REJECT_MIN_SINE_SQUARED * (horizontal + dz * dz)) {
+        return None;
+    }
+    let c = p1.x * dy - p1.y * dx;
+    let margin = r_squared * (1.0 + REJECT_RELATIVE_MARGIN) + REJECT_ABSOLUTE_MARGIN;
+    if !(c * c > margin * horizontal) {
+        return None;
+    }
+    let (wrap_axis, wrap_sign) = quadrant.axis_and_sign();
+    if wrap_sign == 0 {
+        return Some(Action::NoWrap);
+    }
+    let (s1, s2) = (dsign(p1[wrap_axis]), dsign(p2[wrap_axis]));
+    if (s1 == wrap_sign || s2 == wrap_sign) && s1 == s2 {
+        Some(Action::NoWrap)
+    } else {
+        None
+    }
+}
+
 /// [`wrap_line`] for a path's length and moment arms: the same action, tangent points and
 /// `wrap_path_length`, but `wrap_pts` stays empty instead of holding the samples every 2 mm (in
 /// [`wrap_line`] a wrap that reaches the helix always has at least its first point: the flag
@@ -763,6 +825,95 @@ mod tests {
         assert!(
             wrapped > 1000 && adjusted > 300 && ill * 100 < adjusted,
             "{wrapped} {adjusted} {ill}"
+        );
+    }
+
+    /// The cheap rejection never decides a segment `wrap_line` would wrap, and when it decides,
+    /// it gives `wrap_line`'s action: random segments around cylinders of every quadrant, with
+    /// end points inside, near the surface, far away, lines grazing the surface (distance
+    /// r (1 +- 1e-12 .. 1e-3)), nearly parallel to the axis and crossing it beyond the length.
+    #[test]
+    fn rejection_agrees_with_wrap_line() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let quadrants = [
+            Quadrant::All,
+            Quadrant::PosX,
+            Quadrant::NegX,
+            Quadrant::PosY,
+            Quadrant::NegY,
+            Quadrant::PosZ,
+            Quadrant::NegZ,
+        ];
+        let prev = WrapResult::reset();
+        let (mut decided, mut inside, mut constrained, mut wrapped, mut grazing) = (0, 0, 0, 0, 0);
+        for k in 0..200_000 {
+            let r = 0.005 + 0.05 * rnd();
+            let length = 0.02 + 0.3 * rnd();
+            let q = quadrants[k % quadrants.len()];
+            let kind = (k / quadrants.len()) % 5;
+            let mut pt = |scale: f64| {
+                let (a, d) = (2.0 * PI * rnd(), r * (0.5 + scale * rnd()));
+                P3::new(d * a.cos(), d * a.sin(), length * (2.0 * rnd() - 1.0))
+            };
+            let (p1, p2) = match kind {
+                // anywhere around, some inside
+                0 => (pt(6.0), pt(6.0)),
+                // a line at distance r (1 + e) from the axis, e of either sign down to 1e-12
+                1 | 2 => {
+                    let e =
+                        (if rnd() < 0.5 { -1.0 } else { 1.0 }) * 10f64.powf(-12.0 + 9.0 * rnd());
+                    let (a, b) = (2.0 * PI * rnd(), 2.0 * PI * rnd());
+                    let foot = P3::new(r * (1.0 + e) * a.cos(), r * (1.0 + e) * a.sin(), 0.0);
+                    // a direction perpendicular to the foot, tilted out of the plane
+                    let tilt = if kind == 1 {
+                        0.5 * (rnd() - 0.5)
+                    } else {
+                        3.0 * (rnd() - 0.5)
+                    };
+                    let dir = P3::new(-a.sin() * b.cos(), a.cos() * b.cos(), tilt);
+                    let (s1, s2) = (-0.2 * rnd() - 0.001, 0.2 * rnd() + 0.001);
+                    let zc = length * (rnd() - 0.5);
+                    let c = foot + P3::new(0.0, 0.0, zc);
+                    grazing += 1;
+                    (c + s1 * dir, c + s2 * dir)
+                }
+                // nearly parallel to the axis
+                3 => {
+                    let p = pt(3.0);
+                    let d = P3::new(1e-6 * (rnd() - 0.5), 1e-6 * (rnd() - 0.5), 0.1);
+                    (p, p + d)
+                }
+                // beyond the cylinder's ends, crossing the axis line
+                _ => {
+                    let (a, b) = (pt(4.0), pt(4.0));
+                    let dz = length * (0.6 + rnd()) * if rnd() < 0.5 { -1.0 } else { 1.0 };
+                    (a + P3::new(0.0, 0.0, dz), b + P3::new(0.0, 0.0, dz))
+                }
+            };
+            let (action, _, flag) = wrap_line(r, length, q, &p1, &p2, &prev, k % 3 == 0);
+            let (action_u, _, flag_u) =
+                wrap_line_unsampled(r, length, q, &p1, &p2, &prev, k % 3 == 0);
+            assert_eq!((action, flag), (action_u, flag_u));
+            if matches!(action, Action::Wrapped | Action::MandatoryWrap) {
+                wrapped += 1;
+            }
+            if let Some(a) = reject(r, q, &p1, &p2) {
+                assert_eq!((a, flag), (action, false), "case {k}: {p1:?} {p2:?} {q:?}");
+                decided += 1;
+                inside += usize::from(a == Action::InsideRadius);
+                constrained += usize::from(q != Quadrant::All && a == Action::NoWrap);
+            }
+        }
+        // the rejection decides many segments of each kind, and many others wrap
+        assert!(
+            decided > 40_000 && inside > 10_000 && constrained > 10_000 && wrapped > 30_000,
+            "{decided} {inside} {constrained} {wrapped} {grazing}"
         );
     }
 

@@ -217,6 +217,17 @@ pub fn wrap_line(
     }
 }
 
+/// The outcome of [`wrap_line`] for a segment that cannot wrap, decided cheaply
+/// ([`cylinder::reject`]): `Some(InsideRadius)` or `Some(NoWrap)` exactly when [`wrap_line`]
+/// would return it, `None` when only [`wrap_line`] can tell (always, for objects other than
+/// cylinders).
+pub(crate) fn reject(object: &WrapObject, p1: &P3, p2: &P3) -> Option<Action> {
+    match object.surface {
+        Surface::Cylinder { radius, .. } => cylinder::reject(radius, object.quadrant, p1, p2),
+        _ => None,
+    }
+}
+
 /// [`wrap_line`] as a path's length and moment arms need it: the same action, tangent points,
 /// length and flag, and whether the result has surface points (`!wrap_pts.is_empty()` of
 /// [`wrap_line`]); a cylinder's helix is not sampled ([`cylinder::wrap_line_unsampled`], whose
