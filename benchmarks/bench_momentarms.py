@@ -6,8 +6,11 @@ installed, MuJoCo's tendon Jacobian on MyoSuite's myoLegs, all timed in the same
         [--model M.osim ...] [--myolegs myolegs.xml]
 
 Default models: gait2392 (no wrap objects) and Rajagopal2016 (wrap cylinders, one-sided ones and
-ranges, coupled patellae) from the shared data. Poses are uniform within 5-95% of each
-coordinate's range (seeded), locked coordinates at their defaults, couplers applied.
+ranges, coupled patellae) from the shared data. A model with wrap objects is timed a second time
+with every path's wraps removed (the same paths and poses, "<model> (wraps removed)"), so that the
+cost of wrapping per pair is measured on the same model as well as against gait2392. Poses are
+uniform within 5-95% of each coordinate's range (seeded), locked coordinates at their defaults,
+couplers applied.
 
 Figures are medians over ``--repeats`` runs, per (muscle, spanned coordinate) pair and pose, in
 wall time and in process CPU time (less sensitive to other jobs on a shared machine); the 1-minute
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import importlib
 import json
 import os
@@ -86,15 +90,23 @@ def stdout_to_stderr():
         os.close(saved)
 
 
+def without_wraps(km: KinematicModel) -> KinematicModel:
+    """The same model with every path's wraps removed (same bodies, coordinates, path points)."""
+    model = copy.deepcopy(km.model)
+    for m in model["muscles"]:
+        m["wraps"] = []
+    return KinematicModel(model, source=km.source)
+
+
 def bench_musdisc(
-    path: str, n_poses: int, repeats: int
+    path: str, n_poses: int, repeats: int, km: KinematicModel | None = None, name: str | None = None
 ) -> tuple[dict, KinematicModel, np.ndarray, np.ndarray]:
-    km = KinematicModel.from_osim(path)
+    km = km or KinematicModel.from_osim(path)
     q = poses(km, n_poses)
     pairs = len(km.spanned_pairs.muscle)
     evals = pairs * n_poses
     out: dict = {
-        "model": Path(path).name,
+        "model": name or Path(path).name,
         "wrap_objects": sum(len(m.get("wraps", [])) for m in km.model["muscles"]),
         "couplers": len(km.model.get("couplers", [])),
         "muscles": len(km.muscle_names),
@@ -282,6 +294,7 @@ def machine(load_before: tuple[float, float, float]) -> dict:
         "load_average_after": os.getloadavg(),
     }
 
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poses", type=int, default=1000)
@@ -307,11 +320,28 @@ def main(argv=None) -> int:
             os_us = res["opensim"]["us_per_pair"]
             res["opensim_ratio_2_threads"] = os_us / res["sparse_2_threads"]["us_per_pair"]
         out["models"].append(res)
+        if res["wrap_objects"]:
+            # the same model, paths and poses without the wraps: the cost of wrapping itself
+            bare, _, q_bare, _ = bench_musdisc(
+                path, args.poses, args.repeats, without_wraps(km), f"{res['model']} (wraps removed)"
+            )
+            bare["same_poses"] = bool(np.array_equal(q, q_bare))
+            bare["wraps_removed_from"] = res["model"]
+            out["models"].append(bare)
     out["mujoco"] = bench_mujoco(args.myolegs, args.poses, max(3, args.repeats // 3))
     done = [m for m in out["models"] if "skipped" not in m]
     targets: dict = {}
-    unwrapped = [m for m in done if m["wrap_objects"] == 0]
+    unwrapped = [m for m in done if m["wrap_objects"] == 0 and "wraps_removed_from" not in m]
     wrapped = [m for m in done if m["wrap_objects"] > 0]
+    for bare in (m for m in done if "wraps_removed_from" in m):
+        m = next(w for w in wrapped if w["model"] == bare["wraps_removed_from"])
+        for key in ("sparse_1_thread", "sparse_2_threads"):
+            r = m[key]["cpu_us_per_pair"] / bare[key]["cpu_us_per_pair"]
+            name = f"{m['model']} wrapped / wraps removed {key} (CPU)"
+            targets[f"{name} <= {TARGET_WRAPPED_OVER_UNWRAPPED}"] = {
+                "ratio": r,
+                "met": r <= TARGET_WRAPPED_OVER_UNWRAPPED,
+            }
     for m in unwrapped:
         if re.search("gait2392|subject01", m["model"]):
             limits = (("sparse_1_thread", TARGET_ONE_THREAD_US), ("sparse_2_threads", TARGET_TWO_THREADS_US))

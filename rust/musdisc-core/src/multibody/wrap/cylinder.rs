@@ -466,6 +466,9 @@ fn spiral_path(
             res.wrap_pts.push(spiral_point(&res.r1, turn, axial, 1.0));
             return;
         }
+        if !sample && (res.single_wrap || iterations >= MAX_ITERATIONS) {
+            return; // no sample is kept and no tangent point adjusted: nothing else to compute
+        }
         // C's (int) truncation; NaN counts as fewer than one segment
         let n = ((res.wrap_path_length / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
         for i in 0..n {
