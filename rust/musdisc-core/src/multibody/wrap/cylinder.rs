@@ -74,6 +74,10 @@ const SLIDE_HALF_LENGTH: f64 = 10.0;
 /// so rounding is amplified by about as much as the steps grow, and bounding their growth bounds
 /// it.
 const STEP_GROWTH: f64 = 4.0;
+/// [`iterate_tangent_heights`] reports its end state as settled (OpenSim's loop would adjust
+/// neither tangent point there) when both angles differ by less than (1 - this) x 0.1 degree:
+/// 1.7e-6 rad, above the rounding of OpenSim's `acos` test (at most ~2e-8 rad, near |cos| = 1).
+const SETTLED_MARGIN: f64 = 1e-3;
 
 /// OpenSim's `p0`: the point of the axis line its helpers use.
 fn axis_point() -> P3 {
@@ -444,8 +448,9 @@ fn spiral_path(
     let (p0, dn) = (axis_point(), axis_dir());
     let sense = if long_wrap { -1.0 } else { 1.0 };
     let mut iterations = 0;
+    let mut settled = false;
     if !sample && !res.single_wrap {
-        iterate_tangent_heights(radius, p1, p2, long_wrap, res, &mut iterations);
+        settled = iterate_tangent_heights(radius, p1, p2, long_wrap, res, &mut iterations);
     }
     'restart: loop {
         res.wrap_pts.clear();
@@ -466,8 +471,10 @@ fn spiral_path(
             res.wrap_pts.push(spiral_point(&res.r1, turn, axial, 1.0));
             return;
         }
-        if !sample && (res.single_wrap || iterations >= MAX_ITERATIONS) {
-            return; // no sample is kept and no tangent point adjusted: nothing else to compute
+        if !sample && (res.single_wrap || iterations >= MAX_ITERATIONS || settled) {
+            // no sample is kept and no tangent point adjusted (the heights iteration stopped
+            // where OpenSim's test, by a margin, adjusts neither): nothing else to compute
+            return;
         }
         // C's (int) truncation; NaN counts as fewer than one segment
         let n = ((res.wrap_path_length / WRAP_SEGMENT_LENGTH) as i64).max(1) as usize;
@@ -520,6 +527,9 @@ fn spiral_path(
 /// OpenSim's loop. (Until issue 14's wrap17 branch it stopped at the first step longer than the
 /// previous one, which happens in most of Rajagopal2016's gastrocnemius wraps when one tangent
 /// point stops adjusting before the other: OpenSim's loop then did ~26 of its restarts per call.)
+/// Returns true when it stopped because neither point needs adjusting, by a margin
+/// ([`SETTLED_MARGIN`]) and with OpenSim's sample count: OpenSim's loop would then only compute
+/// the length and confirm, which the caller skips.
 fn iterate_tangent_heights(
     radius: f64,
     p1: &P3,
@@ -527,7 +537,7 @@ fn iterate_tangent_heights(
     long_wrap: bool,
     res: &mut WrapResult,
     iterations: &mut usize,
-) {
+) -> bool {
     let (a, b) = (res.r1.xy(), res.r2.xy());
     let (mut z1, mut z2) = (res.r1.z, res.r2.z);
     let cross = a.x * b.y - a.y * b.x;
@@ -540,9 +550,11 @@ fn iterate_tangent_heights(
     let h1 = (a - p1.xy()).norm();
     let h2 = (b - p2.xy()).norm();
     if !(x.is_finite() && z1.is_finite() && z2.is_finite()) || h1 < 1e-9 || h2 < 1e-9 {
-        return;
+        return false;
     }
     let tan_t = TANGENCY_THRESHOLD.tan();
+    let tan_settled = (TANGENCY_THRESHOLD * (1.0 - SETTLED_MARGIN)).tan();
+    let mut settled = false;
     // the per-n constants: t = 1/n, the horizontal offsets of w - r1 and w2 - r2, the
     // closest-approach parameters s1, s2 along (p1, w) and (p2, w2)
     let mut n_cached = 0usize;
@@ -589,8 +601,9 @@ fn iterate_tangent_heights(
         // tangent point 1: u = r1 - p1, v = w - r1
         let wz = z1 + t * axial;
         let (uz, vz) = (z1 - p1.z, wz - z1);
-        let c = uz * vz + h1 * hw1;
-        let adjust1 = c <= 0.0 || (h1 * vz - uz * hw1).abs() > tan_t * c;
+        let c1 = uz * vz + h1 * hw1;
+        let sine1 = (h1 * vz - uz * hw1).abs();
+        let adjust1 = c1 <= 0.0 || sine1 > tan_t * c1;
         if adjust1 && (wz - p1.z).abs() < 1e-12 {
             break; // OpenSim's generator segment would be a point
         }
@@ -602,8 +615,9 @@ fn iterate_tangent_heights(
         // tangent point 2: w2 from the adjusted r1 with the old rise
         let w2z = new_z1 + (1.0 - t) * axial;
         let (uz, vz) = (z2 - p2.z, w2z - z2);
-        let c = uz * vz + h2 * hw2;
-        let adjust2 = c <= 0.0 || (h2 * vz - uz * hw2).abs() > tan_t * c;
+        let c2 = uz * vz + h2 * hw2;
+        let sine2 = (h2 * vz - uz * hw2).abs();
+        let adjust2 = c2 <= 0.0 || sine2 > tan_t * c2;
         if adjust2 && (w2z - p2.z).abs() < 1e-12 {
             break;
         }
@@ -613,6 +627,13 @@ fn iterate_tangent_heights(
             z2
         };
         if !(adjust1 || adjust2) || !(new_z1.is_finite() && new_z2.is_finite()) {
+            // OpenSim's loop would adjust neither point here either when both tests pass by a
+            // margin and its sample count is ours (the length clearly inside n's band)
+            settled = !(adjust1 || adjust2)
+                && sine1 <= tan_settled * c1
+                && sine2 <= tan_settled * c2
+                && length2 > lo2
+                && length2 < hi2;
             break;
         }
         // a step more than STEP_GROWTH times the first one: the iteration is not contracting
@@ -632,6 +653,7 @@ fn iterate_tangent_heights(
     }
     res.r1.z = z1;
     res.r2.z = z2;
+    settled
 }
 
 /// OpenSim's `_adjust_tangent_point`: when the straight line `pt -> r` and the helix `r -> w`
