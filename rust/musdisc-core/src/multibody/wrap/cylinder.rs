@@ -192,12 +192,15 @@ pub(crate) fn reject(radius: f64, quadrant: Quadrant, p1: &P3, p2: &P3) -> Optio
     }
     let (dx, dy, dz) = (p2.x - p1.x, p2.y - p1.y, p2.z - p1.z);
     let horizontal = dx * dx + dy * dy;
-    if !(horizontal >= REJECT_MIN_SINE_SQUARED * (horizontal + dz * dz)) {
+    // (false for NaN)
+    let oblique = horizontal >= REJECT_MIN_SINE_SQUARED * (horizontal + dz * dz);
+    if !oblique {
         return None;
     }
     let c = p1.x * dy - p1.y * dx;
     let margin = r_squared * (1.0 + REJECT_RELATIVE_MARGIN) + REJECT_ABSOLUTE_MARGIN;
-    if !(c * c > margin * horizontal) {
+    let misses = c * c > margin * horizontal;
+    if !misses {
         return None;
     }
     let (wrap_axis, wrap_sign) = quadrant.axis_and_sign();
