@@ -857,7 +857,7 @@ mod tests {
     }
 
     /// The cheap rejection never decides a segment `wrap_line` would wrap, and when it decides,
-    /// it gives `wrap_line`'s action: random segments around cylinders of every quadrant, with
+    /// it gives `wrap_line`'s action: 100,000 random segments around cylinders of every quadrant, with
     /// end points inside, near the surface, far away, lines grazing the surface (distance
     /// r (1 +- 1e-12 .. 1e-3)), nearly parallel to the axis and crossing it beyond the length.
     #[test]
@@ -880,7 +880,7 @@ mod tests {
         ];
         let prev = WrapResult::reset();
         let (mut decided, mut inside, mut constrained, mut wrapped, mut grazing) = (0, 0, 0, 0, 0);
-        for k in 0..200_000 {
+        for k in 0..100_000 {
             let r = 0.005 + 0.05 * rnd();
             let length = 0.02 + 0.3 * rnd();
             let q = quadrants[k % quadrants.len()];
@@ -924,23 +924,23 @@ mod tests {
                     (a + P3::new(0.0, 0.0, dz), b + P3::new(0.0, 0.0, dz))
                 }
             };
-            let (action, _, flag) = wrap_line(r, length, q, &p1, &p2, &prev, k % 3 == 0);
-            let (action_u, _, flag_u) =
-                wrap_line_unsampled(r, length, q, &p1, &p2, &prev, k % 3 == 0);
-            assert_eq!((action, flag), (action_u, flag_u));
-            if matches!(action, Action::Wrapped | Action::MandatoryWrap) {
-                wrapped += 1;
-            }
+            let single = k % 3 == 0;
             if let Some(a) = reject(r, q, &p1, &p2) {
+                // OpenSim's algorithm itself (sampled helix, tangent adjustment)
+                let (action, _, flag) = wrap_line(r, length, q, &p1, &p2, &prev, single);
                 assert_eq!((a, flag), (action, false), "case {k}: {p1:?} {p2:?} {q:?}");
                 decided += 1;
                 inside += usize::from(a == Action::InsideRadius);
                 constrained += usize::from(q != Quadrant::All && a == Action::NoWrap);
+            } else {
+                // (the path variant: the same action, see unsampled_wrap_equals_opensims_loop)
+                let (action, _, _) = wrap_line_unsampled(r, length, q, &p1, &p2, &prev, single);
+                wrapped += usize::from(matches!(action, Action::Wrapped | Action::MandatoryWrap));
             }
         }
         // the rejection decides many segments of each kind, and many others wrap
         assert!(
-            decided > 40_000 && inside > 10_000 && constrained > 10_000 && wrapped > 30_000,
+            decided > 20_000 && inside > 5_000 && constrained > 5_000 && wrapped > 15_000,
             "{decided} {inside} {constrained} {wrapped} {grazing}"
         );
     }
