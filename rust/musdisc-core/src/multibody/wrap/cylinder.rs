@@ -69,6 +69,15 @@ const TANGENCY_THRESHOLD: f64 = 0.1 * (PI / 180.0);
 const WRAP_SEGMENT_LENGTH: f64 = 0.002;
 /// Half-length of the generator segment on which a tangent point may slide (m).
 const SLIDE_HALF_LENGTH: f64 = 10.0;
+/// [`iterate_tangent_heights`] hands over to OpenSim's loop when a step exceeds this many times
+/// its first step: for fixed adjustment flags and sample count the step is affine in the heights,
+/// so rounding is amplified by about as much as the steps grow, and bounding their growth bounds
+/// it.
+const STEP_GROWTH: f64 = 4.0;
+/// [`iterate_tangent_heights`] reports its end state as settled (OpenSim's loop would adjust
+/// neither tangent point there) when both angles differ by less than (1 - this) x 0.1 degree:
+/// 1.7e-6 rad, above the rounding of OpenSim's `acos` test (at most ~2e-8 rad, near |cos| = 1).
+const SETTLED_MARGIN: f64 = 1e-3;
 
 /// OpenSim's `p0`: the point of the axis line its helpers use.
 fn axis_point() -> P3 {
@@ -139,6 +148,71 @@ pub fn wrap_line(
         single_wrap,
         true,
     )
+}
+
+/// Points farther than this from the cylinder's origin (m) are left to [`wrap_line`] by
+/// [`reject`] (its error bounds assume bounded coordinates).
+const REJECT_MAX_DISTANCE: f64 = 10.0;
+/// [`reject`] decides only for segments whose squared sine to the axis is at least this (OpenSim
+/// calls the lines parallel below 2e-13; near that its closest points are ill-conditioned).
+const REJECT_MIN_SINE_SQUARED: f64 = 1e-10;
+/// [`reject`]'s margins on the squared distance of the segment's line to the axis: relative to r^2
+/// and absolute (m^2), far above the rounding of OpenSim's closest points (see [`reject`]).
+const REJECT_RELATIVE_MARGIN: f64 = 1e-9;
+const REJECT_ABSOLUTE_MARGIN: f64 = 1e-18;
+
+/// A cheap decision of [`wrap_line`]'s outcome for segments that cannot wrap: `Some(action)`
+/// when [`wrap_line`] returns `InsideRadius` or `NoWrap` for this segment (its result is then
+/// not used by a path: OpenSim's PathWrap keeps its previous wrap), `None` when only the full
+/// algorithm can tell. Never `Some` for a segment [`wrap_line`] wraps.
+///
+/// * Inside: [`wrap_line`]'s test is `CalcDistanceSquaredPointToLine(p, (0, 0, -1), z) < r^2`,
+///   which for a finite point is exactly `x^2 + y^2` (the axis direction is exactly (0, 0, 1):
+///   the z component cancels to 0, x and y pass through).
+/// * Miss: the distance of the segment's line to the axis is `|x1 dy - y1 dx| / |(dx, dy)|`;
+///   `intersects` in [`wrap_line`] needs the distance of its closest points (OpenSim's
+///   `IntersectLines`) below r. Those closest points carry errors of about eps |p1 - p3| / sin
+///   along each line (sin the sine of the angle between the segment and the axis), which change
+///   the squared distance only to second order, (eps |p| / sin)^2 < 1e-20 m^2 for |p| <= 10 m
+///   and sin^2 >= 1e-10, plus the rounding of the lines' directions, below 1e-15 m. So a squared
+///   distance above r^2 (1 + 1e-9) + 1e-18 m^2 means OpenSim's test fails too; closer, or for
+///   points beyond 10 m or segments nearly parallel to the axis, `None`.
+/// * A missing segment is `NoWrap` unconstrained; with a quadrant, when p1 or p2 is on the
+///   active side and both on the same side (otherwise OpenSim may still wrap it, or tests the
+///   closest point's side, or always wraps when neither point is on the active side).
+pub(crate) fn reject(radius: f64, quadrant: Quadrant, p1: &P3, p2: &P3) -> Option<Action> {
+    let bound = REJECT_MAX_DISTANCE * REJECT_MAX_DISTANCE;
+    // (false for NaN or infinite coordinates)
+    if !(p1.norm_squared() <= bound && p2.norm_squared() <= bound) {
+        return None;
+    }
+    let r_squared = radius * radius;
+    if p1.x * p1.x + p1.y * p1.y < r_squared || p2.x * p2.x + p2.y * p2.y < r_squared {
+        return Some(Action::InsideRadius);
+    }
+    let (dx, dy, dz) = (p2.x - p1.x, p2.y - p1.y, p2.z - p1.z);
+    let horizontal = dx * dx + dy * dy;
+    // (false for NaN)
+    let oblique = horizontal >= REJECT_MIN_SINE_SQUARED * (horizontal + dz * dz);
+    if !oblique {
+        return None;
+    }
+    let c = p1.x * dy - p1.y * dx;
+    let margin = r_squared * (1.0 + REJECT_RELATIVE_MARGIN) + REJECT_ABSOLUTE_MARGIN;
+    let misses = c * c > margin * horizontal;
+    if !misses {
+        return None;
+    }
+    let (wrap_axis, wrap_sign) = quadrant.axis_and_sign();
+    if wrap_sign == 0 {
+        return Some(Action::NoWrap);
+    }
+    let (s1, s2) = (dsign(p1[wrap_axis]), dsign(p2[wrap_axis]));
+    if (s1 == wrap_sign || s2 == wrap_sign) && s1 == s2 {
+        Some(Action::NoWrap)
+    } else {
+        None
+    }
 }
 
 /// [`wrap_line`] for a path's length and moment arms: the same action, tangent points and
@@ -377,8 +451,9 @@ fn spiral_path(
     let (p0, dn) = (axis_point(), axis_dir());
     let sense = if long_wrap { -1.0 } else { 1.0 };
     let mut iterations = 0;
+    let mut settled = false;
     if !sample && !res.single_wrap {
-        iterate_tangent_heights(radius, p1, p2, long_wrap, res, &mut iterations);
+        settled = iterate_tangent_heights(radius, p1, p2, long_wrap, res, &mut iterations);
     }
     'restart: loop {
         res.wrap_pts.clear();
@@ -397,6 +472,11 @@ fn spiral_path(
         if res.single_wrap && !visualization {
             res.wrap_pts.push(spiral_point(&res.r1, turn, axial, 0.0));
             res.wrap_pts.push(spiral_point(&res.r1, turn, axial, 1.0));
+            return;
+        }
+        if !sample && (res.single_wrap || iterations >= MAX_ITERATIONS || settled) {
+            // no sample is kept and no tangent point adjusted (the heights iteration stopped
+            // where OpenSim's test, by a margin, adjusts neither): nothing else to compute
             return;
         }
         // C's (int) truncation; NaN counts as fewer than one segment
@@ -445,8 +525,14 @@ fn spiral_path(
 /// Only rounding differs from OpenSim's operations (~1e-16 m in the heights, which the iteration
 /// does not amplify: it contracts). n is recomputed from the helix length at every step, as
 /// OpenSim does; any degenerate geometry (a point on the generator, a line parallel to it, a
-/// non-finite value) or a step longer than the previous one (the iteration not contracting, where
-/// it would amplify rounding) stops this early and leaves the rest to OpenSim's loop.
+/// non-finite value) or a step longer than [`STEP_GROWTH`] times the first (the iteration not
+/// contracting, where it would amplify rounding) stops this early and leaves the rest to
+/// OpenSim's loop. (Until issue 14's wrap17 branch it stopped at the first step longer than the
+/// previous one, which happens in most of Rajagopal2016's gastrocnemius wraps when one tangent
+/// point stops adjusting before the other: OpenSim's loop then did ~26 of its restarts per call.)
+/// Returns true when it stopped because neither point needs adjusting, by a margin
+/// ([`SETTLED_MARGIN`]) and with OpenSim's sample count: OpenSim's loop would then only compute
+/// the length and confirm, which the caller skips.
 fn iterate_tangent_heights(
     radius: f64,
     p1: &P3,
@@ -454,7 +540,7 @@ fn iterate_tangent_heights(
     long_wrap: bool,
     res: &mut WrapResult,
     iterations: &mut usize,
-) {
+) -> bool {
     let (a, b) = (res.r1.xy(), res.r2.xy());
     let (mut z1, mut z2) = (res.r1.z, res.r2.z);
     let cross = a.x * b.y - a.y * b.x;
@@ -467,9 +553,11 @@ fn iterate_tangent_heights(
     let h1 = (a - p1.xy()).norm();
     let h2 = (b - p2.xy()).norm();
     if !(x.is_finite() && z1.is_finite() && z2.is_finite()) || h1 < 1e-9 || h2 < 1e-9 {
-        return;
+        return false;
     }
     let tan_t = TANGENCY_THRESHOLD.tan();
+    let tan_settled = (TANGENCY_THRESHOLD * (1.0 - SETTLED_MARGIN)).tan();
+    let mut settled = false;
     // the per-n constants: t = 1/n, the horizontal offsets of w - r1 and w2 - r2, the
     // closest-approach parameters s1, s2 along (p1, w) and (p2, w2)
     let mut n_cached = 0usize;
@@ -481,7 +569,8 @@ fn iterate_tangent_heights(
     // n is kept while the squared length stays clearly inside [n, n + 1) x 2 mm squared, else
     // recomputed as OpenSim does
     let (mut lo2, mut hi2) = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut last_step = f64::INFINITY;
+    // the largest step allowed: STEP_GROWTH times the first one (see below)
+    let mut max_step = f64::INFINITY;
     while *iterations < MAX_ITERATIONS {
         let axial = z2 - z1;
         let length2 = x * x + axial * axial;
@@ -515,8 +604,9 @@ fn iterate_tangent_heights(
         // tangent point 1: u = r1 - p1, v = w - r1
         let wz = z1 + t * axial;
         let (uz, vz) = (z1 - p1.z, wz - z1);
-        let c = uz * vz + h1 * hw1;
-        let adjust1 = c <= 0.0 || (h1 * vz - uz * hw1).abs() > tan_t * c;
+        let c1 = uz * vz + h1 * hw1;
+        let sine1 = (h1 * vz - uz * hw1).abs();
+        let adjust1 = c1 <= 0.0 || sine1 > tan_t * c1;
         if adjust1 && (wz - p1.z).abs() < 1e-12 {
             break; // OpenSim's generator segment would be a point
         }
@@ -528,8 +618,9 @@ fn iterate_tangent_heights(
         // tangent point 2: w2 from the adjusted r1 with the old rise
         let w2z = new_z1 + (1.0 - t) * axial;
         let (uz, vz) = (z2 - p2.z, w2z - z2);
-        let c = uz * vz + h2 * hw2;
-        let adjust2 = c <= 0.0 || (h2 * vz - uz * hw2).abs() > tan_t * c;
+        let c2 = uz * vz + h2 * hw2;
+        let sine2 = (h2 * vz - uz * hw2).abs();
+        let adjust2 = c2 <= 0.0 || sine2 > tan_t * c2;
         if adjust2 && (w2z - p2.z).abs() < 1e-12 {
             break;
         }
@@ -539,21 +630,33 @@ fn iterate_tangent_heights(
             z2
         };
         if !(adjust1 || adjust2) || !(new_z1.is_finite() && new_z2.is_finite()) {
+            // OpenSim's loop would adjust neither point here either when both tests pass by a
+            // margin and its sample count is ours (the length clearly inside n's band)
+            settled = !(adjust1 || adjust2)
+                && sine1 <= tan_settled * c1
+                && sine2 <= tan_settled * c2
+                && length2 > lo2
+                && length2 < hi2;
             break;
         }
-        // a step longer than the previous one: the iteration is not contracting here (it may
-        // diverge and amplify rounding); OpenSim's loop takes it from here
+        // a step more than STEP_GROWTH times the first one: the iteration is not contracting
+        // here (it may diverge and amplify rounding); OpenSim's loop takes it from here. (The
+        // steps need not shrink monotonically: they grow for a while when one tangent point
+        // stops adjusting and the other carries on, or while the coupling turns them.)
         let step = (new_z1 - z1).abs() + (new_z2 - z2).abs();
-        if step > last_step {
+        if step > max_step {
             break;
         }
-        last_step = step;
+        if max_step == f64::INFINITY {
+            max_step = STEP_GROWTH * step;
+        }
         z1 = new_z1;
         z2 = new_z2;
         *iterations += 1;
     }
     res.r1.z = z1;
     res.r2.z = z2;
+    settled
 }
 
 /// OpenSim's `_adjust_tangent_point`: when the straight line `pt -> r` and the helix `r -> w`
@@ -750,6 +853,95 @@ mod tests {
         assert!(
             wrapped > 1000 && adjusted > 300 && ill * 100 < adjusted,
             "{wrapped} {adjusted} {ill}"
+        );
+    }
+
+    /// The cheap rejection never decides a segment `wrap_line` would wrap, and when it decides,
+    /// it gives `wrap_line`'s action: 100,000 random segments around cylinders of every quadrant, with
+    /// end points inside, near the surface, far away, lines grazing the surface (distance
+    /// r (1 +- 1e-12 .. 1e-3)), nearly parallel to the axis and crossing it beyond the length.
+    #[test]
+    fn rejection_agrees_with_wrap_line() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let quadrants = [
+            Quadrant::All,
+            Quadrant::PosX,
+            Quadrant::NegX,
+            Quadrant::PosY,
+            Quadrant::NegY,
+            Quadrant::PosZ,
+            Quadrant::NegZ,
+        ];
+        let prev = WrapResult::reset();
+        let (mut decided, mut inside, mut constrained, mut wrapped, mut grazing) = (0, 0, 0, 0, 0);
+        for k in 0..100_000 {
+            let r = 0.005 + 0.05 * rnd();
+            let length = 0.02 + 0.3 * rnd();
+            let q = quadrants[k % quadrants.len()];
+            let kind = (k / quadrants.len()) % 5;
+            let mut pt = |scale: f64| {
+                let (a, d) = (2.0 * PI * rnd(), r * (0.5 + scale * rnd()));
+                P3::new(d * a.cos(), d * a.sin(), length * (2.0 * rnd() - 1.0))
+            };
+            let (p1, p2) = match kind {
+                // anywhere around, some inside
+                0 => (pt(6.0), pt(6.0)),
+                // a line at distance r (1 + e) from the axis, e of either sign down to 1e-12
+                1 | 2 => {
+                    let e =
+                        (if rnd() < 0.5 { -1.0 } else { 1.0 }) * 10f64.powf(-12.0 + 9.0 * rnd());
+                    let (a, b) = (2.0 * PI * rnd(), 2.0 * PI * rnd());
+                    let foot = P3::new(r * (1.0 + e) * a.cos(), r * (1.0 + e) * a.sin(), 0.0);
+                    // a direction perpendicular to the foot, tilted out of the plane
+                    let tilt = if kind == 1 {
+                        0.5 * (rnd() - 0.5)
+                    } else {
+                        3.0 * (rnd() - 0.5)
+                    };
+                    let dir = P3::new(-a.sin() * b.cos(), a.cos() * b.cos(), tilt);
+                    let (s1, s2) = (-0.2 * rnd() - 0.001, 0.2 * rnd() + 0.001);
+                    let zc = length * (rnd() - 0.5);
+                    let c = foot + P3::new(0.0, 0.0, zc);
+                    grazing += 1;
+                    (c + s1 * dir, c + s2 * dir)
+                }
+                // nearly parallel to the axis
+                3 => {
+                    let p = pt(3.0);
+                    let d = P3::new(1e-6 * (rnd() - 0.5), 1e-6 * (rnd() - 0.5), 0.1);
+                    (p, p + d)
+                }
+                // beyond the cylinder's ends, crossing the axis line
+                _ => {
+                    let (a, b) = (pt(4.0), pt(4.0));
+                    let dz = length * (0.6 + rnd()) * if rnd() < 0.5 { -1.0 } else { 1.0 };
+                    (a + P3::new(0.0, 0.0, dz), b + P3::new(0.0, 0.0, dz))
+                }
+            };
+            let single = k % 3 == 0;
+            if let Some(a) = reject(r, q, &p1, &p2) {
+                // OpenSim's algorithm itself (sampled helix, tangent adjustment)
+                let (action, _, flag) = wrap_line(r, length, q, &p1, &p2, &prev, single);
+                assert_eq!((a, flag), (action, false), "case {k}: {p1:?} {p2:?} {q:?}");
+                decided += 1;
+                inside += usize::from(a == Action::InsideRadius);
+                constrained += usize::from(q != Quadrant::All && a == Action::NoWrap);
+            } else {
+                // (the path variant: the same action, see unsampled_wrap_equals_opensims_loop)
+                let (action, _, _) = wrap_line_unsampled(r, length, q, &p1, &p2, &prev, single);
+                wrapped += usize::from(matches!(action, Action::Wrapped | Action::MandatoryWrap));
+            }
+        }
+        // the rejection decides many segments of each kind, and many others wrap
+        assert!(
+            decided > 20_000 && inside > 5_000 && constrained > 5_000 && wrapped > 15_000,
+            "{decided} {inside} {constrained} {wrapped} {grazing}"
         );
     }
 
