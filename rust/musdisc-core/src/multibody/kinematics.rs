@@ -16,7 +16,7 @@
 //! the parent (F) frame. Path points: fixed, conditional (active while their coordinate is within
 //! its range, widened by 1e-5 as OpenSim does) and moving (location components are functions of
 //! their coordinates clamped to the coordinates' ranges, as OpenSim evaluates them).
-use super::model::{Joint, Model, PointKind, Wrap, Wrapping};
+use super::model::{FixedAxis, Joint, Model, PointKind, Wrap, Wrapping};
 use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
 use crate::geom::{homogeneous, rigid_inverse, P3};
@@ -90,24 +90,57 @@ const NO_WRAP: usize = usize::MAX;
 const WRAP_LENGTH_TOLERANCE: f64 = 0.0005;
 
 impl Model {
-    /// Joint transform X_FM and the twist (omega_F, v_F) of each of its coordinates in the F frame
+    /// Joint transform X_FM as rotation and translation (the rotation `None` when the joint does
+    /// not rotate) and the twist (omega_F, v_F) of each of its coordinates in the F frame
     /// (`ws.joint_twists`, in the order of `j.coords`: d X_FM / dq X_FM^-1 = [omega_F x, v_F]).
-    fn joint_transform(&self, j: &Joint, q: &[f64], ws: &mut Workspace) -> Matrix4<f64> {
+    /// Axes of constant functions use their precomputed rotation or translation (a zero one is
+    /// exactly the identity and is skipped).
+    fn joint_transform(
+        &self,
+        j: &Joint,
+        q: &[f64],
+        ws: &mut Workspace,
+    ) -> (Option<Matrix3<f64>>, P3) {
         ws.joint_twists.clear();
         ws.joint_twists
             .resize(j.coords.len(), (P3::zeros(), P3::zeros()));
         let mut t = P3::zeros();
         // omega_F of a coordinate: sum over its rotation axes k of dv_k (R_1 ... R_k-1) a_k;
         // v_F = dt/dq - omega_F x t
-        let mut r = Matrix3::identity();
+        let mut r: Option<Matrix3<f64>> = None;
+        let turn = |r: &mut Option<Matrix3<f64>>, m: &Matrix3<f64>| {
+            *r = Some(match r {
+                Some(r) => *r * m,
+                None => *m,
+            })
+        };
         for a in &j.axes {
+            match &a.fixed {
+                FixedAxis::Nothing => continue,
+                FixedAxis::Rotation(m) => {
+                    turn(&mut r, m);
+                    continue;
+                }
+                FixedAxis::Translation(d) => {
+                    t += d;
+                    continue;
+                }
+                FixedAxis::Varies => {}
+            }
             let x = a.coord.map(|c| q[c]).unwrap_or(0.0);
             let (v, dv) = a.f.eval(x);
             if a.rotation {
                 if a.slot != usize::MAX {
-                    ws.joint_twists[a.slot].0 += (r * a.axis) * dv;
+                    let ra = match &r {
+                        Some(r) => r * a.axis,
+                        None => a.axis,
+                    };
+                    ws.joint_twists[a.slot].0 += ra * dv;
                 }
-                r *= *Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix();
+                turn(
+                    &mut r,
+                    Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix(),
+                );
             } else {
                 t += a.axis * v;
                 if a.slot != usize::MAX {
@@ -118,11 +151,13 @@ impl Model {
         for (w, v) in ws.joint_twists.iter_mut() {
             *v -= w.cross(&t);
         }
-        homogeneous(&r, &t)
+        (r, t)
     }
 
     /// Forward kinematics into the workspace: body transforms, the coordinates' twists in ground
     /// and the coupler slopes (paths, moment arms and the dynamics' Jacobians need no more).
+    /// Transforms compose as rotation and translation: X_G,F = X_G,parent X_parent_offset, then
+    /// X_G,child = X_G,F X_FM X_child_offset^-1.
     pub(crate) fn forward_positions(&self, q: &[f64], ws: &mut Workspace) {
         let nb = self.n_bodies();
         ws.q.clear();
@@ -138,14 +173,24 @@ impl Model {
         ws.twists.clear();
         ws.twists.resize(self.n_twists, (P3::zeros(), P3::zeros()));
         for j in &self.joints {
-            let xfm = self.joint_transform(j, &q, ws);
-            let tail = j.x_po * xfm * j.x_co_inv; // parent body -> child body
-            let xp = ws.xg[j.parent];
-            ws.xg[j.child] = xp * tail;
-            let head = xp * j.x_po;
+            let (rf, tf) = self.joint_transform(j, &q, ws);
+            let xp = &ws.xg[j.parent];
+            let rp: Matrix3<f64> = xp.fixed_view::<3, 3>(0, 0).into_owned();
+            let tp = P3::new(xp[(0, 3)], xp[(1, 3)], xp[(2, 3)]);
+            // head = X_G,F
+            let rh = rp * j.po_r;
+            let th = rp * j.po_t + tp;
+            let (rm, tm) = match rf {
+                Some(rf) => (rh * rf, rh * tf + th),
+                None => (rh, rh * tf + th),
+            };
+            let (rc, tc) = if j.co_identity {
+                (rm, tm)
+            } else {
+                (rm * j.co_r, rm * j.co_t + tm)
+            };
+            ws.xg[j.child] = homogeneous(&rc, &tc);
             // the coordinates' twists in ground: conjugated by head = X_G,F
-            let rh = head.fixed_view::<3, 3>(0, 0).into_owned();
-            let th = P3::new(head[(0, 3)], head[(1, 3)], head[(2, 3)]);
             for (i, (w, v)) in ws.joint_twists.iter().enumerate() {
                 let wg = rh * w;
                 ws.twists[j.twist0 + i] = (wg, rh * v + th.cross(&wg));
@@ -217,18 +262,27 @@ impl Model {
                     }
                 }
             }
-            let xb = ws.xg[p.body] * p.offset;
-            ws.pts.push((xb * loc.push(1.0)).xyz());
+            // a conditional point's location is fixed (`local`); a moving one's goes through
+            // the point's offset frame
+            let xg = &ws.xg[p.body];
+            let moving = matches!(p.kind, PointKind::Moving { .. });
+            let local = if moving {
+                apply(&p.offset, &loc)
+            } else {
+                p.local
+            };
+            ws.pts.push(apply(xg, &local));
             ws.bodies.push(p.body);
             if meta {
                 ws.orig.push(index);
                 ws.wrap_of.push(NO_WRAP);
             }
-            if path.has_moving {
-                let r = xb.fixed_view::<3, 3>(0, 0);
+            if moving {
+                let rg = xg.fixed_view::<3, 3>(0, 0);
                 for (k, dl) in dloc.iter().enumerate() {
                     if let Some((c, dv)) = dl {
-                        ws.dloc[index][k] = Some((*c, r.column(k) * *dv));
+                        let col = rg * p.offset.fixed_view::<3, 1>(0, k);
+                        ws.dloc[index][k] = Some((*c, col * *dv));
                     }
                 }
             }

@@ -12,7 +12,7 @@ use super::functions::{Function, FunctionSpec};
 use super::wrap::{Method, Quadrant, Surface, WrapObject};
 use crate::error::KinematicsError;
 use crate::geom::{homogeneous, rigid_inverse, P3};
-use nalgebra::{Matrix4, Rotation3, Vector3};
+use nalgebra::{Matrix3, Matrix4, Rotation3, Unit, Vector3};
 use serde::Deserialize;
 
 #[derive(Debug, Clone, Deserialize)]
@@ -233,6 +233,18 @@ pub(super) struct Axis {
     /// the index of `coord` in its joint's `coords` (`usize::MAX` without a coordinate)
     pub(super) slot: usize,
     pub(super) f: Function,
+    /// what the axis does at every pose when its function is constant (precomputed once)
+    pub(super) fixed: FixedAxis,
+}
+
+/// An axis whose function is constant: nothing (a zero angle or translation, exactly the
+/// identity), a constant rotation matrix or a constant translation.
+#[derive(Debug, Clone)]
+pub(super) enum FixedAxis {
+    Varies,
+    Nothing,
+    Rotation(Matrix3<f64>),
+    Translation(P3),
 }
 
 #[derive(Debug, Clone)]
@@ -241,6 +253,12 @@ pub(super) struct Joint {
     pub(super) child: usize,
     pub(super) x_po: Matrix4<f64>,
     pub(super) x_co_inv: Matrix4<f64>,
+    /// `x_po` and `x_co_inv` as rotation and translation; whether `x_co_inv` is the identity
+    pub(super) po_r: Matrix3<f64>,
+    pub(super) po_t: P3,
+    pub(super) co_r: Matrix3<f64>,
+    pub(super) co_t: P3,
+    pub(super) co_identity: bool,
     pub(super) axes: Vec<Axis>,
     /// coordinates this joint's transform depends on (in index order: OpenSim's mobility order)
     pub(super) coords: Vec<usize>,
@@ -458,12 +476,29 @@ impl Model {
                 if !(n > 0.0 && n.is_finite()) {
                     return Err(kerr(&j.name, format!("axis {a_i} has zero length")));
                 }
+                let f = Function::from_spec(&a.function);
+                let axis = v / n;
+                let fixed = if f.is_constant() {
+                    let value = f.eval(0.0).0;
+                    if value == 0.0 {
+                        FixedAxis::Nothing
+                    } else if rotation {
+                        FixedAxis::Rotation(
+                            *Rotation3::from_axis_angle(&Unit::new_unchecked(axis), value).matrix(),
+                        )
+                    } else {
+                        FixedAxis::Translation(axis * value)
+                    }
+                } else {
+                    FixedAxis::Varies
+                };
                 axes.push(Axis {
                     rotation,
-                    axis: v / n,
+                    axis,
                     coord,
                     slot: usize::MAX,
-                    f: Function::from_spec(&a.function),
+                    f,
+                    fixed,
                 });
             }
             coords.sort_unstable();
@@ -474,11 +509,25 @@ impl Model {
             }
             let twist0 = n_twists;
             n_twists += coords.len();
+            let x_po = frame_matrix(&j.parent_offset);
+            let x_co_inv = rigid_inverse(&frame_matrix(&j.child_offset));
+            let split = |x: &Matrix4<f64>| -> (Matrix3<f64>, P3) {
+                (
+                    x.fixed_view::<3, 3>(0, 0).into_owned(),
+                    x.fixed_view::<3, 1>(0, 3).into_owned(),
+                )
+            };
+            let ((po_r, po_t), (co_r, co_t)) = (split(&x_po), split(&x_co_inv));
             joints.push(Joint {
                 parent: j.parent,
                 child: j.child,
-                x_po: frame_matrix(&j.parent_offset),
-                x_co_inv: rigid_inverse(&frame_matrix(&j.child_offset)),
+                x_po,
+                x_co_inv,
+                po_r,
+                po_t,
+                co_r,
+                co_t,
+                co_identity: x_co_inv == Matrix4::identity(),
                 axes,
                 coords,
                 custom: j.kind == "CustomJoint",
