@@ -7,7 +7,8 @@
 //! the coordinates' twists in ground (omega, v): omega for the angular Jacobian, omega x p + v
 //! for a point p of the body; the velocity
 //! products dJ/dt qdot are directional derivatives of the Jacobians along qdot, by a central
-//! difference of step 1e-5 / max(1, |qdot|_inf) (relative error ~1e-10).
+//! difference of step h = 1e-5 / max(1, |qdot|_inf) of the bodies' velocities J qdot at
+//! q +- h qdot (relative error ~1e-10).
 //!
 //! Coupled coordinates (CoordinateCouplerConstraints), as OpenSim treats them: every coordinate is
 //! a mobility of its own, and a dependent coordinate's value, speed and acceleration follow its
@@ -38,30 +39,37 @@ pub struct ExternalLoad {
     pub torque: P3,
 }
 
-/// Per body: linear (of the COM) and angular Jacobians (3 x nc, as `Vec<P3>` indexed b * nc + j),
-/// each coordinate moving on its own.
-struct Jacobians {
-    jv: Vec<P3>,
-    jw: Vec<P3>,
+/// Each body's centre of mass in ground, the workspace's forward kinematics given.
+fn centres_of_mass(model: &Model, ws: &Workspace, com: &mut Vec<P3>) {
+    com.clear();
+    com.extend(
+        (0..model.n_bodies())
+            .map(|b| (ws.xg[b] * Vector3::from(model.spec.bodies[b].com).push(1.0)).xyz()),
+    );
 }
 
-/// The Jacobians at q (the workspace left there), from the coordinates' twists in ground: the
-/// angular Jacobian of a body about a coordinate is the sum of the twists' omega that move it,
-/// the linear one (of its centre of mass c) the sum of omega x c + v.
-fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace) -> Jacobians {
+/// The velocity of every body's centre of mass and its angular velocity at pose q with speeds
+/// qd (`J(q) qd`, from the coordinates' twists in ground: each twist (omega, v) moving a body
+/// adds (omega x c + v) qd_c and omega qd_c); the workspace left at q.
+fn body_velocities(
+    model: &Model,
+    q: &[f64],
+    qd: &[f64],
+    ws: &mut Workspace,
+    com: &mut Vec<P3>,
+) -> (Vec<P3>, Vec<P3>) {
     model.forward_positions(q, ws);
-    let (nb, nc) = (model.n_bodies(), model.n_coordinates());
-    let mut jv = vec![P3::zeros(); nb * nc];
-    let mut jw = vec![P3::zeros(); nb * nc];
-    for b in 0..nb {
-        let com = (ws.xg[b] * Vector3::from(model.spec.bodies[b].com).push(1.0)).xyz();
+    centres_of_mass(model, ws, com);
+    let nb = model.n_bodies();
+    let (mut v, mut w) = (vec![P3::zeros(); nb], vec![P3::zeros(); nb]);
+    for b in 1..nb {
         for &(c, t) in model.body_twists(b) {
-            let (w, v) = &ws.twists[t];
-            jw[b * nc + c] += w;
-            jv[b * nc + c] += w.cross(&com) + v;
+            let (tw, tv) = &ws.twists[t];
+            w[b] += tw * qd[c];
+            v[b] += (tw.cross(&com[b]) + tv) * qd[c];
         }
     }
-    Jacobians { jv, jw }
+    (v, w)
 }
 
 /// The velocity of the point `point` (ground) fixed to body `b` per unit of each coordinate
@@ -114,12 +122,13 @@ pub struct BodyMotion {
     pub acc: Vec<P3>,
     pub omega: Vec<P3>,
     pub alpha: Vec<P3>,
-    jv: Vec<P3>,
-    jw: Vec<P3>,
+    /// each body's centre of mass in ground
+    com: Vec<P3>,
 }
 
 /// The motion of every body for the state (q, qd, qdd) of one frame, its dependent coordinates
-/// following their couplers.
+/// following their couplers: a = J qdd + dJ/dt qd, the velocity products the central difference
+/// (J(q + h qd) qd - J(q - h qd) qd) / 2h of the bodies' velocities.
 pub fn body_motion(
     model: &Model,
     q: &[f64],
@@ -127,33 +136,37 @@ pub fn body_motion(
     qdd: &[f64],
     ws: &mut Workspace,
 ) -> BodyMotion {
-    let (nb, nc) = (model.n_bodies(), model.n_coordinates());
+    let nb = model.n_bodies();
     let (q, qd, qdd) = coupled_state(model, q, qd, qdd);
     let scale = qd.iter().fold(1.0f64, |a, v| a.max(v.abs()));
     let h = 1e-5 / scale;
     let qp: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a + h * v).collect();
     let qm: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a - h * v).collect();
-    let jp = jacobians(model, &qp, ws);
-    let jm = jacobians(model, &qm, ws);
-    let j0 = jacobians(model, &q, ws); // leaves the workspace at q
+    let mut com = Vec::with_capacity(nb);
+    let (vp, wp) = body_velocities(model, &qp, &qd, ws, &mut com);
+    let (vm, wm) = body_velocities(model, &qm, &qd, ws, &mut com);
+    model.forward_positions(&q, ws); // leaves the workspace at q
+    centres_of_mass(model, ws, &mut com);
     let mut acc = vec![P3::zeros(); nb];
     let mut omega = vec![P3::zeros(); nb];
     let mut alpha = vec![P3::zeros(); nb];
+    let inv2h = 1.0 / (2.0 * h);
     for b in 1..nb {
-        for &j in model.body_dependencies(b) {
-            let k = b * nc + j;
-            omega[b] += j0.jw[k] * qd[j];
-            acc[b] += j0.jv[k] * qdd[j] + (jp.jv[k] - jm.jv[k]) * (qd[j] / (2.0 * h));
-            alpha[b] += j0.jw[k] * qdd[j] + (jp.jw[k] - jm.jw[k]) * (qd[j] / (2.0 * h));
+        for &(c, t) in model.body_twists(b) {
+            let (w, v) = &ws.twists[t];
+            omega[b] += w * qd[c];
+            acc[b] += (w.cross(&com[b]) + v) * qdd[c];
+            alpha[b] += w * qdd[c];
         }
+        acc[b] += (vp[b] - vm[b]) * inv2h;
+        alpha[b] += (wp[b] - wm[b]) * inv2h;
     }
     function_based_bias(model, &q, &qd, ws, &mut acc, &mut alpha);
     BodyMotion {
         acc,
         omega,
         alpha,
-        jv: j0.jv,
-        jw: j0.jw,
+        com,
     }
 }
 
@@ -267,9 +280,9 @@ pub fn inverse_dynamics_frame(
     let mut tau = vec![0.0; nc];
     for b in 1..nb {
         let (f, m) = inertial_wrench(model, ws, &bm, b);
-        for &j in model.body_dependencies(b) {
-            let k = b * nc + j;
-            tau[j] += f.dot(&bm.jv[k]) + m.dot(&bm.jw[k]);
+        for &(c, t) in model.body_twists(b) {
+            let (w, v) = &ws.twists[t];
+            tau[c] += f.dot(&(w.cross(&bm.com[b]) + v)) + m.dot(w);
         }
     }
     for l in loads {

@@ -566,8 +566,11 @@ impl Model {
     /// dependent coordinate, its independent one moves by 1 / slope (Simbody's projection of a
     /// unit speed onto the constraint). At the pose whose forward kinematics the workspace holds.
     fn spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
-        self.path_points(m, ws);
         let path = &self.paths[m];
+        if path.wraps.is_empty() && !path.has_moving {
+            return self.plain_spanned_arms(m, ws);
+        }
+        self.path_points(m, ws);
         let ns = path.spanned.len();
         ws.arms.clear();
         ws.arms.resize(ns, 0.0);
@@ -619,6 +622,62 @@ impl Model {
                 }
             }
         }
+        self.arms_from_wrenches(m, ws);
+        len
+    }
+
+    /// [`Model::spanned_arms`] of a path without wraps and moving points: its points in ground,
+    /// the unit tension's wrench on each path body and the moment arms in one pass over the
+    /// points (the same operations, in the same order, as the general case).
+    fn plain_spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
+        let path = &self.paths[m];
+        let nslots = path.n_body_slots;
+        ws.arms.clear();
+        ws.arms.resize(path.spanned.len(), 0.0);
+        if ws.wm.len() < nslots {
+            ws.wm.resize(nslots, P3::zeros());
+            ws.wf.resize(nslots, P3::zeros());
+        }
+        ws.wm[..nslots].fill(P3::zeros());
+        ws.wf[..nslots].fill(P3::zeros());
+        let mut len = 0.0;
+        let mut prev: Option<(P3, usize)> = None;
+        for p in &path.points {
+            if let PointKind::Conditional { coord, range } = &p.kind {
+                // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
+                let v = ws.q[*coord];
+                if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
+                    continue;
+                }
+            }
+            let here = apply(&ws.xg[p.body], &p.local);
+            let s1 = p.slot;
+            if let Some((there, s0)) = prev {
+                let seg = here - there;
+                let l = seg.norm();
+                len += l;
+                // (as the general case: a segment within one body, or of no length, carries no
+                // force to the bones)
+                let rigid = l <= 0.0 || s0 == s1;
+                if !rigid {
+                    let e = seg / l;
+                    ws.wm[s0] += there.cross(&e);
+                    ws.wf[s0] += e;
+                    ws.wm[s1] -= here.cross(&e);
+                    ws.wf[s1] -= e;
+                }
+            }
+            prev = Some((here, s1));
+        }
+        self.arms_from_wrenches(m, ws);
+        len
+    }
+
+    /// The moment arms of muscle m (`ws.arms`, already holding the moving points' shares) from
+    /// the unit tension's wrench on each path body (`ws.wm`, `ws.wf`): the twists' shares, then
+    /// the dependent coordinates' from their independent ones.
+    fn arms_from_wrenches(&self, m: usize, ws: &mut Workspace) {
+        let path = &self.paths[m];
         for t in &path.terms {
             let (mut msum, mut fsum) = (P3::zeros(), P3::zeros());
             let mut bits = t.mask;
@@ -644,7 +703,6 @@ impl Model {
                 ws.arms[sd] = ind / ws.slopes[k];
             }
         }
-        len
     }
 
     /// Path length (m) of muscle m, and -dL/dq about its spanned coordinates (in the order of

@@ -289,6 +289,8 @@ pub(super) struct Point {
     /// the location in the body frame (through the offset frame), for fixed points
     pub(super) local: P3,
     pub(super) kind: PointKind,
+    /// the body's index among the bodies of the point's path (`Path::body_slot`)
+    pub(super) slot: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -665,6 +667,7 @@ impl Model {
                     location,
                     local: (offset * location.push(1.0)).xyz(),
                     kind,
+                    slot: usize::MAX,
                 });
             }
             let mut wraps = Vec::with_capacity(m.wraps.len());
@@ -748,6 +751,9 @@ impl Model {
                     body_slot[b] = n_body_slots;
                     n_body_slots += 1;
                 }
+            }
+            for p in points.iter_mut() {
+                p.slot = body_slot[p.body];
             }
             if n_body_slots > 64 {
                 return Err(kerr(
