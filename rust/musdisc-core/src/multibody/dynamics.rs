@@ -48,28 +48,42 @@ fn centres_of_mass(model: &Model, ws: &Workspace, com: &mut Vec<P3>) {
     );
 }
 
+/// The spatial velocity (omega, v: a point p of the body moves at omega x p + v) of every body
+/// in ground for coordinate speeds u, each coordinate moving on its own: each joint's twists
+/// times u added to its parent body's, from ground down the tree; the workspace's forward
+/// kinematics given.
+fn spatial_velocities(model: &Model, ws: &Workspace, u: &[f64], out: &mut Vec<(P3, P3)>) {
+    out.clear();
+    out.resize(model.n_bodies(), (P3::zeros(), P3::zeros()));
+    for j in &model.joints {
+        let (mut w, mut v) = out[j.parent];
+        for (i, &c) in j.coords.iter().enumerate() {
+            let (tw, tv) = &ws.twists[j.twist0 + i];
+            w += tw * u[c];
+            v += tv * u[c];
+        }
+        out[j.child] = (w, v);
+    }
+}
+
 /// The velocity of every body's centre of mass and its angular velocity at pose q with speeds
-/// qd (`J(q) qd`, from the coordinates' twists in ground: each twist (omega, v) moving a body
-/// adds (omega x c + v) qd_c and omega qd_c); the workspace left at q.
+/// qd (`J(q) qd`); the workspace left at q.
 fn body_velocities(
     model: &Model,
     q: &[f64],
     qd: &[f64],
     ws: &mut Workspace,
     com: &mut Vec<P3>,
-) -> (Vec<P3>, Vec<P3>) {
+    spatial: &mut Vec<(P3, P3)>,
+) -> Vec<(P3, P3)> {
     model.forward_positions(q, ws);
     centres_of_mass(model, ws, com);
-    let nb = model.n_bodies();
-    let (mut v, mut w) = (vec![P3::zeros(); nb], vec![P3::zeros(); nb]);
-    for b in 1..nb {
-        for &(c, t) in model.body_twists(b) {
-            let (tw, tv) = &ws.twists[t];
-            w[b] += tw * qd[c];
-            v[b] += (tw.cross(&com[b]) + tv) * qd[c];
-        }
-    }
-    (v, w)
+    spatial_velocities(model, ws, qd, spatial);
+    spatial
+        .iter()
+        .zip(com.iter())
+        .map(|((w, v), c)| (w.cross(c) + v, *w))
+        .collect()
 }
 
 /// The velocity of the point `point` (ground) fixed to body `b` per unit of each coordinate
@@ -143,24 +157,22 @@ pub fn body_motion(
     let qp: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a + h * v).collect();
     let qm: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a - h * v).collect();
     let mut com = Vec::with_capacity(nb);
-    let (vp, wp) = body_velocities(model, &qp, &qd, ws, &mut com);
-    let (vm, wm) = body_velocities(model, &qm, &qd, ws, &mut com);
+    let mut spatial = Vec::with_capacity(nb);
+    let vp = body_velocities(model, &qp, &qd, ws, &mut com, &mut spatial);
+    let vm = body_velocities(model, &qm, &qd, ws, &mut com, &mut spatial);
     model.forward_positions(&q, ws); // leaves the workspace at q
     centres_of_mass(model, ws, &mut com);
     let mut acc = vec![P3::zeros(); nb];
-    let mut omega = vec![P3::zeros(); nb];
     let mut alpha = vec![P3::zeros(); nb];
     let inv2h = 1.0 / (2.0 * h);
+    spatial_velocities(model, ws, &qdd, &mut spatial);
     for b in 1..nb {
-        for &(c, t) in model.body_twists(b) {
-            let (w, v) = &ws.twists[t];
-            omega[b] += w * qd[c];
-            acc[b] += (w.cross(&com[b]) + v) * qdd[c];
-            alpha[b] += w * qdd[c];
-        }
-        acc[b] += (vp[b] - vm[b]) * inv2h;
-        alpha[b] += (wp[b] - wm[b]) * inv2h;
+        let (w, v) = &spatial[b];
+        acc[b] = w.cross(&com[b]) + v + (vp[b].0 - vm[b].0) * inv2h;
+        alpha[b] = w + (vp[b].1 - vm[b].1) * inv2h;
     }
+    spatial_velocities(model, ws, &qd, &mut spatial);
+    let omega: Vec<P3> = spatial.iter().map(|(w, _)| *w).collect();
     function_based_bias(model, &q, &qd, ws, &mut acc, &mut alpha);
     BodyMotion {
         acc,
@@ -278,12 +290,22 @@ pub fn inverse_dynamics_frame(
     let (nb, nc) = (model.n_bodies(), model.n_coordinates());
     let bm = body_motion(model, q, qd, qdd, ws);
     let mut tau = vec![0.0; nc];
+    // each body's inertial wrench (moment about the ground origin, force), summed over the
+    // subtrees from the leaves up: a coordinate's generalised force is its twist's power
+    // omega . M + v . F against the wrench of the subtree below its joint
+    let mut wrench = vec![(P3::zeros(), P3::zeros()); nb];
     for b in 1..nb {
         let (f, m) = inertial_wrench(model, ws, &bm, b);
-        for &(c, t) in model.body_twists(b) {
-            let (w, v) = &ws.twists[t];
-            tau[c] += f.dot(&(w.cross(&bm.com[b]) + v)) + m.dot(w);
+        wrench[b] = (m + bm.com[b].cross(&f), f);
+    }
+    for j in model.joints.iter().rev() {
+        let (mm, ff) = wrench[j.child];
+        for (i, &c) in j.coords.iter().enumerate() {
+            let (w, v) = &ws.twists[j.twist0 + i];
+            tau[c] += w.dot(&mm) + v.dot(&ff);
         }
+        wrench[j.parent].0 += mm;
+        wrench[j.parent].1 += ff;
     }
     for l in loads {
         for_point_jacobian(model, ws, l.body, &l.point, |j, w, vp| {

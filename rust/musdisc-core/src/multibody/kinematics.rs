@@ -16,7 +16,8 @@
 //! the parent (F) frame. Path points: fixed, conditional (active while their coordinate is within
 //! its range, widened by 1e-5 as OpenSim does) and moving (location components are functions of
 //! their coordinates clamped to the coordinates' ranges, as OpenSim evaluates them).
-use super::model::{FixedAxis, Joint, Model, PointKind, Wrap, Wrapping};
+use super::functions::Function;
+use super::model::{FixedAxis, Joint, Model, Point, PointKind, Wrap, Wrapping};
 use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
 use crate::geom::{homogeneous, rigid_inverse, P3};
@@ -567,8 +568,12 @@ impl Model {
     /// unit speed onto the constraint). At the pose whose forward kinematics the workspace holds.
     fn spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
         let path = &self.paths[m];
-        if path.wraps.is_empty() && !path.has_moving {
-            return self.plain_spanned_arms(m, ws);
+        if path.wraps.is_empty() {
+            return if path.has_moving {
+                self.plain_spanned_arms::<true>(m, ws)
+            } else {
+                self.plain_spanned_arms::<false>(m, ws)
+            };
         }
         self.path_points(m, ws);
         let ns = path.spanned.len();
@@ -626,10 +631,78 @@ impl Model {
         len
     }
 
-    /// [`Model::spanned_arms`] of a path without wraps and moving points: its points in ground,
-    /// the unit tension's wrench on each path body and the moment arms in one pass over the
-    /// points (the same operations, in the same order, as the general case).
-    fn plain_spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
+    /// Location in ground of a moving point of a path, and the derivative of its location in
+    /// ground per component (coordinate, d location / d coordinate) for the components inside
+    /// their coordinate's range; forward kinematics in the workspace.
+    fn moving_point(
+        &self,
+        p: &Point,
+        f: &[Option<(Function, usize)>; 3],
+        ws: &Workspace,
+    ) -> (P3, [Option<(usize, P3)>; 3]) {
+        let mut loc = p.location;
+        let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
+        for (k, fc) in f.iter().enumerate() {
+            if let Some((func, c)) = fc {
+                // OpenSim evaluates a moving point at its coordinate clamped to the coordinate's
+                // range (constant beyond it)
+                let (x, inside) = if *c == usize::MAX {
+                    (0.0, false)
+                } else {
+                    let [lo, hi] = self.spec.coordinates[*c].range;
+                    (ws.q[*c].clamp(lo, hi), ws.q[*c] >= lo && ws.q[*c] <= hi)
+                };
+                let (v, dv) = func.eval(x);
+                loc[k] = v;
+                if inside {
+                    dloc[k] = Some((*c, dv));
+                }
+            }
+        }
+        let xg = &ws.xg[p.body];
+        let here = apply(xg, &apply(&p.offset, &loc));
+        let rg = xg.fixed_view::<3, 3>(0, 0);
+        let mut dirs = [None, None, None];
+        for (k, dl) in dloc.iter().enumerate() {
+            if let Some((c, dv)) = dl {
+                let col = rg * p.offset.fixed_view::<3, 1>(0, k);
+                dirs[k] = Some((*c, col * *dv));
+            }
+        }
+        (here, dirs)
+    }
+
+    /// The share `sign x e . dir` of a moving point's motion (`dirs`, per component: coordinate,
+    /// d location / d coordinate) in the moment arms of muscle m, a segment of direction e
+    /// starting (sign 1) or ending (sign -1) at it; an independent coordinate of a coupler gets
+    /// its dependent's share times the slope.
+    fn moving_share(
+        &self,
+        m: usize,
+        dirs: &[Option<(usize, P3)>; 3],
+        e: &P3,
+        sign: f64,
+        ws: &mut Workspace,
+    ) {
+        let path = &self.paths[m];
+        for (c, dir) in dirs.iter().flatten() {
+            let g = sign * e.dot(dir);
+            if path.slot[*c] != usize::MAX {
+                ws.arms[path.slot[*c]] += g;
+            }
+            for (kk, cp) in self.couplers.iter().enumerate() {
+                if cp.dependent == *c && path.slot[cp.independent] != usize::MAX {
+                    ws.arms[path.slot[cp.independent]] += g * ws.slopes[kk];
+                }
+            }
+        }
+    }
+
+    /// [`Model::spanned_arms`] of a path without wraps: its points in ground, the unit tension's
+    /// wrench on each path body, the moving points' shares and the moment arms in one pass over
+    /// the points (the same operations, in the same order, as the general case).
+    /// (`MOVING`: whether the path has moving points, whose shares are then added.)
+    fn plain_spanned_arms<const MOVING: bool>(&self, m: usize, ws: &mut Workspace) -> f64 {
         let path = &self.paths[m];
         let nslots = path.n_body_slots;
         ws.arms.clear();
@@ -641,16 +714,31 @@ impl Model {
         ws.wm[..nslots].fill(P3::zeros());
         ws.wf[..nslots].fill(P3::zeros());
         let mut len = 0.0;
+        // the previous active point: position and body slot (and, with moving points, the
+        // derivatives of the previous and the current point's moving components)
         let mut prev: Option<(P3, usize)> = None;
+        let mut dirs0: [Option<(usize, P3)>; 3] = [None, None, None];
+        let mut dirs1: [Option<(usize, P3)>; 3] = [None, None, None];
         for p in &path.points {
-            if let PointKind::Conditional { coord, range } = &p.kind {
-                // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
-                let v = ws.q[*coord];
-                if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
-                    continue;
-                }
+            if MOVING {
+                dirs1 = [None, None, None];
             }
-            let here = apply(&ws.xg[p.body], &p.local);
+            let here = match &p.kind {
+                PointKind::Fixed => apply(&ws.xg[p.body], &p.local),
+                PointKind::Conditional { coord, range } => {
+                    // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
+                    let v = ws.q[*coord];
+                    if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
+                        continue;
+                    }
+                    apply(&ws.xg[p.body], &p.local)
+                }
+                PointKind::Moving { f } => {
+                    let (here, dirs) = self.moving_point(p, f, ws);
+                    dirs1 = dirs;
+                    here
+                }
+            };
             let s1 = p.slot;
             if let Some((there, s0)) = prev {
                 let seg = here - there;
@@ -665,9 +753,16 @@ impl Model {
                     ws.wf[s0] += e;
                     ws.wm[s1] -= here.cross(&e);
                     ws.wf[s1] -= e;
+                    if MOVING {
+                        self.moving_share(m, &dirs0, &e, 1.0, ws);
+                        self.moving_share(m, &dirs1, &e, -1.0, ws);
+                    }
                 }
             }
             prev = Some((here, s1));
+            if MOVING {
+                dirs0 = dirs1;
+            }
         }
         self.arms_from_wrenches(m, ws);
         len
@@ -678,14 +773,20 @@ impl Model {
     /// the dependent coordinates' from their independent ones.
     fn arms_from_wrenches(&self, m: usize, ws: &mut Workspace) {
         let path = &self.paths[m];
+        // the wrench on the bodies of a mask, kept for the next terms of the same mask (a
+        // joint's coordinates move the same bodies)
+        let (mut mask, mut msum, mut fsum) = (0u64, P3::zeros(), P3::zeros());
         for t in &path.terms {
-            let (mut msum, mut fsum) = (P3::zeros(), P3::zeros());
-            let mut bits = t.mask;
-            while bits != 0 {
-                let b = bits.trailing_zeros() as usize;
-                msum += ws.wm[b];
-                fsum += ws.wf[b];
-                bits &= bits - 1;
+            if t.mask != mask || mask == 0 {
+                mask = t.mask;
+                (msum, fsum) = (P3::zeros(), P3::zeros());
+                let mut bits = t.mask;
+                while bits != 0 {
+                    let b = bits.trailing_zeros() as usize;
+                    msum += ws.wm[b];
+                    fsum += ws.wf[b];
+                    bits &= bits - 1;
+                }
             }
             let (w, v) = &ws.twists[t.twist];
             let share = w.dot(&msum) + v.dot(&fsum);
