@@ -418,6 +418,11 @@ impl<'a> SoSetup<'a> {
         // coordinates)
         let rows = self.rows;
         let mut a = Columns::with_rows(rows.len());
+        a.reserve(
+            nm + self.actuators.len(),
+            self.muscle_rows.iter().map(Vec::len).sum::<usize>()
+                + self.actuators.len() * rows.len(),
+        );
         let mut fm: Vec<f64> = match self.strength {
             Strength::PerFrame(f) => f[p * nm..(p + 1) * nm].to_vec(),
             _ => self.f0.clone(),

@@ -294,9 +294,9 @@ pub fn inverse_dynamics_frame(
     // subtrees from the leaves up: a coordinate's generalised force is its twist's power
     // omega . M + v . F against the wrench of the subtree below its joint
     let mut wrench = vec![(P3::zeros(), P3::zeros()); nb];
-    for b in 1..nb {
+    for (b, wr) in wrench.iter_mut().enumerate().skip(1) {
         let (f, m) = inertial_wrench(model, ws, &bm, b);
-        wrench[b] = (m + bm.com[b].cross(&f), f);
+        *wr = (m + bm.com[b].cross(&f), f);
     }
     for j in model.joints.iter().rev() {
         let (mm, ff) = wrench[j.child];

@@ -36,8 +36,6 @@ pub struct Workspace {
     pub(crate) twists: Vec<(P3, P3)>,
     /// the slope d dependent / d independent of each coupler at the pose
     slopes: Vec<f64>,
-    /// scratch of the joint transforms: the coordinates' joint twists
-    joint_twists: Vec<(P3, P3)>,
     pts: Vec<P3>,
     /// body of each active point (tangent points of wraps included)
     bodies: Vec<usize>,
@@ -93,18 +91,16 @@ const WRAP_LENGTH_TOLERANCE: f64 = 0.0005;
 impl Model {
     /// Joint transform X_FM as rotation and translation (the rotation `None` when the joint does
     /// not rotate) and the twist (omega_F, v_F) of each of its coordinates in the F frame
-    /// (`ws.joint_twists`, in the order of `j.coords`: d X_FM / dq X_FM^-1 = [omega_F x, v_F]).
+    /// (`twists`, zero on entry, in the order of `j.coords`: d X_FM / dq X_FM^-1 =
+    /// [omega_F x, v_F]).
     /// Axes of constant functions use their precomputed rotation or translation (a zero one is
     /// exactly the identity and is skipped).
     fn joint_transform(
         &self,
         j: &Joint,
         q: &[f64],
-        ws: &mut Workspace,
+        twists: &mut [(P3, P3)],
     ) -> (Option<Matrix3<f64>>, P3) {
-        ws.joint_twists.clear();
-        ws.joint_twists
-            .resize(j.coords.len(), (P3::zeros(), P3::zeros()));
         let mut t = P3::zeros();
         // omega_F of a coordinate: sum over its rotation axes k of dv_k (R_1 ... R_k-1) a_k;
         // v_F = dt/dq - omega_F x t
@@ -136,7 +132,7 @@ impl Model {
                         Some(r) => r * a.axis,
                         None => a.axis,
                     };
-                    ws.joint_twists[a.slot].0 += ra * dv;
+                    twists[a.slot].0 += ra * dv;
                 }
                 turn(
                     &mut r,
@@ -145,11 +141,11 @@ impl Model {
             } else {
                 t += a.axis * v;
                 if a.slot != usize::MAX {
-                    ws.joint_twists[a.slot].1 += a.axis * dv;
+                    twists[a.slot].1 += a.axis * dv;
                 }
             }
         }
-        for (w, v) in ws.joint_twists.iter_mut() {
+        for (w, v) in twists.iter_mut() {
             *v -= w.cross(&t);
         }
         (r, t)
@@ -174,7 +170,8 @@ impl Model {
         ws.twists.clear();
         ws.twists.resize(self.n_twists, (P3::zeros(), P3::zeros()));
         for j in &self.joints {
-            let (rf, tf) = self.joint_transform(j, &q, ws);
+            let twists = &mut ws.twists[j.twist0..j.twist0 + j.coords.len()];
+            let (rf, tf) = self.joint_transform(j, &q, twists);
             let xp = &ws.xg[j.parent];
             let rp: Matrix3<f64> = xp.fixed_view::<3, 3>(0, 0).into_owned();
             let tp = P3::new(xp[(0, 3)], xp[(1, 3)], xp[(2, 3)]);
@@ -192,9 +189,9 @@ impl Model {
             };
             ws.xg[j.child] = homogeneous(&rc, &tc);
             // the coordinates' twists in ground: conjugated by head = X_G,F
-            for (i, (w, v)) in ws.joint_twists.iter().enumerate() {
-                let wg = rh * w;
-                ws.twists[j.twist0 + i] = (wg, rh * v + th.cross(&wg));
+            for (w, v) in ws.twists[j.twist0..j.twist0 + j.coords.len()].iter_mut() {
+                let wg = rh * *w;
+                (*w, *v) = (wg, rh * *v + th.cross(&wg));
             }
         }
         ws.q = q;

@@ -65,6 +65,12 @@ impl Columns {
         c.clear(m);
         c
     }
+    /// Room for `cols` more columns with `entries` more non-zero entries in all.
+    pub fn reserve(&mut self, cols: usize, entries: usize) {
+        self.start.reserve(cols);
+        self.rows.reserve(entries);
+        self.vals.reserve(entries);
+    }
     /// Empties the columns (keeping the buffers), `m` rows.
     pub fn clear(&mut self, m: usize) {
         self.start.clear();
