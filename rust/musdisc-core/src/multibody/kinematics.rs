@@ -82,6 +82,51 @@ fn apply(x: &Matrix4<f64>, p: &P3) -> P3 {
     )
 }
 
+/// `r` times the rotation by `angle` about coordinate axis `k` (x, y or z), in place: only the
+/// two columns it turns, c col_i + s col_j and -s col_i + c col_j, the same sums as the full
+/// product with the rotation matrix (whose other terms are exact zeros).
+#[inline]
+fn rotate_principal(r: &mut Matrix3<f64>, k: usize, angle: f64) {
+    let (s, c) = angle.sin_cos();
+    let (i, j) = match k {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
+    let (ci, cj) = (r.column(i).into_owned(), r.column(j).into_owned());
+    if k == 1 {
+        // about y the rotation's first column is (c, 0, -s) and its third (s, 0, c): col_0 is
+        // c col_0 - s col_2 and col_2 is s col_0 + c col_2, with the terms in that order
+        r.set_column(j, &(cj * c + ci * -s));
+        r.set_column(i, &(cj * s + ci * c));
+    } else {
+        r.set_column(i, &(ci * c + cj * s));
+        r.set_column(j, &(ci * -s + cj * c));
+    }
+}
+
+#[cfg(test)]
+mod principal_tests {
+    use super::*;
+
+    /// The two-column rotation equals the full product with nalgebra's rotation matrix about
+    /// each coordinate axis, bit for bit (the forward kinematics' results do not change).
+    #[test]
+    fn principal_rotation_is_the_full_product() {
+        let r0 = *Rotation3::from_euler_angles(0.3, -1.1, 2.4).matrix();
+        for k in 0..3 {
+            for angle in [0.7, -2.9, 1e-9, 3.0] {
+                let mut r = r0;
+                rotate_principal(&mut r, k, angle);
+                let axis = Unit::new_unchecked(Vector3::ith(k, 1.0));
+                let full = r0 * Rotation3::from_axis_angle(&axis, angle).matrix();
+                assert_eq!(r, full, "axis {k}, angle {angle}");
+                assert!((r - r0).norm() > 0.0);
+            }
+        }
+    }
+}
+
 const NOT_A_PATH_POINT: usize = usize::MAX;
 const NO_WRAP: usize = usize::MAX;
 /// OpenSim's GeometryPath stops iterating over several wrap objects when the length changes by
@@ -125,7 +170,7 @@ impl Model {
                 FixedAxis::Varies => {}
             }
             let x = a.coord.map(|c| q[c]).unwrap_or(0.0);
-            let (v, dv) = a.f.eval(x);
+            let (v, dv) = if a.identity { (x, 1.0) } else { a.f.eval(x) };
             if a.rotation {
                 if a.slot != usize::MAX {
                     let ra = match &r {
@@ -134,10 +179,13 @@ impl Model {
                     };
                     twists[a.slot].0 += ra * dv;
                 }
-                turn(
-                    &mut r,
-                    Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix(),
-                );
+                match (a.principal, &mut r) {
+                    (Some(k), Some(rm)) => rotate_principal(rm, k, v),
+                    _ => turn(
+                        &mut r,
+                        Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix(),
+                    ),
+                }
             } else {
                 t += a.axis * v;
                 if a.slot != usize::MAX {

@@ -235,6 +235,10 @@ pub(super) struct Axis {
     pub(super) f: Function,
     /// what the axis does at every pose when its function is constant (precomputed once)
     pub(super) fixed: FixedAxis,
+    /// whether the function is the identity (Linear, slope 1, intercept 0: value x, slope 1)
+    pub(super) identity: bool,
+    /// for a rotation about a coordinate axis (exactly x, y or z): its index
+    pub(super) principal: Option<usize>,
 }
 
 /// An axis whose function is constant: nothing (a zero angle or translation, exactly the
@@ -494,6 +498,8 @@ impl Model {
                 } else {
                     FixedAxis::Varies
                 };
+                let identity = matches!(f, Function::Linear(a, b) if a == 1.0 && b == 0.0);
+                let principal = (0..3).find(|&k| axis == Vector3::ith(k, 1.0));
                 axes.push(Axis {
                     rotation,
                     axis,
@@ -501,6 +507,8 @@ impl Model {
                     slot: usize::MAX,
                     f,
                     fixed,
+                    identity,
+                    principal,
                 });
             }
             coords.sort_unstable();
