@@ -492,4 +492,22 @@ mod tests {
         let simbody = body_motion(&model("CustomJoint", [0, 1, 2]), &q, &qd, &qdd, &mut ws);
         assert!((simbody.alpha[1] - exact.alpha[1]).norm() < 1e-12);
     }
+
+    /// The forward kinematics' two-column rotation about a coordinate axis equals the full
+    /// product with nalgebra's rotation matrix, bit for bit.
+    #[test]
+    fn principal_rotation_is_the_full_product() {
+        use crate::multibody::kinematics::rotate_principal;
+        let r0 = *Rotation3::from_euler_angles(0.3, -1.1, 2.4).matrix();
+        for k in 0..3 {
+            for angle in [0.7, -2.9, 1e-9, 3.0] {
+                let mut r = r0;
+                rotate_principal(&mut r, k, angle);
+                let axis = Unit::new_unchecked(Vector3::ith(k, 1.0));
+                let full = r0 * Rotation3::from_axis_angle(&axis, angle).matrix();
+                assert_eq!(r, full, "axis {k}, angle {angle}");
+                assert!((r - r0).norm() > 0.0);
+            }
+        }
+    }
 }

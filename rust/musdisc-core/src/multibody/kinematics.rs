@@ -86,7 +86,7 @@ fn apply(x: &Matrix4<f64>, p: &P3) -> P3 {
 /// two columns it turns, c col_i + s col_j and -s col_i + c col_j, the same sums as the full
 /// product with the rotation matrix (whose other terms are exact zeros).
 #[inline]
-fn rotate_principal(r: &mut Matrix3<f64>, k: usize, angle: f64) {
+pub(crate) fn rotate_principal(r: &mut Matrix3<f64>, k: usize, angle: f64) {
     let (s, c) = angle.sin_cos();
     let (i, j) = match k {
         0 => (1, 2),
@@ -102,28 +102,6 @@ fn rotate_principal(r: &mut Matrix3<f64>, k: usize, angle: f64) {
     } else {
         r.set_column(i, &(ci * c + cj * s));
         r.set_column(j, &(ci * -s + cj * c));
-    }
-}
-
-#[cfg(test)]
-mod principal_tests {
-    use super::*;
-
-    /// The two-column rotation equals the full product with nalgebra's rotation matrix about
-    /// each coordinate axis, bit for bit (the forward kinematics' results do not change).
-    #[test]
-    fn principal_rotation_is_the_full_product() {
-        let r0 = *Rotation3::from_euler_angles(0.3, -1.1, 2.4).matrix();
-        for k in 0..3 {
-            for angle in [0.7, -2.9, 1e-9, 3.0] {
-                let mut r = r0;
-                rotate_principal(&mut r, k, angle);
-                let axis = Unit::new_unchecked(Vector3::ith(k, 1.0));
-                let full = r0 * Rotation3::from_axis_angle(&axis, angle).matrix();
-                assert_eq!(r, full, "axis {k}, angle {angle}");
-                assert!((r - r0).norm() > 0.0);
-            }
-        }
     }
 }
 
