@@ -7,7 +7,8 @@
 //! the coordinates' twists in ground (omega, v): omega for the angular Jacobian, omega x p + v
 //! for a point p of the body; the velocity
 //! products dJ/dt qdot are directional derivatives of the Jacobians along qdot, by a central
-//! difference of step 1e-5 / max(1, |qdot|_inf) (relative error ~1e-10).
+//! difference of step h = 1e-5 / max(1, |qdot|_inf) of the bodies' velocities J qdot at
+//! q +- h qdot (relative error ~1e-10).
 //!
 //! Coupled coordinates (CoordinateCouplerConstraints), as OpenSim treats them: every coordinate is
 //! a mobility of its own, and a dependent coordinate's value, speed and acceleration follow its
@@ -38,30 +39,51 @@ pub struct ExternalLoad {
     pub torque: P3,
 }
 
-/// Per body: linear (of the COM) and angular Jacobians (3 x nc, as `Vec<P3>` indexed b * nc + j),
-/// each coordinate moving on its own.
-struct Jacobians {
-    jv: Vec<P3>,
-    jw: Vec<P3>,
+/// Each body's centre of mass in ground, the workspace's forward kinematics given.
+fn centres_of_mass(model: &Model, ws: &Workspace, com: &mut Vec<P3>) {
+    com.clear();
+    com.extend(
+        (0..model.n_bodies())
+            .map(|b| (ws.xg[b] * Vector3::from(model.spec.bodies[b].com).push(1.0)).xyz()),
+    );
 }
 
-/// The Jacobians at q (the workspace left there), from the coordinates' twists in ground: the
-/// angular Jacobian of a body about a coordinate is the sum of the twists' omega that move it,
-/// the linear one (of its centre of mass c) the sum of omega x c + v.
-fn jacobians(model: &Model, q: &[f64], ws: &mut Workspace) -> Jacobians {
-    model.forward_positions(q, ws);
-    let (nb, nc) = (model.n_bodies(), model.n_coordinates());
-    let mut jv = vec![P3::zeros(); nb * nc];
-    let mut jw = vec![P3::zeros(); nb * nc];
-    for b in 0..nb {
-        let com = (ws.xg[b] * Vector3::from(model.spec.bodies[b].com).push(1.0)).xyz();
-        for &(c, t) in model.body_twists(b) {
-            let (w, v) = &ws.twists[t];
-            jw[b * nc + c] += w;
-            jv[b * nc + c] += w.cross(&com) + v;
+/// The spatial velocity (omega, v: a point p of the body moves at omega x p + v) of every body
+/// in ground for coordinate speeds u, each coordinate moving on its own: each joint's twists
+/// times u added to its parent body's, from ground down the tree; the workspace's forward
+/// kinematics given.
+fn spatial_velocities(model: &Model, ws: &Workspace, u: &[f64], out: &mut Vec<(P3, P3)>) {
+    out.clear();
+    out.resize(model.n_bodies(), (P3::zeros(), P3::zeros()));
+    for j in &model.joints {
+        let (mut w, mut v) = out[j.parent];
+        for (i, &c) in j.coords.iter().enumerate() {
+            let (tw, tv) = &ws.twists[j.twist0 + i];
+            w += tw * u[c];
+            v += tv * u[c];
         }
+        out[j.child] = (w, v);
     }
-    Jacobians { jv, jw }
+}
+
+/// The velocity of every body's centre of mass and its angular velocity at pose q with speeds
+/// qd (`J(q) qd`); the workspace left at q.
+fn body_velocities(
+    model: &Model,
+    q: &[f64],
+    qd: &[f64],
+    ws: &mut Workspace,
+    com: &mut Vec<P3>,
+    spatial: &mut Vec<(P3, P3)>,
+) -> Vec<(P3, P3)> {
+    model.forward_positions(q, ws);
+    centres_of_mass(model, ws, com);
+    spatial_velocities(model, ws, qd, spatial);
+    spatial
+        .iter()
+        .zip(com.iter())
+        .map(|((w, v), c)| (w.cross(c) + v, *w))
+        .collect()
 }
 
 /// The velocity of the point `point` (ground) fixed to body `b` per unit of each coordinate
@@ -114,12 +136,13 @@ pub struct BodyMotion {
     pub acc: Vec<P3>,
     pub omega: Vec<P3>,
     pub alpha: Vec<P3>,
-    jv: Vec<P3>,
-    jw: Vec<P3>,
+    /// each body's centre of mass in ground
+    com: Vec<P3>,
 }
 
 /// The motion of every body for the state (q, qd, qdd) of one frame, its dependent coordinates
-/// following their couplers.
+/// following their couplers: a = J qdd + dJ/dt qd, the velocity products the central difference
+/// (J(q + h qd) qd - J(q - h qd) qd) / 2h of the bodies' velocities.
 pub fn body_motion(
     model: &Model,
     q: &[f64],
@@ -127,33 +150,35 @@ pub fn body_motion(
     qdd: &[f64],
     ws: &mut Workspace,
 ) -> BodyMotion {
-    let (nb, nc) = (model.n_bodies(), model.n_coordinates());
+    let nb = model.n_bodies();
     let (q, qd, qdd) = coupled_state(model, q, qd, qdd);
     let scale = qd.iter().fold(1.0f64, |a, v| a.max(v.abs()));
     let h = 1e-5 / scale;
     let qp: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a + h * v).collect();
     let qm: Vec<f64> = q.iter().zip(&qd).map(|(a, v)| a - h * v).collect();
-    let jp = jacobians(model, &qp, ws);
-    let jm = jacobians(model, &qm, ws);
-    let j0 = jacobians(model, &q, ws); // leaves the workspace at q
+    let mut com = Vec::with_capacity(nb);
+    let mut spatial = Vec::with_capacity(nb);
+    let vp = body_velocities(model, &qp, &qd, ws, &mut com, &mut spatial);
+    let vm = body_velocities(model, &qm, &qd, ws, &mut com, &mut spatial);
+    model.forward_positions(&q, ws); // leaves the workspace at q
+    centres_of_mass(model, ws, &mut com);
     let mut acc = vec![P3::zeros(); nb];
-    let mut omega = vec![P3::zeros(); nb];
     let mut alpha = vec![P3::zeros(); nb];
+    let inv2h = 1.0 / (2.0 * h);
+    spatial_velocities(model, ws, &qdd, &mut spatial);
     for b in 1..nb {
-        for &j in model.body_dependencies(b) {
-            let k = b * nc + j;
-            omega[b] += j0.jw[k] * qd[j];
-            acc[b] += j0.jv[k] * qdd[j] + (jp.jv[k] - jm.jv[k]) * (qd[j] / (2.0 * h));
-            alpha[b] += j0.jw[k] * qdd[j] + (jp.jw[k] - jm.jw[k]) * (qd[j] / (2.0 * h));
-        }
+        let (w, v) = &spatial[b];
+        acc[b] = w.cross(&com[b]) + v + (vp[b].0 - vm[b].0) * inv2h;
+        alpha[b] = w + (vp[b].1 - vm[b].1) * inv2h;
     }
+    spatial_velocities(model, ws, &qd, &mut spatial);
+    let omega: Vec<P3> = spatial.iter().map(|(w, _)| *w).collect();
     function_based_bias(model, &q, &qd, ws, &mut acc, &mut alpha);
     BodyMotion {
         acc,
         omega,
         alpha,
-        jv: j0.jv,
-        jw: j0.jw,
+        com,
     }
 }
 
@@ -265,12 +290,22 @@ pub fn inverse_dynamics_frame(
     let (nb, nc) = (model.n_bodies(), model.n_coordinates());
     let bm = body_motion(model, q, qd, qdd, ws);
     let mut tau = vec![0.0; nc];
-    for b in 1..nb {
+    // each body's inertial wrench (moment about the ground origin, force), summed over the
+    // subtrees from the leaves up: a coordinate's generalised force is its twist's power
+    // omega . M + v . F against the wrench of the subtree below its joint
+    let mut wrench = vec![(P3::zeros(), P3::zeros()); nb];
+    for (b, wr) in wrench.iter_mut().enumerate().skip(1) {
         let (f, m) = inertial_wrench(model, ws, &bm, b);
-        for &j in model.body_dependencies(b) {
-            let k = b * nc + j;
-            tau[j] += f.dot(&bm.jv[k]) + m.dot(&bm.jw[k]);
+        *wr = (m + bm.com[b].cross(&f), f);
+    }
+    for j in model.joints.iter().rev() {
+        let (mm, ff) = wrench[j.child];
+        for (i, &c) in j.coords.iter().enumerate() {
+            let (w, v) = &ws.twists[j.twist0 + i];
+            tau[c] += w.dot(&mm) + v.dot(&ff);
         }
+        wrench[j.parent].0 += mm;
+        wrench[j.parent].1 += ff;
     }
     for l in loads {
         for_point_jacobian(model, ws, l.body, &l.point, |j, w, vp| {
@@ -456,5 +491,23 @@ mod tests {
         let exact = body_motion(&model("PinJoint", [0, 1, 2]), &q, &qd, &qdd, &mut ws);
         let simbody = body_motion(&model("CustomJoint", [0, 1, 2]), &q, &qd, &qdd, &mut ws);
         assert!((simbody.alpha[1] - exact.alpha[1]).norm() < 1e-12);
+    }
+
+    /// The forward kinematics' two-column rotation about a coordinate axis equals the full
+    /// product with nalgebra's rotation matrix, bit for bit.
+    #[test]
+    fn principal_rotation_is_the_full_product() {
+        use crate::multibody::kinematics::rotate_principal;
+        let r0 = *Rotation3::from_euler_angles(0.3, -1.1, 2.4).matrix();
+        for k in 0..3 {
+            for angle in [0.7, -2.9, 1e-9, 3.0] {
+                let mut r = r0;
+                rotate_principal(&mut r, k, angle);
+                let axis = Unit::new_unchecked(Vector3::ith(k, 1.0));
+                let full = r0 * Rotation3::from_axis_angle(&axis, angle).matrix();
+                assert_eq!(r, full, "axis {k}, angle {angle}");
+                assert!((r - r0).norm() > 0.0);
+            }
+        }
     }
 }

@@ -16,7 +16,8 @@
 //! the parent (F) frame. Path points: fixed, conditional (active while their coordinate is within
 //! its range, widened by 1e-5 as OpenSim does) and moving (location components are functions of
 //! their coordinates clamped to the coordinates' ranges, as OpenSim evaluates them).
-use super::model::{Joint, Model, PointKind, Wrap, Wrapping};
+use super::functions::Function;
+use super::model::{FixedAxis, Joint, Model, Point, PointKind, Wrap, Wrapping};
 use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
 use crate::geom::{homogeneous, rigid_inverse, P3};
@@ -35,8 +36,6 @@ pub struct Workspace {
     pub(crate) twists: Vec<(P3, P3)>,
     /// the slope d dependent / d independent of each coupler at the pose
     slopes: Vec<f64>,
-    /// scratch of the joint transforms: the coordinates' joint twists
-    joint_twists: Vec<(P3, P3)>,
     pts: Vec<P3>,
     /// body of each active point (tangent points of wraps included)
     bodies: Vec<usize>,
@@ -83,6 +82,29 @@ fn apply(x: &Matrix4<f64>, p: &P3) -> P3 {
     )
 }
 
+/// `r` times the rotation by `angle` about coordinate axis `k` (x, y or z), in place: only the
+/// two columns it turns, c col_i + s col_j and -s col_i + c col_j, the same sums as the full
+/// product with the rotation matrix (whose other terms are exact zeros).
+#[inline]
+pub(crate) fn rotate_principal(r: &mut Matrix3<f64>, k: usize, angle: f64) {
+    let (s, c) = angle.sin_cos();
+    let (i, j) = match k {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
+    let (ci, cj) = (r.column(i).into_owned(), r.column(j).into_owned());
+    if k == 1 {
+        // about y the rotation's first column is (c, 0, -s) and its third (s, 0, c): col_0 is
+        // c col_0 - s col_2 and col_2 is s col_0 + c col_2, with the terms in that order
+        r.set_column(j, &(cj * c + ci * -s));
+        r.set_column(i, &(cj * s + ci * c));
+    } else {
+        r.set_column(i, &(ci * c + cj * s));
+        r.set_column(j, &(ci * -s + cj * c));
+    }
+}
+
 const NOT_A_PATH_POINT: usize = usize::MAX;
 const NO_WRAP: usize = usize::MAX;
 /// OpenSim's GeometryPath stops iterating over several wrap objects when the length changes by
@@ -90,39 +112,75 @@ const NO_WRAP: usize = usize::MAX;
 const WRAP_LENGTH_TOLERANCE: f64 = 0.0005;
 
 impl Model {
-    /// Joint transform X_FM and the twist (omega_F, v_F) of each of its coordinates in the F frame
-    /// (`ws.joint_twists`, in the order of `j.coords`: d X_FM / dq X_FM^-1 = [omega_F x, v_F]).
-    fn joint_transform(&self, j: &Joint, q: &[f64], ws: &mut Workspace) -> Matrix4<f64> {
-        ws.joint_twists.clear();
-        ws.joint_twists
-            .resize(j.coords.len(), (P3::zeros(), P3::zeros()));
+    /// Joint transform X_FM as rotation and translation (the rotation `None` when the joint does
+    /// not rotate) and the twist (omega_F, v_F) of each of its coordinates in the F frame
+    /// (`twists`, zero on entry, in the order of `j.coords`: d X_FM / dq X_FM^-1 =
+    /// [omega_F x, v_F]).
+    /// Axes of constant functions use their precomputed rotation or translation (a zero one is
+    /// exactly the identity and is skipped).
+    fn joint_transform(
+        &self,
+        j: &Joint,
+        q: &[f64],
+        twists: &mut [(P3, P3)],
+    ) -> (Option<Matrix3<f64>>, P3) {
         let mut t = P3::zeros();
         // omega_F of a coordinate: sum over its rotation axes k of dv_k (R_1 ... R_k-1) a_k;
         // v_F = dt/dq - omega_F x t
-        let mut r = Matrix3::identity();
+        let mut r: Option<Matrix3<f64>> = None;
+        let turn = |r: &mut Option<Matrix3<f64>>, m: &Matrix3<f64>| {
+            *r = Some(match r {
+                Some(r) => *r * m,
+                None => *m,
+            })
+        };
         for a in &j.axes {
+            match &a.fixed {
+                FixedAxis::Nothing => continue,
+                FixedAxis::Rotation(m) => {
+                    turn(&mut r, m);
+                    continue;
+                }
+                FixedAxis::Translation(d) => {
+                    t += d;
+                    continue;
+                }
+                FixedAxis::Varies => {}
+            }
             let x = a.coord.map(|c| q[c]).unwrap_or(0.0);
-            let (v, dv) = a.f.eval(x);
+            let (v, dv) = if a.identity { (x, 1.0) } else { a.f.eval(x) };
             if a.rotation {
                 if a.slot != usize::MAX {
-                    ws.joint_twists[a.slot].0 += (r * a.axis) * dv;
+                    let ra = match &r {
+                        Some(r) => r * a.axis,
+                        None => a.axis,
+                    };
+                    twists[a.slot].0 += ra * dv;
                 }
-                r *= *Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix();
+                match (a.principal, &mut r) {
+                    (Some(k), Some(rm)) => rotate_principal(rm, k, v),
+                    _ => turn(
+                        &mut r,
+                        Rotation3::from_axis_angle(&Unit::new_unchecked(a.axis), v).matrix(),
+                    ),
+                }
             } else {
                 t += a.axis * v;
                 if a.slot != usize::MAX {
-                    ws.joint_twists[a.slot].1 += a.axis * dv;
+                    twists[a.slot].1 += a.axis * dv;
                 }
             }
         }
-        for (w, v) in ws.joint_twists.iter_mut() {
+        for (w, v) in twists.iter_mut() {
             *v -= w.cross(&t);
         }
-        homogeneous(&r, &t)
+        (r, t)
     }
 
     /// Forward kinematics into the workspace: body transforms, the coordinates' twists in ground
     /// and the coupler slopes (paths, moment arms and the dynamics' Jacobians need no more).
+    /// Transforms compose as rotation and translation: X_G,F = X_G,parent X_parent_offset, then
+    /// X_G,child = X_G,F X_FM X_child_offset^-1.
     pub(crate) fn forward_positions(&self, q: &[f64], ws: &mut Workspace) {
         let nb = self.n_bodies();
         ws.q.clear();
@@ -138,17 +196,28 @@ impl Model {
         ws.twists.clear();
         ws.twists.resize(self.n_twists, (P3::zeros(), P3::zeros()));
         for j in &self.joints {
-            let xfm = self.joint_transform(j, &q, ws);
-            let tail = j.x_po * xfm * j.x_co_inv; // parent body -> child body
-            let xp = ws.xg[j.parent];
-            ws.xg[j.child] = xp * tail;
-            let head = xp * j.x_po;
+            let twists = &mut ws.twists[j.twist0..j.twist0 + j.coords.len()];
+            let (rf, tf) = self.joint_transform(j, &q, twists);
+            let xp = &ws.xg[j.parent];
+            let rp: Matrix3<f64> = xp.fixed_view::<3, 3>(0, 0).into_owned();
+            let tp = P3::new(xp[(0, 3)], xp[(1, 3)], xp[(2, 3)]);
+            // head = X_G,F
+            let rh = rp * j.po_r;
+            let th = rp * j.po_t + tp;
+            let (rm, tm) = match rf {
+                Some(rf) => (rh * rf, rh * tf + th),
+                None => (rh, rh * tf + th),
+            };
+            let (rc, tc) = if j.co_identity {
+                (rm, tm)
+            } else {
+                (rm * j.co_r, rm * j.co_t + tm)
+            };
+            ws.xg[j.child] = homogeneous(&rc, &tc);
             // the coordinates' twists in ground: conjugated by head = X_G,F
-            let rh = head.fixed_view::<3, 3>(0, 0).into_owned();
-            let th = P3::new(head[(0, 3)], head[(1, 3)], head[(2, 3)]);
-            for (i, (w, v)) in ws.joint_twists.iter().enumerate() {
-                let wg = rh * w;
-                ws.twists[j.twist0 + i] = (wg, rh * v + th.cross(&wg));
+            for (w, v) in ws.twists[j.twist0..j.twist0 + j.coords.len()].iter_mut() {
+                let wg = rh * *w;
+                (*w, *v) = (wg, rh * *v + th.cross(&wg));
             }
         }
         ws.q = q;
@@ -217,18 +286,27 @@ impl Model {
                     }
                 }
             }
-            let xb = ws.xg[p.body] * p.offset;
-            ws.pts.push((xb * loc.push(1.0)).xyz());
+            // a conditional point's location is fixed (`local`); a moving one's goes through
+            // the point's offset frame
+            let xg = &ws.xg[p.body];
+            let moving = matches!(p.kind, PointKind::Moving { .. });
+            let local = if moving {
+                apply(&p.offset, &loc)
+            } else {
+                p.local
+            };
+            ws.pts.push(apply(xg, &local));
             ws.bodies.push(p.body);
             if meta {
                 ws.orig.push(index);
                 ws.wrap_of.push(NO_WRAP);
             }
-            if path.has_moving {
-                let r = xb.fixed_view::<3, 3>(0, 0);
+            if moving {
+                let rg = xg.fixed_view::<3, 3>(0, 0);
                 for (k, dl) in dloc.iter().enumerate() {
                     if let Some((c, dv)) = dl {
-                        ws.dloc[index][k] = Some((*c, r.column(k) * *dv));
+                        let col = rg * p.offset.fixed_view::<3, 1>(0, k);
+                        ws.dloc[index][k] = Some((*c, col * *dv));
                     }
                 }
             }
@@ -517,8 +595,15 @@ impl Model {
     /// dependent coordinate, its independent one moves by 1 / slope (Simbody's projection of a
     /// unit speed onto the constraint). At the pose whose forward kinematics the workspace holds.
     fn spanned_arms(&self, m: usize, ws: &mut Workspace) -> f64 {
-        self.path_points(m, ws);
         let path = &self.paths[m];
+        if path.wraps.is_empty() {
+            return if path.has_moving {
+                self.plain_spanned_arms::<true>(m, ws)
+            } else {
+                self.plain_spanned_arms::<false>(m, ws)
+            };
+        }
+        self.path_points(m, ws);
         let ns = path.spanned.len();
         ws.arms.clear();
         ws.arms.resize(ns, 0.0);
@@ -570,14 +655,166 @@ impl Model {
                 }
             }
         }
+        self.arms_from_wrenches(m, ws);
+        len
+    }
+
+    /// Location in ground of a moving point of a path, and the derivative of its location in
+    /// ground per component (coordinate, d location / d coordinate) for the components inside
+    /// their coordinate's range; forward kinematics in the workspace.
+    fn moving_point(
+        &self,
+        p: &Point,
+        f: &[Option<(Function, usize)>; 3],
+        ws: &Workspace,
+    ) -> (P3, [Option<(usize, P3)>; 3]) {
+        let mut loc = p.location;
+        let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
+        for (k, fc) in f.iter().enumerate() {
+            if let Some((func, c)) = fc {
+                // OpenSim evaluates a moving point at its coordinate clamped to the coordinate's
+                // range (constant beyond it)
+                let (x, inside) = if *c == usize::MAX {
+                    (0.0, false)
+                } else {
+                    let [lo, hi] = self.spec.coordinates[*c].range;
+                    (ws.q[*c].clamp(lo, hi), ws.q[*c] >= lo && ws.q[*c] <= hi)
+                };
+                let (v, dv) = func.eval(x);
+                loc[k] = v;
+                if inside {
+                    dloc[k] = Some((*c, dv));
+                }
+            }
+        }
+        let xg = &ws.xg[p.body];
+        let here = apply(xg, &apply(&p.offset, &loc));
+        let rg = xg.fixed_view::<3, 3>(0, 0);
+        let mut dirs = [None, None, None];
+        for (k, dl) in dloc.iter().enumerate() {
+            if let Some((c, dv)) = dl {
+                let col = rg * p.offset.fixed_view::<3, 1>(0, k);
+                dirs[k] = Some((*c, col * *dv));
+            }
+        }
+        (here, dirs)
+    }
+
+    /// The share `sign x e . dir` of a moving point's motion (`dirs`, per component: coordinate,
+    /// d location / d coordinate) in the moment arms of muscle m, a segment of direction e
+    /// starting (sign 1) or ending (sign -1) at it; an independent coordinate of a coupler gets
+    /// its dependent's share times the slope.
+    fn moving_share(
+        &self,
+        m: usize,
+        dirs: &[Option<(usize, P3)>; 3],
+        e: &P3,
+        sign: f64,
+        ws: &mut Workspace,
+    ) {
+        let path = &self.paths[m];
+        for (c, dir) in dirs.iter().flatten() {
+            let g = sign * e.dot(dir);
+            if path.slot[*c] != usize::MAX {
+                ws.arms[path.slot[*c]] += g;
+            }
+            for (kk, cp) in self.couplers.iter().enumerate() {
+                if cp.dependent == *c && path.slot[cp.independent] != usize::MAX {
+                    ws.arms[path.slot[cp.independent]] += g * ws.slopes[kk];
+                }
+            }
+        }
+    }
+
+    /// [`Model::spanned_arms`] of a path without wraps: its points in ground, the unit tension's
+    /// wrench on each path body, the moving points' shares and the moment arms in one pass over
+    /// the points (the same operations, in the same order, as the general case).
+    /// (`MOVING`: whether the path has moving points, whose shares are then added.)
+    fn plain_spanned_arms<const MOVING: bool>(&self, m: usize, ws: &mut Workspace) -> f64 {
+        let path = &self.paths[m];
+        let nslots = path.n_body_slots;
+        ws.arms.clear();
+        ws.arms.resize(path.spanned.len(), 0.0);
+        if ws.wm.len() < nslots {
+            ws.wm.resize(nslots, P3::zeros());
+            ws.wf.resize(nslots, P3::zeros());
+        }
+        ws.wm[..nslots].fill(P3::zeros());
+        ws.wf[..nslots].fill(P3::zeros());
+        let mut len = 0.0;
+        // the previous active point: position and body slot (and, with moving points, the
+        // derivatives of the previous and the current point's moving components)
+        let mut prev: Option<(P3, usize)> = None;
+        let mut dirs0: [Option<(usize, P3)>; 3] = [None, None, None];
+        let mut dirs1: [Option<(usize, P3)>; 3] = [None, None, None];
+        for p in &path.points {
+            if MOVING {
+                dirs1 = [None, None, None];
+            }
+            let here = match &p.kind {
+                PointKind::Fixed => apply(&ws.xg[p.body], &p.local),
+                PointKind::Conditional { coord, range } => {
+                    // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
+                    let v = ws.q[*coord];
+                    if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
+                        continue;
+                    }
+                    apply(&ws.xg[p.body], &p.local)
+                }
+                PointKind::Moving { f } => {
+                    let (here, dirs) = self.moving_point(p, f, ws);
+                    dirs1 = dirs;
+                    here
+                }
+            };
+            let s1 = p.slot;
+            if let Some((there, s0)) = prev {
+                let seg = here - there;
+                let l = seg.norm();
+                len += l;
+                // (as the general case: a segment within one body, or of no length, carries no
+                // force to the bones)
+                let rigid = l <= 0.0 || s0 == s1;
+                if !rigid {
+                    let e = seg / l;
+                    ws.wm[s0] += there.cross(&e);
+                    ws.wf[s0] += e;
+                    ws.wm[s1] -= here.cross(&e);
+                    ws.wf[s1] -= e;
+                    if MOVING {
+                        self.moving_share(m, &dirs0, &e, 1.0, ws);
+                        self.moving_share(m, &dirs1, &e, -1.0, ws);
+                    }
+                }
+            }
+            prev = Some((here, s1));
+            if MOVING {
+                dirs0 = dirs1;
+            }
+        }
+        self.arms_from_wrenches(m, ws);
+        len
+    }
+
+    /// The moment arms of muscle m (`ws.arms`, already holding the moving points' shares) from
+    /// the unit tension's wrench on each path body (`ws.wm`, `ws.wf`): the twists' shares, then
+    /// the dependent coordinates' from their independent ones.
+    fn arms_from_wrenches(&self, m: usize, ws: &mut Workspace) {
+        let path = &self.paths[m];
+        // the wrench on the bodies of a mask, kept for the next terms of the same mask (a
+        // joint's coordinates move the same bodies)
+        let (mut mask, mut msum, mut fsum) = (0u64, P3::zeros(), P3::zeros());
         for t in &path.terms {
-            let (mut msum, mut fsum) = (P3::zeros(), P3::zeros());
-            let mut bits = t.mask;
-            while bits != 0 {
-                let b = bits.trailing_zeros() as usize;
-                msum += ws.wm[b];
-                fsum += ws.wf[b];
-                bits &= bits - 1;
+            if t.mask != mask || mask == 0 {
+                mask = t.mask;
+                (msum, fsum) = (P3::zeros(), P3::zeros());
+                let mut bits = t.mask;
+                while bits != 0 {
+                    let b = bits.trailing_zeros() as usize;
+                    msum += ws.wm[b];
+                    fsum += ws.wf[b];
+                    bits &= bits - 1;
+                }
             }
             let (w, v) = &ws.twists[t.twist];
             let share = w.dot(&msum) + v.dot(&fsum);
@@ -595,7 +832,6 @@ impl Model {
                 ws.arms[sd] = ind / ws.slopes[k];
             }
         }
-        len
     }
 
     /// Path length (m) of muscle m, and -dL/dq about its spanned coordinates (in the order of
