@@ -17,7 +17,7 @@
 //! its range, widened by 1e-5 as OpenSim does) and moving (location components are functions of
 //! their coordinates clamped to the coordinates' ranges, as OpenSim evaluates them).
 use super::functions::Function;
-use super::model::{FixedAxis, Joint, Model, Point, PointKind, Wrap, Wrapping};
+use super::model::{Coupler, FixedAxis, Joint, Model, Point, PointKind, Wrap, Wrapping};
 use super::wrap::{self, Action, WrapResult};
 use crate::error::{Error, KinematicsError};
 use crate::geom::{homogeneous, rigid_inverse, P3};
@@ -247,68 +247,17 @@ impl Model {
             ws.dloc.resize(path.points.len(), [None, None, None]);
         }
         for (index, p) in path.points.iter().enumerate() {
-            let mut loc = p.location;
-            let mut dloc: [Option<(usize, f64)>; 3] = [None, None, None];
-            match &p.kind {
-                PointKind::Fixed => {
-                    ws.pts.push(apply(&ws.xg[p.body], &p.local));
-                    ws.bodies.push(p.body);
-                    if meta {
-                        ws.orig.push(index);
-                        ws.wrap_of.push(NO_WRAP);
-                    }
-                    continue;
-                }
-                PointKind::Conditional { coord, range } => {
-                    // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
-                    let v = ws.q[*coord];
-                    if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
-                        continue;
-                    }
-                }
-                PointKind::Moving { f } => {
-                    for (k, fc) in f.iter().enumerate() {
-                        if let Some((func, c)) = fc {
-                            // OpenSim evaluates a moving point at its coordinate clamped to the
-                            // coordinate's range (constant beyond it)
-                            let (x, inside) = if *c == usize::MAX {
-                                (0.0, false)
-                            } else {
-                                let [lo, hi] = self.spec.coordinates[*c].range;
-                                (ws.q[*c].clamp(lo, hi), ws.q[*c] >= lo && ws.q[*c] <= hi)
-                            };
-                            let (v, dv) = func.eval(x);
-                            loc[k] = v;
-                            if inside {
-                                dloc[k] = Some((*c, dv));
-                            }
-                        }
-                    }
-                }
-            }
-            // a conditional point's location is fixed (`local`); a moving one's goes through
-            // the point's offset frame
-            let xg = &ws.xg[p.body];
-            let moving = matches!(p.kind, PointKind::Moving { .. });
-            let local = if moving {
-                apply(&p.offset, &loc)
-            } else {
-                p.local
+            let Some((here, dirs)) = self.active_point(p, ws) else {
+                continue;
             };
-            ws.pts.push(apply(xg, &local));
+            if matches!(p.kind, PointKind::Moving { .. }) {
+                ws.dloc[index] = dirs;
+            }
+            ws.pts.push(here);
             ws.bodies.push(p.body);
             if meta {
                 ws.orig.push(index);
                 ws.wrap_of.push(NO_WRAP);
-            }
-            if moving {
-                let rg = xg.fixed_view::<3, 3>(0, 0);
-                for (k, dl) in dloc.iter().enumerate() {
-                    if let Some((c, dv)) = dl {
-                        let col = rg * p.offset.fixed_view::<3, 1>(0, k);
-                        ws.dloc[index][k] = Some((*c, col * *dv));
-                    }
-                }
             }
         }
         match self.wrapping {
@@ -641,22 +590,41 @@ impl Model {
                     if o == NOT_A_PATH_POINT {
                         continue;
                     }
-                    for (c, dir) in ws.dloc[o].iter().flatten() {
-                        let g = sign * e.dot(dir);
-                        if path.slot[*c] != usize::MAX {
-                            ws.arms[path.slot[*c]] += g;
-                        }
-                        for (kk, cp) in self.couplers.iter().enumerate() {
-                            if cp.dependent == *c && path.slot[cp.independent] != usize::MAX {
-                                ws.arms[path.slot[cp.independent]] += g * ws.slopes[kk];
-                            }
-                        }
-                    }
+                    let (slopes, arms) = (&ws.slopes, &mut ws.arms);
+                    add_moving_share(
+                        &path.slot,
+                        &self.couplers,
+                        slopes,
+                        arms,
+                        &ws.dloc[o],
+                        &e,
+                        sign,
+                    );
                 }
             }
         }
         self.arms_from_wrenches(m, ws);
         len
+    }
+
+    /// Location in ground of path point `p` and, for a moving point, the derivatives of its
+    /// location (as [`Self::moving_point`]); None for a conditional point outside its range.
+    /// Forward kinematics in the workspace.
+    #[inline(always)]
+    fn active_point(&self, p: &Point, ws: &Workspace) -> Option<(P3, PointDirs)> {
+        match &p.kind {
+            PointKind::Fixed => Some((apply(&ws.xg[p.body], &p.local), [None, None, None])),
+            PointKind::Conditional { coord, range } => {
+                // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5; its
+                // location is fixed (`local`)
+                let v = ws.q[*coord];
+                if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
+                    return None;
+                }
+                Some((apply(&ws.xg[p.body], &p.local), [None, None, None]))
+            }
+            PointKind::Moving { f } => Some(self.moving_point(p, f, ws)),
+        }
     }
 
     /// Location in ground of a moving point of a path, and the derivative of its location in
@@ -712,18 +680,16 @@ impl Model {
         sign: f64,
         ws: &mut Workspace,
     ) {
-        let path = &self.paths[m];
-        for (c, dir) in dirs.iter().flatten() {
-            let g = sign * e.dot(dir);
-            if path.slot[*c] != usize::MAX {
-                ws.arms[path.slot[*c]] += g;
-            }
-            for (kk, cp) in self.couplers.iter().enumerate() {
-                if cp.dependent == *c && path.slot[cp.independent] != usize::MAX {
-                    ws.arms[path.slot[cp.independent]] += g * ws.slopes[kk];
-                }
-            }
-        }
+        let slot = &self.paths[m].slot;
+        add_moving_share(
+            slot,
+            &self.couplers,
+            &ws.slopes,
+            &mut ws.arms,
+            dirs,
+            e,
+            sign,
+        );
     }
 
     /// [`Model::spanned_arms`] of a path without wraps: its points in ground, the unit tension's
@@ -751,22 +717,12 @@ impl Model {
             if MOVING {
                 dirs1 = [None, None, None];
             }
-            let here = match &p.kind {
-                PointKind::Fixed => apply(&ws.xg[p.body], &p.local),
-                PointKind::Conditional { coord, range } => {
-                    // OpenSim's ConditionalPathPoint is active within its range widened by 1e-5
-                    let v = ws.q[*coord];
-                    if v < range[0] - CONDITIONAL_TOL || v > range[1] + CONDITIONAL_TOL {
-                        continue;
-                    }
-                    apply(&ws.xg[p.body], &p.local)
-                }
-                PointKind::Moving { f } => {
-                    let (here, dirs) = self.moving_point(p, f, ws);
-                    dirs1 = dirs;
-                    here
-                }
+            let Some((here, dirs)) = self.active_point(p, ws) else {
+                continue;
             };
+            if MOVING {
+                dirs1 = dirs;
+            }
             let s1 = p.slot;
             if let Some((there, s0)) = prev {
                 let seg = here - there;
@@ -856,6 +812,36 @@ impl Model {
             ma[c] = ws.arms[s];
         }
         len
+    }
+}
+
+/// A path point's location derivatives per component: (coordinate, d location / d coordinate)
+/// for the components of a moving point inside their coordinate's range, None otherwise.
+type PointDirs = [Option<(usize, P3)>; 3];
+
+/// Adds `sign x e . dir` of a moving point's motion (`dirs`, per component: coordinate, d location
+/// / d coordinate) to the moment arms `arms` of a path whose coordinates have the slots `slot`;
+/// an independent coordinate of a coupler gets its dependent's share times the slope.
+#[inline(always)]
+fn add_moving_share(
+    slot: &[usize],
+    couplers: &[Coupler],
+    slopes: &[f64],
+    arms: &mut [f64],
+    dirs: &[Option<(usize, P3)>; 3],
+    e: &P3,
+    sign: f64,
+) {
+    for (c, dir) in dirs.iter().flatten() {
+        let g = sign * e.dot(dir);
+        if slot[*c] != usize::MAX {
+            arms[slot[*c]] += g;
+        }
+        for (kk, cp) in couplers.iter().enumerate() {
+            if cp.dependent == *c && slot[cp.independent] != usize::MAX {
+                arms[slot[cp.independent]] += g * slopes[kk];
+            }
+        }
     }
 }
 

@@ -786,26 +786,35 @@ mod tests {
         );
     }
 
+    /// Every quadrant a wrap can be constrained to.
+    const QUADRANTS: [Quadrant; 7] = [
+        Quadrant::All,
+        Quadrant::PosX,
+        Quadrant::NegX,
+        Quadrant::PosY,
+        Quadrant::NegY,
+        Quadrant::PosZ,
+        Quadrant::NegZ,
+    ];
+
+    /// Uniform numbers in [0, 1) from a xorshift generator seeded with `seed` (reproducible cases).
+    fn xorshift(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     /// The path variant (tangent heights iterated alone, helix not sampled) gives OpenSim's loop's
     /// action, tangent points and length, over many segments around cylinders of every quadrant,
     /// with the tangent-point adjustment of several wraps (single_wrap false) doing up to 100
     /// restarts.
     #[test]
     fn unsampled_wrap_equals_opensims_loop() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let quadrants = [
-            Quadrant::All,
-            Quadrant::PosX,
-            Quadrant::NegX,
-            Quadrant::PosY,
-            Quadrant::NegY,
-        ];
+        let mut rnd = xorshift(0x2545_f491_4f6c_dd1du64);
+        let quadrants = &QUADRANTS[..5]; // All and the x and y sides
         let (mut wrapped, mut adjusted, mut ill) = (0, 0, 0);
         for k in 0..4000 {
             let r = 0.02 + 0.04 * rnd();
@@ -862,22 +871,8 @@ mod tests {
     /// r (1 +- 1e-12 .. 1e-3)), nearly parallel to the axis and crossing it beyond the length.
     #[test]
     fn rejection_agrees_with_wrap_line() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let quadrants = [
-            Quadrant::All,
-            Quadrant::PosX,
-            Quadrant::NegX,
-            Quadrant::PosY,
-            Quadrant::NegY,
-            Quadrant::PosZ,
-            Quadrant::NegZ,
-        ];
+        let mut rnd = xorshift(0x9e37_79b9_7f4a_7c15u64);
+        let quadrants = QUADRANTS;
         let prev = WrapResult::reset();
         let (mut decided, mut inside, mut constrained, mut wrapped, mut grazing) = (0, 0, 0, 0, 0);
         for k in 0..100_000 {
