@@ -2,7 +2,7 @@
 and dense output, one and two threads) next to OpenSim's ``Muscle.computeMomentArm`` and, when
 installed, MuJoCo's tendon Jacobian on MyoSuite's myoLegs, all timed in the same run. Prints JSON.
 
-    python benchmarks/bench_momentarms.py [--poses 1000] [--opensim-poses 5] [--repeats 9]
+    python benchmarks/bench_momentarms.py [--poses 1000] [--opensim-poses 5] [--repeats 21]
         [--model M.osim ...] [--myolegs myolegs.xml]
 
 Default models: gait2392 (no wrap objects) and Rajagopal2016 (wrap cylinders, one-sided ones and
@@ -299,7 +299,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poses", type=int, default=1000)
     ap.add_argument("--opensim-poses", type=int, default=5)
-    ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--model", action="append", help="OpenSim model(s); default gait2392 and Rajagopal2016")
     ap.add_argument("--myolegs", help="MyoSuite myo_sim/leg/myolegs.xml (MuJoCo peer)")
     args = ap.parse_args(argv)

@@ -3,7 +3,7 @@ against musdisc's on gait2392 and Rajagopal2016, and generic QP solvers (DAQP, O
 musdisc's on musdisc's own static-optimisation problem of each frame of the gait2392 walk. Prints
 JSON with every figure, the ratios and the load average.
 
-    python benchmarks/bench_peers.py [--poses 1000] [--repeats 7] [--myolegs myolegs.xml]
+    python benchmarks/bench_peers.py [--poses 1000] [--repeats 31] [--myolegs myolegs.xml]
 
 The peers are the optional extra ``bench`` (``pip install "musdisc[bench]"``: mujoco, myo-sim,
 daqp, osqp); each one that is not installed, or whose model is not found, is skipped with the
@@ -313,7 +313,7 @@ def targets(out: dict) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poses", type=int, default=1000)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=31)
     ap.add_argument("--myolegs", help="MyoSuite myo_sim/leg/myolegs.xml (MuJoCo peer)")
     args = ap.parse_args(argv)
     load_before = os.getloadavg()
