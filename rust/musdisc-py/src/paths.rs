@@ -23,28 +23,14 @@ pub(crate) fn path_points_many<'py>(
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     let m = kinematics.get().model();
     let (nm, nc) = (m.n_muscles(), m.n_coordinates());
-    let (np, q) = poses_array(&poses, nc)?;
+    let (_, q) = poses_array(&poses, nc)?;
     if let Some(&bad) = muscles.iter().find(|&&k| k >= nm) {
         return Err(shape_err("muscles", &format!("indices below {nm}"), &[bad]));
     }
-    let (bodies, flat, offsets) = run(py, move || {
-        let mut ws = kinematics::Workspace::default();
-        let (mut bodies, mut flat) = (Vec::new(), Vec::new());
-        let mut offsets = Vec::with_capacity(np * muscles.len() + 1);
-        offsets.push(0i64);
-        for i in 0..np {
-            let qi = &q[i * nc..(i + 1) * nc];
-            m.body_transforms(qi, &mut ws);
-            for &k in &muscles {
-                for (b, p) in m.path_points_in_ground(k, &mut ws) {
-                    bodies.push(b as i64);
-                    flat.extend_from_slice(&[p.x, p.y, p.z]);
-                }
-                offsets.push(bodies.len() as i64);
-            }
-        }
-        Ok((bodies, flat, offsets))
-    })?;
+    let batch = run(py, move || kinematics::path_points_many(&m, &muscles, &q))?;
+    let bodies: Vec<i64> = batch.bodies.iter().map(|&b| b as i64).collect();
+    let flat = batch.points.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
+    let offsets: Vec<i64> = batch.offsets.iter().map(|&o| o as i64).collect();
     let n = bodies.len();
     Ok((
         bodies.into_pyarray(py).into_any(),

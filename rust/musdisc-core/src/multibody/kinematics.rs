@@ -920,6 +920,46 @@ pub fn lengths_and_spanned_moment_arms(
     Ok((l, r))
 }
 
+/// The paths of several muscles at several poses ([`path_points_many`]): muscle `muscles[j]` at
+/// pose i is `bodies` and `points` (in ground, m) from `offsets[i * muscles.len() + j]` to
+/// `offsets[i * muscles.len() + j + 1]`.
+#[derive(Debug, Clone, Default)]
+pub struct PathsBatch {
+    pub bodies: Vec<usize>,
+    pub points: Vec<P3>,
+    pub offsets: Vec<usize>,
+}
+
+/// The current paths (wrap tangent points included, couplers applied) of muscles `muscles` at
+/// every pose of q (p, nc), row-major, as [`Model::path_points_in_ground`] gives each after the
+/// pose's forward kinematics; one thread, poses in order.
+pub fn path_points_many(model: &Model, muscles: &[usize], q: &[f64]) -> Result<PathsBatch, Error> {
+    let np = check_poses(model, q)?;
+    let (nc, nm) = (model.n_coordinates(), model.n_muscles());
+    if let Some(&bad) = muscles.iter().find(|&&k| k >= nm) {
+        return Err(KinematicsError::Index {
+            what: "muscle".into(),
+            index: bad,
+            count: nm,
+        }
+        .into());
+    }
+    let mut ws = Workspace::default();
+    let mut out = PathsBatch::default();
+    out.offsets.reserve(np * muscles.len() + 1);
+    out.offsets.push(0);
+    for i in 0..np {
+        model.forward_positions(&q[i * nc..(i + 1) * nc], &mut ws);
+        for &k in muscles {
+            model.path_points(k, &mut ws);
+            out.bodies.extend_from_slice(&ws.bodies);
+            out.points.extend_from_slice(&ws.pts);
+            out.offsets.push(out.bodies.len());
+        }
+    }
+    Ok(out)
+}
+
 /// Runs `f` on a rayon pool of `threads` threads (the global pool for None or when a pool cannot
 /// be made); results never depend on the thread count, only the time does. The pools are made
 /// once per thread count and kept (a call from Python with `threads=` would otherwise spawn and
