@@ -500,9 +500,23 @@ def sample_wrap_arcs_many(
     out[pos] = pts
     for seg, k, arc in samples:
         start = np.repeat(pos[seg + 1] - k, k)
-        within = np.arange(len(arc)) - np.repeat(np.cumsum(k) - k, k)
+        within = _ragged(k)[1]
         out[start + within] = arc
     return [out[pos[a] : pos[b - 1] + 1] for a, b in zip(off[:-1], off[1:], strict=True)]
+
+
+def _ragged(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For counts ``k`` (m,) of items per owner, laid out owner after owner: each item's owner
+    (sum(k),) and its place among its owner's items (0 .. k[owner] - 1)."""
+    owner = np.repeat(np.arange(len(k)), k)
+    return owner, np.arange(len(owner)) - np.repeat(np.cumsum(k) - k, k)
+
+
+def _sample_fractions(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The k[i] interior samples of each arc i, arc after arc: the arc of each sample and its
+    fraction (j + 1) / (k[i] + 1) of the way along it."""
+    i, j = _ragged(k)
+    return i, (j + 1) / (k[i] + 1)
 
 
 def _arcs(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -513,8 +527,7 @@ def _arcs(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> tuple[np
         ang = np.arccos(np.clip(np.einsum("ij,ij->i", u, w), -1, 1))
         k = np.maximum((ang * s.radius / step).astype(np.int64), 1) - 1
         k[ang < 1e-9] = 0
-        i = np.repeat(np.arange(len(a)), k)
-        t = (np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k + 1, k)
+        i, t = _sample_fractions(k)
         ai = ang[i]
         pts = (np.sin((1 - t) * ai)[:, None] * u[i] + np.sin(t * ai)[:, None] * w[i]) / np.sin(ai)[:, None]
         return k, s.centre + s.radius * pts
@@ -527,8 +540,7 @@ def _arcs(s: WrapSurface, a: np.ndarray, b: np.ndarray, step: float) -> tuple[np
     e2 = np.cross(ax, e1)
     phi = np.arctan2(np.einsum("ij,ij->i", pb, e2), np.einsum("ij,ij->i", pb, e1))
     k = np.maximum((np.hypot(phi * s.radius, hb - ha) / step).astype(np.int64), 1) - 1
-    i = np.repeat(np.arange(len(a)), k)
-    t = (np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k + 1, k)
+    i, t = _sample_fractions(k)
     ang = t * phi[i]
     return k, (
         s.centre
@@ -566,8 +578,7 @@ def _ellipsoid_arcs(
     phi = np.mod(np.arctan2(np.einsum("ij,ij->i", wb, e2), np.einsum("ij,ij->i", wb, e1)), 2 * np.pi)
     k = np.maximum((phi * rho * dims.max() / step).astype(np.int64), 1) - 1
     k[phi < 1e-9] = 0
-    i = np.repeat(np.arange(len(a)), k)
-    t = (np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k + 1, k)
+    i, t = _sample_fractions(k)
     ang = t * phi[i]
     u = c[i] + rho[i, None] * (np.cos(ang)[:, None] * e1[i] + np.sin(ang)[:, None] * e2[i])
     return k, s.centre + (u * dims) @ fr.T
@@ -970,19 +981,15 @@ def attachment_cylinder(
         assert out is not None
         return out
 
-    def square(centre, half: float, step: float) -> np.ndarray:
-        x = np.arange(-half, half + 1e-12, step)
-        return np.array([(centre[0] + u, centre[1] + w) for u in x for w in x])
-
     # coarse (5 deg, 5 mm), then fine (1.25 deg, 1 mm) about the best coarse axis
     tilts = np.radians(np.arange(-CYLINDER_TILT_DEG, CYLINDER_TILT_DEG + 1e-9, 5.0))
-    coarse = square((0.0, 0.0), CYLINDER_OFFSET_M, 0.005)
+    coarse = _offset_grid(np.zeros(2), CYLINDER_OFFSET_M, 0.005)
     _, (t1, t2), g, _, _ = search([(x, y) for x in tilts for y in tilts], coarse)
     fine = np.radians(np.arange(-2, 3) * 1.25)
     lim = np.radians(CYLINDER_TILT_DEG)
     pairs = {(float(np.clip(t1 + x, -lim, lim)), float(np.clip(t2 + y, -lim, lim)))
              for x in fine for y in fine}
-    best = search(sorted(pairs), square(g, 0.005, 0.001))
+    best = search(sorted(pairs), _offset_grid(g, 0.005, 0.001))
     _, _, _, a, c = best
     d = v - c
     rv = np.linalg.norm(d - np.outer(d @ a, a), axis=1)
@@ -1061,15 +1068,11 @@ def fit_ellipsoid(
         j = np.flatnonzero(ok)[np.lexsort((np.prod(dims[ok], axis=1), -np.round(enclosed[ok], 3)))[0]]
         return cs[j], dims[j]
 
-    def grid(centre: np.ndarray, half: float, step: float) -> np.ndarray:
-        x = np.arange(-half, half + 1e-12, step)
-        return centre + np.stack(np.meshgrid(x, x, x, indexing="ij"), -1).reshape(-1, 3)
-
     # coarse (twice the step over the whole offset range), then the step about the best coarse centre
-    best = search(grid(box, ELLIPSOID_OFFSET_M, 2.0 * ELLIPSOID_OFFSET_STEP_M))
+    best = search(_offset_grid(box, ELLIPSOID_OFFSET_M, 2.0 * ELLIPSOID_OFFSET_STEP_M))
     if best is None:
         return None
-    fine = search(grid(best[0], 2.0 * ELLIPSOID_OFFSET_STEP_M, ELLIPSOID_OFFSET_STEP_M))
+    fine = search(_offset_grid(best[0], 2.0 * ELLIPSOID_OFFSET_STEP_M, ELLIPSOID_OFFSET_STEP_M))
     best = fine if fine is not None else best
     c, dims = best
     centre = mean + frame @ c
@@ -1090,6 +1093,15 @@ def _slabs(p: np.ndarray, width: float) -> list[np.ndarray]:
     edges = np.linspace(h.min(), h.max(), n + 1)
     lab = np.clip(np.searchsorted(edges, h, side="right") - 1, 0, n - 1)
     return [p[lab == k] for k in range(n) if (lab == k).any()]
+
+
+def _offset_grid(centre: np.ndarray, half: float, step: float) -> np.ndarray:
+    """``centre`` (d,) plus every offset of the grid from -half to half in steps of ``step`` along
+    each of its d axes: (n^d, d), the first axis varying slowest."""
+    centre = np.asarray(centre, dtype=float)
+    x = np.arange(-half, half + 1e-12, step)
+    d = len(centre)
+    return centre + np.stack(np.meshgrid(*[x] * d, indexing="ij"), -1).reshape(-1, d)
 
 
 def _sq_dist(g: np.ndarray, p: np.ndarray) -> np.ndarray:
