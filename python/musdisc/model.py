@@ -122,6 +122,9 @@ class Dataset:
     expected: dict[str, dict] = field(default_factory=dict)
     #: how the dataset's bodies move: the manifest's [kinematics] table (see musdisc.multibody.rom)
     kinematics: dict = field(default_factory=dict)
+    #: the closed surface of each muscle whose manifest gives one (``volume_mesh``): muscle name ->
+    #: Mesh in the dataset frame, metres (the routing's volume paths, musdisc.multibody.volume_paths)
+    muscle_volumes: dict[str, Mesh] = field(default_factory=dict)
 
     def muscle(self, name: str) -> Muscle:
         for m in self.muscles:

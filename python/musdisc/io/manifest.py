@@ -261,6 +261,7 @@ class _Loader:
         self.nms: NmsFile | None = None
         self.body_names: list[str] = []
         self.mesh_cache: dict[tuple[str, str], Mesh] = {}
+        self.volume_meshes: dict[str, Mesh] = {}
         self.used_clouds: set[str] = set()
 
     # -- errors --------------------------------------------------------------------------
@@ -495,6 +496,7 @@ class _Loader:
             synthetic=synthetic,
             expected=dict(expected),
             kinematics=self.kinematics(doc),
+            muscle_volumes=dict(self.volume_meshes),
         )
 
     def kinematics(self, doc: dict) -> dict:
@@ -597,7 +599,7 @@ class _Loader:
         volume = self.scaled(t, "volume_cm3", 1e-6)
         if vol_key == "volume_mesh":
             with self.at("volume_mesh"):
-                volume = self.volume_mesh(t["volume_mesh"])
+                volume, self.volume_meshes[name] = self.volume_mesh(t["volume_mesh"])
         fl_key = one_of("fibre_length_cm", "fibre_length_mm")
         fibre = self.scaled(t, fl_key, 1e-2 if fl_key == "fibre_length_cm" else 1e-3)
         sarc = self.scaled(t, "sarcomere_length_um", 1e-6)
@@ -637,14 +639,16 @@ class _Loader:
             notes=notes,
         )
 
-    def volume_mesh(self, x: object) -> float:
+    def volume_mesh(self, x: object) -> tuple[float, Mesh]:
+        """The muscle's volume (m^3) from its closed surface, and that surface."""
         if isinstance(x, str):
             ref, units = x, self.units
         else:
             t = self.keys(x, VOLUME_MESH_KEYS, "volume_mesh")
             ref = self.string(t, "mesh", required=True) or ""
             units = self.units_of(t)
-        return mesh_volume(self.mesh(ref, units))
+        mesh = self.mesh(ref, units)
+        return mesh_volume(mesh), mesh
 
     def area(self, t: dict, default_name: str) -> Area:
         self.keys(t, AREA_KEYS, "a sub-area table")

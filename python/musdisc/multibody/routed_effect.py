@@ -216,7 +216,7 @@ class RoutedSweep:
 
         link = self.link
         self.qs = np.atleast_2d(np.asarray(self.qs, dtype=float))
-        self.core = build(routed_muscle(self.muscle)[0])
+        self.core = build(routed_muscle(self.muscle, getattr(self.routing, "volume", None))[0])
         o, i = link.muscle_bodies(self.muscle)
         names = link.km.body_names
         self._bo, self._bi = names.index(o), names.index(i)

@@ -54,6 +54,7 @@ import numpy as np
 from musdisc.discretise.crossing import END_MARGIN_M, Bone, bone_meshes, trimmed_segments
 from musdisc.discretise.lines import build
 from musdisc.model import Dataset, Muscle
+from musdisc.multibody.volume_paths import MuscleVolume
 
 __all__ = [
     "CLEARANCE_M",
@@ -139,6 +140,10 @@ DROP_POINT_VIAS = False
 #: flexion axis) through the centre fixed to the joint's parent body, as OpenSim models wrap the
 #: psoas over the pelvic brim and femoral head (PS_at_brim: Rajagopal et al. 2016)
 JOINT_SURFACES = ("sphere", "cylinder")
+#: muscles whose manifest gives their closed surface (``volume_mesh``) are also fitted with their
+#: lines through that volume (:mod:`musdisc.multibody.volume_paths`), and the lines leaving less
+#: force through bone kept (ties: the volume paths)
+VOLUME_PATHS = True
 
 
 #: the OpenSim wrap object of each kind of surface
@@ -230,6 +235,9 @@ class MuscleRouting:
     notes: list[str] = field(default_factory=list)
     #: the share of the force through bone averaged over the probe poses (percent)
     mean_crossing_pct: float = 0.0
+    #: the lines' paths through the muscle's volume (their via points), or None: the chapter's
+    #: lines (:mod:`musdisc.multibody.volume_paths`)
+    volume: MuscleVolume | None = None
 
 
 def routing_of(dataset: Dataset) -> str:
@@ -277,13 +285,49 @@ def routing_summary(r: MuscleRouting) -> dict:
     }
 
 
-def routed_muscle(m: Muscle) -> tuple[Muscle, list[str]]:
-    """The muscle without its single-point via areas (the wrap surfaces replace them)."""
+def routed_muscle(m: Muscle, volume: MuscleVolume | None = None) -> tuple[Muscle, list[str]]:
+    """The muscle without its single-point via areas (the wrap surfaces replace them); with
+    volume paths, without any via area (the paths through the volume replace them)."""
     keep = tuple(
-        v for v in m.vias if not DROP_POINT_VIAS or len(np.unique(np.round(v.points, 9), axis=0)) > 1
+        v
+        for v in m.vias
+        if volume is None and (not DROP_POINT_VIAS or len(np.unique(np.round(v.points, 9), axis=0)) > 1)
     )
     dropped = [v.name for v in m.vias if v not in keep]
     return dataclasses.replace(m, vias=keep), dropped
+
+
+def routed_lines(
+    link, m: Muscle, lines: np.ndarray, volume: MuscleVolume | None
+) -> tuple[np.ndarray, list[str]]:
+    """The lines (n, L, 3) of ``m`` (as :func:`routed_muscle` leaves it; dataset frame, metres)
+    as model-body coordinates, with their via points through the muscle's volume when
+    ``volume`` is given: (n, L', 3) and the model body of each point (L',)."""
+    if volume is None:
+        return link.lines_in_body_frames(m, lines)
+    pts, sides = volume.vias(lines)
+    o, i = link.muscle_bodies(m)
+    bodies = [o if side == "origin" else i for side in sides]
+    local = np.empty_like(pts)
+    for j, b in enumerate(bodies):
+        x = np.linalg.inv(link.x_db[b])
+        local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
+    return local, bodies
+
+
+def muscle_volume(dataset: Dataset, m: Muscle) -> MuscleVolume | None:
+    """The volume paths of ``m`` (:class:`~musdisc.multibody.volume_paths.MuscleVolume`) when the
+    manifest gives the muscle's closed surface and both its bodies have bone meshes, else None."""
+    mesh = dataset.muscle_volumes.get(m.name)
+    if mesh is None:
+        return None
+    o = {a.body for a in m.origins}
+    i = {a.body for a in m.insertions}
+    vo = [x.vertices for x in dataset.meshes if x.body in o]
+    vi = [x.vertices for x in dataset.meshes if x.body in i]
+    if not vo or not vi:
+        return None
+    return MuscleVolume.build(mesh, m, np.vstack(vo), np.vstack(vi))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1167,18 +1211,34 @@ def route_muscle(
     best: MuscleRouting | None = None
     tried = []
     best_kind = JOINT_SURFACES[0]
-    memo: dict = {}  # the probe lines' crossings over each set of surfaces met (_route_once)
-    for kind in JOINT_SURFACES:
-        r = _route_once(dataset, link, m, bones, scheme, qs, kind, memo=memo)
-        tried.append(f"{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
-        if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
-            best, best_kind = r, kind
+    volume = muscle_volume(dataset, m) if VOLUME_PATHS else None
+    # the probe lines' crossings over each set of surfaces met (_route_once), per kind of line
+    memos: dict = {}
+    for vol in (volume, None) if volume is not None else (None,):
+        memo = memos.setdefault(vol is None, {})
+        for kind in JOINT_SURFACES:
+            r = _route_once(dataset, link, m, bones, scheme, qs, kind, memo=memo, volume=vol)
+            lines = "volume paths, " if vol is not None else ""
+            tried.append(f"{lines}{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
+            if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
+                best, best_kind = r, kind
     assert best is not None
     if best.crossing_pct > 0 and best.crossing_pct - best.mean_crossing_pct < 0.05:
         # the same share through bone in every probe pose: lines crossing within one body (between
         # two points of one bone), which no joint angle changes, so a larger surface of that bone
         # holds in every pose
-        r = _route_once(dataset, link, m, bones, scheme, qs, best_kind, max_radius=LARGE_RADIUS_M, memo=memo)
+        r = _route_once(
+            dataset,
+            link,
+            m,
+            bones,
+            scheme,
+            qs,
+            best_kind,
+            max_radius=LARGE_RADIUS_M,
+            memo=memos[best.volume is None],
+            volume=best.volume,
+        )
         tried.append(
             f"{best_kind} with spheres up to {1e3 * LARGE_RADIUS_M:.0f} mm {r.crossing_pct:.1f}% "
             f"(mean {r.mean_crossing_pct:.1f}%)"
@@ -1200,14 +1260,16 @@ def _route_once(
     joint_kind: str,
     max_radius: float = MAX_RADIUS_M,
     memo: dict | None = None,
+    volume: MuscleVolume | None = None,
 ) -> MuscleRouting:
-    """The surfaces of ``m`` with a joint surface of kind ``joint_kind`` (see route_muscle)."""
-    mr, dropped = routed_muscle(m)
+    """The surfaces of ``m`` with a joint surface of kind ``joint_kind`` (see route_muscle), its
+    lines through ``volume`` when given."""
+    mr, dropped = routed_muscle(m, volume)
     core = build(mr)
     n = core.next_admissible(PROBE_LINES, scheme)
     lines = core.lines(n, scheme)
     shares = np.asarray(core.line_shares(n, scheme))
-    local, bodies = link.lines_in_body_frames(mr, lines)
+    local, bodies = routed_lines(link, mr, lines, volume)
     o, i = link.muscle_bodies(mr)
     # attachment points in each model body's frame, kept outside the surfaces
     keep: dict[str, list[np.ndarray]] = {}
@@ -1275,7 +1337,12 @@ def _route_once(
             break
     if share > 0:
         notes.append(f"after {it} fits, {share:.1f}% of the force still runs through bone in some probe pose")
-    return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes, mean)
+    if volume is not None:
+        notes.append(
+            f"lines through the muscle's volume ({volume.source}): {volume.vias_per_side} via points "
+            f"on each bone, a free span of {1e3 * volume.gap:.0f} mm across the joint"
+        )
+    return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes, mean, volume)
 
 
 def route_dataset(
@@ -1303,10 +1370,11 @@ def line_specs(
 ) -> tuple[list[tuple[str, np.ndarray, list[str], list[WrapSurface]]], np.ndarray]:
     """The n lines of ``m`` as model muscles ``<prefix>_<k>`` (k = 1..n): (name, points in the
     model body frames, their bodies, wrap surfaces) each, and the lines' force shares (n,)."""
-    mr = routed_muscle(m)[0] if routing is not None else m
+    volume = routing.volume if routing is not None else None
+    mr = routed_muscle(m, volume)[0] if routing is not None else m
     core = build(mr)
     lines = core.lines(n, scheme)
-    local, bodies = link.lines_in_body_frames(mr, lines)
+    local, bodies = routed_lines(link, mr, lines, volume)
     surf = routing.surfaces if routing is not None else []
     name = prefix or m.name
     return (
@@ -1378,9 +1446,10 @@ def write_routed_osim(
     for name, n in counts.items():
         m = dataset.muscle(name)
         r = routings.get(name)
-        mr = routed_muscle(m)[0] if r is not None else m
+        volume = r.volume if r is not None else None
+        mr = routed_muscle(m, volume)[0] if r is not None else m
         core = build(mr)
-        local, bodies = link.lines_in_body_frames(mr, core.lines(n, scheme))
+        local, bodies = routed_lines(link, mr, core.lines(n, scheme), volume)
         replaces = tuple(mapping.get(name, ()))
         wraps = tuple(s.name for s in r.surfaces) if r is not None else ()
         surfaces += list(r.surfaces) if r is not None else []
@@ -1419,7 +1488,7 @@ def build_routed_osim(dataset: Dataset, out, *, lines: int | None = None, densit
     routings = route_dataset(dataset, link, scheme=scheme, muscles=[m.name for m in selected])
     counts = {}
     for m in selected:
-        core = build(routed_muscle(m)[0])
+        core = build(routed_muscle(m, routings[m.name].volume)[0])
         counts[m.name] = line_count(core, m, lines=lines, density=density, converged=converged, scheme=scheme)
     write_routed_osim(dataset, link, routings, counts, out, scheme=scheme,
                       notes=f"written by musdisc from {dataset.source} ({scheme} scheme, routing bone): "

@@ -1,0 +1,323 @@
+"""Lines of action through the muscle's own volume: each line's path as the segmented muscle holds it.
+
+A muscle whose manifest gives its volume as a closed surface (``volume_mesh``) has, at the pose
+as digitised, a shape the chapter's straight lines ignore: gluteus maximus runs round the
+greater trochanter, over gluteus medius, to the iliotibial tract, so its straight lines run
+through the pelvis and femur and pass medial to the hip instead of lateral to it. This module
+gives every line a path through that volume and, on it, via points fixed to the two bones:
+
+1. **The field** (:class:`MuscleVolume`): the surface is voxelised (:data:`PITCH_M`) and a
+   harmonic field solved in it (Laplace's equation, 0 on the voxels nearest the origin areas, 1
+   on those nearest the insertion areas, no flux through the muscle's surface): the standard
+   construction of fibre directions in a muscle volume (Choi & Blemker 2013, PLoS ONE 8:e77576).
+   Its streamlines fill the volume from origin to insertion and keep the muscle's spread.
+2. **A line's path** (:meth:`MuscleVolume.paths`): the streamline from the line's origin and the
+   one (backwards) from its insertion, both sampled at the same :data:`LEVELS` values of the
+   field and blended (the origin's near the origin, the insertion's near the insertion, a
+   smoothstep in between), ends at the line's own attachment points.
+3. **Its via points** (:meth:`MuscleVolume.vias`): the path passes from the origin bone to the
+   insertion bone where the nearer bone surface changes (bone meshes of the two bodies). The
+   tissue over each bone moves with it; across the joint the muscle slides, so a free span of
+   ``gap`` metres (:data:`GAP_M`) centred there has no via point. :data:`VIAS_PER_SIDE` via
+   points are spread evenly along the path on each side of the span, fixed to that side's body.
+   Every line has the same number of points on the same bodies, an ordinary OpenSim path.
+
+Segments within one bone's body never move relative to it, and at the pose as digitised they
+lie inside the muscle, outside the bones; only the free span changes with the joint's angles,
+and the wrap surfaces of :mod:`musdisc.multibody.routing` take it round the bone where it would
+cut through. The routing tries the muscle with and without volume paths and keeps the one that
+leaves less force through bone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from musdisc.errors import InputError
+from musdisc.model import Mesh, Muscle
+
+__all__ = ["GAP_M", "LEVELS", "PITCH_M", "VIAS_PER_SIDE", "MuscleVolume", "VolumePathError"]
+
+#: voxel size of the muscle volume (m)
+PITCH_M = 0.002
+#: field values at which each path is sampled (0 at the origin, 1 at the insertion)
+LEVELS = 120
+#: via points per line on each bone
+VIAS_PER_SIDE = 3
+#: the free span across the joint (m), centred where the path passes from one bone to the other;
+#: on LHDL 80-120 mm give gluteus maximus' and medius' moment arms within 8 mm of the fibre
+#: model's but rotation of gluteus medius (README, "Volume paths": the figures for 50-160 mm)
+GAP_M = 0.10
+#: streamline step (m) and the most steps (a path of 2 m)
+STEP_M = 0.001
+MAX_STEPS = 2000
+#: the field's ends: a streamline stops once it reaches them
+END_U = 0.005
+
+
+class VolumePathError(InputError):
+    """A muscle's volume cannot give its lines paths (no voxels, attachments not joined)."""
+
+
+@dataclass
+class MuscleVolume:
+    """The voxelised volume of one muscle and its harmonic field (see the module docstring).
+
+    ``inside`` (nx, ny, nz) bool, voxel (i, j, k) centred at ``corner + pitch * (i, j, k)``
+    (dataset frame, metres); ``u`` the field on the grid (outside the muscle: the nearest inside
+    voxel's value); ``grad`` (3, nx, ny, nz) its gradient (1/m); ``insertion_side`` (nx, ny, nz)
+    bool: the insertion body's bones are nearer than the origin body's."""
+
+    muscle: str
+    source: str
+    pitch: float
+    corner: np.ndarray
+    inside: np.ndarray
+    u: np.ndarray
+    grad: np.ndarray
+    insertion_side: np.ndarray
+    gap: float = GAP_M
+    vias_per_side: int = VIAS_PER_SIDE
+    _centres: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    _tree: object = field(default=None, repr=False)
+    _lines: dict = field(default_factory=dict, repr=False)
+
+    # -- construction -----------------------------------------------------------------------
+    @classmethod
+    def build(
+        cls,
+        mesh: Mesh,
+        muscle: Muscle,
+        origin_bones: np.ndarray,
+        insertion_bones: np.ndarray,
+        *,
+        pitch: float = PITCH_M,
+        gap: float = GAP_M,
+    ) -> MuscleVolume:
+        """The field of ``muscle`` in its closed surface ``mesh`` (dataset frame, metres).
+
+        origin_bones, insertion_bones : (k, 3) float64, metres: vertices of the bone meshes of
+        the origin and insertion bodies, at the pose as digitised."""
+        import trimesh
+        from scipy import ndimage
+        from scipy.spatial import KDTree
+
+        where = f"muscle {muscle.name!r}, volume_mesh {mesh.source or mesh.name}"
+        tm = trimesh.Trimesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), process=True)
+        grid_vox = tm.voxelized(pitch)
+        if grid_vox is None:
+            raise VolumePathError(f"{where}: the surface cannot be voxelised; give a closed surface")
+        vox = grid_vox.fill()
+        inside = np.asarray(vox.matrix, bool).copy()
+        corner = np.asarray(vox.transform, float)[:3, 3].copy()
+        idx = np.argwhere(inside)
+        if len(idx) < 8:
+            raise VolumePathError(
+                f"{where}: the surface holds {len(idx)} voxels of {1e3 * pitch:.0f} mm; give the "
+                "muscle's closed surface (in the dataset's units)"
+            )
+        centres = corner + pitch * idx
+        tree = KDTree(centres)
+        o_pts = np.vstack([np.asarray(a.points, float) for a in muscle.origins])
+        i_pts = np.vstack([np.asarray(a.points, float) for a in muscle.insertions])
+        z0, z1 = _zone(tree, o_pts, pitch), _zone(tree, i_pts, pitch)
+        both = np.intersect1d(z0, z1)
+        if len(both):
+            raise VolumePathError(
+                f"{where}: the voxels nearest the origin and the insertion areas overlap "
+                f"({len(both)} voxels); the surface does not reach from one to the other"
+            )
+        u = _harmonic(inside, idx, z0, z1, where)
+        grid = np.full(inside.shape, np.nan)
+        grid[tuple(idx.T)] = u
+        edt = ndimage.distance_transform_edt(~inside, return_indices=True)
+        near = np.asarray(edt[1])  # type: ignore[index]
+        filled = grid[tuple(near)]
+        grad = np.stack(list(np.gradient(filled, pitch)), axis=0)
+        # which bone is nearer, at every voxel (outside the muscle: its nearest inside voxel's)
+        d_o = KDTree(origin_bones).query(centres)[0]
+        d_i = KDTree(insertion_bones).query(centres)[0]
+        side = np.zeros(inside.shape, bool)
+        side[tuple(idx.T)] = d_i < d_o
+        side = side[tuple(near)]
+        return cls(
+            muscle.name,
+            mesh.source or mesh.name,
+            pitch,
+            corner,
+            inside,
+            filled,
+            grad,
+            side,
+            gap=gap,
+            _centres=centres,
+            _tree=tree,
+        )
+
+    # -- sampling ---------------------------------------------------------------------------
+    def _index(self, p: np.ndarray) -> np.ndarray:
+        i = np.rint((p - self.corner) / self.pitch).astype(np.int64)
+        return np.clip(i, 0, np.array(self.inside.shape) - 1)
+
+    def _at(self, f: np.ndarray, p: np.ndarray) -> np.ndarray:
+        from scipy import ndimage
+
+        x = ((p - self.corner) / self.pitch).T
+        return ndimage.map_coordinates(f, x, order=1, mode="nearest")
+
+    def _direction(self, p: np.ndarray, sign: float) -> np.ndarray:
+        g = np.stack([self._at(self.grad[a], p) for a in range(3)], axis=1) * sign
+        n = np.linalg.norm(g, axis=1, keepdims=True)
+        return np.where(n > 1e-12, g / np.maximum(n, 1e-300), 0.0)
+
+    def _trace(self, starts: np.ndarray, sign: float) -> np.ndarray:
+        """Streamlines from voxel centres ``starts`` (k, 3), up the field (sign 1) or down it
+        (-1), sampled at the field values of :func:`levels`: (k, LEVELS, 3)."""
+        tree = self._tree
+        p = starts.copy()
+        pts, us = [p.copy()], [self._at(self.u, p)]
+        alive = np.ones(len(p), bool)
+        for _ in range(MAX_STEPS):
+            mid = p + 0.5 * STEP_M * self._direction(p, sign)
+            d = self._direction(mid, sign)
+            alive &= np.linalg.norm(d, axis=1) > 0
+            new = np.where(alive[:, None], p + STEP_M * d, p)
+            # a step out of the muscle goes back to the nearest voxel inside it
+            k = self._index(new)
+            out = ~self.inside[tuple(k.T)]
+            if out.any():
+                new[out] = self._centres[tree.query(new[out])[1]]  # type: ignore[attr-defined]
+            alive &= np.linalg.norm(new - p, axis=1) > 1e-4
+            p = new
+            uu = self._at(self.u, p)
+            pts.append(p.copy())
+            us.append(uu)
+            alive &= uu < 1 - END_U if sign > 0 else uu > END_U
+            if not alive.any():
+                break
+        P, U = np.stack(pts, axis=1), np.stack(us, axis=1)
+        if sign < 0:
+            P, U = P[:, ::-1], U[:, ::-1]
+        U = np.maximum.accumulate(U, axis=1)
+        t = levels()
+        out = np.empty((len(P), len(t), 3))
+        for j in range(len(P)):
+            for a in range(3):
+                out[j, :, a] = np.interp(t, U[j], P[j, :, a])
+        return out
+
+    def _streamlines(self, ends: np.ndarray, sign: float) -> np.ndarray:
+        """The streamline from the voxel nearest each of ``ends`` (k, 3), cached by voxel."""
+        _, k = self._tree.query(ends)  # type: ignore[attr-defined]
+        todo = sorted({int(v) for v in k} - {v for (s, v) in self._lines if s == sign})
+        if todo:
+            traced = self._trace(self._centres[todo], sign)
+            for v, line in zip(todo, traced, strict=True):
+                self._lines[(sign, v)] = line
+        return np.stack([self._lines[(sign, int(v))] for v in k])
+
+    def paths(self, lines: np.ndarray) -> np.ndarray:
+        """Each line's path through the muscle: (n, LEVELS, 3) float64, metres, from the line's
+        origin ``lines[:, 0]`` to its insertion ``lines[:, -1]`` (dataset frame)."""
+        o, i = lines[:, 0], lines[:, -1]
+        a = self._streamlines(o, 1.0)
+        b = self._streamlines(i, -1.0)
+        t = levels()
+        w = (3 * t**2 - 2 * t**3)[None, :, None]
+        p = (1 - w) * a + w * b
+        p[:, 0], p[:, -1] = o, i
+        return p
+
+    def vias(self, lines: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """The lines (n, L, 3), dataset frame, metres (only their first and last points are
+        used) with :attr:`vias_per_side` via points on each bone (see the module docstring):
+        (n, 2 + 2 K, 3), and the side of each point ("origin" or "insertion")."""
+        p = self.paths(lines)
+        n, m, _ = p.shape
+        k = self.vias_per_side
+        seg = np.linalg.norm(np.diff(p, axis=1), axis=2)
+        s = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+        total = s[:, -1]
+        ins = self.insertion_side[tuple(self._index(p.reshape(-1, 3)).T)].reshape(n, m)
+        ins[:, 0], ins[:, -1] = False, True
+        first = np.argmax(ins, axis=1)
+        switch = s[np.arange(n), first]
+        # the via points' arc lengths: k on each side of the free span, at least 1 mm apart
+        step = 1e-3
+        sa = np.clip(switch - self.gap / 2, k * step, None)
+        sb = np.clip(switch + self.gap / 2, None, total - k * step)
+        frac = np.arange(1, k + 1) / k
+        at = np.concatenate([sa[:, None] * frac, total[:, None] - (total - sb)[:, None] * frac[::-1]], axis=1)
+        out = np.empty((n, 2 + 2 * k, 3))
+        out[:, 0], out[:, -1] = lines[:, 0], lines[:, -1]
+        for j in range(n):
+            for a in range(3):
+                out[j, 1:-1, a] = np.interp(at[j], s[j], p[j, :, a])
+        return out, ["origin"] * (k + 1) + ["insertion"] * (k + 1)
+
+
+def levels() -> np.ndarray:
+    """The field values at which every path is sampled: (LEVELS,) from 0 to 1."""
+    return np.linspace(0.0, 1.0, LEVELS)
+
+
+def _zone(tree, pts: np.ndarray, pitch: float) -> np.ndarray:
+    """The voxels nearest each attachment point (within 0.75 voxel of the nearest)."""
+    d, _ = tree.query(pts)
+    found: set[int] = set()
+    for p, dm in zip(pts, d, strict=True):
+        found.update(tree.query_ball_point(p, dm + 0.75 * pitch))
+    return np.array(sorted(found), dtype=np.int64)
+
+
+def _harmonic(inside: np.ndarray, idx: np.ndarray, z0: np.ndarray, z1: np.ndarray, where: str) -> np.ndarray:
+    """Laplace's equation on the voxels (6-neighbour graph Laplacian), 0 on z0, 1 on z1."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+    from scipy.sparse import csgraph
+
+    n = len(idx)
+    lin = -np.ones(inside.shape, np.int64)
+    lin[tuple(idx.T)] = np.arange(n)
+    rows, cols = [], []
+    shape = np.array(inside.shape)
+    for axis in range(3):
+        for step in (-1, 1):
+            nb = idx.copy()
+            nb[:, axis] += step
+            ok = ((nb >= 0) & (nb < shape)).all(axis=1)
+            j = np.full(n, -1, np.int64)
+            j[ok] = lin[tuple(nb[ok].T)]
+            rows.append(np.flatnonzero(j >= 0))
+            cols.append(j[j >= 0])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    adj = sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(n, n))
+    # voxels joined to neither end get no field; the two ends must be joined
+    _, label = csgraph.connected_components(adj, directed=False)
+    if not np.isin(label[z0], label[z1]).any():
+        raise VolumePathError(
+            f"{where}: the voxels nearest the origin areas and those nearest the insertion areas "
+            "are not joined inside the surface; give a closed surface of the whole muscle"
+        )
+    fixed = np.full(n, np.nan)
+    fixed[z0], fixed[z1] = 0.0, 1.0
+    keep = np.isin(label, label[z1]) & np.isin(label, label[z0])
+    free = np.isnan(fixed) & keep
+    lap = sp.csr_matrix(sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj)
+    lff = lap[free][:, free]
+    known = ~np.isnan(fixed)
+    rhs = -(lap[free][:, known] @ fixed[known])
+    # a start from the shortest-path ratio of the two ends, then conjugate gradients
+    w = adj.multiply(1.0)
+    d0 = csgraph.dijkstra(w, indices=z0, min_only=True)[free]
+    d1 = csgraph.dijkstra(w, indices=z1, min_only=True)[free]
+    x0 = d0 / np.maximum(d0 + d1, 1e-30)
+    pre = sp.diags(1.0 / np.maximum(lff.diagonal(), 1.0))
+    sol, info = spl.cg(lff, rhs, x0=x0, M=pre, rtol=1e-10, maxiter=20000)
+    if info != 0:
+        raise VolumePathError(f"{where}: the field did not converge ({info} iterations)")
+    u = np.where(np.isnan(fixed), 0.5, fixed)
+    u[free] = sol
+    return np.clip(u, 0.0, 1.0)
