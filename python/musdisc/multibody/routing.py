@@ -323,11 +323,11 @@ def muscle_volume(dataset: Dataset, m: Muscle) -> MuscleVolume | None:
         return None
     o = {a.body for a in m.origins}
     i = {a.body for a in m.insertions}
-    vo = [x.vertices for x in dataset.meshes if x.body in o]
-    vi = [x.vertices for x in dataset.meshes if x.body in i]
+    vo = [x for x in dataset.meshes if x.body in o]
+    vi = [x for x in dataset.meshes if x.body in i]
     if not vo or not vi:
         return None
-    return MuscleVolume.build(mesh, m, np.vstack(vo), np.vstack(vi))
+    return MuscleVolume.build(mesh, m, vo, vi)
 
 
 # ---------------------------------------------------------------------------------------------

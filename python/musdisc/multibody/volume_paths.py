@@ -55,6 +55,10 @@ STEP_M = 0.001
 MAX_STEPS = 2000
 #: the field's ends: a streamline stops once it reaches them
 END_U = 0.005
+#: an attachment's path enters the muscle at a voxel at most this much (m) farther than the
+#: nearest one, the nearest of the :data:`MAX_STARTS` nearest whose chord keeps off the bone
+REACH_M = 0.03
+MAX_STARTS = 400
 
 
 class VolumePathError(InputError):
@@ -80,6 +84,8 @@ class MuscleVolume:
     insertion_side: np.ndarray
     gap: float = GAP_M
     vias_per_side: int = VIAS_PER_SIDE
+    #: the hierarchies of the origin body's and the insertion body's bone meshes
+    _bones: tuple = field(default=(), repr=False)
     _centres: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     _tree: object = field(default=None, repr=False)
     _lines: dict = field(default_factory=dict, repr=False)
@@ -90,16 +96,23 @@ class MuscleVolume:
         cls,
         mesh: Mesh,
         muscle: Muscle,
-        origin_bones: np.ndarray,
-        insertion_bones: np.ndarray,
+        origin_bones: list[Mesh],
+        insertion_bones: list[Mesh],
         *,
         pitch: float = PITCH_M,
         gap: float = GAP_M,
     ) -> MuscleVolume:
         """The field of ``muscle`` in its closed surface ``mesh`` (dataset frame, metres).
 
-        origin_bones, insertion_bones : (k, 3) float64, metres: vertices of the bone meshes of
-        the origin and insertion bodies, at the pose as digitised."""
+        origin_bones, insertion_bones : the bone meshes of the origin and insertion bodies, at
+        the pose as digitised (dataset frame, metres)."""
+        from musdisc import _core
+
+        if not origin_bones or not insertion_bones:
+            raise VolumePathError(
+                f"muscle {muscle.name!r}: volume paths need bone meshes of both the origin and the "
+                "insertion body"
+            )
         import trimesh
         from scipy import ndimage
         from scipy.spatial import KDTree
@@ -137,8 +150,18 @@ class MuscleVolume:
         filled = grid[tuple(near)]
         grad = np.stack(list(np.gradient(filled, pitch)), axis=0)
         # which bone is nearer, at every voxel (outside the muscle: its nearest inside voxel's)
-        d_o = KDTree(origin_bones).query(centres)[0]
-        d_i = KDTree(insertion_bones).query(centres)[0]
+        d_o = KDTree(np.vstack([b.vertices for b in origin_bones])).query(centres, workers=-1)[0]
+        d_i = KDTree(np.vstack([b.vertices for b in insertion_bones])).query(centres, workers=-1)[0]
+        hier = tuple(
+            tuple(
+                _core.TriangleMesh(
+                    np.ascontiguousarray(b.vertices, dtype=np.float64),
+                    np.ascontiguousarray(b.faces, dtype=np.int64),
+                )
+                for b in side
+            )
+            for side in (origin_bones, insertion_bones)
+        )
         side = np.zeros(inside.shape, bool)
         side[tuple(idx.T)] = d_i < d_o
         side = side[tuple(near)]
@@ -152,6 +175,7 @@ class MuscleVolume:
             grad,
             side,
             gap=gap,
+            _bones=hier,
             _centres=centres,
             _tree=tree,
         )
@@ -208,9 +232,31 @@ class MuscleVolume:
                 out[j, :, a] = np.interp(t, U[j], P[j, :, a])
         return out
 
+    def _start(self, ends: np.ndarray, bones: tuple) -> np.ndarray:
+        """For each attachment point of ``ends`` (k, 3), the voxel its path enters the muscle at:
+        the nearest voxel, or where its chord from the point meets ``bones``, the nearest of the
+        :data:`MAX_STARTS` nearest (at most :data:`REACH_M` farther) whose chord meets them least
+        often (an attachment on a bone face the segmented muscle does not cover reaches the
+        muscle round the bone, not through it)."""
+        tree = self._tree
+        d, near = tree.query(ends)  # type: ignore[attr-defined]
+        out = np.asarray(near, np.int64).copy()
+        if not bones:
+            return out
+        bad = np.flatnonzero(_hits(ends, self._centres[out], bones) > 0)
+        if not len(bad):
+            return out
+        dk, cand = tree.query(ends[bad], k=MAX_STARTS)  # type: ignore[attr-defined]
+        for j, e, dj, cj in zip(bad, ends[bad], dk, cand, strict=True):
+            cj = np.asarray(cj, np.int64)[dj <= dj[0] + REACH_M]
+            hits = _hits(np.repeat(e[None], len(cj), axis=0), self._centres[cj], bones)
+            out[j] = cj[int(np.argmin(hits))]
+        return out
+
     def _streamlines(self, ends: np.ndarray, sign: float) -> np.ndarray:
-        """The streamline from the voxel nearest each of ``ends`` (k, 3), cached by voxel."""
-        _, k = self._tree.query(ends)  # type: ignore[attr-defined]
+        """The streamline from the voxel each of ``ends`` (k, 3) enters the muscle at
+        (:meth:`_start`), cached by voxel."""
+        k = self._start(ends, self._bones[0 if sign > 0 else 1] if self._bones else ())
         todo = sorted({int(v) for v in k} - {v for (s, v) in self._lines if s == sign})
         if todo:
             traced = self._trace(self._centres[todo], sign)
@@ -232,11 +278,11 @@ class MuscleVolume:
 
     def vias(self, lines: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """The lines (n, L, 3), dataset frame, metres (only their first and last points are
-        used) with :attr:`vias_per_side` via points on each bone (see the module docstring):
-        (n, 2 + 2 K, 3), and the side of each point ("origin" or "insertion")."""
+        used) with their via points on each bone (see the module docstring): (n, 2 + 2 K, 3),
+        and the side of each point ("origin" or "insertion"). K is :attr:`vias_per_side`, or
+        more where a line's path on one bone needs more straight chords to stay off it."""
         p = self.paths(lines)
         n, m, _ = p.shape
-        k = self.vias_per_side
         seg = np.linalg.norm(np.diff(p, axis=1), axis=2)
         s = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
         total = s[:, -1]
@@ -244,18 +290,91 @@ class MuscleVolume:
         ins[:, 0], ins[:, -1] = False, True
         first = np.argmax(ins, axis=1)
         switch = s[np.arange(n), first]
-        # the via points' arc lengths: k on each side of the free span, at least 1 mm apart
-        step = 1e-3
-        sa = np.clip(switch - self.gap / 2, k * step, None)
-        sb = np.clip(switch + self.gap / 2, None, total - k * step)
-        frac = np.arange(1, k + 1) / k
-        at = np.concatenate([sa[:, None] * frac, total[:, None] - (total - sb)[:, None] * frac[::-1]], axis=1)
-        out = np.empty((n, 2 + 2 * k, 3))
-        out[:, 0], out[:, -1] = lines[:, 0], lines[:, -1]
+        # the free span's ends, on the path, at least 1 mm from either attachment
+        sa = np.clip(switch - self.gap / 2, 1e-3, None)
+        sb = np.clip(switch + self.gap / 2, None, total - 1e-3)
+        sb = np.maximum(sb, sa)
+        sides: list[list[np.ndarray]] = [[], []]
         for j in range(n):
-            for a in range(3):
-                out[j, 1:-1, a] = np.interp(at[j], s[j], p[j, :, a])
+            for side, (lo, hi) in enumerate(((0.0, sa[j]), (sb[j], total[j]))):
+                keep = (s[j] > lo) & (s[j] < hi)
+                a = np.array([np.interp(lo, s[j], p[j, :, c]) for c in range(3)])
+                b = np.array([np.interp(hi, s[j], p[j, :, c]) for c in range(3)])
+                dense = np.vstack([a, p[j][keep], b])
+                if side == 0:
+                    dense[0] = lines[j, 0]
+                    sides[0].append(_pulled(dense, self._bones[0]))
+                else:
+                    dense[-1] = lines[j, -1]
+                    sides[1].append(_pulled(dense[::-1], self._bones[1])[::-1])
+        k = max(self.vias_per_side, *(len(c) - 1 for c in sides[0] + sides[1]))
+        out = np.empty((n, 2 + 2 * k, 3))
+        for j in range(n):
+            out[j, : k + 1] = _padded(sides[0][j], k + 1)
+            out[j, k + 1 :] = _padded(sides[1][j], k + 1)
         return out, ["origin"] * (k + 1) + ["insertion"] * (k + 1)
+
+
+def _pulled(dense: np.ndarray, bones: tuple) -> np.ndarray:
+    """The polyline ``dense`` (m, 3) from its first point (an attachment) to its last, pulled
+    straight: from each kept point the farthest point of ``dense`` whose chord meets the bones
+    no more often than ``dense`` does between them (the chord stays off a bone the path keeps
+    off). (g, 3), the first and last points of ``dense`` among them."""
+    hits = np.zeros(len(dense) - 1, np.int64)
+    trimmed = dense.copy()
+    trimmed[0] = _trim(dense[:1], dense[1:2])[0]
+    for b in bones:
+        h, _ = b.segment_hits(np.ascontiguousarray(trimmed[:-1]), np.ascontiguousarray(trimmed[1:]))
+        hits += np.asarray(h, np.int64)
+    cum = np.concatenate([[0], np.cumsum(hits)])
+    kept, at = [0], 0
+    while at < len(dense) - 1:
+        cand = np.arange(at + 1, len(dense))
+        start = np.repeat(dense[at][None], len(cand), axis=0)
+        if at == 0:
+            chord = _hits(start, dense[cand], bones)
+        else:
+            chord = np.zeros(len(cand), np.int64)
+            for b in bones:
+                h, _ = b.segment_hits(np.ascontiguousarray(start), np.ascontiguousarray(dense[cand]))
+                chord += np.asarray(h, np.int64)
+        ok = chord <= cum[cand] - cum[at]
+        # the farthest clear point (the next dense point always is: its chord is the path)
+        nxt = int(cand[np.flatnonzero(ok)[-1]]) if ok.any() else at + 1
+        kept.append(nxt)
+        at = nxt
+    return dense[kept]
+
+
+def _trim(a: np.ndarray, b: np.ndarray, margin: float = 2e-3) -> np.ndarray:
+    """``a`` (k, 3) moved ``margin`` metres towards ``b`` (k, 3) (the attachment's end margin of
+    the check in :mod:`musdisc.discretise.crossing`), at most half way."""
+    d = b - a
+    ln = np.linalg.norm(d, axis=-1, keepdims=True)
+    return a + d * np.minimum(margin / np.maximum(ln, 1e-300), 0.5)
+
+
+def _hits(a: np.ndarray, b: np.ndarray, bones: tuple) -> np.ndarray:
+    """How often each chord from attachment points ``a`` (k, 3) to ``b`` (k, 3) meets ``bones``,
+    without the attachment's end margin: (k,) int."""
+    start = np.ascontiguousarray(_trim(a, b))
+    end = np.ascontiguousarray(b, dtype=np.float64)
+    hits = np.zeros(len(a), np.int64)
+    for bone in bones:
+        h, _ = bone.segment_hits(start, end)
+        hits += np.asarray(h, np.int64)
+    return hits
+
+
+def _padded(pts: np.ndarray, count: int) -> np.ndarray:
+    """The polyline ``pts`` (g, 3) with points added on its longest chords (which leaves its
+    shape as it is) until it has ``count`` points."""
+    p = [q for q in pts]
+    while len(p) < count:
+        ln = [float(np.linalg.norm(p[t + 1] - p[t])) for t in range(len(p) - 1)]
+        t = int(np.argmax(ln))
+        p.insert(t + 1, 0.5 * (p[t] + p[t + 1]))
+    return np.asarray(p)
 
 
 def levels() -> np.ndarray:
