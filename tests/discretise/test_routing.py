@@ -202,6 +202,63 @@ def test_routed_moment_arms_are_minus_dl_dq(lhdl):
     assert max(n_pts) > len(specs[0][1])
 
 
+@pytest.fixture(scope="module")
+def gluteus_maximus(lhdl):
+    ds, link, bones = lhdl
+    m = ds.muscle("gluteus_maximus")
+    return m, route_muscle(ds, link, m, bones=bones)
+
+
+def test_gluteus_maximus_goes_through_its_volume_and_off_the_bones(lhdl, gluteus_maximus):
+    """Gluteus maximus (its segmented volume in the manifest): the routing keeps the volume paths,
+    which leave no force through bone at any probe pose (the chapter's lines over fitted surfaces
+    leave about two thirds in the worst one); at the pose as digitised none of 137 lines (the
+    large representation) crosses a bone, where a third of the straight lines do."""
+    from musdisc.discretise.lines import build
+    from musdisc.multibody.routing import routed_lines, routed_muscle
+
+    ds, link, bones = lhdl
+    m, r = gluteus_maximus
+    assert r.volume is not None and r.crossing_pct == 0.0 and r.mean_crossing_pct == 0.0
+    tried = [n for n in r.notes if n.startswith("joint surface tried")]
+    assert tried and "sphere 0.0%" in tried[0]
+    assert not [v for v in routed_muscle(m, r.volume)[0].vias]
+    core = build(routed_muscle(m, r.volume)[0])
+    lines = np.asarray(core.lines(137, "equal-area"))
+    shares = np.asarray(core.line_shares(137, "equal-area"))
+    pts, sides = r.volume.vias(lines)
+    assert crossings(pts, bones, shares=shares).force_share == 0.0
+    straight = np.asarray(build(m).lines(137, "equal-area"))
+    assert crossings(straight, bones).force_share > 0.25
+    local, bodies = routed_lines(link, routed_muscle(m, r.volume)[0], lines, r.volume)
+    o, i = link.muscle_bodies(m)
+    assert bodies == [o if sd == "origin" else i for sd in sides] and local.shape == pts.shape
+
+
+def test_volume_routed_moment_arms_are_minus_dl_dq(lhdl, gluteus_maximus):
+    """Gluteus maximus' volume paths over their spheres: each line's moment arm is -dL/dq (finite
+    differences of the routed length) in the probe poses and random hip poses, and lines do wrap."""
+    ds, link, bones = lhdl
+    m, r = gluteus_maximus
+    specs, _ = line_specs(link, m, r, 12)
+    km = routed_model(link, specs)
+    rng = np.random.default_rng(5)
+    q = np.tile(km.default_pose, (8, 1))
+    q[:, 6:9] = rng.uniform(-0.6, 0.6, (8, 3))
+    q = np.vstack([probe_poses(link), q])
+    _, arms = km.lengths_and_moment_arms(q)
+    h = 1e-7
+    for c in (6, 7, 8):
+        qp, qm = q.copy(), q.copy()
+        qp[:, c] += h
+        qm[:, c] -= h
+        fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
+        np.testing.assert_allclose(arms[:, :, c], fd, atol=2e-7)
+        assert np.abs(fd).max() > 0.01
+    n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(12) for qq in q]
+    assert max(n_pts) > len(specs[0][1])
+
+
 def test_path_points_of_many_lines_and_poses_in_one_call_are_path_points(lhdl):
     """The batch entry point (path_points_many) gives, line by line and pose by pose, the bodies
     and points of Kinematics.path_points (lines over the gluteus medius' trochanter sphere)."""
@@ -328,10 +385,10 @@ def test_the_manifest_routing_key(tmp_path, lhdl_manifest):
 
 @pytest.mark.opensim
 def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest, tmp_path, monkeypatch):
-    """All four muscles, gluteus maximus' attachment cylinder along the femur included: OpenSim
-    4.6 loads the routed model and its moment arms are musdisc's (to 1e-6 m; they agree to about
-    1e-15 m), in poses where the lines wrap every kind of surface (the test counts tangent points
-    on the gluteus maximus' femoral cylinder and joint sphere and on psoas' pelvic cylinder)."""
+    """All four muscles, gluteus maximus' volume paths included: OpenSim 4.6 loads the routed
+    model and its moment arms are musdisc's (to 1e-6 m; they agree to about 1e-15 m), in poses
+    where the lines wrap (the test counts tangent points on gluteus maximus' spheres and on
+    psoas' pelvic cylinder)."""
     osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
     from musdisc.cli import main
     from musdisc.multibody.kinematics import KinematicModel
@@ -352,9 +409,11 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
     rng = np.random.default_rng(4)
     worst, n, wrapped = 0.0, 0, 0
     on_surface: dict[str, int] = {}
-    for _ in range(8):
+    for j in range(11):
         q = km.default_pose.copy()
         q[6:9] = rng.uniform(-0.5, 0.5, 3)
+        if j >= 8:  # deep flexion, where gluteus maximus wraps its spheres
+            q[6:9] = [1.0 + 0.25 * (j - 8), *rng.uniform(-0.2, 0.2, 2)]
         for i, name in enumerate(km.coordinate_names):
             coords.get(name).setValue(state, float(q[i]), False)
         model.realizePosition(state)
@@ -384,9 +443,12 @@ def test_opensim_loads_the_routed_lines_with_the_same_moment_arms(lhdl_manifest,
                 n += 1
     assert n > 200 and wrapped > 0 and worst < 1e-6
     kinds = {w["name"]: w["type"] for mu in km.model["muscles"] for w in mu.get("wraps", [])}
-    assert kinds["gluteus_maximus_wrap_femur_r"] == kinds["psoas_major_wrap_joint"] == "WrapCylinder"
-    for name in ("gluteus_maximus_wrap_femur_r", "gluteus_maximus_wrap_joint", "psoas_major_wrap_joint"):
-        assert on_surface.get(name, 0) > 0, (name, on_surface)
+    assert kinds["psoas_major_wrap_joint"] == "WrapCylinder"
+    assert on_surface.get("psoas_major_wrap_joint", 0) > 0, on_surface
+    # gluteus maximus through its volume: more path points than the chapter's lines, its spheres met
+    gmax = [k for k in range(len(km.muscle_names)) if km.muscle_names[k].startswith("gluteus_maximus")]
+    assert min(len(km.model["muscles"][k]["points"]) for k in gmax) >= 4
+    assert sum(v for k, v in on_surface.items() if k.startswith("gluteus_maximus")) > 0, on_surface
 
 
 def _plate(semi=(0.05, 0.008, 0.025), centre=(0.0, 0.10, 0.0)):

@@ -45,7 +45,7 @@ PITCH_M = 0.002
 #: field values at which each path is sampled (0 at the origin, 1 at the insertion)
 LEVELS = 120
 #: via points per line on each bone
-VIAS_PER_SIDE = 3
+VIAS_PER_SIDE = 1
 #: the free span across the joint (m), centred where the path passes from one bone to the other;
 #: on LHDL 80-120 mm give gluteus maximus' and medius' moment arms within 8 mm of the fibre
 #: model's but rotation of gluteus medius (README, "Volume paths": the figures for 50-160 mm)
@@ -106,16 +106,7 @@ class MuscleVolume:
 
         origin_bones, insertion_bones : the bone meshes of the origin and insertion bodies, at
         the pose as digitised (dataset frame, metres)."""
-        from musdisc import _core
-
-        if not origin_bones or not insertion_bones:
-            raise VolumePathError(
-                f"muscle {muscle.name!r}: volume paths need bone meshes of both the origin and the "
-                "insertion body"
-            )
         import trimesh
-        from scipy import ndimage
-        from scipy.spatial import KDTree
 
         where = f"muscle {muscle.name!r}, volume_mesh {mesh.source or mesh.name}"
         tm = trimesh.Trimesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), process=True)
@@ -125,6 +116,46 @@ class MuscleVolume:
         vox = grid_vox.fill()
         inside = np.asarray(vox.matrix, bool).copy()
         corner = np.asarray(vox.transform, float)[:3, 3].copy()
+        return cls.from_voxels(
+            inside,
+            corner,
+            pitch,
+            muscle,
+            origin_bones,
+            insertion_bones,
+            where=where,
+            source=mesh.source or mesh.name,
+            gap=gap,
+        )
+
+    @classmethod
+    def from_voxels(
+        cls,
+        inside: np.ndarray,
+        corner: np.ndarray,
+        pitch: float,
+        muscle: Muscle,
+        origin_bones: list[Mesh],
+        insertion_bones: list[Mesh],
+        *,
+        where: str = "",
+        source: str = "voxels",
+        gap: float = GAP_M,
+    ) -> MuscleVolume:
+        """The field of ``muscle`` in the voxels ``inside`` (nx, ny, nz) bool, voxel (i, j, k)
+        centred at ``corner + pitch * (i, j, k)`` (dataset frame, metres); see :meth:`build`."""
+        from scipy import ndimage
+        from scipy.spatial import KDTree
+
+        from musdisc import _core
+
+        where = where or f"muscle {muscle.name!r}, volume {source}"
+        if not origin_bones or not insertion_bones:
+            raise VolumePathError(
+                f"{where}: volume paths need bone meshes of both the origin and the insertion body"
+            )
+        inside = np.asarray(inside, bool)
+        corner = np.asarray(corner, float)
         idx = np.argwhere(inside)
         if len(idx) < 8:
             raise VolumePathError(
@@ -167,7 +198,7 @@ class MuscleVolume:
         side = side[tuple(near)]
         return cls(
             muscle.name,
-            mesh.source or mesh.name,
+            source,
             pitch,
             corner,
             inside,
