@@ -59,7 +59,9 @@ def test_straight_lines_through_the_model_give_the_straight_sweep(lhdl, name):
         np.testing.assert_allclose(a["y_large"], b["y_large"], rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(a["y_reduced"], b["y_reduced"], rtol=0, atol=1e-12 * scale)
         for key, v in b["errors"].items():
-            assert a["errors"][key] == pytest.approx(v, rel=1e-9, abs=1e-12), key
+            # percentages: where the two agree to rounding (iliacus' origin moments, ~1e-12 %),
+            # the rounding itself differs between machines (BLAS), hence abs 1e-9 %
+            assert a["errors"][key] == pytest.approx(v, rel=1e-9, abs=1e-9), key
 
 
 def _relative_twists(link, m, q: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

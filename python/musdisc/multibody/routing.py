@@ -30,6 +30,12 @@ For each muscle (:func:`route_muscle`):
    (:data:`ELLIPSOID_SLAB_M`), each a sphere or an ellipsoid;
 4. repeated until no probe line crosses a bone or :data:`MAX_ITERATIONS` is reached.
 
+Where the manifest gives the muscle's segmented volume (``volume_mesh``) and both its bodies have
+bone meshes (:func:`muscle_volume`), the fit is also made for lines whose path points come from
+that volume (:mod:`musdisc.multibody.volume_paths`: via points on each bone, the muscle's via
+areas dropped) with :data:`VOLUME_PATHS`; the kind of line and of joint surface leaving the least
+force through bone in the worst probe pose is kept (ties: the volume paths).
+
 A sphere is the wrap object whose OpenSim path is the shortest path (a geodesic), so a line over
 one sphere has OpenSim's moment arm equal to -dL/dq; over a WrapCylinder OpenSim's tangent points
 are not the shortest path's, and the two differ by up to about a millimetre. Every line of the
@@ -64,6 +70,7 @@ __all__ = [
     "MAX_ITERATIONS",
     "MAX_RADIUS_M",
     "REGION_RADIUS_M",
+    "VOLUME_PATHS",
     "MuscleRouting",
     "WrapSurface",
     "base_with_surfaces",
@@ -72,11 +79,14 @@ __all__ = [
     "fit_ellipsoid",
     "joint_axis",
     "line_specs",
+    "muscle_volume",
     "padded",
     "paths_in_pose",
     "route_dataset",
     "write_routed_osim",
+    "routed_lines",
     "routed_model",
+    "routed_muscle",
     "route_muscle",
     "routing_of",
     "routing_summary",
@@ -1339,8 +1349,8 @@ def _route_once(
         notes.append(f"after {it} fits, {share:.1f}% of the force still runs through bone in some probe pose")
     if volume is not None:
         notes.append(
-            f"lines through the muscle's volume ({volume.source}): {volume.vias_per_side} via points "
-            f"on each bone, a free span of {1e3 * volume.gap:.0f} mm across the joint"
+            f"lines through the muscle's volume ({volume.source}): via points on each bone where "
+            f"the path turns, a free span of {1e3 * volume.gap:.0f} mm across the joint"
         )
     return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes, mean, volume)
 

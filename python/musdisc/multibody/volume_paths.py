@@ -14,13 +14,20 @@ gives every line a path through that volume and, on it, via points fixed to the 
 2. **A line's path** (:meth:`MuscleVolume.paths`): the streamline from the line's origin and the
    one (backwards) from its insertion, both sampled at the same :data:`LEVELS` values of the
    field and blended (the origin's near the origin, the insertion's near the insertion, a
-   smoothstep in between), ends at the line's own attachment points.
+   smoothstep in between), ends at the line's own attachment points. A streamline starts at the
+   voxel nearest its attachment point, or, where the chord to that voxel passes through the
+   attachment's bone (an attachment digitised on a bone face the segmented muscle does not
+   cover), at the nearest voxel its chord reaches without crossing the bone (:data:`REACH_M`).
 3. **Its via points** (:meth:`MuscleVolume.vias`): the path passes from the origin bone to the
    insertion bone where the nearer bone surface changes (bone meshes of the two bodies). The
    tissue over each bone moves with it; across the joint the muscle slides, so a free span of
-   ``gap`` metres (:data:`GAP_M`) centred there has no via point. :data:`VIAS_PER_SIDE` via
-   points are spread evenly along the path on each side of the span, fixed to that side's body.
-   Every line has the same number of points on the same bodies, an ordinary OpenSim path.
+   ``gap`` metres (:data:`GAP_M`) centred there has no via point. On each side of the span the
+   path is pulled straight (string pulling): from the attachment, the farthest point of the
+   path whose chord meets that side's bones no more often than the path itself does, and so on
+   to the span's end; those corners are the via points, fixed to that side's body. Every line of
+   the muscle gets the same number of points on each side (the most any line needs, at least
+   :data:`VIAS_PER_SIDE`; a line with fewer corners gets extra points on its longest chords,
+   which leaves its path as it is), an ordinary OpenSim path.
 
 Segments within one bone's body never move relative to it, and at the pose as digitised they
 lie inside the muscle, outside the bones; only the free span changes with the joint's angles,
@@ -44,11 +51,10 @@ __all__ = ["GAP_M", "LEVELS", "PITCH_M", "VIAS_PER_SIDE", "MuscleVolume", "Volum
 PITCH_M = 0.002
 #: field values at which each path is sampled (0 at the origin, 1 at the insertion)
 LEVELS = 120
-#: via points per line on each bone
+#: via points per line on each bone, at least (the free span's end among them)
 VIAS_PER_SIDE = 1
-#: the free span across the joint (m), centred where the path passes from one bone to the other;
-#: on LHDL 80-120 mm give gluteus maximus' and medius' moment arms within 8 mm of the fibre
-#: model's but rotation of gluteus medius (README, "Volume paths": the figures for 50-160 mm)
+#: the free span across the joint (m), centred where the path passes from one bone to the other
+#: (README, "Volume paths": gluteus maximus' and medius' moment arms for 60-140 mm)
 GAP_M = 0.10
 #: streamline step (m) and the most steps (a path of 2 m)
 STEP_M = 0.001
