@@ -1209,54 +1209,63 @@ def route_muscle(
     scheme: str = "equal-area",
     poses: np.ndarray | None = None,
 ) -> MuscleRouting:
-    """Fits the wrap surfaces of muscle ``m`` (see the module docstring), once for each kind of
-    joint surface in :data:`JOINT_SURFACES`, and keeps the fit leaving the least force through
-    bone in the worst probe pose (to 0.1%; ties: the first kind, the sphere: on LHDL the cylinder
-    ties for gluteus maximus, with a better flexion moment arm but a reduced representation whose
-    hip moment jumps as lines start and stop wrapping, see the README); where lines still cross by
-    the same share in every probe pose, the kept kind is fitted once more with spheres up to
-    :data:`LARGE_RADIUS_M`, kept only if it leaves less force through bone."""
+    """Fits the wrap surfaces of muscle ``m`` (see the module docstring) for its chapter lines,
+    once for each kind of joint surface in :data:`JOINT_SURFACES` (:func:`_route_kinds`: the fit
+    leaving the least force through bone in the worst probe pose kept, to 0.1%; ties: the first
+    kind, the sphere: on LHDL the cylinder ties for gluteus maximus, with a better flexion moment
+    arm but a reduced representation whose hip moment jumps as lines start and stop wrapping, see
+    the README). Where those leave force through bone and the manifest gives the muscle's volume,
+    the same for its lines through the volume (:data:`VOLUME_PATHS`), kept if they leave no more
+    (ties: the volume paths)."""
     bones = bone_meshes(dataset) if bones is None else bones
     qs = probe_poses(link) if poses is None else poses
-    best: MuscleRouting | None = None
-    tried = []
-    best_kind = JOINT_SURFACES[0]
-    volume = muscle_volume(dataset, m) if VOLUME_PATHS else None
+    tried: list[str] = []
     # the probe lines' crossings over each set of surfaces met (_route_once), per kind of line
     memos: dict = {}
-    for vol in (volume, None) if volume is not None else (None,):
-        memo = memos.setdefault(vol is None, {})
-        for kind in JOINT_SURFACES:
-            r = _route_once(dataset, link, m, bones, scheme, qs, kind, memo=memo, volume=vol)
-            lines = "volume paths, " if vol is not None else ""
-            tried.append(f"{lines}{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
-            if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
-                best, best_kind = r, kind
+    best = _route_kinds(dataset, link, m, bones, scheme, qs, None, memos, tried)
+    if VOLUME_PATHS and best.crossing_pct > 0:
+        # the chapter's lines leave force through bone: the lines through the muscle's volume,
+        # where the manifest gives it, kept if they leave no more (ties: the volume paths)
+        volume = muscle_volume(dataset, m)
+        if volume is not None:
+            r = _route_kinds(dataset, link, m, bones, scheme, qs, volume, memos, tried)
+            if round(r.crossing_pct, 1) <= round(best.crossing_pct, 1):
+                best = r
+    if len(tried) > 1:
+        best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
+    return best
+
+
+def _route_kinds(dataset, link, m: Muscle, bones, scheme: str, qs, volume, memos: dict, tried: list[str]):
+    """The fit of each kind of joint surface (:data:`JOINT_SURFACES`) for the lines of ``m``
+    (through ``volume`` when given), the one leaving the least force through bone in the worst
+    probe pose kept (to 0.1%; ties: the first kind); where lines still cross by the same share
+    in every probe pose, the kept kind once more with spheres up to :data:`LARGE_RADIUS_M`, kept
+    if it leaves less. Each try is noted in ``tried``."""
+    memo = memos.setdefault(volume is None, {})
+    label = "volume paths, " if volume is not None else ""
+    best: MuscleRouting | None = None
+    best_kind = JOINT_SURFACES[0]
+    for kind in JOINT_SURFACES:
+        r = _route_once(dataset, link, m, bones, scheme, qs, kind, memo=memo, volume=volume)
+        tried.append(f"{label}{kind} {r.crossing_pct:.1f}% (mean {r.mean_crossing_pct:.1f}%)")
+        if best is None or round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
+            best, best_kind = r, kind
     assert best is not None
     if best.crossing_pct > 0 and best.crossing_pct - best.mean_crossing_pct < 0.05:
         # the same share through bone in every probe pose: lines crossing within one body (between
         # two points of one bone), which no joint angle changes, so a larger surface of that bone
         # holds in every pose
         r = _route_once(
-            dataset,
-            link,
-            m,
-            bones,
-            scheme,
-            qs,
-            best_kind,
-            max_radius=LARGE_RADIUS_M,
-            memo=memos[best.volume is None],
-            volume=best.volume,
+            dataset, link, m, bones, scheme, qs, best_kind, max_radius=LARGE_RADIUS_M, memo=memo,
+            volume=volume,
         )
         tried.append(
-            f"{best_kind} with spheres up to {1e3 * LARGE_RADIUS_M:.0f} mm {r.crossing_pct:.1f}% "
+            f"{label}{best_kind} with spheres up to {1e3 * LARGE_RADIUS_M:.0f} mm {r.crossing_pct:.1f}% "
             f"(mean {r.mean_crossing_pct:.1f}%)"
         )
         if round(r.crossing_pct, 1) < round(best.crossing_pct, 1):
             best = r
-    if len(tried) > 1:
-        best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
     return best
 
 

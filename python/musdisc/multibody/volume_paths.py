@@ -56,9 +56,12 @@ VIAS_PER_SIDE = 1
 #: the free span across the joint (m), centred where the path passes from one bone to the other
 #: (README, "Volume paths": gluteus maximus' and medius' moment arms for 60-140 mm)
 GAP_M = 0.10
+#: which bone a voxel is nearer is decided from the bone vertices within this much (m) of the
+#: muscle's bounding box (exact wherever either bone is nearer than that)
+NEAR_BONE_M = 0.06
 #: streamline step (m) and the most steps (a path of 2 m)
-STEP_M = 0.001
-MAX_STEPS = 2000
+STEP_M = 0.002
+MAX_STEPS = 1000
 #: the field's ends: a streamline stops once it reaches them
 END_U = 0.005
 #: an attachment's path enters the muscle at a voxel at most this much (m) farther than the
@@ -95,6 +98,11 @@ class MuscleVolume:
     _centres: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     _tree: object = field(default=None, repr=False)
     _lines: dict = field(default_factory=dict, repr=False)
+    _starts: dict = field(default_factory=dict, repr=False)
+    _stacked: np.ndarray | None = field(default=None, repr=False)
+    _corners: dict = field(default_factory=dict, repr=False)
+    #: (3, nx, ny, nz) int: the grid index of each voxel's nearest inside voxel
+    _near: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
 
     # -- construction -----------------------------------------------------------------------
     @classmethod
@@ -187,8 +195,15 @@ class MuscleVolume:
         filled = grid[tuple(near)]
         grad = np.stack(list(np.gradient(filled, pitch)), axis=0)
         # which bone is nearer, at every voxel (outside the muscle: its nearest inside voxel's)
-        d_o = KDTree(np.vstack([b.vertices for b in origin_bones])).query(centres, workers=-1)[0]
-        d_i = KDTree(np.vstack([b.vertices for b in insertion_bones])).query(centres, workers=-1)[0]
+        lo, hi = centres.min(axis=0) - NEAR_BONE_M, centres.max(axis=0) + NEAR_BONE_M
+
+        def near_bone(side: list[Mesh]) -> np.ndarray:
+            # the vertices within NEAR_BONE_M of the muscle's box (all, if none is)
+            v = np.vstack([b.vertices for b in side])
+            inner = v[((v >= lo) & (v <= hi)).all(axis=1)]
+            return KDTree(inner if len(inner) else v).query(centres)[0]
+
+        d_o, d_i = near_bone(origin_bones), near_bone(insertion_bones)
         hier = tuple(
             tuple(
                 _core.TriangleMesh(
@@ -215,6 +230,7 @@ class MuscleVolume:
             _bones=hier,
             _centres=centres,
             _tree=tree,
+            _near=near,
         )
 
     # -- sampling ---------------------------------------------------------------------------
@@ -222,23 +238,35 @@ class MuscleVolume:
         i = np.rint((p - self.corner) / self.pitch).astype(np.int64)
         return np.clip(i, 0, np.array(self.inside.shape) - 1)
 
-    def _at(self, f: np.ndarray, p: np.ndarray) -> np.ndarray:
-        from scipy import ndimage
-
-        x = ((p - self.corner) / self.pitch).T
-        return ndimage.map_coordinates(f, x, order=1, mode="nearest")
+    def _fields(self, p: np.ndarray) -> np.ndarray:
+        """The field and its gradient at points ``p`` (k, 3), trilinear (as ``map_coordinates``
+        of order 1, mode "nearest"): (k, 4), u then grad."""
+        f = self._stacked
+        shape = np.array(self.inside.shape)
+        if f is None:
+            f = np.concatenate([self.u[..., None], np.moveaxis(self.grad, 0, -1)], -1)
+            f = self._stacked = np.ascontiguousarray(f.reshape(-1, 4))
+        x = np.clip((p - self.corner) / self.pitch, 0, shape - 1)
+        i0 = np.clip(np.floor(x).astype(np.int64), 0, np.maximum(shape - 2, 0))
+        t = x - i0
+        step = np.minimum(i0 + 1, shape - 1) - i0
+        flat = (i0[:, 0] * shape[1] + i0[:, 1]) * shape[2] + i0[:, 2]
+        d = step * np.array([shape[1] * shape[2], shape[2], 1])
+        c = _CORNERS
+        idx = flat[:, None] + (c[None] * d[:, None, :]).sum(-1)
+        w = np.prod(np.where(c[None], t[:, None, :], 1 - t[:, None, :]), axis=-1)
+        return np.einsum("kc,kcf->kf", w, f[idx])
 
     def _direction(self, p: np.ndarray, sign: float) -> np.ndarray:
-        g = np.stack([self._at(self.grad[a], p) for a in range(3)], axis=1) * sign
+        g = self._fields(p)[:, 1:] * sign
         n = np.linalg.norm(g, axis=1, keepdims=True)
         return np.where(n > 1e-12, g / np.maximum(n, 1e-300), 0.0)
 
     def _trace(self, starts: np.ndarray, sign: float) -> np.ndarray:
         """Streamlines from voxel centres ``starts`` (k, 3), up the field (sign 1) or down it
         (-1), sampled at the field values of :func:`levels`: (k, LEVELS, 3)."""
-        tree = self._tree
         p = starts.copy()
-        pts, us = [p.copy()], [self._at(self.u, p)]
+        pts, us = [p.copy()], [self._fields(p)[:, 0]]
         alive = np.ones(len(p), bool)
         for _ in range(MAX_STEPS):
             mid = p + 0.5 * STEP_M * self._direction(p, sign)
@@ -249,10 +277,12 @@ class MuscleVolume:
             k = self._index(new)
             out = ~self.inside[tuple(k.T)]
             if out.any():
-                new[out] = self._centres[tree.query(new[out])[1]]  # type: ignore[attr-defined]
+                # the nearest inside voxel of the voxel the step ends in (distance transform)
+                near = self._near[(slice(None), *k[out].T)].T
+                new[out] = self.corner + self.pitch * near
             alive &= np.linalg.norm(new - p, axis=1) > 1e-4
             p = new
-            uu = self._at(self.u, p)
+            uu = self._fields(p)[:, 0]
             pts.append(p.copy())
             us.append(uu)
             alive &= uu < 1 - END_U if sign > 0 else uu > END_U
@@ -283,17 +313,25 @@ class MuscleVolume:
         bad = np.flatnonzero(_hits(ends, self._centres[out], bones) > 0)
         if not len(bad):
             return out
-        dk, cand = tree.query(ends[bad], k=MAX_STARTS)  # type: ignore[attr-defined]
-        for j, e, dj, cj in zip(bad, ends[bad], dk, cand, strict=True):
-            cj = np.asarray(cj, np.int64)[dj <= dj[0] + REACH_M]
-            hits = _hits(np.repeat(e[None], len(cj), axis=0), self._centres[cj], bones)
-            out[j] = cj[int(np.argmin(hits))]
+        dk, cand = tree.query(ends[bad], k=min(MAX_STARTS, len(self._centres)))  # type: ignore[attr-defined]
+        dk, cand = np.atleast_2d(dk), np.atleast_2d(np.asarray(cand, np.int64))
+        e = np.repeat(ends[bad], cand.shape[1], axis=0)
+        hits = _hits(e, self._centres[cand.ravel()], bones).reshape(cand.shape)
+        # the nearest of the fewest meetings, within REACH_M of the nearest (cand is sorted)
+        hits = np.where(dk <= dk[:, :1] + REACH_M, hits, np.iinfo(np.int64).max)
+        out[bad] = cand[np.arange(len(bad)), np.argmin(hits, axis=1)]
         return out
 
     def _streamlines(self, ends: np.ndarray, sign: float) -> np.ndarray:
         """The streamline from the voxel each of ``ends`` (k, 3) enters the muscle at
         (:meth:`_start`), cached by voxel."""
-        k = self._start(ends, self._bones[0 if sign > 0 else 1] if self._bones else ())
+        keys = [(sign, e.tobytes()) for e in np.ascontiguousarray(ends, dtype=np.float64)]
+        new = [j for j, key in enumerate(keys) if key not in self._starts]
+        if new:
+            found = self._start(ends[new], self._bones[0 if sign > 0 else 1] if self._bones else ())
+            for j, v in zip(new, found, strict=True):
+                self._starts[keys[j]] = int(v)
+        k = np.array([self._starts[key] for key in keys], np.int64)
         todo = sorted({int(v) for v in k} - {v for (s, v) in self._lines if s == sign})
         if todo:
             traced = self._trace(self._centres[todo], sign)
@@ -317,7 +355,27 @@ class MuscleVolume:
         """The lines (n, L, 3), dataset frame, metres (only their first and last points are
         used) with their via points on each bone (see the module docstring): (n, 2 + 2 K, 3),
         and the side of each point ("origin" or "insertion"). K is :attr:`vias_per_side`, or
-        more where a line's path on one bone needs more straight chords to stay off it."""
+        more where a line's path on one bone needs more straight chords to stay off it. Each
+        line's corners are kept (by its end points) for later calls."""
+        lines = np.asarray(lines, dtype=np.float64)
+        keys = [(ln[0].tobytes(), ln[-1].tobytes()) for ln in lines]
+        new = sorted({j for j, key in enumerate(keys) if key not in self._corners})
+        if new:
+            found = self._pulled_lines(lines[new])
+            for j, a, b in zip(new, *found, strict=True):
+                self._corners[keys[j]] = (a, b)
+        sides = [[self._corners[key][0] for key in keys], [self._corners[key][1] for key in keys]]
+        n = len(lines)
+        k = max(self.vias_per_side, *(len(c) - 1 for c in sides[0] + sides[1]))
+        out = np.empty((n, 2 + 2 * k, 3))
+        for j in range(n):
+            out[j, : k + 1] = _padded(sides[0][j], k + 1)
+            out[j, k + 1 :] = _padded(sides[1][j], k + 1)
+        return out, ["origin"] * (k + 1) + ["insertion"] * (k + 1)
+
+    def _pulled_lines(self, lines: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The corners of each line's path on the origin's side and on the insertion's (see
+        :meth:`vias`), each from the attachment to the free span's end, in path order."""
         p = self.paths(lines)
         n, m, _ = p.shape
         seg = np.linalg.norm(np.diff(p, axis=1), axis=2)
@@ -331,56 +389,74 @@ class MuscleVolume:
         sa = np.clip(switch - self.gap / 2, 1e-3, None)
         sb = np.clip(switch + self.gap / 2, None, total - 1e-3)
         sb = np.maximum(sb, sa)
-        sides: list[list[np.ndarray]] = [[], []]
+        dense: list[list[np.ndarray]] = [[], []]
         for j in range(n):
             for side, (lo, hi) in enumerate(((0.0, sa[j]), (sb[j], total[j]))):
                 keep = (s[j] > lo) & (s[j] < hi)
                 a = np.array([np.interp(lo, s[j], p[j, :, c]) for c in range(3)])
                 b = np.array([np.interp(hi, s[j], p[j, :, c]) for c in range(3)])
-                dense = np.vstack([a, p[j][keep], b])
+                d = np.vstack([a, p[j][keep], b])
                 if side == 0:
-                    dense[0] = lines[j, 0]
-                    sides[0].append(_pulled(dense, self._bones[0]))
+                    d[0] = lines[j, 0]
+                    dense[0].append(d)
                 else:
-                    dense[-1] = lines[j, -1]
-                    sides[1].append(_pulled(dense[::-1], self._bones[1])[::-1])
-        k = max(self.vias_per_side, *(len(c) - 1 for c in sides[0] + sides[1]))
-        out = np.empty((n, 2 + 2 * k, 3))
-        for j in range(n):
-            out[j, : k + 1] = _padded(sides[0][j], k + 1)
-            out[j, k + 1 :] = _padded(sides[1][j], k + 1)
-        return out, ["origin"] * (k + 1) + ["insertion"] * (k + 1)
+                    d[-1] = lines[j, -1]
+                    dense[1].append(d[::-1])
+        bones = self._bones or ((), ())
+        sides = (_pulled(dense[0], bones[0]), [q[::-1] for q in _pulled(dense[1], bones[1])])
+        return sides[0], sides[1]
 
 
-def _pulled(dense: np.ndarray, bones: tuple) -> np.ndarray:
-    """The polyline ``dense`` (m, 3) from its first point (an attachment) to its last, pulled
-    straight: from each kept point the farthest point of ``dense`` whose chord meets the bones
-    no more often than ``dense`` does between them (the chord stays off a bone the path keeps
-    off). (g, 3), the first and last points of ``dense`` among them."""
-    hits = np.zeros(len(dense) - 1, np.int64)
-    trimmed = dense.copy()
-    trimmed[0] = _trim(dense[:1], dense[1:2])[0]
-    for b in bones:
-        h, _ = b.segment_hits(np.ascontiguousarray(trimmed[:-1]), np.ascontiguousarray(trimmed[1:]))
+def _pulled(dense: list[np.ndarray], bones: tuple) -> list[np.ndarray]:
+    """Each polyline of ``dense`` ((m_j, 3) each) from its first point (an attachment) to its last,
+    pulled straight: from each kept point the farthest point of the polyline whose chord meets
+    the bones no more often than the polyline does between them (the chord stays off a bone the
+    path keeps off). (g_j, 3) each, the polyline's first and last points among them. All the
+    polylines step together (one segment test per bone and step)."""
+    n = len(dense)
+    if n == 0:
+        return []
+    ln = np.array([len(d) for d in dense])
+    m = int(ln.max())
+    pts = np.empty((n, m, 3))
+    for j, d in enumerate(dense):
+        pts[j, : len(d)] = d
+        pts[j, len(d) :] = d[-1]
+    valid = np.arange(m)[None, :] < ln[:, None]
+    # meetings of each polyline segment (the first without the attachment's end margin)
+    a = pts[:, :-1].copy()
+    a[:, 0] = _trim(pts[:, 0], pts[:, 1])
+    seg = _meetings(a.reshape(-1, 3), pts[:, 1:].reshape(-1, 3), bones).reshape(n, m - 1)
+    cum = np.concatenate([np.zeros((n, 1), np.int64), np.cumsum(seg, axis=1)], axis=1)
+    at = np.zeros(n, np.int64)
+    kept = [[0] for _ in range(n)]
+    while True:
+        live = np.flatnonzero(at < ln - 1)
+        if not len(live):
+            break
+        start = np.repeat(pts[live, at[live]][:, None], m, axis=1)
+        first = at[live] == 0
+        start[first] = _trim(start[first], pts[live[first]])
+        chord = _meetings(start.reshape(-1, 3), pts[live].reshape(-1, 3), bones).reshape(len(live), m)
+        idx = np.arange(m)[None, :]
+        ok = (idx > at[live, None]) & valid[live] & (chord <= cum[live] - cum[live, at[live]][:, None])
+        # the farthest clear point (the next point always is: its chord is the path's segment)
+        far = np.where(ok.any(axis=1), m - 1 - np.argmax(ok[:, ::-1], axis=1), at[live] + 1)
+        at[live] = far
+        for j, v in zip(live, far, strict=True):
+            kept[j].append(int(v))
+    return [dense[j][kept[j]] for j in range(n)]
+
+
+def _meetings(a: np.ndarray, b: np.ndarray, bones: tuple) -> np.ndarray:
+    """How often each segment ``a`` (k, 3) -> ``b`` (k, 3) meets ``bones``: (k,) int."""
+    start = np.ascontiguousarray(a, dtype=np.float64)
+    end = np.ascontiguousarray(b, dtype=np.float64)
+    hits = np.zeros(len(a), np.int64)
+    for bone in bones:
+        h, _ = bone.segment_hits(start, end)
         hits += np.asarray(h, np.int64)
-    cum = np.concatenate([[0], np.cumsum(hits)])
-    kept, at = [0], 0
-    while at < len(dense) - 1:
-        cand = np.arange(at + 1, len(dense))
-        start = np.repeat(dense[at][None], len(cand), axis=0)
-        if at == 0:
-            chord = _hits(start, dense[cand], bones)
-        else:
-            chord = np.zeros(len(cand), np.int64)
-            for b in bones:
-                h, _ = b.segment_hits(np.ascontiguousarray(start), np.ascontiguousarray(dense[cand]))
-                chord += np.asarray(h, np.int64)
-        ok = chord <= cum[cand] - cum[at]
-        # the farthest clear point (the next dense point always is: its chord is the path)
-        nxt = int(cand[np.flatnonzero(ok)[-1]]) if ok.any() else at + 1
-        kept.append(nxt)
-        at = nxt
-    return dense[kept]
+    return hits
 
 
 def _trim(a: np.ndarray, b: np.ndarray, margin: float = 2e-3) -> np.ndarray:
@@ -394,13 +470,7 @@ def _trim(a: np.ndarray, b: np.ndarray, margin: float = 2e-3) -> np.ndarray:
 def _hits(a: np.ndarray, b: np.ndarray, bones: tuple) -> np.ndarray:
     """How often each chord from attachment points ``a`` (k, 3) to ``b`` (k, 3) meets ``bones``,
     without the attachment's end margin: (k,) int."""
-    start = np.ascontiguousarray(_trim(a, b))
-    end = np.ascontiguousarray(b, dtype=np.float64)
-    hits = np.zeros(len(a), np.int64)
-    for bone in bones:
-        h, _ = bone.segment_hits(start, end)
-        hits += np.asarray(h, np.int64)
-    return hits
+    return _meetings(_trim(a, b), b, bones)
 
 
 def _padded(pts: np.ndarray, count: int) -> np.ndarray:
@@ -412,6 +482,10 @@ def _padded(pts: np.ndarray, count: int) -> np.ndarray:
         t = int(np.argmax(ln))
         p.insert(t + 1, 0.5 * (p[t] + p[t + 1]))
     return np.asarray(p)
+
+
+#: the eight corners of a voxel cell, (8, 3) in {0, 1}
+_CORNERS = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
 
 
 def levels() -> np.ndarray:
