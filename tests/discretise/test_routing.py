@@ -213,7 +213,8 @@ def test_gluteus_maximus_goes_through_its_volume_and_off_the_bones(lhdl, gluteus
     """Gluteus maximus (its segmented volume in the manifest): the routing keeps the volume paths,
     which leave no force through bone at any probe pose (the chapter's lines over fitted surfaces
     leave about two thirds in the worst one); at the pose as digitised none of 137 lines (the
-    large representation) crosses a bone, where a third of the straight lines do."""
+    large representation) crosses a bone, where a third of the straight lines do; the notes say
+    that the iliotibial insertion lies far outside the segmented volume."""
     from musdisc.discretise.lines import build
     from musdisc.multibody.routing import routed_lines, routed_muscle
 
@@ -223,6 +224,9 @@ def test_gluteus_maximus_goes_through_its_volume_and_off_the_bones(lhdl, gluteus
     tried = [n for n in r.notes if n.startswith("joint surface tried")]
     assert tried and "sphere 0.0%" in tried[0]
     assert not [v for v in routed_muscle(m, r.volume)[0].vias]
+    # the segmented volume ends at the thigh, the iliotibial insertion 0.3 m below it: said
+    far = [n for n in r.notes if n.startswith("insertion points lie up to")]
+    assert far and r.volume.reach_m[1] > 0.25 and r.volume.reach_m[0] < 0.03
     core = build(routed_muscle(m, r.volume)[0])
     lines = np.asarray(core.lines(137, "equal-area"))
     shares = np.asarray(core.line_shares(137, "equal-area"))

@@ -82,6 +82,7 @@ def test_the_field_in_a_straight_cylinder_is_linear_and_its_paths_are_straight()
         _box((-0.02, -0.02, 0.052), (0.02, 0.02, 0.08), "B", "b")
     ]
     vol = MuscleVolume.build(mesh, _muscle(o, i), *bones, gap=0.04)
+    assert max(vol.reach_m) < PITCH  # the caps' points are on the volume
     idx = np.argwhere(vol.inside)
     z = (vol.corner + PITCH * idx)[:, 2]
     u = vol.u[tuple(idx.T)]

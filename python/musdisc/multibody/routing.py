@@ -154,6 +154,8 @@ JOINT_SURFACES = ("sphere", "cylinder")
 #: lines through that volume (:mod:`musdisc.multibody.volume_paths`), and the lines leaving less
 #: force through bone kept (ties: the volume paths)
 VOLUME_PATHS = True
+#: attachment points farther than this (m) from the muscle's volume are named in the notes
+FAR_FROM_VOLUME_M = 0.03
 
 
 #: the OpenSim wrap object of each kind of surface
@@ -1361,6 +1363,13 @@ def _route_once(
             f"lines through the muscle's volume ({volume.source}): via points on each bone where "
             f"the path turns, a free span of {1e3 * volume.gap:.0f} mm across the joint"
         )
+        for side, d in zip(("origin", "insertion"), volume.reach_m, strict=True):
+            if d > FAR_FROM_VOLUME_M:
+                notes.append(
+                    f"{side} points lie up to {1e3 * d:.0f} mm outside the muscle's volume: their "
+                    "lines run straight from the volume's edge (a volume that ends short of the "
+                    "attachment, or one of another subject or in other units)"
+                )
     return MuscleRouting(m.name, _ordered(surfaces, order), dropped, it, share, notes, mean, volume)
 
 

@@ -92,6 +92,8 @@ class MuscleVolume:
     grad: np.ndarray
     insertion_side: np.ndarray
     gap: float = GAP_M
+    #: the farthest origin and insertion points from the muscle's voxels (m)
+    reach_m: tuple[float, float] = (0.0, 0.0)
     vias_per_side: int = VIAS_PER_SIDE
     #: the hierarchies of the origin body's and the insertion body's bone meshes
     _bones: tuple = field(default=(), repr=False)
@@ -227,6 +229,7 @@ class MuscleVolume:
             grad,
             side,
             gap=gap,
+            reach_m=(float(tree.query(o_pts)[0].max()), float(tree.query(i_pts)[0].max())),
             _bones=hier,
             _centres=centres,
             _tree=tree,
