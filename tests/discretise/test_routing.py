@@ -189,6 +189,13 @@ def test_routed_moment_arms_are_minus_dl_dq(lhdl):
     rng = np.random.default_rng(2)
     q = np.tile(km.default_pose, (6, 1))
     q[:, 6:9] = rng.uniform(-0.6, 0.6, (6, 3))
+    _assert_minus_dl_dq_and_wrapped(km, q, len(specs[0][1]))
+
+
+def _assert_minus_dl_dq_and_wrapped(km, q: np.ndarray, points: int, atol: float = 2e-7) -> None:
+    """The hip moment arms of every line of ``km`` at poses ``q`` are -dL/dq (central differences,
+    h = 1e-7 rad) to ``atol`` metres, and some line wraps in some pose (more than its ``points``
+    path points: the check is not of straight lines only)."""
     _, arms = km.lengths_and_moment_arms(q)
     h = 1e-7
     for c in (6, 7, 8):
@@ -196,10 +203,11 @@ def test_routed_moment_arms_are_minus_dl_dq(lhdl):
         qp[:, c] += h
         qm[:, c] -= h
         fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
-        np.testing.assert_allclose(arms[:, :, c], fd, atol=2e-7)
-    # and some lines do wrap in some pose (the test is not of straight lines only)
-    n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(12) for qq in q]
-    assert max(n_pts) > len(specs[0][1])
+        np.testing.assert_allclose(arms[:, :, c], fd, atol=atol)
+        assert np.abs(fd).max() > 0.01  # moment arms of centimetres
+    n = len(km.muscle_names)
+    n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(n) for qq in q]
+    assert max(n_pts) > points
 
 
 @pytest.fixture(scope="module")
@@ -250,17 +258,7 @@ def test_volume_routed_moment_arms_are_minus_dl_dq(lhdl, gluteus_maximus):
     q = np.tile(km.default_pose, (8, 1))
     q[:, 6:9] = rng.uniform(-0.6, 0.6, (8, 3))
     q = np.vstack([probe_poses(link), q])
-    _, arms = km.lengths_and_moment_arms(q)
-    h = 1e-7
-    for c in (6, 7, 8):
-        qp, qm = q.copy(), q.copy()
-        qp[:, c] += h
-        qm[:, c] -= h
-        fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
-        np.testing.assert_allclose(arms[:, :, c], fd, atol=2e-7)
-        assert np.abs(fd).max() > 0.01
-    n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(12) for qq in q]
-    assert max(n_pts) > len(specs[0][1])
+    _assert_minus_dl_dq_and_wrapped(km, q, len(specs[0][1]))
 
 
 def test_path_points_of_many_lines_and_poses_in_one_call_are_path_points(lhdl):
