@@ -56,6 +56,9 @@ VIAS_PER_SIDE = 1
 #: the free span across the joint (m), centred where the path passes from one bone to the other
 #: (README, "Volume paths": gluteus maximus' and medius' moment arms for 60-140 mm)
 GAP_M = 0.10
+#: the harmonic field's conjugate-gradient tolerance (relative residual; 1e-6 moves the LHDL via
+#: points by under 3 um from 1e-10's)
+FIELD_RTOL = 1e-6
 #: which bone a voxel is nearer is decided from the bone vertices within this much (m) of the
 #: muscle's bounding box (exact wherever either bone is nearer than that)
 NEAR_BONE_M = 0.06
@@ -203,7 +206,7 @@ class MuscleVolume:
             # the vertices within NEAR_BONE_M of the muscle's box (all, if none is)
             v = np.vstack([b.vertices for b in side])
             inner = v[((v >= lo) & (v <= hi)).all(axis=1)]
-            return KDTree(inner if len(inner) else v).query(centres)[0]
+            return KDTree(inner if len(inner) else v).query(centres, workers=-1)[0]
 
         d_o, d_i = near_bone(origin_bones), near_bone(insertion_bones)
         hier = tuple(
@@ -548,7 +551,7 @@ def _harmonic(inside: np.ndarray, idx: np.ndarray, z0: np.ndarray, z1: np.ndarra
     d1 = csgraph.dijkstra(w, indices=z1, min_only=True)[free]
     x0 = d0 / np.maximum(d0 + d1, 1e-30)
     pre = sp.diags(1.0 / np.maximum(lff.diagonal(), 1.0))
-    sol, info = spl.cg(lff, rhs, x0=x0, M=pre, rtol=1e-10, maxiter=20000)
+    sol, info = spl.cg(lff, rhs, x0=x0, M=pre, rtol=FIELD_RTOL, maxiter=20000)
     if info != 0:
         raise VolumePathError(f"{where}: the field did not converge ({info} iterations)")
     u = np.where(np.isnan(fixed), 0.5, fixed)
