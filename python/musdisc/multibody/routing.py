@@ -30,11 +30,11 @@ For each muscle (:func:`route_muscle`):
    (:data:`ELLIPSOID_SLAB_M`), each a sphere or an ellipsoid;
 4. repeated until no probe line crosses a bone or :data:`MAX_ITERATIONS` is reached.
 
-Where the manifest gives the muscle's segmented volume (``volume_mesh``) and both its bodies have
-bone meshes (:func:`muscle_volume`), the fit is also made for lines whose path points come from
-that volume (:mod:`musdisc.multibody.volume_paths`: via points on each bone, the muscle's via
-areas dropped) with :data:`VOLUME_PATHS`; the kind of line and of joint surface leaving the least
-force through bone in the worst probe pose is kept (ties: the volume paths).
+Where the chapter's lines leave force through bone, the manifest gives the muscle's segmented
+volume (``volume_mesh``) and both its bodies have bone meshes (:func:`muscle_volume`), the fit is
+made again for lines whose path points come from that volume (:mod:`musdisc.multibody.
+volume_paths`: via points on each bone, the muscle's via areas dropped; :data:`VOLUME_PATHS`),
+and they are kept if they leave no more force through bone in the worst probe pose.
 
 A sphere is the wrap object whose OpenSim path is the shortest path (a geodesic), so a line over
 one sphere has OpenSim's moment arm equal to -dL/dq; over a WrapCylinder OpenSim's tangent points
