@@ -261,6 +261,35 @@ def test_volume_routed_moment_arms_are_minus_dl_dq(lhdl, gluteus_maximus):
     _assert_minus_dl_dq_and_wrapped(km, q, len(specs[0][1]))
 
 
+def test_a_chapter4_level_takes_the_volume_paths(lhdl, gluteus_maximus):
+    """A Chapter 4 level of a muscle routed through its volume (``_level_muscles``): every line has
+    the volume paths' points on the origin body, then the insertion body, in those bodies' frames
+    (mapped back to the dataset frame, MuscleVolume.vias' points), its fibre and tendon slack
+    lengths scale with the length of that path, and it wraps the muscle's fitted surfaces."""
+    from types import SimpleNamespace
+
+    from musdisc.discretise.lines import build
+    from musdisc.multibody.routing import routed_muscle
+    from musdisc.studies.chapter4 import StudyMuscle, _level_muscles
+
+    ds, link, _ = lhdl
+    m, r = gluteus_maximus
+    core = build(routed_muscle(m, r.volume)[0])
+    tpl = {"length": 0.2, "optimal_fiber_length": 0.15, "tendon_slack_length": 0.05}
+    s = StudyMuscle(m, None, link, 1000.0, template=tpl, dataset=ds, routing=r)  # type: ignore[arg-type]
+    (dm,) = _level_muscles(SimpleNamespace(scheme="equal-area"), s, core, 12)  # type: ignore[arg-type]
+    pts, sides = r.volume.vias(np.asarray(core.lines(12, "equal-area")))
+    o, i = link.muscle_bodies(m)
+    assert dm.bodies == tuple(o if sd == "origin" else i for sd in sides)
+    x = [link.x_db[b] for b in dm.bodies]
+    back = np.stack([dm.lines[:, j] @ x[j][:3, :3].T + x[j][:3, 3] for j in range(len(x))], axis=1)
+    np.testing.assert_allclose(back, pts, atol=1e-12)
+    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
+    lopt = [p["optimal_fiber_length"] for p in dm.line_properties]
+    np.testing.assert_allclose(lopt, 0.15 * length / 0.2, rtol=1e-12)
+    assert dm.wraps == tuple(w.name for w in r.surfaces) and dm.wraps
+
+
 def test_path_points_of_many_lines_and_poses_in_one_call_are_path_points(lhdl):
     """The batch entry point (path_points_many) gives, line by line and pose by pose, the bodies
     and points of Kinematics.path_points (lines over the gluteus medius' trochanter sphere)."""
