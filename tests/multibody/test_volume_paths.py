@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from musdisc.discretise.crossing import Bone, crossings
+from musdisc.discretise.crossing import Bone, crossings, hierarchy
 from musdisc.model import Area, Mesh, Muscle
 from musdisc.multibody.volume_paths import LEVELS, MuscleVolume, VolumePathError, levels
 
@@ -26,9 +26,7 @@ def _box(lo, hi, name: str, body: str) -> Mesh:
 
 
 def _bone(mesh: Mesh) -> Bone:
-    from musdisc import _core
-
-    return Bone(mesh.name, mesh.body, _core.TriangleMesh(mesh.vertices, mesh.faces))
+    return Bone(mesh.name, mesh.body, hierarchy(mesh))
 
 
 def _muscle(origins: np.ndarray, insertions: np.ndarray) -> Muscle:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from musdisc import _core
-from musdisc.model import Dataset, Muscle
+from musdisc.model import Dataset, Mesh, Muscle
 
 __all__ = [
     "END_MARGIN_M",
@@ -31,6 +31,7 @@ __all__ = [
     "bone_meshes",
     "bone_transforms",
     "crossings",
+    "hierarchy",
     "lines_in_pose",
     "summary",
     "trimmed_segments",
@@ -76,16 +77,14 @@ class Crossings:
 
 def bone_meshes(dataset: Dataset) -> tuple[Bone, ...]:
     """The dataset's bone meshes (the meshes of its bodies), each in a hierarchy for the check."""
-    return tuple(
-        Bone(
-            m.name,
-            m.body,
-            _core.TriangleMesh(
-                np.ascontiguousarray(m.vertices, dtype=np.float64),
-                np.ascontiguousarray(m.faces, dtype=np.int64),
-            ),
-        )
-        for m in dataset.meshes
+    return tuple(Bone(m.name, m.body, hierarchy(m)) for m in dataset.meshes)
+
+
+def hierarchy(mesh: Mesh) -> _core.TriangleMesh:
+    """The triangles of ``mesh`` in a bounding-volume hierarchy (segment tests in the Rust core)."""
+    return _core.TriangleMesh(
+        np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+        np.ascontiguousarray(mesh.faces, dtype=np.int64),
     )
 
 

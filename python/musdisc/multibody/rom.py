@@ -77,13 +77,18 @@ class KinematicLink:
             sides.append(bodies.pop())
         return sides[0], sides[1]
 
-    def lines_in_body_frames(self, m: Muscle, lines: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    def lines_in_body_frames(
+        self, m: Muscle, lines: np.ndarray, sides: list[str] | None = None
+    ) -> tuple[np.ndarray, list[str]]:
         """Lines (n, L, 3) in the dataset frame as model-body coordinates: each path point in the
-        frame of the model body it is fixed to (origin, vias, insertion); and those bodies (L,)."""
+        frame of the model body it is fixed to (origin, vias, insertion; or by ``sides``, the
+        side of each point, "origin" or "insertion"); and those bodies (L,)."""
         from musdisc.discretise.lines import via_bodies
 
         o, i = self.muscle_bodies(m)
-        bodies = [o if s == "origin" else i for s in ["origin", *via_bodies(m), "insertion"]]
+        if sides is None:
+            sides = ["origin", *via_bodies(m), "insertion"]
+        bodies = [o if s == "origin" else i for s in sides]
         local = np.empty_like(lines)
         for j, b in enumerate(bodies):
             x = np.linalg.inv(self.x_db[b])

@@ -150,9 +150,9 @@ DROP_POINT_VIAS = False
 #: flexion axis) through the centre fixed to the joint's parent body, as OpenSim models wrap the
 #: psoas over the pelvic brim and femoral head (PS_at_brim: Rajagopal et al. 2016)
 JOINT_SURFACES = ("sphere", "cylinder")
-#: muscles whose manifest gives their closed surface (``volume_mesh``) are also fitted with their
-#: lines through that volume (:mod:`musdisc.multibody.volume_paths`), and the lines leaving less
-#: force through bone kept (ties: the volume paths)
+#: muscles whose chapter lines leave force through bone and whose manifest gives their closed
+#: surface (``volume_mesh``) are fitted again with their lines through that volume
+#: (:mod:`musdisc.multibody.volume_paths`), kept if they leave no more force through bone
 VOLUME_PATHS = True
 #: attachment points farther than this (m) from the muscle's volume are named in the notes
 FAR_FROM_VOLUME_M = 0.03
@@ -251,6 +251,11 @@ class MuscleRouting:
     #: lines (:mod:`musdisc.multibody.volume_paths`)
     volume: MuscleVolume | None = None
 
+    @property
+    def reroutes(self) -> bool:
+        """The routed lines differ from the straight ones: surfaces to wrap, or volume paths."""
+        return bool(self.surfaces) or self.volume is not None
+
 
 def routing_of(dataset: Dataset) -> str:
     """The manifest's routing ("straight" or "bone"; default "straight")."""
@@ -315,16 +320,10 @@ def routed_lines(
     """The lines (n, L, 3) of ``m`` (as :func:`routed_muscle` leaves it; dataset frame, metres)
     as model-body coordinates, with their via points through the muscle's volume when
     ``volume`` is given: (n, L', 3) and the model body of each point (L',)."""
-    if volume is None:
-        return link.lines_in_body_frames(m, lines)
-    pts, sides = volume.vias(lines)
-    o, i = link.muscle_bodies(m)
-    bodies = [o if side == "origin" else i for side in sides]
-    local = np.empty_like(pts)
-    for j, b in enumerate(bodies):
-        x = np.linalg.inv(link.x_db[b])
-        local[:, j] = pts[:, j] @ x[:3, :3].T + x[:3, 3]
-    return local, bodies
+    sides = None
+    if volume is not None:
+        lines, sides = volume.vias(lines)
+    return link.lines_in_body_frames(m, lines, sides)
 
 
 def muscle_volume(dataset: Dataset, m: Muscle) -> MuscleVolume | None:

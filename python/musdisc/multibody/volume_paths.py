@@ -32,8 +32,8 @@ gives every line a path through that volume and, on it, via points fixed to the 
 Segments within one bone's body never move relative to it, and at the pose as digitised they
 lie inside the muscle, outside the bones; only the free span changes with the joint's angles,
 and the wrap surfaces of :mod:`musdisc.multibody.routing` take it round the bone where it would
-cut through. The routing tries the muscle with and without volume paths and keeps the one that
-leaves less force through bone.
+cut through. The routing tries the volume paths where the chapter's lines leave force through
+bone, and keeps them if they leave no more.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from musdisc.discretise.crossing import END_MARGIN_M, hierarchy
 from musdisc.errors import InputError
 from musdisc.model import Mesh, Muscle
 
@@ -99,7 +100,7 @@ class MuscleVolume:
     reach_m: tuple[float, float] = (0.0, 0.0)
     vias_per_side: int = VIAS_PER_SIDE
     #: the hierarchies of the origin body's and the insertion body's bone meshes
-    _bones: tuple = field(default=(), repr=False)
+    _bones: tuple = field(default=((), ()), repr=False)
     _centres: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     _tree: object = field(default=None, repr=False)
     _lines: dict = field(default_factory=dict, repr=False)
@@ -166,8 +167,6 @@ class MuscleVolume:
         from scipy import ndimage
         from scipy.spatial import KDTree
 
-        from musdisc import _core
-
         where = where or f"muscle {muscle.name!r}, volume {source}"
         if not origin_bones or not insertion_bones:
             raise VolumePathError(
@@ -209,16 +208,7 @@ class MuscleVolume:
             return KDTree(inner if len(inner) else v).query(centres, workers=-1)[0]
 
         d_o, d_i = near_bone(origin_bones), near_bone(insertion_bones)
-        hier = tuple(
-            tuple(
-                _core.TriangleMesh(
-                    np.ascontiguousarray(b.vertices, dtype=np.float64),
-                    np.ascontiguousarray(b.faces, dtype=np.int64),
-                )
-                for b in side
-            )
-            for side in (origin_bones, insertion_bones)
-        )
+        hier = tuple(tuple(hierarchy(b) for b in side) for side in (origin_bones, insertion_bones))
         side = np.zeros(inside.shape, bool)
         side[tuple(idx.T)] = d_i < d_o
         side = side[tuple(near)]
@@ -334,7 +324,7 @@ class MuscleVolume:
         keys = [(sign, e.tobytes()) for e in np.ascontiguousarray(ends, dtype=np.float64)]
         new = [j for j, key in enumerate(keys) if key not in self._starts]
         if new:
-            found = self._start(ends[new], self._bones[0 if sign > 0 else 1] if self._bones else ())
+            found = self._start(ends[new], self._bones[0 if sign > 0 else 1])
             for j, v in zip(new, found, strict=True):
                 self._starts[keys[j]] = int(v)
         k = np.array([self._starts[key] for key in keys], np.int64)
@@ -408,9 +398,7 @@ class MuscleVolume:
                 else:
                     d[-1] = lines[j, -1]
                     dense[1].append(d[::-1])
-        bones = self._bones or ((), ())
-        sides = (_pulled(dense[0], bones[0]), [q[::-1] for q in _pulled(dense[1], bones[1])])
-        return sides[0], sides[1]
+        return _pulled(dense[0], self._bones[0]), [q[::-1] for q in _pulled(dense[1], self._bones[1])]
 
 
 def _pulled(dense: list[np.ndarray], bones: tuple) -> list[np.ndarray]:
@@ -465,7 +453,7 @@ def _meetings(a: np.ndarray, b: np.ndarray, bones: tuple) -> np.ndarray:
     return hits
 
 
-def _trim(a: np.ndarray, b: np.ndarray, margin: float = 2e-3) -> np.ndarray:
+def _trim(a: np.ndarray, b: np.ndarray, margin: float = END_MARGIN_M) -> np.ndarray:
     """``a`` (k, 3) moved ``margin`` metres towards ``b`` (k, 3) (the attachment's end margin of
     the check in :mod:`musdisc.discretise.crossing`), at most half way."""
     d = b - a

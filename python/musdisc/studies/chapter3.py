@@ -153,7 +153,7 @@ def _routed(dataset: Dataset, link, m, bones, scheme: str, probe, rom, notes: li
 
     r = route_muscle(dataset, link, m, bones=bones, scheme=scheme, poses=probe)
     info = routing_summary(r)
-    if not r.surfaces and r.volume is None:
+    if not r.reroutes:
         info["notes"].append("no line crosses bone at any probe pose: the straight sweep is kept")
         return {"routing": info}
     from musdisc.errors import InputError

@@ -472,7 +472,7 @@ def _routed_sweep(cfg: StudyConfig, s: StudyMuscle, qs: np.ndarray, probes: dict
     bones, probe = probes[key]
     r = route_muscle(s.dataset, s.link, s.muscle, bones=bones, scheme=cfg.scheme, poses=probe)
     info = routing_summary(r)
-    if not r.surfaces and r.volume is None:
+    if not r.reroutes:
         s.routing = None
         info["notes"].append("no line crosses bone at any probe pose: the straight lines are kept")
         return None, info
@@ -492,15 +492,11 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
 
     m, link = s.muscle, s.link
     pts = core.lines(n, cfg.scheme)
-    volume = s.routing.volume if s.routing is not None else None
-    if volume is not None:
+    sides = None
+    if s.routing is not None and s.routing.volume is not None:
         # routed through the muscle's volume: the lines' via points on each bone
-        from musdisc.multibody.routing import routed_lines, routed_muscle
-
-        local, body_names = routed_lines(link, routed_muscle(m, volume)[0], pts, volume)
-        pts = volume.vias(pts)[0]
-    else:
-        local, body_names = link.lines_in_body_frames(m, pts)
+        pts, sides = s.routing.volume.vias(pts)
+    local, body_names = link.lines_in_body_frames(m, pts, sides)
     length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
     shares = np.asarray(core.line_shares(n, cfg.scheme), float)
     props: dict = {}

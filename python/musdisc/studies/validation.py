@@ -296,7 +296,7 @@ def run_validation(
         funnels[m.name] = funnel_points(m, core)
         rt = routings.get(m.name)
         with named(m):
-            if rt is not None and (rt.surfaces or rt.volume is not None):
+            if rt is not None and rt.reroutes:
                 # the routed lines' own large and reduced counts (rank(A) of the routed paths)
                 res = _routed_counts(link, m, rt, scheme, notes)
             else:
