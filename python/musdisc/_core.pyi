@@ -228,3 +228,28 @@ class TriangleMesh:
     def segment_hits(self, a: Array, b: Array) -> tuple[list[int], Array]:
         """Segments a[k] -> b[k] ((s, 3) m each): (hits per segment (s,), their sorted parameters
         t in [0, 1] segment after segment (sum of the counts,)); meetings within 1e-9 m merged."""
+
+class VoxelField:
+    """A field and its gradient on a voxel grid, with the muscle's voxels (immutable, thread-safe)."""
+
+    def __init__(
+        self,
+        values: npt.NDArray[np.float64],
+        inside: npt.NDArray[np.bool_],
+        near: npt.NDArray[np.int64],
+        corner: Array,
+        pitch: float,
+    ) -> None:
+        """values (nx, ny, nz, 4) u and its gradient (1/m); inside (nx, ny, nz) bool; near
+        (nx, ny, nz) flat C-order index of each voxel's nearest inside voxel; corner (3,) the
+        first voxel's centre (m); pitch the voxel size (m)."""
+    def trace(
+        self, starts: Array, sign: float, *, step_m: float, max_steps: int, end_u: float, levels: int
+    ) -> Array:
+        """Streamlines from starts (k, 3) m up the field (sign 1) or down it (-1), each sampled
+        at ``levels`` field values from 0 to 1: (k, levels, 3) m."""
+
+def pull_straight(polylines: list[Array], bones: list[TriangleMesh], *, margin_m: float) -> list[list[int]]:
+    """Indices kept when each polyline ((m_j, 3) m, first point an attachment) is pulled straight
+    against ``bones``: from each kept point the farthest whose chord meets the bones no more
+    often than the polyline does between them (the attachment's first ``margin_m`` m left out)."""

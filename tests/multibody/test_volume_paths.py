@@ -167,3 +167,42 @@ def test_bad_volumes_are_errors_naming_the_muscle():
     split[split.shape[0] // 2 - 2 : split.shape[0] // 2 + 2] = False
     with pytest.raises(VolumePathError, match="not joined"):
         MuscleVolume.from_voxels(split, corner, PITCH, m, [bones[0]], [bones[1]])
+
+
+def test_the_core_streamlines_and_pulling_match_the_numpy_oracle():
+    """The Rust core's streamlines (VoxelField.trace, both directions) and string pulling
+    (pull_straight) against the straightforward numpy implementation of their definitions
+    (tests/oracles/numpy_volume_paths.py), on the U over two bones, where the streamlines snap
+    back into the muscle at its corners and the pulled chords must keep off both bones."""
+    from scipy import ndimage
+    from tests.oracles import numpy_volume_paths as oracle
+
+    from musdisc import _core
+    from musdisc.discretise.crossing import END_MARGIN_M
+    from musdisc.multibody import volume_paths as vp
+
+    inside, corner, bones, m, o, i = _u_volume()
+    vol = MuscleVolume.from_voxels(inside, corner, PITCH, m, [bones[0]], [bones[1]], gap=0.03)
+    values = np.concatenate([vol.u[..., None], np.moveaxis(vol.grad, 0, -1)], -1)
+    near = np.asarray(ndimage.distance_transform_edt(~inside, return_indices=True)[1])  # type: ignore[index]
+    starts = vol._centres[vol._start(o, vol._bones[0])]
+    kw = dict(step_m=vp.STEP_M, max_steps=vp.MAX_STEPS, end_u=vp.END_U, levels=vp.LEVELS)
+    snaps: list[int] = []
+    for sign, s in ((1.0, starts), (-1.0, vol._centres[vol._start(i, vol._bones[1])])):
+        got = vol._trace(s, sign)
+        want = oracle.trace(values, inside, near, corner, PITCH, s, sign, snaps=snaps, **kw)  # type: ignore[arg-type]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    # the streamlines leave the U's voxels and are snapped back: the comparison covers it
+    assert sum(snaps) > 0
+    # pulling: each line's path on the origin's side, against the origin's bones, and the whole
+    # path against both bones (a polyline that meets them too)
+    paths = list(vol.paths(np.stack([o, i], axis=1)))
+    hier = [vol._bones[0][0], vol._bones[1][0]]
+    for bones_k in ([hier[0]], hier):
+        got = _core.pull_straight([np.ascontiguousarray(p) for p in paths], bones_k, margin_m=END_MARGIN_M)
+        want = [oracle.pulled(p, bones_k, END_MARGIN_M) for p in paths]
+        assert got == want
+        assert all(len(k) >= 3 for k in got)  # round the bones, not straight through
+    # and a straight polyline over nothing keeps only its ends
+    line = np.linspace([0.0, 0.1, 0.0], [0.1, 0.1, 0.0], 30)
+    assert _core.pull_straight([line], hier, margin_m=END_MARGIN_M) == [[0, 29]]

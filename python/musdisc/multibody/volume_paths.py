@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from musdisc import _core
 from musdisc.discretise.crossing import END_MARGIN_M, hierarchy
 from musdisc.errors import InputError
 from musdisc.model import Mesh, Muscle
@@ -72,6 +73,8 @@ END_U = 0.005
 #: nearest one, the nearest of the :data:`MAX_STARTS` nearest whose chord keeps off the bone
 REACH_M = 0.03
 MAX_STARTS = 400
+#: candidate starts tested at a time (the search stops at the first block with a clear chord)
+START_BLOCK = 40
 
 
 class VolumePathError(InputError):
@@ -84,8 +87,10 @@ class MuscleVolume:
 
     ``inside`` (nx, ny, nz) bool, voxel (i, j, k) centred at ``corner + pitch * (i, j, k)``
     (dataset frame, metres); ``u`` the field on the grid (outside the muscle: the nearest inside
-    voxel's value); ``grad`` (3, nx, ny, nz) its gradient (1/m); ``insertion_side`` (nx, ny, nz)
-    bool: the insertion body's bones are nearer than the origin body's."""
+    voxel's value); ``grad`` (3, nx, ny, nz) its gradient (1/m). Which bone is nearer is found
+    where it is asked for (:meth:`insertion_side_at`; :attr:`insertion_side` on the whole grid).
+    The streamlines and the string pulling run in the Rust core (``musdisc._core.VoxelField``,
+    ``pull_straight``)."""
 
     muscle: str
     source: str
@@ -94,7 +99,6 @@ class MuscleVolume:
     inside: np.ndarray
     u: np.ndarray
     grad: np.ndarray
-    insertion_side: np.ndarray
     gap: float = GAP_M
     #: the farthest origin and insertion points from the muscle's voxels (m)
     reach_m: tuple[float, float] = (0.0, 0.0)
@@ -105,10 +109,15 @@ class MuscleVolume:
     _tree: object = field(default=None, repr=False)
     _lines: dict = field(default_factory=dict, repr=False)
     _starts: dict = field(default_factory=dict, repr=False)
-    _stacked: np.ndarray | None = field(default=None, repr=False)
     _corners: dict = field(default_factory=dict, repr=False)
-    #: (3, nx, ny, nz) int: the grid index of each voxel's nearest inside voxel
-    _near: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    #: the field in the Rust core (streamlines)
+    _field: _core.VoxelField = field(default=None, repr=False)  # type: ignore[assignment]
+    #: (nx * ny * nz,) int: the inside voxel (row of ``_centres``) nearest each grid voxel
+    _voxel: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    #: the KD trees of the origin body's and the insertion body's bone vertices near the muscle
+    _vertex_trees: tuple = field(default=(), repr=False)
+    #: per inside voxel: 1 the insertion body's bones are nearer, 0 the origin's, -1 not yet known
+    _side: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
 
     # -- construction -----------------------------------------------------------------------
     @classmethod
@@ -198,20 +207,19 @@ class MuscleVolume:
         near = np.asarray(edt[1])  # type: ignore[index]
         filled = grid[tuple(near)]
         grad = np.stack(list(np.gradient(filled, pitch)), axis=0)
-        # which bone is nearer, at every voxel (outside the muscle: its nearest inside voxel's)
+        near_flat = np.ravel_multi_index(tuple(near), inside.shape).astype(np.int64)
+        values = np.ascontiguousarray(np.concatenate([filled[..., None], np.moveaxis(grad, 0, -1)], -1))
+        lin = np.full(inside.size, -1, np.int64)
+        lin[np.ravel_multi_index(tuple(idx.T), inside.shape)] = np.arange(len(idx))
+        # the bone vertices within NEAR_BONE_M of the muscle's box (all, if none is)
         lo, hi = centres.min(axis=0) - NEAR_BONE_M, centres.max(axis=0) + NEAR_BONE_M
 
-        def near_bone(side: list[Mesh]) -> np.ndarray:
-            # the vertices within NEAR_BONE_M of the muscle's box (all, if none is)
+        def vertex_tree(side: list[Mesh]) -> KDTree:
             v = np.vstack([b.vertices for b in side])
             inner = v[((v >= lo) & (v <= hi)).all(axis=1)]
-            return KDTree(inner if len(inner) else v).query(centres, workers=-1)[0]
+            return KDTree(inner if len(inner) else v)
 
-        d_o, d_i = near_bone(origin_bones), near_bone(insertion_bones)
         hier = tuple(tuple(hierarchy(b) for b in side) for side in (origin_bones, insertion_bones))
-        side = np.zeros(inside.shape, bool)
-        side[tuple(idx.T)] = d_i < d_o
-        side = side[tuple(near)]
         return cls(
             muscle.name,
             source,
@@ -220,13 +228,15 @@ class MuscleVolume:
             inside,
             filled,
             grad,
-            side,
             gap=gap,
             reach_m=(float(tree.query(o_pts)[0].max()), float(tree.query(i_pts)[0].max())),
             _bones=hier,
             _centres=centres,
             _tree=tree,
-            _near=near,
+            _field=_core.VoxelField(values, inside, near_flat.reshape(inside.shape), corner, pitch),
+            _voxel=lin[near_flat.ravel()],
+            _vertex_trees=(vertex_tree(origin_bones), vertex_tree(insertion_bones)),
+            _side=np.full(len(idx), -1, np.int8),
         )
 
     # -- sampling ---------------------------------------------------------------------------
@@ -234,66 +244,39 @@ class MuscleVolume:
         i = np.rint((p - self.corner) / self.pitch).astype(np.int64)
         return np.clip(i, 0, np.array(self.inside.shape) - 1)
 
-    def _fields(self, p: np.ndarray) -> np.ndarray:
-        """The field and its gradient at points ``p`` (k, 3), trilinear (as ``map_coordinates``
-        of order 1, mode "nearest"): (k, 4), u then grad."""
-        f = self._stacked
-        shape = np.array(self.inside.shape)
-        if f is None:
-            f = np.concatenate([self.u[..., None], np.moveaxis(self.grad, 0, -1)], -1)
-            f = self._stacked = np.ascontiguousarray(f.reshape(-1, 4))
-        x = np.clip((p - self.corner) / self.pitch, 0, shape - 1)
-        i0 = np.clip(np.floor(x).astype(np.int64), 0, np.maximum(shape - 2, 0))
-        t = x - i0
-        step = np.minimum(i0 + 1, shape - 1) - i0
-        flat = (i0[:, 0] * shape[1] + i0[:, 1]) * shape[2] + i0[:, 2]
-        d = step * np.array([shape[1] * shape[2], shape[2], 1])
-        c = _CORNERS
-        idx = flat[:, None] + (c[None] * d[:, None, :]).sum(-1)
-        w = np.prod(np.where(c[None], t[:, None, :], 1 - t[:, None, :]), axis=-1)
-        return np.einsum("kc,kcf->kf", w, f[idx])
+    def insertion_side_at(self, p: np.ndarray) -> np.ndarray:
+        """Whether the insertion body's bones are nearer than the origin body's at points ``p``
+        (k, 3), metres (at the nearest voxel; outside the muscle: its nearest inside voxel's,
+        from the bone vertices near the muscle): (k,) bool. Found where asked, kept per voxel."""
+        k = self._index(np.asarray(p, float).reshape(-1, 3))
+        v = self._voxel[np.ravel_multi_index(tuple(k.T), self.inside.shape)]
+        todo = np.unique(v[self._side[v] < 0])
+        if len(todo):
+            c = self._centres[todo]
+            d_o = self._vertex_trees[0].query(c, workers=-1)[0]  # type: ignore[attr-defined]
+            d_i = self._vertex_trees[1].query(c, workers=-1)[0]  # type: ignore[attr-defined]
+            self._side[todo] = d_i < d_o
+        return self._side[v] == 1
 
-    def _direction(self, p: np.ndarray, sign: float) -> np.ndarray:
-        g = self._fields(p)[:, 1:] * sign
-        n = np.linalg.norm(g, axis=1, keepdims=True)
-        return np.where(n > 1e-12, g / np.maximum(n, 1e-300), 0.0)
+    @property
+    def insertion_side(self) -> np.ndarray:
+        """:meth:`insertion_side_at` on the whole grid: (nx, ny, nz) bool."""
+        g = self.corner + self.pitch * np.argwhere(np.ones(self.inside.shape, bool))
+        return self.insertion_side_at(g).reshape(self.inside.shape)
 
     def _trace(self, starts: np.ndarray, sign: float) -> np.ndarray:
         """Streamlines from voxel centres ``starts`` (k, 3), up the field (sign 1) or down it
-        (-1), sampled at the field values of :func:`levels`: (k, LEVELS, 3)."""
-        p = starts.copy()
-        pts, us = [p.copy()], [self._fields(p)[:, 0]]
-        alive = np.ones(len(p), bool)
-        for _ in range(MAX_STEPS):
-            mid = p + 0.5 * STEP_M * self._direction(p, sign)
-            d = self._direction(mid, sign)
-            alive &= np.linalg.norm(d, axis=1) > 0
-            new = np.where(alive[:, None], p + STEP_M * d, p)
-            # a step out of the muscle goes back to the nearest voxel inside it
-            k = self._index(new)
-            out = ~self.inside[tuple(k.T)]
-            if out.any():
-                # the nearest inside voxel of the voxel the step ends in (distance transform)
-                near = self._near[(slice(None), *k[out].T)].T
-                new[out] = self.corner + self.pitch * near
-            alive &= np.linalg.norm(new - p, axis=1) > 1e-4
-            p = new
-            uu = self._fields(p)[:, 0]
-            pts.append(p.copy())
-            us.append(uu)
-            alive &= uu < 1 - END_U if sign > 0 else uu > END_U
-            if not alive.any():
-                break
-        P, U = np.stack(pts, axis=1), np.stack(us, axis=1)
-        if sign < 0:
-            P, U = P[:, ::-1], U[:, ::-1]
-        U = np.maximum.accumulate(U, axis=1)
-        t = levels()
-        out = np.empty((len(P), len(t), 3))
-        for j in range(len(P)):
-            for a in range(3):
-                out[j, :, a] = np.interp(t, U[j], P[j, :, a])
-        return out
+        (-1), sampled at the field values of :func:`levels`: (k, LEVELS, 3) (the Rust core)."""
+        return np.asarray(
+            self._field.trace(
+                np.ascontiguousarray(starts, dtype=np.float64),
+                float(sign),
+                step_m=STEP_M,
+                max_steps=MAX_STEPS,
+                end_u=END_U,
+                levels=LEVELS,
+            )
+        )
 
     def _start(self, ends: np.ndarray, bones: tuple) -> np.ndarray:
         """For each attachment point of ``ends`` (k, 3), the voxel its path enters the muscle at:
@@ -311,10 +294,21 @@ class MuscleVolume:
             return out
         dk, cand = tree.query(ends[bad], k=min(MAX_STARTS, len(self._centres)))  # type: ignore[attr-defined]
         dk, cand = np.atleast_2d(dk), np.atleast_2d(np.asarray(cand, np.int64))
-        e = np.repeat(ends[bad], cand.shape[1], axis=0)
-        hits = _hits(e, self._centres[cand.ravel()], bones).reshape(cand.shape)
-        # the nearest of the fewest meetings, within REACH_M of the nearest (cand is sorted)
-        hits = np.where(dk <= dk[:, :1] + REACH_M, hits, np.iinfo(np.int64).max)
+        # the nearest of the fewest meetings, within REACH_M of the nearest (cand is sorted):
+        # tested a block of candidates at a time, until a chord that meets no bone is found
+        reach = dk <= dk[:, :1] + REACH_M
+        hits = np.full(cand.shape, np.iinfo(np.int64).max)
+        todo = np.arange(len(bad))
+        for c in range(0, cand.shape[1], START_BLOCK):
+            cols = slice(c, c + START_BLOCK)
+            todo = todo[reach[todo, c]]
+            if not len(todo):
+                break
+            block = cand[todo, cols]
+            e = np.repeat(ends[bad][todo], block.shape[1], axis=0)
+            h = _hits(e, self._centres[block.ravel()], bones).reshape(block.shape)
+            hits[todo, cols] = np.where(reach[todo, cols], h, hits[todo, cols])
+            todo = todo[(hits[todo, cols] > 0).all(axis=1)]
         out[bad] = cand[np.arange(len(bad)), np.argmin(hits, axis=1)]
         return out
 
@@ -377,7 +371,7 @@ class MuscleVolume:
         seg = np.linalg.norm(np.diff(p, axis=1), axis=2)
         s = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
         total = s[:, -1]
-        ins = self.insertion_side[tuple(self._index(p.reshape(-1, 3)).T)].reshape(n, m)
+        ins = self.insertion_side_at(p.reshape(-1, 3)).reshape(n, m)
         ins[:, 0], ins[:, -1] = False, True
         first = np.argmax(ins, axis=1)
         switch = s[np.arange(n), first]
@@ -405,41 +399,13 @@ def _pulled(dense: list[np.ndarray], bones: tuple) -> list[np.ndarray]:
     """Each polyline of ``dense`` ((m_j, 3) each) from its first point (an attachment) to its last,
     pulled straight: from each kept point the farthest point of the polyline whose chord meets
     the bones no more often than the polyline does between them (the chord stays off a bone the
-    path keeps off). (g_j, 3) each, the polyline's first and last points among them. All the
-    polylines step together (one segment test per bone and step)."""
-    n = len(dense)
-    if n == 0:
+    path keeps off; chords from the attachment without its end margin). (g_j, 3) each, the
+    polyline's first and last points among them (the Rust core, in parallel)."""
+    if not dense:
         return []
-    ln = np.array([len(d) for d in dense])
-    m = int(ln.max())
-    pts = np.empty((n, m, 3))
-    for j, d in enumerate(dense):
-        pts[j, : len(d)] = d
-        pts[j, len(d) :] = d[-1]
-    valid = np.arange(m)[None, :] < ln[:, None]
-    # meetings of each polyline segment (the first without the attachment's end margin)
-    a = pts[:, :-1].copy()
-    a[:, 0] = _trim(pts[:, 0], pts[:, 1])
-    seg = _meetings(a.reshape(-1, 3), pts[:, 1:].reshape(-1, 3), bones).reshape(n, m - 1)
-    cum = np.concatenate([np.zeros((n, 1), np.int64), np.cumsum(seg, axis=1)], axis=1)
-    at = np.zeros(n, np.int64)
-    kept = [[0] for _ in range(n)]
-    while True:
-        live = np.flatnonzero(at < ln - 1)
-        if not len(live):
-            break
-        start = np.repeat(pts[live, at[live]][:, None], m, axis=1)
-        first = at[live] == 0
-        start[first] = _trim(start[first], pts[live[first]])
-        chord = _meetings(start.reshape(-1, 3), pts[live].reshape(-1, 3), bones).reshape(len(live), m)
-        idx = np.arange(m)[None, :]
-        ok = (idx > at[live, None]) & valid[live] & (chord <= cum[live] - cum[live, at[live]][:, None])
-        # the farthest clear point (the next point always is: its chord is the path's segment)
-        far = np.where(ok.any(axis=1), m - 1 - np.argmax(ok[:, ::-1], axis=1), at[live] + 1)
-        at[live] = far
-        for j, v in zip(live, far, strict=True):
-            kept[j].append(int(v))
-    return [dense[j][kept[j]] for j in range(n)]
+    polylines = [np.ascontiguousarray(d, dtype=np.float64) for d in dense]
+    kept = _core.pull_straight(polylines, list(bones), margin_m=END_MARGIN_M)
+    return [d[k] for d, k in zip(dense, kept, strict=True)]
 
 
 def _meetings(a: np.ndarray, b: np.ndarray, bones: tuple) -> np.ndarray:
@@ -476,10 +442,6 @@ def _padded(pts: np.ndarray, count: int) -> np.ndarray:
         t = int(np.argmax(ln))
         p.insert(t + 1, 0.5 * (p[t] + p[t + 1]))
     return np.asarray(p)
-
-
-#: the eight corners of a voxel cell, (8, 3) in {0, 1}
-_CORNERS = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
 
 
 def levels() -> np.ndarray:

@@ -12,6 +12,13 @@ pub(crate) struct TriangleMesh {
     inner: Arc<CoreMesh>,
 }
 
+impl TriangleMesh {
+    /// The core's mesh (shared, for other bindings' calls).
+    pub(crate) fn core(&self) -> Arc<CoreMesh> {
+        self.inner.clone()
+    }
+}
+
 #[pymethods]
 impl TriangleMesh {
     /// vertices : (n, 3) metres; faces : (m, 3) vertex indices.

@@ -6,7 +6,8 @@
 //!
 //! One file per concept: `discretise` (fits, `Muscle`, `sweep`), `multibody` (`Kinematics`),
 //! `gait` (static optimisation and joint reactions, methods of `Kinematics`), `paths` (many
-//! muscles' path points at many poses in one call) and `solvers` (`qp_min_norm`). This file
+//! muscles' path points at many poses in one call), `crossing` (`TriangleMesh`), `volume`
+//! (`VoxelField`, `pull_straight`) and `solvers` (`qp_min_norm`). This file
 //! only registers them.
 use pyo3::prelude::*;
 
@@ -18,6 +19,7 @@ mod gait;
 mod multibody;
 mod paths;
 mod solvers;
+mod volume;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -25,12 +27,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<discretise::Muscle>()?;
     m.add_class::<multibody::Kinematics>()?;
     m.add_class::<crossing::TriangleMesh>()?;
+    m.add_class::<volume::VoxelField>()?;
     m.add_function(wrap_pyfunction!(paths::path_points_many, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_point, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_line, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::fit_plane, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::classify, m)?)?;
     m.add_function(wrap_pyfunction!(discretise::sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(volume::pull_straight, m)?)?;
     m.add_function(wrap_pyfunction!(solvers::qp_min_norm, m)?)?;
     m.add_function(wrap_pyfunction!(solvers::qp_min_norm_dual, m)?)?;
     Ok(())

@@ -6,12 +6,14 @@
 //!   Jacobian, batched over poses (with a per-thread [`kinematics::Workspace`]);
 //! * [`wrap`]: wrapping surfaces (OpenSim's algorithms, and the exact geodesic over a cylinder);
 //! * [`dynamics`]: inverse dynamics under gravity and external loads;
-//! * [`muscles`]: muscle strength with a rigid tendon (static optimisation with physiology).
+//! * [`muscles`]: muscle strength with a rigid tendon (static optimisation with physiology);
+//! * [`volume_paths`]: streamlines of a muscle volume's field and string pulling against bones.
 pub mod dynamics;
 pub mod functions;
 pub mod kinematics;
 pub mod model;
 pub mod muscles;
+pub mod volume_paths;
 pub mod wrap;
 
 pub use kinematics::Workspace;
