@@ -872,6 +872,14 @@ STUDY_CASES: dict[str, Case] = {
         ("[[group]] 9 ('lhdl') landmarks.femur", "at least 3 landmarks"),
         needs=shared_data_dir() / "lhdl_hip",
     ),
+    "study: a manifest routed around bone mapped onto the model": _study_case(
+        "reserves = 1.0\n",
+        "reserves = 1.0\n",
+        ("[[group]] 9 ('lhdl')", 'lhdl_bone.toml sets [kinematics] routing = "bone"', "frames = 'ground'",
+         'use frames = "manifest"', 'routing = "straight"'),
+        {"lhdl_bone.toml": _LHDL.read_text().replace('frames = "body"', 'frames = "body"\nrouting = "bone"')},
+        needs=shared_data_dir() / "lhdl_hip",
+    ),
     "study: body_match with a merge group": _study_case(
         "reserves = 1.0\n",
         "reserves = 1.0\nbody_match = true\n",
@@ -879,6 +887,8 @@ STUDY_CASES: dict[str, Case] = {
     ),
 }
 # the manifest cases append their group to the example (its last table is a [[group]])
+_ILIACUS_MAPPED = 'muscles = ["iliacus"]\nbodies = { pelvis = "pelvis", femur = "femur_r" }\n'
+_BONE = "lhdl_bone.toml"
 _GROUPS = {
     "study: a manifest body the model lacks": _LHDL_GROUP + 'bodies = { pelvis = "pelvis" }\n',
     "study: landmarks missing for the fit": _LHDL_GROUP
@@ -886,6 +896,8 @@ _GROUPS = {
     + "landmarks = { pelvis = { NOPE = [0, 0, 0], A = [0, 1, 0], B = [1, 0, 0] } }\n",
     "study: too few landmarks for the fit": _LHDL_GROUP
     + 'bodies = { femur = "femur_r" }\nlandmarks = { femur = { HJC = [0, 0, 0] } }\n',
+    "study: a manifest routed around bone mapped onto the model": _LHDL_GROUP.replace(str(_LHDL), _BONE)
+    + _ILIACUS_MAPPED,
 }
 for _name, _text in _GROUPS.items():
     STUDY_CASES[_name].files["s.toml"] += _text
@@ -895,6 +907,23 @@ CASES.update(STUDY_CASES)
 @pytest.mark.parametrize("name", sorted(STUDY_CASES))
 def test_bad_generic_study(name, tmp_path, capsys, monkeypatch):
     test_bad_input(name, tmp_path, capsys, monkeypatch)
+
+
+def test_a_manifest_routed_by_default_keeps_straight_lines_when_mapped(tmp_path, monkeypatch):
+    """The LHDL manifest sets no routing, so it is routed around bone by default (bone meshes and a
+    [kinematics] model); a study group that maps it onto the study's model (frames = "ground")
+    cannot fit the surfaces there, so that group keeps the chapter's straight lines and says so
+    (study.json groups[].routing_note), while a group with the manifest's own frames is routed."""
+    if not (shared_data_dir() / "lhdl_hip").is_dir() or not (GAIT2392 / "subject01_simbody.osim").is_file():
+        pytest.skip(f"shared data not found: {shared_data_dir() / 'lhdl_hip'}, {GAIT2392}")
+    from musdisc.studies.chapter4 import load_study
+
+    monkeypatch.setenv("MUSDISC_SHARED_DATA", str(shared_data_dir()))
+    study = tmp_path / "s.toml"
+    study.write_text(STUDY + _LHDL_GROUP + _ILIACUS_MAPPED)
+    g = next(g for g in load_study(study).groups if g.name == "lhdl")
+    assert g.routing == "straight" and g.members == ("iliacus",)
+    assert "routed around bone by default" in g.routing_note and "frames = 'ground'" in g.routing_note
 
 
 # -- a huge count in a manifest: a mesh patch's samples (the issue's ``samples = 2e9``) -------------

@@ -164,8 +164,11 @@ def test_unknown_muscle_lists_the_known_ones(capsys):
 
 
 def test_lhdl_convergence_and_report(tmp_path, lhdl_manifest):
+    """The chapter's straight lines on LHDL (its default is routed around bone; the routed run:
+    tests/multibody/test_routed_effect.py) and their report."""
     out = tmp_path / "lhdl"
-    r = run_cli("convergence", str(lhdl_manifest), "--out", str(out), "--no-progress")
+    r = run_cli("convergence", str(lhdl_manifest), "--routing", "straight", "--out", str(out),
+                "--no-progress")
     assert r.returncode == 0, r.stderr
     res = json.loads((out / "convergence.json").read_text())
     names = [m["name"] for m in res["muscles"]]

@@ -527,7 +527,8 @@ def parser() -> argparse.ArgumentParser:
             choices=["straight", "bone"],
             default=None,
             help="straight: lines between the attachments and via areas; bone: wrapped over surfaces "
-            "fitted to the bone meshes (default: the manifest's [kinematics] routing, else straight)",
+            "fitted to the bone meshes (default: the manifest's [kinematics] routing; without it bone where "
+            "the manifest has bone meshes and a [kinematics] model, else straight)",
         )
 
     s = add("fit", "classify and fit every attachment area; print shapes and residuals", cmd_fit)

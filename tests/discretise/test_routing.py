@@ -402,16 +402,30 @@ def test_the_manifest_routing_key(tmp_path, lhdl_manifest):
     from musdisc.errors import InputError
     from musdisc.multibody.routing import routing_of
 
+    """Without the key the routing is "bone" where the manifest has bone meshes and a [kinematics]
+    model (LHDL), "straight" where it has no meshes (the synthetic shapes) or no model to move
+    them with; the key overrides the default both ways and a bad value is an error."""
+    from musdisc.datasets import synthetic_manifest
+
     text = lhdl_manifest.read_text()
-    assert routing_of(musdisc.load_dataset(lhdl_manifest)) == "straight"
-    for value, ok in (('"bone"', True), ('"around"', False)):
-        p = tmp_path / f"m{ok}.toml"
+    assert routing_of(musdisc.load_dataset(lhdl_manifest)) == "bone"
+    assert routing_of(musdisc.load_dataset(synthetic_manifest())) == "straight"
+    for value, want in (('"bone"', "bone"), ('"straight"', "straight"), ('"around"', None)):
+        p = tmp_path / f"m{want}.toml"
         p.write_text(text.replace('frames = "body"', f'frames = "body"\nrouting = {value}'))
-        if ok:
-            assert routing_of(musdisc.load_dataset(p)) == "bone"
+        if want:
+            assert routing_of(musdisc.load_dataset(p)) == want
         else:
             with pytest.raises(InputError, match='routing must be "straight"'):
                 musdisc.load_dataset(p)
+    # bone meshes but no [kinematics] table (no model): straight
+    start = text.index("[kinematics]")
+    end = text.find("\n[", start + 1)
+    p = tmp_path / "no_model.toml"
+    p.write_text(text[:start] + (text[end:] if end > 0 else ""))
+    ds = musdisc.load_dataset(p)
+    assert ds.meshes and "model" not in ds.kinematics
+    assert routing_of(ds) == "straight"
 
 
 @pytest.mark.opensim

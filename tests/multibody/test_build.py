@@ -16,7 +16,9 @@ from musdisc.multibody.rom import link_dataset
 @pytest.fixture(scope="module")
 def built(lhdl_manifest, tmp_path_factory):
     out = tmp_path_factory.mktemp("build") / "lhdl_6.osim"
-    assert main(["build", str(lhdl_manifest), "--lines", "6", "--osim", str(out)]) == 0
+    # the chapter's straight lines (the LHDL default routes them: tests/discretise/test_routing.py)
+    args = ["build", str(lhdl_manifest), "--lines", "6", "--routing", "straight"]
+    assert main([*args, "--osim", str(out)]) == 0
     return load_dataset(lhdl_manifest), out
 
 

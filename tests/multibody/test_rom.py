@@ -135,6 +135,8 @@ def test_convergence_over_the_rom_on_lhdl(tmp_path, lhdl_manifest):
                 "rom",
                 "--about",
                 "joint",
+                "--routing",
+                "straight",
                 "--no-progress",
             ]
         )

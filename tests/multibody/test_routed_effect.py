@@ -136,13 +136,15 @@ def test_a_routed_lines_hip_moment_is_minus_dl_dq(lhdl):
 
 
 def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifest, lhdl):
-    """musdisc convergence on the LHDL hip with routing = "bone": the iliacus lines are routed over
-    fitted spheres, the sweep and the crossing check use the routed paths (their share of the
-    force through bone falls below the straight lines' in the ROM poses), the routing is recorded
-    in convergence.json and muscles.csv; with routing = "straight" the straight results."""
+    """musdisc convergence on the LHDL hip, whose manifest sets no routing: routed by default (it has
+    bone meshes and a [kinematics] model): the iliacus lines are routed over fitted spheres, the
+    sweep and the crossing check use the routed paths (their share of the force through bone falls
+    below the straight lines' in the ROM poses), the routing is recorded in convergence.json and
+    muscles.csv; with --routing straight the straight results."""
     from musdisc.cli import main
 
-    p = _routed_manifest(tmp_path, lhdl_manifest)
+    p = lhdl_manifest
+    assert "routing" not in p.read_text()
     common = [
         "--muscle",
         "iliacus",

@@ -32,7 +32,8 @@ def fibre_dir(shared):
 def validation(lhdl_manifest, fibre_dir):
     import musdisc
 
-    return run_validation(musdisc.load_dataset(lhdl_manifest), fibre_dir)
+    # the chapter's straight lines (the LHDL default is routed; the routed validation: below)
+    return run_validation(musdisc.load_dataset(lhdl_manifest), fibre_dir, routing="straight")
 
 
 def test_fibre_files_are_read_in_opensims_sign(fibre_dir):
@@ -115,9 +116,10 @@ def test_scores_follow_their_definitions():
 
 def test_validate_writes_the_table_and_the_report(lhdl_manifest, fibre_dir, tmp_path, validation):
     out = tmp_path / "val"
-    assert main(["validate", str(lhdl_manifest), "--fibres", str(fibre_dir), "--out", str(out)]) == 0
+    args = ["validate", str(lhdl_manifest), "--fibres", str(fibre_dir), "--routing", "straight"]
+    assert main([*args, "--out", str(out)]) == 0
     doc = json.loads((out / "validation.json").read_text())
-    assert len(doc["scores"]) == 12 and "negated" in doc["sign_convention"]
+    assert doc["routing"] == "straight" and len(doc["scores"]) == 12 and "negated" in doc["sign_convention"]
     assert (out / "report.html").is_file() and (out / "figures" / "moment_arms.png").is_file()
     # the RMSE of the table is that of the curves in moment_arms.csv
     rows = np.genfromtxt(out / "moment_arms.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")

@@ -128,13 +128,13 @@ Sub-area tables (``[[muscles.origin]]``, ``[[muscles.insertion]]``, ``[[muscles.
 
 ``[kinematics]`` (optional)
     links the dataset's bodies to a kinematic model (see :mod:`musdisc.multibody.rom`);
-    ``routing = "straight"`` (default: lines between the attachments through the via areas) or
-    ``"bone"`` (the lines wrap over surfaces fitted to the bone meshes where they would pass
-    through bone: :mod:`musdisc.multibody.routing`; needs bone meshes and ``model``), used by
-    ``musdisc convergence``, ``validate`` and ``build`` (``--routing`` overrides it); a Chapter 4
-    study refuses a manifest with ``"bone"``. The default is ``"straight"`` for every dataset,
-    with bone meshes or without (issue 15 asks for ``"bone"`` wherever meshes exist; kept
-    straight while the routing misses its targets, see the README).
+    ``routing = "straight"`` (the chapter's lines between the attachments through the via areas)
+    or ``"bone"`` (the lines wrap over surfaces fitted to the bone meshes where they would pass
+    through bone, or follow the muscle's ``volume_mesh``: :mod:`musdisc.multibody.routing`; needs
+    bone meshes and ``model``), used by ``musdisc convergence``, ``validate``, ``build`` and the
+    Chapter 4 study (``--routing`` overrides it on the command line). Without the key: ``"bone"``
+    where the dataset has bone meshes and ``model``, else ``"straight"``
+    (:func:`musdisc.multibody.routing.default_routing`).
 
 Checks
 ======

@@ -89,6 +89,7 @@ __all__ = [
     "routed_muscle",
     "route_muscle",
     "routing_of",
+    "default_routing",
     "routing_summary",
     "sample_wrap_arcs",
     "sample_wrap_arcs_many",
@@ -258,13 +259,22 @@ class MuscleRouting:
 
 
 def routing_of(dataset: Dataset) -> str:
-    """The manifest's routing ("straight" or "bone"; default "straight")."""
-    r = dataset.kinematics.get("routing", "straight")
+    """The manifest's ``[kinematics] routing`` ("straight" or "bone"); without the key, "bone"
+    where the dataset can be routed (bone meshes and a ``[kinematics] model`` to move them with:
+    :func:`default_routing`), else "straight"."""
+    r = dataset.kinematics.get("routing", default_routing(dataset))
     if r not in ROUTINGS:
         from musdisc.errors import InputError
 
         raise InputError(f'{dataset.source}: [kinematics] routing must be "straight" or "bone", got {r!r}')
     return r
+
+
+def default_routing(dataset: Dataset) -> str:
+    """The routing of a manifest without a ``routing`` key: "bone" where it has bone meshes and a
+    ``[kinematics] model`` (the lines go round the bones it has), "straight" where not (the
+    chapter's lines: nothing to route them round, or no motion to fit the surfaces over)."""
+    return "bone" if dataset.meshes and "model" in dataset.kinematics else "straight"
 
 
 def routing_summary(r: MuscleRouting) -> dict:

@@ -436,11 +436,14 @@ def _hits(a: np.ndarray, b: np.ndarray, bones: tuple) -> np.ndarray:
 def _padded(pts: np.ndarray, count: int) -> np.ndarray:
     """The polyline ``pts`` (g, 3) with points added on its longest chords (which leaves its
     shape as it is) until it has ``count`` points."""
+    if len(pts) >= count:
+        return np.asarray(pts)
     p = [q for q in pts]
+    ln = [float(np.linalg.norm(p[t + 1] - p[t])) for t in range(len(p) - 1)]
     while len(p) < count:
-        ln = [float(np.linalg.norm(p[t + 1] - p[t])) for t in range(len(p) - 1)]
         t = int(np.argmax(ln))
         p.insert(t + 1, 0.5 * (p[t] + p[t + 1]))
+        ln[t : t + 1] = [float(np.linalg.norm(p[t + 1] - p[t])), float(np.linalg.norm(p[t + 2] - p[t + 1]))]
     return np.asarray(p)
 
 

@@ -33,16 +33,19 @@ areas). The lines of TLEM's "WS" parts wrap over their Table A5 cylinder
 (:data:`musdisc.studies.tlem_elements.WRAPS`), and Mod1 and Mod5 are also run straight
 (``study.json`` ``without_wrapping``, first trial).
 
-**Routed around bone** (a manifest group whose ``[kinematics]`` sets ``routing = "bone"``, with
-bone meshes and ``frames = "manifest"``): each of its muscles gets wrap surfaces fitted to the
-meshes (:func:`musdisc.multibody.routing.route_muscle`) over the probe poses of its model and the
+**Routed around bone** (a manifest group whose ``[kinematics]`` routing is ``"bone"``, set or by
+default where the manifest has bone meshes and a ``model``, with ``frames = "manifest"``): each
+of its muscles gets wrap surfaces fitted to the meshes
+(:func:`musdisc.multibody.routing.route_muscle`) over the probe poses of its model and the
 study's walking poses; its optimal counts come from the routed sweep over the walking poses
 (:class:`musdisc.multibody.routed_effect.RoutedSweep`, as ``musdisc convergence --routing
 bone``), and every line of every level wraps the fitted surfaces, written as WrapSphere /
 WrapCylinder objects of their bodies with a PathWrapSet per line (as ``musdisc build --routing
 bone``; for a TLEM "WS" part in place of its Table A5 cylinder). A muscle whose straight lines
 cross no bone in any probe pose keeps them. ``study.json`` records each routed muscle's surfaces
-and the share of force still through bone at the worst probe pose (``muscles.<m>.routing``).
+and the share of force still through bone at the worst probe pose (``muscles.<m>.routing``). A group mapped
+onto the study's model (``frames`` not ``"manifest"``) whose manifest is routed only by default
+keeps the straight lines (``groups[].routing_note``).
 """
 
 from __future__ import annotations
@@ -918,6 +921,8 @@ def _result(cfg, written, runs, preps, poses, per_muscle, level_names, published
                 "source": g.source,
                 "members": list(g.members),
                 "manifest": str(g.manifest or ""),
+                "routing": g.routing,
+                **({"routing_note": g.routing_note} if g.routing_note else {}),
             }
             for g in cfg.groups
         ],

@@ -65,7 +65,9 @@ Every check runs before any work (:func:`load_study`): files, the trials' coordi
 model's, cycles inside the windows, patterns that match nothing, bundles of one merge on different
 bodies or with different paths, a muscle in two groups, manifest bodies the model lacks, landmarks
 missing for a fit, joints the model lacks, explicit line counts, a manifest whose ``[kinematics]``
-sets ``routing = "bone"`` without bone meshes or in a group whose frames are not ``"manifest"`` (the
+sets ``routing = "bone"`` without bone meshes or in a group whose frames are not ``"manifest"`` (a
+manifest routed only by default keeps the chapter's straight lines in such a group, said in
+``study.json``'s ``groups[].routing_note``; the
 wrap surfaces are fitted in the manifest's own kinematic model; the routed study: the docstring of
 :mod:`musdisc.studies.chapter4`). Each error names the study file,
 its table (``[[trial]] 2 ('ss3')``, ``[[group]] 1 ('glmax_l')``) and key.
@@ -140,6 +142,9 @@ class Group:
     #: manifest: its [kinematics] routing, "straight" or "bone" (lines over wrap surfaces fitted to
     #: the bone meshes, :mod:`musdisc.multibody.routing`)
     routing: str = "straight"
+    #: why the group's lines are straight although its manifest would be routed by default (a
+    #: group mapped onto the study's model: study.json ``groups[].routing_note``), else ""
+    routing_note: str = ""
 
     @property
     def where(self) -> str:
@@ -521,11 +526,19 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
 
     g.routing = routing_of(ds)
     if g.routing == "bone" and g.frames != "manifest":
-        raise InputError(
-            f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone" and the group has frames = '
-            f"{g.frames!r}: the study fits the wrap surfaces to the bone meshes in the manifest's own "
-            'kinematic model, not on a model its data are mapped onto; use frames = "manifest", or set '
-            'routing = "straight" in the manifest (or drop the key) for the chapter\'s straight lines'
+        if "routing" in ds.kinematics:
+            raise InputError(
+                f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone" and the group has frames = '
+                f"{g.frames!r}: the study fits the wrap surfaces to the bone meshes in the manifest's own "
+                'kinematic model, not on a model its data are mapped onto; use frames = "manifest", or set '
+                'routing = "straight" in the manifest (or drop the key) for the chapter\'s straight lines'
+            )
+        # routed only by default: mapped onto another model, the lines stay the chapter's
+        g.routing = "straight"
+        g.routing_note = (
+            f"{mp.name} has bone meshes and a [kinematics] model, so it is routed around bone by default, "
+            f"but this group maps it onto the study's model (frames = {g.frames!r}), where the wrap "
+            "surfaces cannot be fitted: the chapter's straight lines"
         )
     if g.routing == "bone" and not ds.meshes:
         raise InputError(
