@@ -237,6 +237,12 @@ def cmd_convergence(args) -> int:
             f"rank {m['rank']}, reduced n={p['n_reduced']}, large n={p['n_large']}, converged {dc}, "
             f"e_r moment {erm}, e_r force {erf}{bone}"
         )
+    if res["settings"].get("routing_source") == "default" and res["settings"]["routing"] == "bone":
+        print(
+            "routed around bone by default (the manifest has bone meshes and a [kinematics] model); "
+            "--routing straight gives the chapter's straight lines",
+            file=sys.stderr,
+        )
     print(f"wrote {Path(args.out) / 'convergence.json'}", file=sys.stderr)
     return 0
 

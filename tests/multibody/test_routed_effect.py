@@ -135,7 +135,7 @@ def test_a_routed_lines_hip_moment_is_minus_dl_dq(lhdl):
     assert checked > 10 and 2 in wraps_seen
 
 
-def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifest, lhdl):
+def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifest, lhdl, capsys):
     """musdisc convergence on the LHDL hip, whose manifest sets no routing: routed by default (it has
     bone meshes and a [kinematics] model): the iliacus lines are routed over fitted spheres, the
     sweep and the crossing check use the routed paths (their share of the force through bone falls
@@ -157,6 +157,7 @@ def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifes
         "--no-progress",
     ]
     assert main(["convergence", str(p), "--out", str(tmp_path / "bone"), *common]) == 0
+    assert "routed around bone by default" in capsys.readouterr().err
     assert (
         main(["convergence", str(p), "--out", str(tmp_path / "straight"), "--routing", "straight", *common])
         == 0
@@ -164,6 +165,9 @@ def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifes
     bone = json.loads((tmp_path / "bone" / "convergence.json").read_text())
     straight = json.loads((tmp_path / "straight" / "convergence.json").read_text())
     assert bone["settings"]["routing"] == "bone" and straight["settings"]["routing"] == "straight"
+    sources = bone["settings"]["routing_source"], straight["settings"]["routing_source"]
+    assert sources == ("default", "argument")
+    assert "routed around bone by default" not in capsys.readouterr().err
     (mb,), (ms,) = bone["muscles"], straight["muscles"]
     assert mb["routing"]["surfaces"] and all(s["kind"] == "sphere" for s in mb["routing"]["surfaces"])
     cross_b = [q["crossing"]["large"]["pct"] for q in mb["poses"]]

@@ -355,7 +355,10 @@ def lhdl_joint(lhdl_manifest, tmp_path_factory) -> tuple[Path, dict]:
 def test_lhdl_about_joint_pipeline(lhdl_joint):
     out, conv = lhdl_joint
     assert conv["settings"]["about"] == "joint" and conv["settings"]["poses"] == "rom"
+    # the LHDL manifest sets no routing: routed by default, which the report says
+    assert conv["settings"]["routing"] == "bone" and conv["settings"]["routing_source"] == "default"
     text, page = parse(out)
+    assert "around bone (the default: the manifest has bone meshes" in text
     assert JOINT_HEADER in text.split("<h2>How to read this</h2>", 1)[0]
     # e_r is relative to the stacked moments about the joint centres
     for m in conv["muscles"]:

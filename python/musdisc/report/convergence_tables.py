@@ -140,7 +140,13 @@ def header_info(conv: dict) -> list[Row]:
             for m in conv["muscles"]
             if (m.get("routing") or {}).get("surfaces")
         ]
-        info.append(["Routing", "around bone: " + ("; ".join(routed) or "no surface fitted")])
+        why = {
+            "default": " (the default: the manifest has bone meshes and a kinematic model; "
+            "--routing straight gives the chapter's straight lines)",
+            "manifest": " (the manifest's [kinematics] routing)",
+            "argument": " (--routing bone)",
+        }.get(st.get("routing_source") or "", "")
+        info.append(["Routing", "around bone" + why + ": " + ("; ".join(routed) or "no surface fitted")])
         info.append(["Routed generalised force", st.get("routing_definition") or ""])
     return info
 

@@ -220,6 +220,9 @@ def run_dataset(
         raise ParameterError(f"about must be 'centroid' or 'joint'; got {about!r}")
     from musdisc.multibody.routing import routing_of
 
+    routing_source = "argument" if routing is not None else (
+        "manifest" if "routing" in dataset.kinematics else "default"
+    )
     if routing is None:
         routing = routing_of(dataset)
     if routing not in ("straight", "bone"):
@@ -328,6 +331,9 @@ def run_dataset(
             "kinematic_model": link.km.source if link is not None else None,
             "kinematics_notes": list(link.notes) if link is not None else [],
             "routing": routing,
+            # where it came from: "argument" (--routing), "manifest" ([kinematics] routing) or
+            # "default" (routing.default_routing: bone meshes and a [kinematics] model, or not)
+            "routing_source": routing_source,
             "routing_definition": ROUTED_Y_DEFINITION if routing == "bone" else None,
             "crossing": {
                 "bones": [b.name for b in bones],
