@@ -238,11 +238,7 @@ def cmd_convergence(args) -> int:
             f"e_r moment {erm}, e_r force {erf}{bone}"
         )
     if res["settings"].get("routing_source") == "default" and res["settings"]["routing"] == "bone":
-        print(
-            "routed around bone by default (the manifest has bone meshes and a [kinematics] model); "
-            "--routing straight gives the chapter's straight lines",
-            file=sys.stderr,
-        )
+        print(ROUTED_BY_DEFAULT, file=sys.stderr)
     print(f"wrote {Path(args.out) / 'convergence.json'}", file=sys.stderr)
     return 0
 
@@ -281,6 +277,20 @@ def cmd_momentarms(args) -> int:
     return 0
 
 
+#: said on stderr by convergence, build and validate when a manifest without a routing key is routed
+ROUTED_BY_DEFAULT = (
+    "routed around bone by default (the manifest has bone meshes and a [kinematics] model); "
+    "--routing straight gives the chapter's straight lines"
+)
+
+
+def _routed_by_default(args, ds) -> bool:
+    """No --routing and no [kinematics] routing, and the default routes (bone meshes, a model)."""
+    from musdisc.multibody.routing import default_routing
+
+    return args.routing is None and "routing" not in ds.kinematics and default_routing(ds) == "bone"
+
+
 def cmd_build(args) -> int:
     from musdisc.io.run_output import check_not_an_input
     from musdisc.multibody.export import build_osim
@@ -297,6 +307,8 @@ def cmd_build(args) -> int:
             surf = ", ".join(f"{s.kind} {1e3 * s.radius:.1f} mm on {s.body}" for s in routings[name].surfaces)
             print(f"{name:24} {n} lines, wrapping over: {surf or 'nothing'}")
         total = sum(counts.values())
+        if _routed_by_default(args, ds):
+            print(ROUTED_BY_DEFAULT, file=sys.stderr)
         print(f"wrote {args.osim}: {total} lines of action routed around bone", file=sys.stderr)
         return 0
     counts = build_osim(
@@ -333,6 +345,8 @@ def cmd_validate(args) -> int:
             f"{r['rmse_reduced_mm']:.1f} mm{bundles}; in the fibres' 5-95% band "
             f"{100 * r['in_band_large']:.0f}%{cross}"
         )
+    if _routed_by_default(args, ds):
+        print(ROUTED_BY_DEFAULT, file=sys.stderr)
     print(f"wrote {Path(args.out) / 'report.html'}", file=sys.stderr)
     return 0
 

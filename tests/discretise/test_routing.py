@@ -426,6 +426,16 @@ def test_the_manifest_routing_key(tmp_path, lhdl_manifest):
     ds = musdisc.load_dataset(p)
     assert ds.meshes and "model" not in ds.kinematics
     assert routing_of(ds) == "straight"
+    # convergence, build and validate say so when they route by default
+    from argparse import Namespace
+
+    from musdisc.cli import _routed_by_default
+
+    lhdl = musdisc.load_dataset(lhdl_manifest)
+    assert _routed_by_default(Namespace(routing=None), lhdl)
+    assert not _routed_by_default(Namespace(routing="bone"), lhdl)
+    assert not _routed_by_default(Namespace(routing=None), musdisc.load_dataset(tmp_path / "mbone.toml"))
+    assert not _routed_by_default(Namespace(routing=None), ds)
 
 
 @pytest.mark.opensim
