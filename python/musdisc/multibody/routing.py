@@ -336,9 +336,11 @@ def routed_lines(
     return link.lines_in_body_frames(m, lines, sides)
 
 
-def muscle_volume(dataset: Dataset, m: Muscle) -> MuscleVolume | None:
+def muscle_volume(dataset: Dataset, m: Muscle, bones: tuple[Bone, ...] = ()) -> MuscleVolume | None:
     """The volume paths of ``m`` (:class:`~musdisc.multibody.volume_paths.MuscleVolume`) when the
-    manifest gives the muscle's closed surface and both its bodies have bone meshes, else None."""
+    manifest gives the muscle's closed surface and both its bodies have bone meshes, else None.
+    ``bones``: the dataset's :func:`~musdisc.discretise.crossing.bone_meshes`, if already built
+    (their hierarchies are reused)."""
     mesh = dataset.muscle_volumes.get(m.name)
     if mesh is None:
         return None
@@ -348,7 +350,11 @@ def muscle_volume(dataset: Dataset, m: Muscle) -> MuscleVolume | None:
     vi = [x for x in dataset.meshes if x.body in i]
     if not vo or not vi:
         return None
-    return MuscleVolume.build(mesh, m, vo, vi)
+    same = len(bones) == len(dataset.meshes) and all(
+        b.name == x.name and b.body == x.body for b, x in zip(bones, dataset.meshes, strict=True)
+    )
+    built = {id(x): b.mesh for b, x in zip(bones, dataset.meshes, strict=True)} if same else {}
+    return MuscleVolume.build(mesh, m, vo, vi, hierarchies=built)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1237,7 +1243,7 @@ def route_muscle(
     if VOLUME_PATHS and best.crossing_pct > 0:
         # the chapter's lines leave force through bone: the lines through the muscle's volume,
         # where the manifest gives it, kept if they leave no more (ties: the volume paths)
-        volume = muscle_volume(dataset, m)
+        volume = muscle_volume(dataset, m, bones)
         if volume is not None:
             r = _route_kinds(dataset, link, m, bones, scheme, qs, volume, memos, tried)
             if round(r.crossing_pct, 1) <= round(best.crossing_pct, 1):

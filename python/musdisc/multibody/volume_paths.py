@@ -130,11 +130,13 @@ class MuscleVolume:
         *,
         pitch: float = PITCH_M,
         gap: float = GAP_M,
+        hierarchies: dict | None = None,
     ) -> MuscleVolume:
         """The field of ``muscle`` in its closed surface ``mesh`` (dataset frame, metres).
 
         origin_bones, insertion_bones : the bone meshes of the origin and insertion bodies, at
-        the pose as digitised (dataset frame, metres)."""
+        the pose as digitised (dataset frame, metres); hierarchies : ``id(bone mesh)`` -> its
+        ``_core.TriangleMesh``, where already built."""
         import trimesh
 
         where = f"muscle {muscle.name!r}, volume_mesh {mesh.source or mesh.name}"
@@ -155,6 +157,7 @@ class MuscleVolume:
             where=where,
             source=mesh.source or mesh.name,
             gap=gap,
+            hierarchies=hierarchies,
         )
 
     @classmethod
@@ -170,6 +173,7 @@ class MuscleVolume:
         where: str = "",
         source: str = "voxels",
         gap: float = GAP_M,
+        hierarchies: dict | None = None,
     ) -> MuscleVolume:
         """The field of ``muscle`` in the voxels ``inside`` (nx, ny, nz) bool, voxel (i, j, k)
         centred at ``corner + pitch * (i, j, k)`` (dataset frame, metres); see :meth:`build`."""
@@ -219,7 +223,10 @@ class MuscleVolume:
             inner = v[((v >= lo) & (v <= hi)).all(axis=1)]
             return KDTree(inner if len(inner) else v)
 
-        hier = tuple(tuple(hierarchy(b) for b in side) for side in (origin_bones, insertion_bones))
+        built = hierarchies or {}
+        hier = tuple(
+            tuple(built.get(id(b)) or hierarchy(b) for b in side) for side in (origin_bones, insertion_bones)
+        )
         return cls(
             muscle.name,
             source,
