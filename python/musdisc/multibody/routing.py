@@ -1,4 +1,5 @@
-"""Lines of action routed around bone (``routing = "bone"`` in a manifest's ``[kinematics]``):
+"""Lines of action routed around bone (``routing = "bone"`` in a manifest's ``[kinematics]``, the
+default where it has bone meshes and a ``model``: :func:`default_routing`):
 wrap surfaces fitted automatically to the bone meshes where a muscle's straight lines pass
 through them, computed as OpenSim computes wrapping, so the routed lines export to OpenSim.
 

@@ -201,7 +201,8 @@ def run_dataset(
     about : "centroid" (moments about the attachment centroids, as Chapter 3) or "joint"
     (about the centres of the joints the muscle spans, as Chapter 4; needs [kinematics]);
     routing : "straight" or "bone" (default: the manifest's ``[kinematics] routing``, else
-    straight): with "bone" every muscle's lines are routed over wrap surfaces fitted to the bone
+    :func:`musdisc.multibody.routing.default_routing`: "bone" with bone meshes and a
+    ``[kinematics] model``, else "straight"): with "bone" every muscle's lines are routed over wrap surfaces fitted to the bone
     meshes (:func:`musdisc.multibody.routing.route_muscle`) and the sweep, the minimum lines and
     the crossing check use the routed paths in every pose
     (:class:`musdisc.multibody.routed_effect.RoutedSweep`; muscles whose straight lines cross no
