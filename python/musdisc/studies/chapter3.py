@@ -202,13 +202,13 @@ def run_dataset(
     (about the centres of the joints the muscle spans, as Chapter 4; needs [kinematics]);
     routing : "straight" or "bone" (default: the manifest's ``[kinematics] routing``, else
     :func:`musdisc.multibody.routing.default_routing`: "bone" with bone meshes and a
-    ``[kinematics] model``, else "straight"): with "bone" every muscle's lines are routed over wrap surfaces fitted to the bone
-    meshes (:func:`musdisc.multibody.routing.route_muscle`) and the sweep, the minimum lines and
-    the crossing check use the routed paths in every pose
+    ``[kinematics] model``, else "straight"): with "bone" every muscle's lines are routed over
+    wrap surfaces fitted to the bone meshes (:func:`musdisc.multibody.routing.route_muscle`) and
+    the sweep, the minimum lines and the crossing check use the routed paths in every pose
     (:class:`musdisc.multibody.routed_effect.RoutedSweep`; muscles whose straight lines cross no
     bone keep the straight sweep). Returns the content of ``convergence.json``. Nothing is
-    written unless every muscle succeeds;
-    the run's files replace those of a previous run in ``out_dir`` all at once
+    written unless every muscle succeeds; the run's files replace those of a previous run in
+    ``out_dir`` all at once
     (:func:`musdisc.io.run_output.run_output`).
     """
     from musdisc.errors import InputError, ParameterError
