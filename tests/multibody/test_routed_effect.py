@@ -188,8 +188,9 @@ def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifes
     assert main(["report", str(tmp_path / "bone")]) == 0
     html = (tmp_path / "bone" / "report.html").read_text()
     s0 = mb["routing"]["surfaces"][0]
-    expected = f"around bone: iliacus: {1e3 * s0['radius_m']:.0f} mm sphere on {s0['body']}"
+    expected = f"lines): iliacus: {1e3 * s0['radius_m']:.0f} mm sphere on {s0['body']}"
     assert expected in html and "Routed generalised force" in html
+    assert "around bone (the default: the manifest has bone meshes" in html
     rows = (tmp_path / "bone" / "muscles.csv").read_text().splitlines()
     assert rows[0].split(",")[-1] == "routing" and all(r.endswith(",bone") for r in rows[1:])
 
