@@ -664,3 +664,30 @@ def test_opensim_wraps_the_fitted_ellipsoid_as_musdisc_does():
             worst_r = max(worst_r, abs(mu.computeMomentArm(state, coord) - ma[0, k, 0]))
     print(f"OpenSim - musdisc over the ellipsoid: length {worst_l:.1e} m, moment arm {worst_r:.1e} m")
     assert worst_l < 1e-9 and worst_r < 1e-6, (worst_l, worst_r)
+
+
+def test_build_converged_takes_the_routed_lines_converged_count(lhdl_manifest, tmp_path):
+    """musdisc build --converged on a routed dataset (LHDL's default) writes the converged count of
+    the routed lines, the one `musdisc convergence` reports at the pose as digitised, not the
+    straight lines' (iliacus: its routed sweep converges later)."""
+    import json
+
+    from musdisc.cli import main
+
+    common = ["--muscle", "iliacus", "--no-progress"]
+    assert main(["convergence", str(lhdl_manifest), "--out", str(tmp_path / "c"), *common]) == 0
+    conv = json.loads((tmp_path / "c" / "convergence.json").read_text())
+    (m,) = conv["muscles"]
+    assert conv["settings"]["routing"] == "bone" and m["routing"]["surfaces"]
+    want = m["poses"][0]["n_converged"]
+    counts = {}
+    for routing in ("bone", "straight"):
+        out = tmp_path / f"{routing}.osim"
+        args = ["build", str(lhdl_manifest), "--converged", "--muscle", "iliacus", "--routing", routing]
+        assert main([*args, "--osim", str(out)]) == 0
+        from musdisc.multibody.kinematics import KinematicModel
+
+        names = KinematicModel.from_osim(out).muscle_names
+        counts[routing] = sum(1 for n in names if n.startswith("iliacus_"))
+    assert counts["bone"] == want
+    assert counts["straight"] != want  # the straight lines' own count (12 against 71 on LHDL)

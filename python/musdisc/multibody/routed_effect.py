@@ -52,13 +52,29 @@ from musdisc import _core
 from musdisc.errors import InputError, ParameterError
 from musdisc.model import Muscle
 
-__all__ = ["REFERENCE_POSE_TOL", "RoutedSweep", "body_loads", "reference_pose", "routed_y"]
+__all__ = ["REFERENCE_POSE_TOL", "RoutedSweep", "body_loads", "reference_pose", "routed_counts", "routed_y"]
 
 #: Rust's default rank tolerance (discretise::effect::RANK_RTOL)
 RANK_RTOL = 1e-8
 #: |T(q) - I| (m, rad) above which the dataset as digitised is not a pose of the model (the LHDL
 #: CT pose is 1 um from the model's nearest, its hip centre and the digitised one differing)
 REFERENCE_POSE_TOL = 1e-5
+
+
+def routed_counts(link, m: Muscle, routing, scheme: str, notes: list[str], tolerance: float = 0.05) -> dict:
+    """The routed sweep of ``m`` (:class:`RoutedSweep`, the lines over ``routing``'s surfaces or
+    through its volume) at the model pose of the dataset as digitised (else the model's default
+    pose, said in ``notes``): its convergence dict (``n_large``, ``n_reduced``, ``n_converged``,
+    ...): the counts of the routed lines, as ``Muscle.convergence`` gives the straight ones'."""
+    try:
+        q = reference_pose(link, m)
+    except InputError:
+        q = np.asarray(link.km.default_pose, float)
+        notes.append(
+            f"{m.name}: the dataset as digitised is no model pose; its routed counts are the default pose's"
+        )
+    sweep = RoutedSweep(link, m, routing, q[None])
+    return sweep.convergence(m.max_force_N, scheme=scheme, tolerance=tolerance)[0]
 
 
 def reference_pose(link, m: Muscle) -> np.ndarray:

@@ -1518,7 +1518,9 @@ def build_routed_osim(dataset: Dataset, out, *, lines: int | None = None, densit
                       converged: bool = False, scheme: str = "equal-area",
                       muscles: list[str] | None = None) -> tuple[dict[str, int], dict[str, MuscleRouting]]:
     """``musdisc build`` with ``routing = "bone"``: every (or the named) muscle's lines with their
-    fitted wrap surfaces in the ``[kinematics]`` model; returns the line counts and the routings."""
+    fitted wrap surfaces in the ``[kinematics]`` model; returns the line counts and the routings.
+    ``converged``: a routed muscle's count is the routed sweep's converged count at the pose as
+    digitised (:func:`musdisc.multibody.routed_effect.routed_counts`), not the straight lines'."""
     from musdisc.errors import InputError
     from musdisc.multibody.export import line_count
     from musdisc.multibody.rom import link_dataset
@@ -1530,10 +1532,21 @@ def build_routed_osim(dataset: Dataset, out, *, lines: int | None = None, densit
         raise InputError(f'{dataset.source}: routing = "bone" needs bone meshes ([[bodies]] meshes)')
     selected = [dataset.muscle(n) for n in muscles] if muscles else list(dataset.muscles)
     routings = route_dataset(dataset, link, scheme=scheme, muscles=[m.name for m in selected])
+    from musdisc.multibody.routed_effect import routed_counts
+
     counts = {}
+    notes: list[str] = []
     for m in selected:
-        core = build(routed_muscle(m, routings[m.name].volume)[0])
-        counts[m.name] = line_count(core, m, lines=lines, density=density, converged=converged, scheme=scheme)
+        r = routings[m.name]
+        core = build(routed_muscle(m, r.volume)[0])
+        if converged and lines is None and density is None and r.reroutes:
+            res = routed_counts(link, m, r, scheme, notes)
+            counts[m.name] = int(res["n_converged"] if res["n_converged"] is not None else res["n_large"])
+        else:
+            counts[m.name] = line_count(
+                core, m, lines=lines, density=density, converged=converged, scheme=scheme
+            )
+        r.notes.extend(n for n in notes if n.startswith(f"{m.name}:"))
     write_routed_osim(dataset, link, routings, counts, out, scheme=scheme,
                       notes=f"written by musdisc from {dataset.source} ({scheme} scheme, routing bone): "
                       + ", ".join(f"{k} {v} lines" for k, v in counts.items()))

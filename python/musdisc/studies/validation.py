@@ -246,6 +246,7 @@ def run_validation(
     from musdisc.discretise.lines import build, named
     from musdisc.multibody.kinematics import KinematicModel
     from musdisc.multibody.rom import link_dataset
+    from musdisc.multibody.routed_effect import routed_counts
     from musdisc.multibody.routing import (
         bone_transforms_ground,
         line_specs,
@@ -298,7 +299,7 @@ def run_validation(
         with named(m):
             if rt is not None and rt.reroutes:
                 # the routed lines' own large and reduced counts (rank(A) of the routed paths)
-                res = _routed_counts(link, m, rt, scheme, notes)
+                res = routed_counts(link, m, rt, scheme, notes)
             else:
                 res = core.convergence(m.max_force_N, scheme=scheme)[0]
         for what, n in (("large", int(res["n_large"])), ("reduced", int(res["n_reduced"]))):
@@ -379,22 +380,6 @@ def run_validation(
     v.routings = routings
     v.funnels = funnels
     return v
-
-
-def _routed_counts(link, m: Muscle, routing, scheme: str, notes: list[str]) -> dict:
-    """The routed sweep of ``m`` (:class:`musdisc.multibody.routed_effect.RoutedSweep`) at the model
-    pose of the dataset as digitised (else the model's default pose, noted): its n_large and
-    n_reduced."""
-    from musdisc.multibody.routed_effect import RoutedSweep, reference_pose
-
-    try:
-        q = reference_pose(link, m)
-    except InputError:
-        q = np.asarray(link.km.default_pose, float)
-        notes.append(
-            f"{m.name}: the dataset as digitised is no model pose; its routed counts are the default pose's"
-        )
-    return RoutedSweep(link, m, routing, q[None]).convergence(m.max_force_N, scheme=scheme)[0]
 
 
 def funnel_points(m: Muscle, core) -> list[tuple[str, str]]:
