@@ -267,3 +267,18 @@ def test_cli_prints_no_python_warning_form(capsys, tmp_path):
         cli.parser = original
     err = capsys.readouterr().err
     assert err == "musdisc report: warning: walk.mot: 'hip' is outside its range\n"
+
+
+def test_lines_and_effect_say_they_are_straight_on_a_routed_dataset(lhdl_manifest, tmp_path, capsys):
+    """musdisc lines and effect work in the dataset's frame (the chapter's straight lines): on a
+    dataset routed around bone (LHDL by default) they say so, on the synthetic shapes not."""
+    from musdisc.cli import main
+    from musdisc.datasets import synthetic_manifest
+
+    out = str(tmp_path / "l.csv")
+    assert main(["lines", str(lhdl_manifest), "--muscle", "iliacus", "-n", "4", "--out", out]) == 0
+    assert "musdisc lines: the chapter's straight lines" in capsys.readouterr().err
+    assert main(["effect", str(lhdl_manifest), "--muscle", "iliacus", "-n", "4"]) == 0
+    assert "musdisc effect: the chapter's straight lines" in capsys.readouterr().err
+    assert main(["effect", str(synthetic_manifest()), "--muscle", "disc_to_point", "-n", "7"]) == 0
+    assert "straight lines" not in capsys.readouterr().err

@@ -111,6 +111,19 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def _straight_only(ds, command: str) -> None:
+    """Says on stderr that ``command`` gives the chapter's straight lines where the dataset's
+    routing is "bone" (it works in the dataset's frame, without the model the routing needs)."""
+    from musdisc.multibody.routing import routing_of
+
+    if routing_of(ds) == "bone":
+        print(
+            f"musdisc {command}: the chapter's straight lines in the dataset's frame (this dataset is "
+            "routed around bone in convergence, build and validate; `musdisc build` writes the routed lines)",
+            file=sys.stderr,
+        )
+
+
 def cmd_lines(args) -> int:
     from musdisc.discretise.lines import build, named
     from musdisc.io.atomic import write_text
@@ -120,6 +133,7 @@ def cmd_lines(args) -> int:
     if args.out:
         check_not_an_input(args.out, "--out", _dataset_inputs(ds))
     m = ds.muscle(args.muscle)
+    _straight_only(ds, "lines")
     with named(m):
         lines = build(m).lines(args.n, args.scheme)
     rows = ["line,path_point,x_m,y_m,z_m"]
@@ -140,6 +154,7 @@ def cmd_effect(args) -> int:
     from musdisc.discretise.lines import build, named
 
     ds = _load(args.dataset)
+    _straight_only(ds, "effect")
     names = list(ds.reference_points)
     out = []
     for m in _muscles(ds, args.muscle):
@@ -556,7 +571,8 @@ def parser() -> argparse.ArgumentParser:
     muscles(s)
     s.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
-    s = add("lines", "generate n lines of action of one muscle (CSV, metres)", cmd_lines)
+    s = add("lines", "generate n lines of action of one muscle (CSV, metres; the chapter's straight lines)",
+            cmd_lines)
     dataset(s)
     s.add_argument("--muscle", required=True, help="muscle name")
     s.add_argument("-n", type=opt.count, required=True, help="number of lines (1 = centroid to centroid)")
@@ -565,7 +581,8 @@ def parser() -> argparse.ArgumentParser:
         "--out", type=opt.output_file("--out", "lines.csv"), help="CSV file to write (default: stdout)"
     )
 
-    s = add("effect", "generalised force vector Y_n (forces N, moments N m)", cmd_effect)
+    s = add("effect", "generalised force vector Y_n (forces N, moments N m; the chapter's straight lines)",
+            cmd_effect)
     dataset(s)
     muscles(s)
     s.add_argument(
