@@ -301,9 +301,9 @@ ROUTED_BY_DEFAULT = (
 
 def _routed_by_default(args, ds) -> bool:
     """No --routing and no [kinematics] routing, and the default routes (bone meshes, a model)."""
-    from musdisc.multibody.routing import default_routing
+    from musdisc.multibody.routing import default_routing, routing_source
 
-    return args.routing is None and "routing" not in ds.kinematics and default_routing(ds) == "bone"
+    return routing_source(ds, args.routing) == "default" and default_routing(ds) == "bone"
 
 
 def cmd_build(args) -> int:

@@ -90,6 +90,7 @@ __all__ = [
     "routed_muscle",
     "route_muscle",
     "routing_of",
+    "routing_source",
     "default_routing",
     "routing_summary",
     "sample_wrap_arcs",
@@ -271,6 +272,14 @@ def routing_of(dataset: Dataset) -> str:
     return r
 
 
+def routing_source(dataset: Dataset, routing: str | None = None) -> str:
+    """Where a run's routing comes from: "argument" (``routing`` given, e.g. ``--routing``),
+    "manifest" (its ``[kinematics] routing``) or "default" (:func:`default_routing`)."""
+    if routing is not None:
+        return "argument"
+    return "manifest" if "routing" in dataset.kinematics else "default"
+
+
 def default_routing(dataset: Dataset) -> str:
     """The routing of a manifest without a ``routing`` key: "bone" where it has bone meshes and a
     ``[kinematics] model`` (the lines go round the bones it has), "straight" where not (the
@@ -325,16 +334,20 @@ def routed_muscle(m: Muscle, volume: MuscleVolume | None = None) -> tuple[Muscle
     return dataclasses.replace(m, vias=keep), dropped
 
 
+def routed_points(lines: np.ndarray, volume: MuscleVolume | None) -> tuple[np.ndarray, list[str] | None]:
+    """The lines (n, L, 3) (dataset frame, metres) with their via points through the muscle's
+    volume when ``volume`` is given, and the side of each point ("origin" or "insertion"); without
+    a volume the lines as they are and None (each point's side from the muscle's areas)."""
+    return (lines, None) if volume is None else volume.vias(lines)
+
+
 def routed_lines(
     link, m: Muscle, lines: np.ndarray, volume: MuscleVolume | None
 ) -> tuple[np.ndarray, list[str]]:
     """The lines (n, L, 3) of ``m`` (as :func:`routed_muscle` leaves it; dataset frame, metres)
     as model-body coordinates, with their via points through the muscle's volume when
-    ``volume`` is given: (n, L', 3) and the model body of each point (L',)."""
-    sides = None
-    if volume is not None:
-        lines, sides = volume.vias(lines)
-    return link.lines_in_body_frames(m, lines, sides)
+    ``volume`` is given (:func:`routed_points`): (n, L', 3) and the model body of each point (L',)."""
+    return link.lines_in_body_frames(m, *routed_points(lines, volume))
 
 
 def muscle_volume(dataset: Dataset, m: Muscle, bones: tuple[Bone, ...] = ()) -> MuscleVolume | None:
@@ -351,10 +364,11 @@ def muscle_volume(dataset: Dataset, m: Muscle, bones: tuple[Bone, ...] = ()) -> 
     vi = [x for x in dataset.meshes if x.body in i]
     if not vo or not vi:
         return None
-    same = len(bones) == len(dataset.meshes) and all(
-        b.name == x.name and b.body == x.body for b, x in zip(bones, dataset.meshes, strict=True)
-    )
-    built = {id(x): b.mesh for b, x in zip(bones, dataset.meshes, strict=True)} if same else {}
+    # the hierarchies of bone_meshes(dataset), built in the order of dataset.meshes
+    built = {}
+    if len(bones) == len(dataset.meshes):
+        pairs = zip(bones, dataset.meshes, strict=True)
+        built = {id(x): b.mesh for b, x in pairs if (b.name, b.body) == (x.name, x.body)}
     return MuscleVolume.build(mesh, m, vo, vi, hierarchies=built)
 
 
@@ -1414,17 +1428,22 @@ def line_specs(
 ) -> tuple[list[tuple[str, np.ndarray, list[str], list[WrapSurface]]], np.ndarray]:
     """The n lines of ``m`` as model muscles ``<prefix>_<k>`` (k = 1..n): (name, points in the
     model body frames, their bodies, wrap surfaces) each, and the lines' force shares (n,)."""
+    local, bodies, shares = _routed_local(link, m, routing, n, scheme)
+    surf = routing.surfaces if routing is not None else []
+    name = prefix or m.name
+    return [(f"{name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)], shares
+
+
+def _routed_local(
+    link, m: Muscle, routing: MuscleRouting | None, n: int, scheme: str
+) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The n lines of ``m`` as ``routing`` makes them (straight without one): their points in the
+    model body frames (n, L, 3), those bodies (L,) and the lines' force shares (n,)."""
     volume = routing.volume if routing is not None else None
     mr = routed_muscle(m, volume)[0] if routing is not None else m
     core = build(mr)
-    lines = core.lines(n, scheme)
-    local, bodies = routed_lines(link, mr, lines, volume)
-    surf = routing.surfaces if routing is not None else []
-    name = prefix or m.name
-    return (
-        [(f"{name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)],
-        np.asarray(core.line_shares(n, scheme)),
-    )
+    local, bodies = routed_lines(link, mr, core.lines(n, scheme), volume)
+    return local, bodies, np.asarray(core.line_shares(n, scheme))
 
 
 def base_with_surfaces(base, out, surfaces: list[WrapSurface]):
@@ -1490,10 +1509,7 @@ def write_routed_osim(
     for name, n in counts.items():
         m = dataset.muscle(name)
         r = routings.get(name)
-        volume = r.volume if r is not None else None
-        mr = routed_muscle(m, volume)[0] if r is not None else m
-        core = build(mr)
-        local, bodies = routed_lines(link, mr, core.lines(n, scheme), volume)
+        local, bodies, shares = _routed_local(link, m, r, n, scheme)
         replaces = tuple(mapping.get(name, ()))
         wraps = tuple(s.name for s in r.surfaces) if r is not None else ()
         surfaces += list(r.surfaces) if r is not None else []
@@ -1503,7 +1519,7 @@ def write_routed_osim(
                 lines=local,
                 bodies=tuple(bodies),
                 max_isometric_force=m.max_force_N,
-                shares=np.asarray(core.line_shares(n, scheme)),
+                shares=shares,
                 template=replaces[0] if replaces else None,
                 replaces=replaces,
                 wraps=wraps,
@@ -1535,18 +1551,16 @@ def build_routed_osim(dataset: Dataset, out, *, lines: int | None = None, densit
     from musdisc.multibody.routed_effect import routed_counts
 
     counts = {}
-    notes: list[str] = []
     for m in selected:
         r = routings[m.name]
-        core = build(routed_muscle(m, r.volume)[0])
         if converged and lines is None and density is None and r.reroutes:
-            res = routed_counts(link, m, r, scheme, notes)
+            res = routed_counts(link, m, r, scheme, r.notes)
             counts[m.name] = int(res["n_converged"] if res["n_converged"] is not None else res["n_large"])
         else:
+            core = build(routed_muscle(m, r.volume)[0])
             counts[m.name] = line_count(
                 core, m, lines=lines, density=density, converged=converged, scheme=scheme
             )
-        r.notes.extend(n for n in notes if n.startswith(f"{m.name}:"))
     write_routed_osim(dataset, link, routings, counts, out, scheme=scheme,
                       notes=f"written by musdisc from {dataset.source} ({scheme} scheme, routing bone): "
                       + ", ".join(f"{k} {v} lines" for k, v in counts.items()))

@@ -219,11 +219,9 @@ def run_dataset(
         raise ParameterError(f"poses must be 'reference' or 'rom'; got {poses!r}")
     if about not in ("centroid", "joint"):
         raise ParameterError(f"about must be 'centroid' or 'joint'; got {about!r}")
-    from musdisc.multibody.routing import routing_of
+    from musdisc.multibody.routing import routing_of, routing_source
 
-    routing_source = "argument" if routing is not None else (
-        "manifest" if "routing" in dataset.kinematics else "default"
-    )
+    source = routing_source(dataset, routing)
     if routing is None:
         routing = routing_of(dataset)
     if routing not in ("straight", "bone"):
@@ -334,7 +332,7 @@ def run_dataset(
             "routing": routing,
             # where it came from: "argument" (--routing), "manifest" ([kinematics] routing) or
             # "default" (routing.default_routing: bone meshes and a [kinematics] model, or not)
-            "routing_source": routing_source,
+            "routing_source": source,
             "routing_definition": ROUTED_Y_DEFINITION if routing == "bone" else None,
             "crossing": {
                 "bones": [b.name for b in bones],

@@ -492,13 +492,12 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
     wrap, one per bundle holding the lines whose origins are nearest that bundle's (each with
     the bundle as template, so its PathWraps)."""
     from musdisc.io.osim.writer import DiscretisedMuscle
+    from musdisc.multibody.routing import routed_points
 
     m, link = s.muscle, s.link
     pts = core.lines(n, cfg.scheme)
-    sides = None
-    if s.routing is not None and s.routing.volume is not None:
-        # routed through the muscle's volume: the lines' via points on each bone
-        pts, sides = s.routing.volume.vias(pts)
+    # routed through the muscle's volume: the lines' via points on each bone
+    pts, sides = routed_points(pts, s.routing.volume if s.routing is not None else None)
     local, body_names = link.lines_in_body_frames(m, pts, sides)
     length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
     shares = np.asarray(core.line_shares(n, cfg.scheme), float)

@@ -522,11 +522,11 @@ def _manifest_group(path: Path, where: str, gt: dict, g: Group, model: dict) -> 
             'frames = "ground" '
             'or "body", or a transform or landmarks per body'
         )
-    from musdisc.multibody.routing import routing_of
+    from musdisc.multibody.routing import routing_of, routing_source
 
     g.routing = routing_of(ds)
     if g.routing == "bone" and g.frames != "manifest":
-        if "routing" in ds.kinematics:
+        if routing_source(ds) == "manifest":
             raise InputError(
                 f'{path}: {where}: {mp.name} sets [kinematics] routing = "bone" and the group has frames = '
                 f"{g.frames!r}: the study fits the wrap surfaces to the bone meshes in the manifest's own "
