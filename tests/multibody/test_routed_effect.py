@@ -85,10 +85,11 @@ def test_a_routed_lines_hip_moment_is_minus_dl_dq(lhdl):
     most one surface (a geodesic), its load on the femur about the hip centre dotted with the
     femur's rotation per unit coordinate equals -dL/dq by central differences of the routed length,
     and OpenSim's moment arm as musdisc computes it; the loads on the two bones balance (the hip
-    centre does not move with the coordinates). Lines over two surfaces in a row are no shortest
+    centre does not move with the coordinates); the sweep's lines and the lines with their lift-off
+    points alike. Lines over two surfaces in a row are no shortest
     path (OpenSim's wrapping over several objects), so there neither equality holds; both kinds
     occur here."""
-    from musdisc.multibody.routed_effect import RoutedSweep, body_loads
+    from musdisc.multibody.routed_effect import RoutedSweep
     from musdisc.multibody.routing import line_specs, route_muscle, routed_model
 
     ds, link, bones = lhdl
@@ -103,36 +104,48 @@ def test_a_routed_lines_hip_moment_is_minus_dl_dq(lhdl):
         qs[:, hip] = rng.uniform(-0.6, 0.6, (5, 3))
         qs = np.vstack([[p.q for p in link.poses()], qs])  # the ROM poses and random ones
         sweep = RoutedSweep(link, m, r, qs)
-        paths = sweep.paths(n, "equal-area")
-        specs, _ = line_specs(link, m, r, n)
-        km = routed_model(link, specs)
         (centre,) = link.joint_centres(m)
         assert centre.side == "insertion"
-        for p, q in enumerate(qs):
-            om, t = _relative_twists(link, m, q)
-            c = t[:3, :3] @ centre.point + t[:3, 3]  # the hip centre in the pose
-            loads = body_loads(paths, p, c)
-            np.testing.assert_allclose(loads[:, 0], -loads[:, 2], atol=1e-12)
-            np.testing.assert_allclose(loads[:, 1], -loads[:, 3], atol=1e-12)
-            moment = loads[:, 3] @ om[hip].T  # (n, 3): the generalised force of each hip coordinate
-            h = 1e-7
-            fd = np.zeros((n, 3))
-            for j, k in enumerate(hip):
-                qp, qm = q.copy(), q.copy()
-                qp[k] += h
-                qm[k] -= h
-                fd[:, j] = -(km.lengths_and_moment_arms(qp)[0][0] - km.lengths_and_moment_arms(qm)[0][0]) / (
-                    2 * h
-                )
-            arms = km.lengths_and_moment_arms(q)[1][0][:, hip]
-            # the number of surfaces each line wraps: two tangent points each
-            wraps = np.array([(len(paths.line(p, k)[0]) - len(specs[0][1])) // 2 for k in range(n)])
-            wraps_seen.update(wraps.tolist())
-            one = wraps <= 1
-            np.testing.assert_allclose(moment[one], fd[one], atol=2e-6)
-            np.testing.assert_allclose(moment[one], arms[one], atol=1e-8)
-            checked += int((wraps[one] == 1).sum())
+        # the sweep's lines, and the lines with their lift-off points (the crossing check's)
+        for lifted in (False, True):
+            paths = sweep.paths(n, "equal-area", lifted=lifted)
+            specs, _ = line_specs(link, m, r, n, lift=lifted)
+            km = routed_model(link, specs)
+            checked += _check_loads(link, m, qs, paths, km, specs, centre, hip, n, wraps_seen)
     assert checked > 10 and 2 in wraps_seen
+
+
+def _check_loads(link, m, qs, paths, km, specs, centre, hip, n, wraps_seen) -> int:
+    """The loads of :func:`test_a_routed_lines_hip_moment_is_minus_dl_dq` at every pose; the lines
+    over one surface checked."""
+    from musdisc.multibody.routed_effect import body_loads
+
+    checked = 0
+    for p, q in enumerate(qs):
+        om, t = _relative_twists(link, m, q)
+        c = t[:3, :3] @ centre.point + t[:3, 3]  # the hip centre in the pose
+        loads = body_loads(paths, p, c)
+        np.testing.assert_allclose(loads[:, 0], -loads[:, 2], atol=1e-12)
+        np.testing.assert_allclose(loads[:, 1], -loads[:, 3], atol=1e-12)
+        moment = loads[:, 3] @ om[hip].T  # (n, 3): the generalised force of each hip coordinate
+        h = 1e-7
+        fd = np.zeros((n, 3))
+        for j, k in enumerate(hip):
+            qp, qm = q.copy(), q.copy()
+            qp[k] += h
+            qm[k] -= h
+            fd[:, j] = -(km.lengths_and_moment_arms(qp)[0][0] - km.lengths_and_moment_arms(qm)[0][0]) / (
+                2 * h
+            )
+        arms = km.lengths_and_moment_arms(q)[1][0][:, hip]
+        # the number of surfaces each line wraps: two tangent points each
+        wraps = np.array([(len(paths.line(p, k)[0]) - len(specs[0][1])) // 2 for k in range(n)])
+        wraps_seen.update(wraps.tolist())
+        one = wraps <= 1
+        np.testing.assert_allclose(moment[one], fd[one], atol=2e-6)
+        np.testing.assert_allclose(moment[one], arms[one], atol=1e-8)
+        checked += int((wraps[one] == 1).sum())
+    return checked
 
 
 def test_convergence_routes_the_lines_of_a_routed_dataset(tmp_path, lhdl_manifest, lhdl, capsys):

@@ -919,7 +919,8 @@ def test_routed_study_wraps_every_line_and_crosses_no_bone_where_the_routing_say
     """routing = "bone" in the manifest: the study fits wrap surfaces to TLEM's bone meshes, takes
     the optimal counts from the routed sweep and writes every line of every level over the fitted
     surfaces; the routed lines of the muscle whose routing leaves no force through bone cross no
-    mesh at any probe pose (its straight lines do), the other's stay within the share it reports."""
+    mesh at any probe pose (its straight lines do), nor, with their lift-off points, the other's,
+    whose fit leaves force through bone on the probe lines."""
     from musdisc.discretise.crossing import bone_meshes
     from musdisc.io.manifest import load_manifest
     from musdisc.io.osim.reader import read_osim
@@ -954,11 +955,10 @@ def test_routed_study_wraps_every_line_and_crosses_no_bone_where_the_routing_say
         names = [mu["name"] for mu in md["muscles"] if mu["name"].rsplit("_", 1)[0] == m]
         routed = _crossing_shares(km, names, link, bones, qs)
         claimed = v["routing"]["probe_crossing_pct"]
+        assert max(routed) == 0.0, (m, claimed)
         if claimed == 0.0:
-            assert max(routed) == 0.0, m
             assert max(_crossing_shares(straight, names, link, bones, qs)) > 50.0, m
-        else:
-            assert 0.0 < max(routed) <= max(claimed, 100.0 / len(names)) + 1e-9, (m, max(routed))
+    assert any(v["routing"]["probe_crossing_pct"] > 0 for v in res["muscles"].values())
 
 
 @pytest.mark.opensim

@@ -243,16 +243,21 @@ class RoutedSweep:
         self.poses = link.transforms(self.muscle, self.qs)
 
     # -- paths -----------------------------------------------------------------------------
-    def prepare(self, ns, scheme: str) -> None:
-        """Computes the paths of every count in ``ns`` not yet computed (one model for them all)."""
+    def prepare(self, ns, scheme: str, lifted: bool = False) -> None:
+        """Computes the paths of every count in ``ns`` not yet computed (one model for them all);
+        ``lifted``: with the routing's lift-off points (the sweep's counts without them, the
+        bone-crossing check and the drawn lines with them)."""
         from musdisc.multibody.routing import line_specs, routed_model
 
-        todo = sorted({int(n) for n in ns} - {n for (s, n) in self._cache if s == scheme})
+        done = {k[1] for k in self._cache if len(k) == 3 and k[0] == scheme and k[2] == lifted}
+        todo = sorted({int(n) for n in ns} - done)
         if not todo:
             return
         specs, shares, offsets = [], [], [0]
         for n in todo:
-            sp, sh = line_specs(self.link, self.muscle, self.routing, n, scheme, prefix=f"n{n}")
+            sp, sh = line_specs(
+                self.link, self.muscle, self.routing, n, scheme, prefix=f"n{n}", lift=lifted
+            )
             specs += sp
             shares.append(sh)
             offsets.append(offsets[-1] + n)
@@ -275,28 +280,28 @@ class RoutedSweep:
             offs.append(o - o[0])
         for j, n in enumerate(todo):
             a, b = offsets[j], offsets[j + 1]
-            self._cache[(scheme, n)] = _Paths(
+            self._cache[(scheme, n, lifted)] = _Paths(
                 [x[o[a] : o[b]] for x, o in zip(flat, offs, strict=True)],
                 [x[o[a] : o[b]] for x, o in zip(side, offs, strict=True)],
                 [o[a : b + 1] - o[a] for o in offs],
                 shares[j],
             )
 
-    def paths(self, n: int, scheme: str) -> _Paths:
-        if (scheme, n) not in self._cache:
-            self.prepare([n], scheme)
-        return self._cache[(scheme, n)]
+    def paths(self, n: int, scheme: str, lifted: bool = False) -> _Paths:
+        if (scheme, n, lifted) not in self._cache:
+            self.prepare([n], scheme, lifted)
+        return self._cache[(scheme, n, lifted)]
 
     def sampled_lines(self, n: int, scheme: str, p: int) -> np.ndarray:
         """The n routed lines in pose p with their wrap arcs sampled (padded (n, L, 3), dataset
-        frame fixed to the origin body), for the bone-crossing check."""
+        frame fixed to the origin body) and their lift-off points, for the bone-crossing check."""
         from musdisc.multibody.routing import padded, sample_wrap_arcs_many
 
         link = self.link
         index = {b: k for k, b in enumerate(link.km.body_names)}
         surfaces = list(getattr(self.routing, "surfaces", []))
         to_d, to_g = self._to_d[p], np.linalg.inv(self._to_d[p])
-        pp = self.paths(n, scheme)
+        pp = self.paths(n, scheme, lifted=True)
         # the whole pose in ground, every line sampled at once
         g = pp.flat[p] @ to_g[:3, :3].T + to_g[:3, 3]
         bodies = np.where(pp.side[p], self._bi, self._bo)

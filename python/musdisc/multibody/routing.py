@@ -55,6 +55,7 @@ import copy
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -63,10 +64,14 @@ from musdisc.discretise.lines import build
 from musdisc.model import Dataset, Muscle
 from musdisc.multibody.volume_paths import MuscleVolume
 
+if TYPE_CHECKING:
+    from musdisc.multibody.lift_off import LiftOff
+
 __all__ = [
     "CLEARANCE_M",
     "CYLINDER_ASPECT",
     "JOINT_SURFACES",
+    "LIFT_OFF",
     "LARGE_RADIUS_M",
     "MAX_ITERATIONS",
     "MAX_RADIUS_M",
@@ -86,6 +91,7 @@ __all__ = [
     "route_dataset",
     "write_routed_osim",
     "routed_lines",
+    "routing_points",
     "routed_model",
     "routed_muscle",
     "route_muscle",
@@ -118,8 +124,15 @@ JOINT_REGION_M = 0.045
 PROBE_LINES = 40
 #: intermediate angles of each ROM coordinate (beside the ROM study's extremes)
 PROBE_ANGLES = 7
+#: the same for the lift-off points' check (:mod:`musdisc.multibody.lift_off`), across the
+#: model's ranges: 1.7 degrees or less apart over the LHDL hip's (41, 2 degrees apart in
+#: adduction, left one gluteus medius line grazing the trochanter at 27.6 degrees abduction)
+LIFT_ANGLES = 61
 
 ROUTINGS = ("straight", "bone")
+#: whether lines that still cut bone after the fit get lift-off points of their own
+#: (:mod:`musdisc.multibody.lift_off`)
+LIFT_OFF = True
 #: whether elongated regions get cylinders (off: spheres only)
 CYLINDERS = False
 #: whether a region whose sphere exceeds the largest radius gets a cylinder about its long axis
@@ -253,6 +266,9 @@ class MuscleRouting:
     #: the lines' paths through the muscle's volume (their via points), or None: the chapter's
     #: lines (:mod:`musdisc.multibody.volume_paths`)
     volume: MuscleVolume | None = None
+    #: the lift-off points of lines that still cut bone (:mod:`musdisc.multibody.lift_off`), or
+    #: None (:data:`LIFT_OFF` off, or nothing rerouted)
+    lift: LiftOff | None = None
 
     @property
     def reroutes(self) -> bool:
@@ -334,20 +350,32 @@ def routed_muscle(m: Muscle, volume: MuscleVolume | None = None) -> tuple[Muscle
     return dataclasses.replace(m, vias=keep), dropped
 
 
-def routed_points(lines: np.ndarray, volume: MuscleVolume | None) -> tuple[np.ndarray, list[str] | None]:
+def routed_points(
+    lines: np.ndarray, volume: MuscleVolume | None, lift: LiftOff | None = None
+) -> tuple[np.ndarray, list[str] | None]:
     """The lines (n, L, 3) (dataset frame, metres) with their via points through the muscle's
-    volume when ``volume`` is given, and the side of each point ("origin" or "insertion"); without
-    a volume the lines as they are and None (each point's side from the muscle's areas)."""
-    return (lines, None) if volume is None else volume.vias(lines)
+    volume when ``volume`` is given and their lift-off points when ``lift`` is, and the side of
+    each point ("origin" or "insertion"); with neither, the lines as they are and None (each
+    point's side from the muscle's areas)."""
+    pts, sides = (lines, None) if volume is None else volume.vias(lines)
+    return (pts, sides) if lift is None else lift.points(pts, sides)
+
+
+def routing_points(lines: np.ndarray, routing: MuscleRouting | None) -> tuple[np.ndarray, list[str] | None]:
+    """:func:`routed_points` of the lines as ``routing`` makes them (as they are without one)."""
+    if routing is None:
+        return lines, None
+    return routed_points(lines, routing.volume, routing.lift)
 
 
 def routed_lines(
-    link, m: Muscle, lines: np.ndarray, volume: MuscleVolume | None
+    link, m: Muscle, lines: np.ndarray, volume: MuscleVolume | None, lift: LiftOff | None = None
 ) -> tuple[np.ndarray, list[str]]:
     """The lines (n, L, 3) of ``m`` (as :func:`routed_muscle` leaves it; dataset frame, metres)
     as model-body coordinates, with their via points through the muscle's volume when
-    ``volume`` is given (:func:`routed_points`): (n, L', 3) and the model body of each point (L',)."""
-    return link.lines_in_body_frames(m, *routed_points(lines, volume))
+    ``volume`` is given and their lift-off points when ``lift`` is (:func:`routed_points`):
+    (n, L', 3) and the model body of each point (L',)."""
+    return link.lines_in_body_frames(m, *routed_points(lines, volume, lift))
 
 
 def muscle_volume(dataset: Dataset, m: Muscle, bones: tuple[Bone, ...] = ()) -> MuscleVolume | None:
@@ -526,12 +554,15 @@ def sample_wrap_arcs_many(
     surfaces: list[WrapSurface],
     body_index: dict[str, int],
     step_m: float = 0.002,
+    pose_of: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """:func:`sample_wrap_arcs` of several paths (each (its points' bodies, points (k, 3) in
     ground)) over the same ``surfaces``, all at once: each segment whose two ends lie on one
     surface (within 1e-6 m of its radius in its body's frame, the first such surface in the
     list; an ellipsoid: within :data:`ELLIPSOID_ON_SURFACE` of it, scaled) gets the interior samples
-    of that surface's geodesic between them (an ellipsoid: the plane section OpenSim follows)."""
+    of that surface's geodesic between them (an ellipsoid: the plane section OpenSim follows).
+    ``x_bodies``: the bodies' transforms (B, 4, 4) in the paths' pose; or (p, B, 4, 4) in p poses
+    with ``pose_of`` (one index per path) saying each path's."""
     if not paths:
         return []
     pts = np.vstack([np.asarray(p, dtype=float).reshape(-1, 3) for _, p in paths])
@@ -541,6 +572,28 @@ def sample_wrap_arcs_many(
         raise ValueError("sample_wrap_arcs: every path needs one body per point and at least one point")
     off = np.concatenate([[0], np.cumsum(lens)])
     n = len(pts)
+    x_bodies = np.asarray(x_bodies, dtype=np.float64)
+    if x_bodies.ndim == 4:
+        if pose_of is None or len(pose_of) != len(paths):
+            raise ValueError("sample_wrap_arcs: x_bodies of several poses needs one pose index per path")
+        at = np.repeat(np.asarray(pose_of, dtype=np.int64), lens)  # each point's pose
+    else:
+        x_bodies, at = x_bodies[None], None
+
+    def to_local(b: int, p: np.ndarray) -> np.ndarray:
+        """Ground -> body ``b``'s frame, each point in its own pose."""
+        xi = np.linalg.inv(x_bodies[:, b])
+        if at is None:
+            return p @ xi[0, :3, :3].T + xi[0, :3, 3]
+        return np.einsum("kij,kj->ki", xi[at, :3, :3], p) + xi[at, :3, 3]
+
+    def to_ground(b: int, p: np.ndarray, where: np.ndarray) -> np.ndarray:
+        """Body ``b``'s frame -> ground, in the poses ``where`` of the points (or the one pose)."""
+        x = x_bodies[:, b]
+        if at is None:
+            return p @ x[0, :3, :3].T + x[0, :3, 3]
+        return np.einsum("kij,kj->ki", x[where, :3, :3], p) + x[where, :3, 3]
+
     # segment g joins points g and g + 1 of one path
     inner = np.ones(max(n - 1, 0), dtype=bool)
     inner[off[1:-1] - 1] = False
@@ -552,8 +605,7 @@ def sample_wrap_arcs_many(
         if not both.any():
             local.append(None)
             continue
-        xi = np.linalg.inv(x_bodies[body_index[sf.body]])
-        lp = pts @ xi[:3, :3].T + xi[:3, 3]
+        lp = to_local(body_index[sf.body], pts)
         if sf.kind == "ellipsoid":
             # OpenSim's ellipsoid tangent points meet the surface to its solver's tolerance
             on = np.abs(_ellipsoid_norm(sf, lp) - 1.0) <= ELLIPSOID_ON_SURFACE
@@ -576,9 +628,9 @@ def sample_wrap_arcs_many(
             k, arc = _ellipsoid_arcs(sf, lp[seg], lp[seg + 1], lp[before], step_m)
         else:
             k, arc = _arcs(sf, lp[seg], lp[seg + 1], step_m)
-        x = x_bodies[body_index[sf.body]]
         cnt[seg + 1] = k
-        samples.append((seg, k, arc @ x[:3, :3].T + x[:3, 3]))
+        where = at[np.repeat(seg, k)] if at is not None else np.zeros(0, dtype=np.int64)
+        samples.append((seg, k, to_ground(body_index[sf.body], arc, where)))
     if not samples:
         return [pts[a:b].copy() for a, b in zip(off[:-1], off[1:], strict=True)]
     pos = np.arange(n) + np.cumsum(cnt)  # each point's place in the output
@@ -730,8 +782,10 @@ def padded(paths: list[np.ndarray]) -> np.ndarray:
     return np.array([np.vstack([p, np.repeat(p[-1:], n - len(p), axis=0)]) for p in paths])
 
 
-def probe_poses(link) -> np.ndarray:
-    """The ROM study's poses and PROBE_ANGLES angles across each ROM coordinate's extremes."""
+def probe_poses(link, angles: int = PROBE_ANGLES, *, model_range: bool = False) -> np.ndarray:
+    """The ROM study's poses and ``angles`` angles across each ROM coordinate's extremes (with
+    ``model_range``, across the model's range of that coordinate, which holds them: the LHDL
+    model's hip adduction reaches 40 deg, Table 2's 26)."""
     rom = link.poses()
     qs = [p.q for p in rom]
     by = {}
@@ -741,7 +795,8 @@ def probe_poses(link) -> np.ndarray:
     q0 = rom[0].q
     for c, vals in by.items():
         k = link.km.coordinate_index(c)
-        for a in np.linspace(min(vals), max(vals), PROBE_ANGLES):
+        lo, hi = link.km.ranges[k] if model_range else (min(vals), max(vals))
+        for a in np.linspace(lo, hi, angles):
             q = q0.copy()
             q[k] = a
             qs.append(q)
@@ -1265,6 +1320,26 @@ def route_muscle(
                 best = r
     if len(tried) > 1:
         best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
+    if LIFT_OFF and best.reroutes:
+        from musdisc.multibody.lift_off import LiftOff
+
+        poses = probe_poses(link, LIFT_ANGLES, model_range=True)
+        best.notes.append(
+            f"lines that still cut bone over these surfaces get lift-off points (checked at {len(poses)} "
+            "poses across the model's ranges)"
+        )
+
+        meshes = {(x.name, x.body): x for x in dataset.meshes}
+        of = [meshes[(b.name, b.body)] for b in bones]
+        best.lift = LiftOff(
+            link,
+            routed_muscle(m, best.volume)[0],
+            best.surfaces,
+            bones,
+            tuple(np.asarray(x.vertices, dtype=np.float64) for x in of),
+            poses,
+            tuple(np.asarray(x.faces, dtype=np.int64) for x in of),
+        )
     return best
 
 
@@ -1425,24 +1500,29 @@ def line_specs(
     n: int,
     scheme: str = "equal-area",
     prefix: str | None = None,
+    *,
+    lift: bool = True,
 ) -> tuple[list[tuple[str, np.ndarray, list[str], list[WrapSurface]]], np.ndarray]:
     """The n lines of ``m`` as model muscles ``<prefix>_<k>`` (k = 1..n): (name, points in the
-    model body frames, their bodies, wrap surfaces) each, and the lines' force shares (n,)."""
-    local, bodies, shares = _routed_local(link, m, routing, n, scheme)
+    model body frames, their bodies, wrap surfaces) each, and the lines' force shares (n,).
+    ``lift``: with the routing's lift-off points (:mod:`musdisc.multibody.lift_off`), if any."""
+    local, bodies, shares = _routed_local(link, m, routing, n, scheme, lift=lift)
     surf = routing.surfaces if routing is not None else []
     name = prefix or m.name
     return [(f"{name}_{k + 1}", local[k], list(bodies), surf) for k in range(n)], shares
 
 
 def _routed_local(
-    link, m: Muscle, routing: MuscleRouting | None, n: int, scheme: str
+    link, m: Muscle, routing: MuscleRouting | None, n: int, scheme: str, *, lift: bool = True
 ) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """The n lines of ``m`` as ``routing`` makes them (straight without one): their points in the
-    model body frames (n, L, 3), those bodies (L,) and the lines' force shares (n,)."""
+    """The n lines of ``m`` as ``routing`` makes them (straight without one; ``lift``: with its
+    lift-off points): their points in the model body frames (n, L, 3), those bodies (L,) and the
+    lines' force shares (n,)."""
     volume = routing.volume if routing is not None else None
     mr = routed_muscle(m, volume)[0] if routing is not None else m
     core = build(mr)
-    local, bodies = routed_lines(link, mr, core.lines(n, scheme), volume)
+    lifted = routing.lift if routing is not None and lift else None
+    local, bodies = routed_lines(link, mr, core.lines(n, scheme), volume, lifted)
     return local, bodies, np.asarray(core.line_shares(n, scheme))
 
 

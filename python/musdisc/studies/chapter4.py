@@ -496,8 +496,11 @@ def _level_muscles(cfg: StudyConfig, s: StudyMuscle, core, n: int, wraps: bool =
 
     m, link = s.muscle, s.link
     pts = core.lines(n, cfg.scheme)
-    # routed through the muscle's volume: the lines' via points on each bone
-    pts, sides = routed_points(pts, s.routing.volume if s.routing is not None else None)
+    # routed through the muscle's volume: the lines' via points on each bone; and their lift-off
+    # points (not with TLEM's vias on a third segment, placed by index below)
+    r = s.routing
+    lift = r.lift if r is not None and not (s.facts is not None and s.facts.via_segments) else None
+    pts, sides = routed_points(pts, r.volume if r is not None else None, lift)
     local, body_names = link.lines_in_body_frames(m, pts, sides)
     length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
     shares = np.asarray(core.line_shares(n, cfg.scheme), float)

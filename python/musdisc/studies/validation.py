@@ -309,6 +309,9 @@ def run_validation(
             specs += sp
             info[(m.name, what)] = (list(range(first, first + n)), shares, sp[0][3])
         counts[m.name] = (int(res["n_large"]), int(res["n_reduced"]))
+    for rt in routings.values():
+        if rt.lift is not None:
+            notes += [f"{rt.muscle}: {n}" for n in dict.fromkeys(rt.lift.notes)]
     km0 = KinematicModel.from_osim(base)
     km = routed_model(link, specs)
     results = []

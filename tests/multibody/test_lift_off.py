@@ -1,0 +1,164 @@
+"""Lift-off points (musdisc.multibody.lift_off): the vertex normals they are placed along, the
+neutral points of the lines without one, and on the LHDL hip the gluteus medius lines that cut
+the greater trochanter taken off it at every checked pose, with moment arms -dL/dq and OpenSim's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from musdisc.discretise.crossing import bone_meshes, crossings
+from musdisc.multibody.lift_off import NEUTRAL_M, _with_slots, vertex_normals
+from musdisc.multibody.routing import (
+    bone_transforms_ground,
+    line_specs,
+    padded,
+    paths_in_pose,
+    route_muscle,
+    routed_model,
+)
+
+
+def _octahedron(r: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    v = np.array([[r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, r], [0, 0, -r]], dtype=float)
+    f = np.array(
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
+        dtype=np.int64,
+    )
+    return v, f
+
+
+def test_vertex_normals_point_outward_whatever_the_winding():
+    """On an octahedron about the origin each vertex normal is the vertex's own direction, also
+    for the surface wound the other way round."""
+    v, f = _octahedron()
+    want = v / np.linalg.norm(v, axis=1, keepdims=True)
+    np.testing.assert_allclose(vertex_normals(v, f), want, atol=1e-12)
+    np.testing.assert_allclose(vertex_normals(v, f[:, ::-1]), want, atol=1e-12)
+
+
+def test_lines_without_a_lift_off_point_get_one_beside_the_segments_end():
+    """A slot on the insertion's side: the lifted line takes its own point, the other lines one
+    NEUTRAL_M from their insertion along the segment; on the origin's side, from the origin."""
+    lines = np.array([[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], [[0.0, 0.1, 0.0], [0.0, 0.1, 0.2]]])
+    own = np.array([0.09, 0.01, 0.0])
+    slot = (0, "insertion")
+    pts, sides = _with_slots(lines, ["origin", "insertion"], [slot], [{slot: own}, {}])
+    assert sides == ["origin", "insertion", "insertion"]
+    np.testing.assert_allclose(pts[0, 1], own)
+    np.testing.assert_allclose(pts[1, 1], [0.0, 0.1, 0.2 - NEUTRAL_M], atol=1e-15)
+    pts, sides = _with_slots(lines, ["origin", "insertion"], [(0, "origin")], [{}, {}])
+    assert sides == ["origin", "origin", "insertion"]
+    np.testing.assert_allclose(pts[:, 1], [[NEUTRAL_M, 0, 0], [0, 0.1, NEUTRAL_M]], atol=1e-15)
+
+
+@pytest.fixture(scope="module")
+def gluteus_medius(lhdl_manifest):
+    import musdisc
+    from musdisc.multibody.rom import link_dataset
+
+    ds = musdisc.load_dataset(lhdl_manifest)
+    link, bones = link_dataset(ds), bone_meshes(ds)
+    m = ds.muscle("gluteus_medius")
+    return ds, link, bones, m, route_muscle(ds, link, m, bones=bones)
+
+
+def _crossing_lines(link, bones, km, n, surf, shares, qs) -> set[int]:
+    out: set[int] = set()
+    for q in qs:
+        paths = padded(paths_in_pose(km, list(range(n)), q, [surf] * n))
+        c = crossings(paths, bones, bone_transforms_ground(link, bones, q), shares)
+        out |= set(np.flatnonzero(c.crosses).tolist())
+    return out
+
+
+def test_gluteus_medius_lines_are_lifted_off_the_trochanter(gluteus_medius):
+    """Over its fitted femoral sphere, lines of the large representation (114) still cut the
+    greater trochanter in some checked pose (the lift-off poses: the ROM study's and 61 angles
+    across each hip coordinate's range); with their lift-off points none does, at those poses and
+    at adduction angles between them (0.25 deg apart over -30..-25 deg, where one grazes it).
+    Each lift-off point lies outside every bone; the unlifted lines' paths move by NEUTRAL_M at
+    most (their extra point that close to their insertion)."""
+    ds, link, bones, m, r = gluteus_medius
+    assert r.lift is not None and r.surfaces
+    n = 114
+    straight, shares = line_specs(link, m, r, n, lift=False)
+    lifted, _ = line_specs(link, m, r, n)
+    qs = r.lift.poses
+    before = _crossing_lines(link, bones, routed_model(link, straight), n, r.surfaces, shares, qs)
+    assert len(before) >= 4
+    km = routed_model(link, lifted)
+    dense = np.tile(km.default_pose, (21, 1))
+    dense[:, km.coordinate_index("hip_adduction_r")] = np.radians(np.linspace(-30, -25, 21))
+    assert _crossing_lines(link, bones, km, n, r.surfaces, shares, np.vstack([qs, dense])) == set()
+    assert not [x for x in r.lift.notes if "still" in x]
+    # the femur's slot: each line's point on the femur before its insertion
+    bodies = lifted[0][2]
+    assert bodies == ["pelvis", "femur_r", "femur_r"] and straight[0][2] == ["pelvis", "femur_r"]
+    gap = np.array([np.linalg.norm(s[1][1] - s[1][2]) for s in lifted])
+    moved = np.flatnonzero(gap > 2 * NEUTRAL_M)
+    assert set(before) <= set(moved.tolist()) and len(moved) < n // 4
+    np.testing.assert_allclose(gap[gap <= 2 * NEUTRAL_M], NEUTRAL_M, rtol=1e-6)
+    # the lift-off points lie outside the femur: a ray from each meets the femur an even number of times
+    femur = [b for b in bones if link.body_map.get(b.body, b.body) == "femur_r"]
+    x = np.linalg.inv(link.x_db["femur_r"])
+    for k in moved:
+        p = lifted[k][1][1]
+        p_d = np.linalg.inv(x)[:3, :3] @ p + np.linalg.inv(x)[:3, 3]
+        far = p_d + np.array([0.0, 0.0, 2.0])
+        hits = sum(b.mesh.segment_hits(p_d[None], far[None])[0][0] for b in femur)
+        assert hits % 2 == 0
+
+
+def test_lifted_moment_arms_are_minus_dl_dq(gluteus_medius):
+    """The lifted lines' hip moment arms are -dL/dq (their via point on the femur moves with it)."""
+    ds, link, bones, m, r = gluteus_medius
+    specs, _ = line_specs(link, m, r, 114)
+    gap = [np.linalg.norm(s[1][1] - s[1][2]) for s in specs]
+    km = routed_model(link, [s for s, g in zip(specs, gap, strict=True) if g > 2 * NEUTRAL_M])
+    rng = np.random.default_rng(5)
+    q = np.tile(km.default_pose, (5, 1))
+    q[:, 6:9] = rng.uniform(-0.6, 0.6, (5, 3))
+    _, arms = km.lengths_and_moment_arms(q)
+    h = 1e-7
+    for c in (6, 7, 8):
+        qp, qm = q.copy(), q.copy()
+        qp[:, c] += h
+        qm[:, c] -= h
+        fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
+        np.testing.assert_allclose(arms[:, :, c], fd, atol=2e-7)
+
+
+@pytest.mark.opensim
+def test_opensim_loads_the_lifted_lines_with_the_same_moment_arms(gluteus_medius, tmp_path, monkeypatch):
+    """The 114 lifted gluteus medius lines written into the LHDL model: OpenSim 4.6 loads them
+    with their lift-off points and gives musdisc's moment arms (to 1e-6 m)."""
+    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 (pip install opensim) is not importable")
+    from musdisc.multibody.kinematics import KinematicModel
+    from musdisc.multibody.routing import write_routed_osim
+
+    ds, link, bones, m, r = gluteus_medius
+    out = tmp_path / "lifted.osim"
+    write_routed_osim(ds, link, {m.name: r}, {m.name: 114}, out)
+    monkeypatch.chdir(tmp_path)
+    model = osim.Model(str(out))
+    state = model.initSystem()
+    km = KinematicModel.from_osim(out)
+    lines = [k for k, name in enumerate(km.muscle_names) if name.startswith("gluteus_medius_")]
+    assert len(lines) == 114 and all(len(km.model["muscles"][k]["points"]) == 3 for k in lines)
+    coords = model.getCoordinateSet()
+    rng = np.random.default_rng(6)
+    worst = 0.0
+    for _ in range(4):
+        q = km.default_pose.copy()
+        q[6:9] = rng.uniform(-0.5, 0.5, 3)
+        for i, name in enumerate(km.coordinate_names):
+            coords.get(name).setValue(state, float(q[i]), False)
+        model.realizePosition(state)
+        _, ma = km.lengths_and_moment_arms(q)
+        for k in lines:
+            mu = model.getMuscles().get(km.muscle_names[k])
+            for c in (6, 7, 8):
+                rr = mu.computeMomentArm(state, coords.get(km.coordinate_names[c]))
+                worst = max(worst, abs(rr - ma[0, k, c]))
+    assert worst < 1e-6
