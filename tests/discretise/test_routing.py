@@ -178,8 +178,12 @@ def test_routing_takes_the_iliacus_lines_off_the_bones(lhdl):
     assert any("spheres up to" in n for n in r.notes) and pelvic.kind == "sphere"
 
 
-def test_routed_moment_arms_are_minus_dl_dq(lhdl):
-    """Over one sphere (a geodesic), OpenSim's moment arm of each routed line is -dL/dq."""
+def test_routed_moment_arms_are_minus_dl_dq(lhdl, monkeypatch):
+    """Over one sphere (a geodesic), OpenSim's moment arm of each routed line is -dL/dq (gluteus
+    medius' chapter lines over their trochanter sphere: the volume paths off)."""
+    import musdisc.multibody.routing as routing
+
+    monkeypatch.setattr(routing, "VOLUME_PATHS", False)
     ds, link, bones = lhdl
     m = ds.muscle("gluteus_medius")
     r = route_muscle(ds, link, m, bones=bones)
@@ -290,11 +294,14 @@ def test_a_chapter4_level_takes_the_volume_paths(lhdl, gluteus_maximus):
     assert dm.wraps == tuple(w.name for w in r.surfaces) and dm.wraps
 
 
-def test_path_points_of_many_lines_and_poses_in_one_call_are_path_points(lhdl):
+def test_path_points_of_many_lines_and_poses_in_one_call_are_path_points(lhdl, monkeypatch):
     """The batch entry point (path_points_many) gives, line by line and pose by pose, the bodies
-    and points of Kinematics.path_points (lines over the gluteus medius' trochanter sphere)."""
+    and points of Kinematics.path_points (gluteus medius' chapter lines over their trochanter
+    sphere: the volume paths off)."""
+    import musdisc.multibody.routing as routing
     from musdisc import _core
 
+    monkeypatch.setattr(routing, "VOLUME_PATHS", False)
     ds, link, bones = lhdl
     m = ds.muscle("gluteus_medius")
     r = route_muscle(ds, link, m, bones=bones)

@@ -1,6 +1,6 @@
 """Lift-off points (musdisc.multibody.lift_off): the vertex normals they are placed along, the
 neutral points of the lines without one, and on the LHDL hip the gluteus medius lines that cut
-the greater trochanter taken off it at every checked pose, with moment arms -dL/dq and OpenSim's."""
+the femur taken off it at every checked pose, with moment arms -dL/dq and OpenSim's."""
 
 from __future__ import annotations
 
@@ -73,12 +73,12 @@ def _crossing_lines(link, bones, km, n, surf, shares, qs) -> set[int]:
 
 
 def test_gluteus_medius_lines_are_lifted_off_the_trochanter(gluteus_medius):
-    """Over its fitted femoral sphere, lines of the large representation (114) still cut the
-    greater trochanter in some checked pose (the lift-off poses: the ROM study's and 61 angles
+    """Routed (through its volume, over a femoral sphere), lines of the large representation (114)
+    still cut the femur in some checked pose (the lift-off poses: the ROM study's and 61 angles
     across each hip coordinate's range); with their lift-off points none does, at those poses and
     at adduction angles between them (0.25 deg apart over -30..-25 deg, where one grazes it).
-    Each lift-off point lies outside every bone; the unlifted lines' paths move by NEUTRAL_M at
-    most (their extra point that close to their insertion)."""
+    Each line gets one point more, on the femur; each lift-off point lies outside it; the other
+    lines' extra point lies NEUTRAL_M from their neighbouring point."""
     ds, link, bones, m, r = gluteus_medius
     assert r.lift is not None and r.surfaces
     n = 114
@@ -92,30 +92,39 @@ def test_gluteus_medius_lines_are_lifted_off_the_trochanter(gluteus_medius):
     dense[:, km.coordinate_index("hip_adduction_r")] = np.radians(np.linspace(-30, -25, 21))
     assert _crossing_lines(link, bones, km, n, r.surfaces, shares, np.vstack([qs, dense])) == set()
     assert not [x for x in r.lift.notes if "still" in x]
-    # the femur's slot: each line's point on the femur before its insertion
-    bodies = lifted[0][2]
-    assert bodies == ["pelvis", "femur_r", "femur_r"] and straight[0][2] == ["pelvis", "femur_r"]
-    gap = np.array([np.linalg.norm(s[1][1] - s[1][2]) for s in lifted])
+    # one slot: removing its point from each lifted line leaves the line without lift-off points
+    length = len(straight[0][1])
+    assert len(lifted[0][1]) == length + 1
+    e = next(
+        e
+        for e in range(length + 1)
+        if all(np.allclose(np.delete(a[1], e, axis=0), b[1], atol=1e-15) for a, b in zip(lifted, straight, strict=True))
+    )
+    body = lifted[0][2][e]
+    assert body == "femur_r" and np.delete(lifted[0][2], e).tolist() == straight[0][2]
+    # the slot's point: NEUTRAL_M from a neighbour, or a line's own lift-off point
+    gap = np.array(
+        [min(np.linalg.norm(s[1][e] - s[1][j]) for j in (e - 1, e + 1) if 0 <= j <= length) for s in lifted]
+    )
     moved = np.flatnonzero(gap > 2 * NEUTRAL_M)
     assert set(before) <= set(moved.tolist()) and len(moved) < n // 4
     np.testing.assert_allclose(gap[gap <= 2 * NEUTRAL_M], NEUTRAL_M, rtol=1e-6)
     # the lift-off points lie outside the femur: a ray from each meets the femur an even number of times
-    femur = [b for b in bones if link.body_map.get(b.body, b.body) == "femur_r"]
-    x = np.linalg.inv(link.x_db["femur_r"])
+    femur = [b for b in bones if link.body_map.get(b.body, b.body) == body]
+    x = link.x_db[body]
     for k in moved:
-        p = lifted[k][1][1]
-        p_d = np.linalg.inv(x)[:3, :3] @ p + np.linalg.inv(x)[:3, 3]
+        p_d = x[:3, :3] @ lifted[k][1][e] + x[:3, 3]
         far = p_d + np.array([0.0, 0.0, 2.0])
         hits = sum(b.mesh.segment_hits(p_d[None], far[None])[0][0] for b in femur)
         assert hits % 2 == 0
 
 
 def test_lifted_moment_arms_are_minus_dl_dq(gluteus_medius):
-    """The lifted lines' hip moment arms are -dL/dq (their via point on the femur moves with it)."""
+    """The lines' hip moment arms with their lift-off points are -dL/dq (the points on the femur
+    move with it)."""
     ds, link, bones, m, r = gluteus_medius
     specs, _ = line_specs(link, m, r, 114)
-    gap = [np.linalg.norm(s[1][1] - s[1][2]) for s in specs]
-    km = routed_model(link, [s for s, g in zip(specs, gap, strict=True) if g > 2 * NEUTRAL_M])
+    km = routed_model(link, specs)
     rng = np.random.default_rng(5)
     q = np.tile(km.default_pose, (5, 1))
     q[:, 6:9] = rng.uniform(-0.6, 0.6, (5, 3))
@@ -145,7 +154,9 @@ def test_opensim_loads_the_lifted_lines_with_the_same_moment_arms(gluteus_medius
     state = model.initSystem()
     km = KinematicModel.from_osim(out)
     lines = [k for k, name in enumerate(km.muscle_names) if name.startswith("gluteus_medius_")]
-    assert len(lines) == 114 and all(len(km.model["muscles"][k]["points"]) == 3 for k in lines)
+    points = len(line_specs(link, m, r, 114)[0][0][1])
+    assert len(lines) == 114 and all(len(km.model["muscles"][k]["points"]) == points for k in lines)
+    assert points == len(line_specs(link, m, r, 114, lift=False)[0][0][1]) + 1
     coords = model.getCoordinateSet()
     rng = np.random.default_rng(6)
     worst = 0.0

@@ -40,9 +40,11 @@ __all__ = ["CLEARANCES_M", "NEUTRAL_M", "LiftOff", "vertex_normals"]
 
 #: clearances (m) tried, in this order, between the bone vertex nearest a crossing and the point
 CLEARANCES_M = (0.002, 0.004, 0.008, 0.016)
-#: the wrap arcs' sampling step (m) in the check: the chords between samples stay within 0.3 mm
-#: of an arc over a 12 mm sphere, inside the surfaces' clearance of the bone (routing.CLEARANCE_M)
-ARC_STEP_M = 0.004
+#: the wrap arcs' sampling step (m) in the check, the crossing check's (a coarser one, 4 mm, left
+#: a line grazing the LHDL femur where the 2 mm check finds it)
+ARC_STEP_M = 0.002
+#: rounds of checking the lines with their points and lifting those that still cut bone
+ROUNDS = 3
 #: a line that needs no lift-off point gets its slot's point this far (m) from the segment's end
 NEUTRAL_M = 1e-4
 
@@ -65,7 +67,8 @@ class LiftOff:
     #: the bones' triangles (as ``vertices``; their outward vertex normals are computed where
     #: a point is placed, :func:`vertex_normals`)
     faces: tuple[np.ndarray, ...] = ()
-    #: each line's lift-off points by its points' bytes: {(segment, side): point (3,)}
+    #: each line's lift-off points by its points' bytes: ({(segment, side): point (3,)}, whether
+    #: it still cuts bone)
     _memo: dict = field(default_factory=dict, repr=False)
     #: what the lifting found, one line each (the routing's notes take them)
     notes: list[str] = field(default_factory=list)
@@ -76,22 +79,34 @@ class LiftOff:
         """The lines (n, L, 3), dataset frame, metres, with ``sides`` (each point's "origin" or
         "insertion", or None: from the muscle's areas) with a point in every slot some line
         needs: (n, L + s, 3) and their sides. Without any slot, the lines and sides as given."""
-        from musdisc.discretise.lines import via_bodies
 
         lines = np.asarray(lines, dtype=np.float64)
         given = sides
+        sides, found = self._found(lines, sides)
+        lifts = [lift for lift, _ in found]
+        slots = _slots(lifts)
+        if not slots:
+            return lines, given
+        return _with_slots(lines, sides, slots, lifts)
+
+    def still_crossing(self, lines: np.ndarray, sides: list[str] | None) -> np.ndarray:
+        """(n,) bool: the lines (as :meth:`points` takes them) that cut bone in some lift-off pose
+        even with their lift-off points (or without any: those that need none cut no bone)."""
+        return np.array([still for _, still in self._found(np.asarray(lines, dtype=np.float64), sides)[1]])
+
+    def _found(self, lines: np.ndarray, sides: list[str] | None) -> tuple[list[str], list[tuple[dict, bool]]]:
+        """The sides (the muscle's when None) and each line's (lift-off points, still crossing),
+        worked out once per line."""
+        from musdisc.discretise.lines import via_bodies
+
         sides = list(sides) if sides is not None else ["origin", *via_bodies(self.muscle), "insertion"]
         keys = [ln.tobytes() + "/".join(sides).encode() for ln in lines]
         new = sorted({j for j, key in enumerate(keys) if key not in self._memo})
         if new:
-            found = self._lifted(lines[new], sides)
-            for j, lift in zip(new, found, strict=True):
-                self._memo[keys[j]] = lift
-        lifts = [self._memo[key] for key in keys]
-        slots = sorted({s for lift in lifts for s in lift}, key=lambda s: (s[0], s[1] != "origin"))
-        if not slots:
-            return lines, given
-        return _with_slots(lines, sides, slots, lifts)
+            lifts, left = self._lifted(lines[new], sides)
+            for j, (k, lift) in zip(new, enumerate(lifts), strict=True):
+                self._memo[keys[j]] = (lift, k in left)
+        return sides, [self._memo[key] for key in keys]
 
     # -----------------------------------------------------------------------------------------
 
@@ -180,55 +195,79 @@ class LiftOff:
             self._frames = (xs, [None if x is None else np.linalg.inv(x) for x in xs])
         return self._frames
 
-    def _lifted(self, lines: np.ndarray, sides: list[str]) -> list[dict]:
-        """Each line's lift-off points {(segment, side): point} (see the module docstring)."""
-        o, i = self.link.muscle_bodies(self.muscle)
-        found = self._crossings(lines, sides)
+    def _lifted(self, lines: np.ndarray, sides: list[str]) -> tuple[list[dict], set[int]]:
+        """Each line's lift-off points {(segment, side): point} (see the module docstring) and the
+        lines that still cut bone with them. Rounds: the lines are checked as they will be (their
+        own points and the other slots' neutral ones, which can move a grazing line onto bone),
+        and lines that cut bone get points in the slots where they do, up to :data:`ROUNDS`."""
         lifts: list[dict] = [{} for _ in lines]
-        todo: dict[int, dict] = {}
-        for j, cs in enumerate(found):
-            groups: dict[tuple[int, str], list[np.ndarray]] = {}
-            bone_of: dict[tuple[int, str], int] = {}
-            for _, k, seg, mid in cs:
-                body = self.link.body_map.get(self.bones[k].body, self.bones[k].body)
-                side = "origin" if body == o else "insertion" if body == i else None
-                # the point goes into the segment on the crossed bone's side of the path
-                if side is None or (side == "origin" and sides[seg] != "origin"):
-                    continue
-                if side == "insertion" and sides[seg + 1] != "insertion":
-                    continue
-                groups.setdefault((seg, side), []).append(mid)
-                bone_of[(seg, side)] = k
-            if groups:
-                todo[j] = {s: (np.mean(v, axis=0), bone_of[s]) for s, v in groups.items()}
-        if not todo:
-            return lifts
-        # each line's points at every clearance, all checked at once; the first clearance leaving
-        # the line off bone in every pose kept, else the one leaving it in the fewest poses
-        trials = [(j, d) for j in sorted(todo) for d in CLEARANCES_M]
-        placed = [{s: self._place(c, k, d) for s, (c, k) in todo[j].items()} for j, d in trials]
-        slots = sorted({s for t in placed for s in t}, key=lambda s: (s[0], s[1] != "origin"))
-        pts, sd = _with_slots(lines[[j for j, _ in trials]], sides, slots, placed)
-        again = self._crossings(pts, sd)
-        best: dict[int, tuple[int, dict]] = {}
-        for (j, _), lift, cs in zip(trials, placed, again, strict=True):
-            poses = len({q for q, *_ in cs})
-            if j not in best or poses < best[j][0]:
-                best[j] = (poses, lift)
-        left = [j for j, (poses, _) in best.items() if poses]
-        for j, (_, lift) in best.items():
-            lifts[j] = lift
+        # the first round's crossings are of the lines without slots
+        found = self._crossings(lines, sides)
+        given: set[int] = set()
+        left: set[int] = set()
+        for _ in range(ROUNDS):
+            todo = {j: g for j, cs in enumerate(found) if (g := self._groups(cs, sides))}
+            if not todo:
+                break
+            given |= set(todo)
+            self._place_all(lines, sides, todo, lifts)
+            slots = _slots(lifts)
+            pts, sd = _with_slots(lines, sides, slots, lifts)
+            # each crossing's segment in the lines without slots
+            back = np.cumsum([t == "own" for t in _kinds(len(sides), slots)]) - 1
+            again = self._crossings(pts, sd)
+            found = [[(q, k, int(back[seg]), mid) for q, k, seg, mid in cs] for cs in again]
+            left = {j for j, cs in enumerate(found) if cs}
+            if not left:
+                break
+        if not given:
+            return lifts, set()
         self.notes.append(
-            f"{len(todo)} of {len(lines)} lines cut bone in some of {len(self.poses)} poses over the "
+            f"{len(given)} of {len(lines)} lines cut bone in some of {len(self.poses)} poses over the "
             "fitted surfaces: each got a lift-off point"
         )
         if left:
             self.notes.append(
-                f"{len(left)} of {len(lines)} lines still cut bone in some probe pose with lift-off "
+                f"{len(left)} of {len(lines)} lines still cut bone in some lift-off pose with lift-off "
                 f"points up to {1e3 * CLEARANCES_M[-1]:.0f} mm off the bone (lines "
-                f"{', '.join(str(j + 1) for j in left)})"
+                f"{', '.join(str(j + 1) for j in sorted(left))})"
             )
-        return lifts
+        return lifts, left
+
+    def _groups(self, cs: list, sides: list[str]) -> dict:
+        """A line's crossings grouped by slot (segment, side): {slot: (mean middle, bone)}, the
+        slot on the crossed bone's side of its segment (crossings of other bodies' bones left)."""
+        o, i = self.link.muscle_bodies(self.muscle)
+        groups: dict[tuple[int, str], list[np.ndarray]] = {}
+        bone_of: dict[tuple[int, str], int] = {}
+        for _, k, seg, mid in cs:
+            body = self.link.body_map.get(self.bones[k].body, self.bones[k].body)
+            side = "origin" if body == o else "insertion" if body == i else None
+            if side is None or (side == "origin" and sides[seg] != "origin"):
+                continue
+            if side == "insertion" and sides[seg + 1] != "insertion":
+                continue
+            groups.setdefault((seg, side), []).append(mid)
+            bone_of[(seg, side)] = k
+        return {s: (np.mean(v, axis=0), bone_of[s]) for s, v in groups.items()}
+
+    def _place_all(self, lines: np.ndarray, sides: list[str], todo: dict, lifts: list[dict]) -> None:
+        """Each line of ``todo`` ({line: {slot: (centre, bone)}}) gets its points at every clearance,
+        all checked at once (with the slots the other lines have); the first clearance leaving the
+        line off bone in every pose is kept in ``lifts``, else the one leaving it in the fewest."""
+        trials = [(j, d) for j in sorted(todo) for d in CLEARANCES_M]
+        placed = [
+            {**lifts[j], **{s: self._place(c, k, d) for s, (c, k) in todo[j].items()}} for j, d in trials
+        ]
+        slots = _slots(lifts + placed)
+        pts, sd = _with_slots(lines[[j for j, _ in trials]], sides, slots, placed)
+        best: dict[int, tuple[int, dict]] = {}
+        for (j, _), lift, cs in zip(trials, placed, self._crossings(pts, sd), strict=True):
+            poses = len({q for q, *_ in cs})
+            if j not in best or poses < best[j][0]:
+                best[j] = (poses, lift)
+        for j, (_, lift) in best.items():
+            lifts[j] = lift
 
     def _place(self, centre: np.ndarray, bone: int, clearance: float) -> np.ndarray:
         """The point ``clearance`` off the vertex of bone ``bone`` nearest ``centre`` (a
@@ -263,6 +302,22 @@ def _nearest_segment(points: np.ndarray, p: np.ndarray) -> int:
     t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
     r = a + t[:, None] * d - p
     return int(np.argmin(np.einsum("ij,ij->i", r, r)))
+
+
+def _slots(lifts: list[dict]) -> list[tuple[int, str]]:
+    """Every slot some line has a point in, in path order (origin side first in a segment)."""
+    return sorted({s for lift in lifts for s in lift}, key=lambda s: (s[0], s[1] != "origin"))
+
+
+def _kinds(length: int, slots: list[tuple[int, str]]) -> list[str]:
+    """What each point of a line with ``slots`` is, as :func:`_with_slots` lays them out: "own"
+    (one of the line's ``length`` points) or "slot"."""
+    out: list[str] = []
+    per = {j: sum(1 for s in slots if s[0] == j) for j, _ in slots}
+    for j in range(length):
+        out.append("own")
+        out += ["slot"] * per.get(j, 0)
+    return out
 
 
 def _with_slots(

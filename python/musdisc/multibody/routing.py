@@ -35,7 +35,9 @@ Where the chapter's lines leave force through bone, the manifest gives the muscl
 volume (``volume_mesh``) and both its bodies have bone meshes (:func:`muscle_volume`), the fit is
 made again for lines whose path points come from that volume (:mod:`musdisc.multibody.
 volume_paths`: via points on each bone, the muscle's via areas dropped; :data:`VOLUME_PATHS`),
-and they are kept if they leave no more force through bone in the worst probe pose.
+and they are kept if they leave no more force through bone in the worst probe pose (with
+:data:`LIFT_OFF`: on their probe lines that still cut bone with their lift-off points,
+:mod:`musdisc.multibody.lift_off`).
 
 A sphere is the wrap object whose OpenSim path is the shortest path (a geodesic), so a line over
 one sphere has OpenSim's moment arm equal to -dL/dq; over a WrapCylinder OpenSim's tangent points
@@ -269,6 +271,9 @@ class MuscleRouting:
     #: the lift-off points of lines that still cut bone (:mod:`musdisc.multibody.lift_off`), or
     #: None (:data:`LIFT_OFF` off, or nothing rerouted)
     lift: LiftOff | None = None
+    #: the share of the probe lines' force (percent) that cuts bone in some lift-off pose even with
+    #: their lift-off points; None without them
+    lifted_crossing_pct: float | None = None
 
     @property
     def reroutes(self) -> bool:
@@ -334,6 +339,7 @@ def routing_summary(r: MuscleRouting) -> dict:
         "dropped_vias": list(r.dropped_vias),
         "fits": r.iterations,
         "probe_crossing_pct": float(r.crossing_pct),
+        "probe_crossing_lifted_pct": None if r.lifted_crossing_pct is None else float(r.lifted_crossing_pct),
         "notes": list(r.notes),
     }
 
@@ -1303,44 +1309,76 @@ def route_muscle(
     arm but a reduced representation whose hip moment jumps as lines start and stop wrapping, see
     the README). Where those leave force through bone and the manifest gives the muscle's volume,
     the same for its lines through the volume (:data:`VOLUME_PATHS`), kept if they leave no more
-    (ties: the volume paths)."""
+    (ties: the volume paths); with :data:`LIFT_OFF`, each kind of line gets its lift-off points
+    and the two are compared on what their probe lines leave through bone with them."""
     bones = bone_meshes(dataset) if bones is None else bones
     qs = probe_poses(link) if poses is None else poses
     tried: list[str] = []
     # the probe lines' crossings over each set of surfaces met (_route_once), per kind of line
     memos: dict = {}
     best = _route_kinds(dataset, link, m, bones, scheme, qs, None, memos, tried)
+    lift_poses = probe_poses(link, LIFT_ANGLES, model_range=True) if LIFT_OFF else None
+    _lift(dataset, link, m, best, bones, lift_poses, scheme)
     if VOLUME_PATHS and best.crossing_pct > 0:
         # the chapter's lines leave force through bone: the lines through the muscle's volume,
-        # where the manifest gives it, kept if they leave no more (ties: the volume paths)
+        # where the manifest gives it, kept if they leave no more (with their lift-off points,
+        # if on; ties: the volume paths)
         volume = muscle_volume(dataset, m, bones)
         if volume is not None:
             r = _route_kinds(dataset, link, m, bones, scheme, qs, volume, memos, tried)
-            if round(r.crossing_pct, 1) <= round(best.crossing_pct, 1):
+            _lift(dataset, link, m, r, bones, lift_poses, scheme)
+            if r.lift is not None or best.lift is not None:
+                tried.append(
+                    f"with lift-off points: chapter's lines {_kept_pct(best):.1f}%, volume paths "
+                    f"{_kept_pct(r):.1f}%"
+                )
+            if round(_kept_pct(r), 1) <= round(_kept_pct(best), 1):
                 best = r
     if len(tried) > 1:
         best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
-    if LIFT_OFF and best.reroutes:
-        from musdisc.multibody.lift_off import LiftOff
-
-        poses = probe_poses(link, LIFT_ANGLES, model_range=True)
+    if best.lift is not None and lift_poses is not None:
         best.notes.append(
-            f"lines that still cut bone over these surfaces get lift-off points (checked at {len(poses)} "
-            "poses across the model's ranges)"
-        )
-
-        meshes = {(x.name, x.body): x for x in dataset.meshes}
-        of = [meshes[(b.name, b.body)] for b in bones]
-        best.lift = LiftOff(
-            link,
-            routed_muscle(m, best.volume)[0],
-            best.surfaces,
-            bones,
-            tuple(np.asarray(x.vertices, dtype=np.float64) for x in of),
-            poses,
-            tuple(np.asarray(x.faces, dtype=np.int64) for x in of),
+            f"lines that still cut bone over these surfaces get lift-off points (checked at "
+            f"{len(lift_poses)} poses across the model's ranges)"
         )
     return best
+
+
+def _kept_pct(r: MuscleRouting) -> float:
+    """The share of the force through bone a routing leaves: with lift-off points, on its probe
+    lines that still cut bone in some lift-off pose; without, in its worst probe pose."""
+    return r.crossing_pct if r.lifted_crossing_pct is None else r.lifted_crossing_pct
+
+
+def _lift(dataset, link, m: Muscle, r: MuscleRouting, bones, poses, scheme: str) -> None:
+    """Gives ``r`` its lift-off points (:mod:`musdisc.multibody.lift_off`) when ``poses`` are
+    given and it reroutes, and the share of its probe lines' force that still cuts bone with them
+    (``lifted_crossing_pct``)."""
+    if poses is None or not r.reroutes:
+        return
+    from musdisc.multibody.lift_off import LiftOff
+
+    meshes = {(x.name, x.body): x for x in dataset.meshes}
+    of = [meshes[(b.name, b.body)] for b in bones]
+    mr = routed_muscle(m, r.volume)[0]
+    r.lift = LiftOff(
+        link,
+        mr,
+        r.surfaces,
+        bones,
+        tuple(np.asarray(x.vertices, dtype=np.float64) for x in of),
+        poses,
+        tuple(np.asarray(x.faces, dtype=np.int64) for x in of),
+    )
+    if r.crossing_pct == 0:
+        r.lifted_crossing_pct = 0.0  # no probe line cuts bone: none needs lifting
+        return
+    core = build(mr)
+    n = core.next_admissible(PROBE_LINES, scheme)
+    shares = np.asarray(core.line_shares(n, scheme), dtype=np.float64)
+    pts, sides = routed_points(core.lines(n, scheme), r.volume)
+    still = r.lift.still_crossing(pts, sides)
+    r.lifted_crossing_pct = 100.0 * float(shares[still].sum() / shares.sum())
 
 
 def _route_kinds(dataset, link, m: Muscle, bones, scheme: str, qs, volume, memos: dict, tried: list[str]):
