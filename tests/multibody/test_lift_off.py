@@ -95,11 +95,12 @@ def test_gluteus_medius_lines_are_lifted_off_the_trochanter(gluteus_medius):
     # one slot: removing its point from each lifted line leaves the line without lift-off points
     length = len(straight[0][1])
     assert len(lifted[0][1]) == length + 1
-    e = next(
-        e
-        for e in range(length + 1)
-        if all(np.allclose(np.delete(a[1], e, axis=0), b[1], atol=1e-15) for a, b in zip(lifted, straight, strict=True))
-    )
+    pairs = list(zip(lifted, straight, strict=True))
+
+    def without(e: int) -> bool:
+        return all(np.allclose(np.delete(a[1], e, axis=0), b[1], atol=1e-15) for a, b in pairs)
+
+    e = next(e for e in range(length + 1) if without(e))
     body = lifted[0][2][e]
     assert body == "femur_r" and np.delete(lifted[0][2], e).tolist() == straight[0][2]
     # the slot's point: NEUTRAL_M from a neighbour, or a line's own lift-off point
