@@ -73,8 +73,8 @@ def _crossing_lines(link, bones, km, n, surf, shares, qs) -> set[int]:
 
 
 def test_gluteus_medius_lines_are_lifted_off_the_trochanter(gluteus_medius):
-    """Routed (through its volume, over a femoral sphere), lines of the large representation (114)
-    still cut the femur in some checked pose (the lift-off poses: the ROM study's and 61 angles
+    """Over its fitted trochanter sphere, lines of the large representation (114) still cut the
+    femur in some checked pose (the lift-off poses: the ROM study's and 61 angles
     across each hip coordinate's range); with their lift-off points none does, at those poses and
     at adduction angles between them (0.25 deg apart over -30..-25 deg, where one grazes it).
     Each line gets one point more, on the femur; each lift-off point lies outside it; the other

@@ -80,8 +80,8 @@ def _relative_twists(link, m, q: np.ndarray, h: float = 1e-6) -> tuple[np.ndarra
 
 
 def test_a_routed_lines_hip_moment_is_minus_dl_dq(lhdl):
-    """Gluteus medius through its volume over a femoral sphere and iliacus over its hip-centred
-    and femoral spheres, in the ROM poses and random hip poses: for every line with unit tension that wraps at
+    """Gluteus medius over its trochanter sphere and iliacus over its hip-centred and femoral
+    spheres, in the ROM poses and random hip poses: for every line with unit tension that wraps at
     most one surface (a geodesic), its load on the femur about the hip centre dotted with the
     femur's rotation per unit coordinate equals -dL/dq by central differences of the routed length,
     and OpenSim's moment arm as musdisc computes it; the loads on the two bones balance (the hip

@@ -35,9 +35,9 @@ Where the chapter's lines leave force through bone, the manifest gives the muscl
 volume (``volume_mesh``) and both its bodies have bone meshes (:func:`muscle_volume`), the fit is
 made again for lines whose path points come from that volume (:mod:`musdisc.multibody.
 volume_paths`: via points on each bone, the muscle's via areas dropped; :data:`VOLUME_PATHS`),
-and they are kept if they leave no more force through bone in the worst probe pose (with
-:data:`LIFT_OFF`: on their probe lines that still cut bone with their lift-off points,
-:mod:`musdisc.multibody.lift_off`).
+and they are kept if they leave no more force through bone in the worst probe pose. With
+:data:`LIFT_OFF` the lines kept get lift-off points where they still cut bone
+(:mod:`musdisc.multibody.lift_off`).
 
 A sphere is the wrap object whose OpenSim path is the shortest path (a geodesic), so a line over
 one sphere has OpenSim's moment arm equal to -dL/dq; over a WrapCylinder OpenSim's tangent points
@@ -1309,31 +1309,27 @@ def route_muscle(
     arm but a reduced representation whose hip moment jumps as lines start and stop wrapping, see
     the README). Where those leave force through bone and the manifest gives the muscle's volume,
     the same for its lines through the volume (:data:`VOLUME_PATHS`), kept if they leave no more
-    (ties: the volume paths); with :data:`LIFT_OFF`, each kind of line gets its lift-off points
-    and the two are compared on what their probe lines leave through bone with them."""
+    (ties: the volume paths); with :data:`LIFT_OFF`, the kept lines get their lift-off points
+    (and ``lifted_crossing_pct``, what the probe lines leave through bone with them)."""
     bones = bone_meshes(dataset) if bones is None else bones
     qs = probe_poses(link) if poses is None else poses
     tried: list[str] = []
     # the probe lines' crossings over each set of surfaces met (_route_once), per kind of line
     memos: dict = {}
     best = _route_kinds(dataset, link, m, bones, scheme, qs, None, memos, tried)
-    lift_poses = probe_poses(link, LIFT_ANGLES, model_range=True) if LIFT_OFF else None
-    _lift(dataset, link, m, best, bones, lift_poses, scheme)
     if VOLUME_PATHS and best.crossing_pct > 0:
         # the chapter's lines leave force through bone: the lines through the muscle's volume,
-        # where the manifest gives it, kept if they leave no more (with their lift-off points,
-        # if on; ties: the volume paths)
+        # where the manifest gives it, kept if they leave no more (ties: the volume paths). Not
+        # on what they leave with their lift-off points: both leave none on LHDL, and gluteus
+        # medius' volume paths, kept on that tie, leave its reduced representation 62% off the
+        # large one's moments (9.7% with the chapter's lines; the README)
         volume = muscle_volume(dataset, m, bones)
         if volume is not None:
             r = _route_kinds(dataset, link, m, bones, scheme, qs, volume, memos, tried)
-            _lift(dataset, link, m, r, bones, lift_poses, scheme)
-            if r.lift is not None or best.lift is not None:
-                tried.append(
-                    f"with lift-off points: chapter's lines {_kept_pct(best):.1f}%, volume paths "
-                    f"{_kept_pct(r):.1f}%"
-                )
-            if round(_kept_pct(r), 1) <= round(_kept_pct(best), 1):
+            if round(r.crossing_pct, 1) <= round(best.crossing_pct, 1):
                 best = r
+    lift_poses = probe_poses(link, LIFT_ANGLES, model_range=True) if LIFT_OFF else None
+    _lift(dataset, link, m, best, bones, lift_poses, scheme)
     if len(tried) > 1:
         best.notes.append("joint surface tried (force through bone, worst probe pose): " + ", ".join(tried))
     if best.lift is not None and lift_poses is not None:
@@ -1342,12 +1338,6 @@ def route_muscle(
             f"{len(lift_poses)} poses across the model's ranges)"
         )
     return best
-
-
-def _kept_pct(r: MuscleRouting) -> float:
-    """The share of the force through bone a routing leaves: with lift-off points, on its probe
-    lines that still cut bone in some lift-off pose; without, in its worst probe pose."""
-    return r.crossing_pct if r.lifted_crossing_pct is None else r.lifted_crossing_pct
 
 
 def _lift(dataset, link, m: Muscle, r: MuscleRouting, bones, poses, scheme: str) -> None:
