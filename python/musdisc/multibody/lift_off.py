@@ -78,8 +78,8 @@ class LiftOff:
     def points(self, lines: np.ndarray, sides: list[str] | None) -> tuple[np.ndarray, list[str] | None]:
         """The lines (n, L, 3), dataset frame, metres, with ``sides`` (each point's "origin" or
         "insertion", or None: from the muscle's areas) with a point in every slot some line
-        needs: (n, L + s, 3) and their sides. Without any slot, the lines and sides as given."""
-
+        needs: (n, L + s, 3) and their sides. Without any slot, the lines and sides as given.
+        Lines are remembered by their points: the same lines keep their points in later calls."""
         lines = np.asarray(lines, dtype=np.float64)
         given = sides
         sides, found = self._found(lines, sides)
