@@ -12,13 +12,15 @@ trochanter 3-16 mm before their insertion on it). For each such line (:meth:`Lif
    (:mod:`musdisc.discretise.crossing`); each crossing is assigned to the path segment (between
    two of the line's own points, wrap arcs included) nearest the middle of its inside stretch;
 2. a via point fixed to the crossed bone's body is put into that segment: at the bone vertex
-   nearest the crossings' mean middle point (in the bone's frame), moved outward (from that
-   middle point through the vertex) by the first clearance of :data:`CLEARANCES_M` that leaves
-   the line off every bone in every lift-off pose (else the one leaving it in the fewest poses,
-   said in the notes); all clearances are checked in one batch;
+   nearest the crossings' mean middle point (in the bone's frame), moved out along the bone's
+   outward vertex normal (:func:`vertex_normals`) by the first clearance of :data:`CLEARANCES_M`
+   that leaves the line off every bone in every lift-off pose (else the one leaving it in the
+   fewest poses, said in the notes); all clearances are checked in one batch;
 3. every other line of the muscle gets a point in the same place of its path (the lines of one
    muscle share their bodies point by point), :data:`NEUTRAL_M` from the segment's end on that
-   body along the segment as digitised: its path moves by less than that.
+   body along the segment as digitised: its path moves by less than that;
+4. the lifted lines are checked again with every slot's point, and those that still cut bone
+   get points where they do (:data:`ROUNDS`).
 
 The check samples the poses: a contact narrower than their spacing can slip through.
 
@@ -46,7 +48,8 @@ ARC_STEP_M = 0.002
 #: rounds of checking the lines with their points and lifting those that still cut bone
 ROUNDS = 3
 #: a line that needs no lift-off point gets its slot's point this far (m) from the segment's end
-NEUTRAL_M = 1e-4
+#: (1 micrometre: 0.1 mm moved a grazing gluteus medius line onto the LHDL femur)
+NEUTRAL_M = 1e-6
 
 
 @dataclass
@@ -197,9 +200,10 @@ class LiftOff:
 
     def _lifted(self, lines: np.ndarray, sides: list[str]) -> tuple[list[dict], set[int]]:
         """Each line's lift-off points {(segment, side): point} (see the module docstring) and the
-        lines that still cut bone with them. Rounds: the lines are checked as they will be (their
-        own points and the other slots' neutral ones, which can move a grazing line onto bone),
-        and lines that cut bone get points in the slots where they do, up to :data:`ROUNDS`."""
+        lines that still cut bone with them. Rounds: the lifted lines are checked as they will be
+        (with the other slots' neutral points), and those that still cut bone get points in the
+        slots where they do, up to :data:`ROUNDS`. The lines without points of their own are
+        taken as the first check found them: their neutral points move them by NEUTRAL_M."""
         lifts: list[dict] = [{} for _ in lines]
         # the first round's crossings are of the lines without slots
         found = self._crossings(lines, sides)
@@ -212,11 +216,14 @@ class LiftOff:
             given |= set(todo)
             self._place_all(lines, sides, todo, lifts)
             slots = _slots(lifts)
-            pts, sd = _with_slots(lines, sides, slots, lifts)
+            mine = sorted(given)
+            pts, sd = _with_slots(lines[mine], sides, slots, [lifts[j] for j in mine])
             # each crossing's segment in the lines without slots
             back = np.cumsum([t == "own" for t in _kinds(len(sides), slots)]) - 1
-            again = self._crossings(pts, sd)
-            found = [[(q, k, int(back[seg]), mid) for q, k, seg, mid in cs] for cs in again]
+            again = dict(zip(mine, self._crossings(pts, sd), strict=True))
+            found = [
+                [(q, k, int(back[g]), mid) for q, k, g, mid in again.get(j, [])] for j in range(len(lines))
+            ]
             left = {j for j, cs in enumerate(found) if cs}
             if not left:
                 break
@@ -256,8 +263,9 @@ class LiftOff:
         all checked at once (with the slots the other lines have); the first clearance leaving the
         line off bone in every pose is kept in ``lifts``, else the one leaving it in the fewest."""
         trials = [(j, d) for j in sorted(todo) for d in CLEARANCES_M]
+        anchors = {j: {s: self._anchor(c, k) for s, (c, k) in todo[j].items()} for j in todo}
         placed = [
-            {**lifts[j], **{s: self._place(c, k, d) for s, (c, k) in todo[j].items()}} for j, d in trials
+            {**lifts[j], **{s: v + d * u for s, (v, u) in anchors[j].items()}} for j, d in trials
         ]
         slots = _slots(lifts + placed)
         pts, sd = _with_slots(lines[[j for j, _ in trials]], sides, slots, placed)
@@ -269,14 +277,14 @@ class LiftOff:
         for j, (_, lift) in best.items():
             lifts[j] = lift
 
-    def _place(self, centre: np.ndarray, bone: int, clearance: float) -> np.ndarray:
-        """The point ``clearance`` off the vertex of bone ``bone`` nearest ``centre`` (a
-        crossing's middle, inside the bone) along the bone's outward normal there."""
+    def _anchor(self, centre: np.ndarray, bone: int) -> tuple[np.ndarray, np.ndarray]:
+        """The vertex of bone ``bone`` nearest ``centre`` (a crossing's middle, inside the bone)
+        and the bone's outward unit normal there: a lift-off point lies a clearance along it."""
         v = self.vertices[bone]
         j = int(np.argmin(np.einsum("ij,ij->i", v - centre, v - centre)))
         if bone not in self._normals:
             self._normals[bone] = vertex_normals(v, self.faces[bone])
-        return v[j] + clearance * self._normals[bone][j]
+        return v[j], self._normals[bone][j]
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
