@@ -24,6 +24,7 @@ from musdisc.multibody.routing import (
     sample_wrap_arcs,
     sample_wrap_arcs_many,
 )
+from oracles.finite_differences import minus_dl_dq
 
 
 def _sphere_points(c, r, n=400, seed=1):
@@ -201,14 +202,9 @@ def _assert_minus_dl_dq_and_wrapped(km, q: np.ndarray, points: int, atol: float 
     h = 1e-7 rad) to ``atol`` metres, and some line wraps in some pose (more than its ``points``
     path points: the check is not of straight lines only)."""
     _, arms = km.lengths_and_moment_arms(q)
-    h = 1e-7
-    for c in (6, 7, 8):
-        qp, qm = q.copy(), q.copy()
-        qp[:, c] += h
-        qm[:, c] -= h
-        fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
-        np.testing.assert_allclose(arms[:, :, c], fd, atol=atol)
-        assert np.abs(fd).max() > 0.01  # moment arms of centimetres
+    fd = minus_dl_dq(km, q, (6, 7, 8))
+    np.testing.assert_allclose(arms[:, :, 6:9], fd, atol=atol)
+    assert np.abs(fd).max(axis=(0, 1)).min() > 0.01  # moment arms of centimetres
     n = len(km.muscle_names)
     n_pts = [len(km.core.path_points(k, [float(v) for v in qq])[0]) for k in range(n) for qq in q]
     assert max(n_pts) > points
@@ -392,14 +388,9 @@ def test_psoas_wraps_a_pelvic_cylinder_and_crosses_no_bone(lhdl):
     q[:, 6:9] = rng.uniform(-0.6, 0.6, (6, 3))
     q = np.vstack([[p.q for p in link.poses()], q])
     _, arms = kr.lengths_and_moment_arms(q)
-    h = 1e-7
-    for c in (6, 7, 8):
-        qp, qm = q.copy(), q.copy()
-        qp[:, c] += h
-        qm[:, c] -= h
-        fd = -(kr.lengths_and_moment_arms(qp)[0] - kr.lengths_and_moment_arms(qm)[0]) / (2 * h)
-        np.testing.assert_allclose(arms[:, :, c], fd, atol=1.5e-3)
-        assert np.abs(fd).max() > 0.01  # moment arms of centimetres, so 1.5 mm is a test
+    fd = minus_dl_dq(kr, q, (6, 7, 8))
+    np.testing.assert_allclose(arms[:, :, 6:9], fd, atol=1.5e-3)
+    assert np.abs(fd).max(axis=(0, 1)).min() > 0.01  # moment arms of centimetres, so 1.5 mm is a test
     n_pts = [len(kr.core.path_points(k, [float(v) for v in qq])[0]) for k in range(n) for qq in q]
     assert max(n_pts) == len(routed[0][1]) + 2  # lines do wrap the cylinder
 

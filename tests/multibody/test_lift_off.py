@@ -17,6 +17,7 @@ from musdisc.multibody.routing import (
     route_muscle,
     routed_model,
 )
+from oracles.finite_differences import minus_dl_dq
 
 
 def _octahedron(r: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -130,13 +131,7 @@ def test_lifted_moment_arms_are_minus_dl_dq(gluteus_medius):
     q = np.tile(km.default_pose, (5, 1))
     q[:, 6:9] = rng.uniform(-0.6, 0.6, (5, 3))
     _, arms = km.lengths_and_moment_arms(q)
-    h = 1e-7
-    for c in (6, 7, 8):
-        qp, qm = q.copy(), q.copy()
-        qp[:, c] += h
-        qm[:, c] -= h
-        fd = -(km.lengths_and_moment_arms(qp)[0] - km.lengths_and_moment_arms(qm)[0]) / (2 * h)
-        np.testing.assert_allclose(arms[:, :, c], fd, atol=2e-7)
+    np.testing.assert_allclose(arms[:, :, 6:9], minus_dl_dq(km, q, (6, 7, 8)), atol=2e-7)
 
 
 @pytest.mark.opensim
