@@ -125,7 +125,7 @@ class LiftOff:
         segment, middle point in that bone's frame). All poses in one batch: the paths of every
         line at every pose (wrap arcs sampled), each bone's meetings in one call."""
         from musdisc import _core
-        from musdisc.multibody.routing import sample_wrap_arcs_many
+        from musdisc.multibody.routing import padded, sample_wrap_arcs_many
 
         km, local, bodies = self._model(lines, sides)
         n, p = len(lines), len(self.poses)
@@ -141,11 +141,7 @@ class LiftOff:
         pose_of = np.repeat(np.arange(p), n)
         paths = sample_wrap_arcs_many(raw, xb, self.surfaces, index, step_m=ARC_STEP_M, pose_of=pose_of)
         # (p * n, S, 3), each path repeating its last point
-        lens = np.array([len(x) for x in paths])
-        starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-        take = np.minimum(np.arange(lens.max())[None], lens[:, None] - 1) + starts[:, None]
-        full = np.concatenate(paths)[take]
-        a, b = trimmed_segments(full, END_MARGIN_M)
+        a, b = trimmed_segments(padded(paths), END_MARGIN_M)
         seg_n = a.shape[1]
         # only the segments of some length go to the test (the padding and the end margins do not)
         live = np.flatnonzero(np.any(a != b, axis=2).reshape(-1))
@@ -219,7 +215,7 @@ class LiftOff:
             mine = sorted(given)
             pts, sd = _with_slots(lines[mine], sides, slots, [lifts[j] for j in mine])
             # each crossing's segment in the lines without slots
-            back = np.cumsum([t == "own" for t in _kinds(len(sides), slots)]) - 1
+            back = _own_index(len(sides), slots)
             again = dict(zip(mine, self._crossings(pts, sd), strict=True))
             found = [
                 [(q, k, int(back[g]), mid) for q, k, g, mid in again.get(j, [])] for j in range(len(lines))
@@ -317,15 +313,12 @@ def _slots(lifts: list[dict]) -> list[tuple[int, str]]:
     return sorted({s for lift in lifts for s in lift}, key=lambda s: (s[0], s[1] != "origin"))
 
 
-def _kinds(length: int, slots: list[tuple[int, str]]) -> list[str]:
-    """What each point of a line with ``slots`` is, as :func:`_with_slots` lays them out: "own"
-    (one of the line's ``length`` points) or "slot"."""
-    out: list[str] = []
-    per = {j: sum(1 for s in slots if s[0] == j) for j, _ in slots}
-    for j in range(length):
-        out.append("own")
-        out += ["slot"] * per.get(j, 0)
-    return out
+def _own_index(length: int, slots: list[tuple[int, str]]) -> np.ndarray:
+    """For each point of a line with ``slots`` (laid out as :func:`_with_slots` lays them), the
+    index among the line's own ``length`` points of the last one at or before it: segment s of
+    the line with slots lies in segment ``_own_index(...)[s]`` of the line without them."""
+    per = np.bincount([j for j, _ in slots], minlength=length)
+    return np.repeat(np.arange(length), 1 + per[:length])
 
 
 def _with_slots(

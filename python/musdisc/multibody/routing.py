@@ -93,7 +93,6 @@ __all__ = [
     "route_dataset",
     "write_routed_osim",
     "routed_lines",
-    "routing_points",
     "routed_model",
     "routed_muscle",
     "route_muscle",
@@ -365,13 +364,6 @@ def routed_points(
     point's side from the muscle's areas)."""
     pts, sides = (lines, None) if volume is None else volume.vias(lines)
     return (pts, sides) if lift is None else lift.points(pts, sides)
-
-
-def routing_points(lines: np.ndarray, routing: MuscleRouting | None) -> tuple[np.ndarray, list[str] | None]:
-    """:func:`routed_points` of the lines as ``routing`` makes them (as they are without one)."""
-    if routing is None:
-        return lines, None
-    return routed_points(lines, routing.volume, routing.lift)
 
 
 def routed_lines(
@@ -784,8 +776,10 @@ def paths_in_pose(
 
 def padded(paths: list[np.ndarray]) -> np.ndarray:
     """Paths of different lengths as one (n, L, 3) array, each repeating its last point."""
-    n = max(len(p) for p in paths)
-    return np.array([np.vstack([p, np.repeat(p[-1:], n - len(p), axis=0)]) for p in paths])
+    lens = np.array([len(p) for p in paths])
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    take = np.minimum(np.arange(lens.max())[None], lens[:, None] - 1) + starts[:, None]
+    return np.concatenate(paths).reshape(-1, 3)[take]
 
 
 def probe_poses(link, angles: int = PROBE_ANGLES, *, model_range: bool = False) -> np.ndarray:
